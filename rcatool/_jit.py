@@ -1,0 +1,20 @@
+"""Compiled kernels: numba's ``njit``, or plain Python when ``RCATOOL_NO_JIT=1``.
+
+The hot loops (valve simulation, Kalman recursions, observer banks) are written
+as small scalar loops and compiled with numba; ``RCATOOL_NO_JIT=1`` runs the
+same code uncompiled, for debugging (slow).
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["njit"]
+
+if os.environ.get("RCATOOL_NO_JIT") == "1":  # pragma: no cover - debugging aid
+    def njit(*args, **kwargs):
+        if len(args) == 1 and callable(args[0]) and not kwargs:
+            return args[0]
+        return lambda f: f
+else:
+    from numba import njit  # noqa: F401
