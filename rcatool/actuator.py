@@ -92,7 +92,9 @@ def zoh_closed_form(m, mu, k, Aa, h):
     ``A = [[0, 1], [-w2, -c]]``, ``w2 = k/m``, ``c = mu/m``: with ``s = -c/2`` and
     ``d = c^2/4 - w2``, ``exp(A h) = e^{s h} [phi0 I + phi1 (A - s I)]`` where
     ``phi0 = cosh(q h)``, ``phi1 = sinh(q h)/q`` (``q = sqrt(d)``, real poles),
-    ``cos``/``sin`` for complex poles and ``1``, ``h`` for a double pole; then
+    ``cos``/``sin`` for complex poles and ``1``, ``h`` for a double pole (used
+    when ``q h < 1e-8``; ``sinh`` rather than a difference of exponentials for
+    ``q h <= 1``, so that no precision is lost near a double pole); then
     ``Bd = A^-1 (Ad - I) B`` with ``B = [0, Aa/m]`` (requires k > 0).
     Exponentials are combined so that no term overflows for stiff, long steps.
 
@@ -105,21 +107,30 @@ def zoh_closed_form(m, mu, k, Aa, h):
     c = mu / m
     s = -0.5 * c
     d = 0.25 * c * c - w2
-    if d > 1e-12 * (0.25 * c * c + w2):
-        q = math.sqrt(d)
+    q = math.sqrt(abs(d))
+    x = q * h
+    if x < 1e-8:
+        # (near-)double pole: cosh(x), cos(x) = 1 and sinh(x)/x, sin(x)/x = 1 to
+        # within x^2/2 < 1e-16
+        es = math.exp(s * h)
+        p0 = es
+        p1 = es * h
+    elif d > 0.0 and x > 1.0:
+        # well-separated real poles over a long step: combine the exponents so
+        # that e^{sh} (-> 0) times cosh(qh) (-> inf) cannot overflow
         e1 = math.exp((s + q) * h)
         e2 = math.exp((s - q) * h)
         p0 = 0.5 * (e1 + e2)          # e^{sh} cosh(qh)
         p1 = 0.5 * (e1 - e2) / q      # e^{sh} sinh(qh)/q
-    elif d < -1e-12 * (0.25 * c * c + w2):
-        q = math.sqrt(-d)
+    elif d > 0.0:
+        # real poles, qh <= 1: sinh avoids the cancellation of (e1 - e2) / q
         es = math.exp(s * h)
-        p0 = es * math.cos(q * h)
-        p1 = es * math.sin(q * h) / q
+        p0 = es * math.cosh(x)
+        p1 = es * math.sinh(x) / q
     else:
         es = math.exp(s * h)
-        p0 = es
-        p1 = es * h
+        p0 = es * math.cos(x)
+        p1 = es * math.sin(x) / q
     # Ad = p0 I + p1 (A - s I)
     a11 = p0 + p1 * (0.0 - s)
     a12 = p1

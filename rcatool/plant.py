@@ -364,8 +364,7 @@ def _toml_value(value: Any) -> str:
         text = repr(value)
         return text if any(c in text for c in ".en") else text + ".0"
     if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
+        return '"' + "".join(_toml_char(c) for c in value) + '"'
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, Mapping):
@@ -373,8 +372,22 @@ def _toml_value(value: Any) -> str:
     raise ConfigError(f"cannot write {value!r} ({type(value).__name__}) to TOML")
 
 
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\n": "\\n", "\t": "\\t", "\r": "\\r",
+                 "\b": "\\b", "\f": "\\f"}
+
+
+def _toml_char(c: str) -> str:
+    """One character of a TOML basic string: quotes, backslash and control characters escaped."""
+    if c in _TOML_ESCAPES:
+        return _TOML_ESCAPES[c]
+    if ord(c) < 0x20 or ord(c) == 0x7F:
+        return f"\\u{ord(c):04x}"
+    return c
+
+
 def _toml_key(key: str) -> str:
-    ok = key and all(c.isalnum() or c in "_-" for c in key)
+    # TOML bare keys are ASCII letters, digits, "_" and "-" only; anything else is quoted
+    ok = key and all(c.isascii() and (c.isalnum() or c in "_-") for c in key)
     return key if ok else _toml_value(key)
 
 

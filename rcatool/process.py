@@ -21,7 +21,8 @@ from rcatool.plant import ProcessParams
 
 __all__ = [
     "process_rhs", "steady_state", "reconstruct_flows", "Reconstruction",
-    "decoupling_matrix", "process_jacobian", "sensor_inverse", "DEFAULT_MIN_DRIVE_K",
+    "decoupling_matrix", "process_jacobian", "sensor_inverse", "invert_fluid",
+    "DEFAULT_MIN_DRIVE_K",
 ]
 
 #: Smallest inlet-to-fluid temperature difference |Tpi - Tp|, |Tui - Tu| [K] at
@@ -122,6 +123,17 @@ def sensor_inverse(Tm, dTm, d2Tm, tau: float):
     return Tm + tau * dTm, dTm + tau * np.asarray(d2Tm, dtype=float)
 
 
+def invert_fluid(T, dT, T_other, T_in, V: float, a_hx: float):
+    """Flow of one fluid from its temperature and rate: one row of the inverse of eq. 11.
+
+    ``F = V (dT/dt - a_hx (T_other - T)) / (T_in - T)`` [m^3/s], with ``a_hx`` =
+    a (process fluid) or b (utility fluid) [1/s], V [m^3], temperatures [degC],
+    dT/dt [K/s]. No conditioning guard (see :func:`reconstruct_flows`).
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return V * (np.asarray(dT, dtype=float) - a_hx * (np.asarray(T_other) - T)) / (T_in - T)
+
+
 @dataclass(frozen=True)
 class Reconstruction:
     """Flows reconstructed by inverting eq. 11, with their conditioning flags.
@@ -184,9 +196,8 @@ def reconstruct_flows(Tp, Tu, dTp, dTu, proc: ProcessParams, Tpi=None, Tui=None,
     drive_u = np.broadcast_to(Tui - Tu, Tu.shape).astype(float)
     ok_p = np.abs(drive_p) >= min_drive
     ok_u = np.abs(drive_u) >= min_drive
-    with np.errstate(divide="ignore", invalid="ignore"):
-        Fp = proc.Vp * (dTp - proc.a * (Tu - Tp)) / drive_p
-        Fu = proc.Vu * (dTu - proc.b * (Tp - Tu)) / drive_u
+    Fp = invert_fluid(Tp, dTp, Tu, Tpi, proc.Vp, proc.a)
+    Fu = invert_fluid(Tu, dTu, Tp, Tui, proc.Vu, proc.b)
     ok_p &= np.isfinite(Fp)
     ok_u &= np.isfinite(Fu)
     if max_flow is not None:

@@ -1,0 +1,218 @@
+"""Diagnosis scorecard: the accuracy matrix of the diagnosis issue over many seeds.
+
+    python benchmarks/scorecard.py --seeds 10 -j 2          # full table (minutes)
+    python benchmarks/scorecard.py --seeds 2 --quick        # smoke run
+
+Every log is simulated here (ground truth known), diagnosed with default
+settings, and scored:
+
+* detection rate (faulty valve detected after its onset), false alarms per
+  hour of log (any valve flagged faulty without a fault, or flagged before
+  its onset), median detection delay [s] (from the onset; for stem friction
+  from the first command change after the onset), top-1 accuracy (root cause
+  = truth), candidate-set accuracy (truth in cause + ambiguous_with), median
+  and 95th-percentile size error [% of the true change].
+
+Strata: ``case-a`` (noise-free), ``case-b`` (AR(2) 0.05 degC), ``healthy``
+(30 min, noise 0-0.1 degC white/AR(2), every excitation), ``moving`` (each
+cause on each valve, steps/PRBS +-10 %, noise 0.02-0.05 degC, moderate
+sizes), ``constant`` (constant commands, friction excluded), ``incipient``
+(linear ramps; detected before the ramp ends counts as detected).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from rcatool.faults import CAUSE_IDS
+from rcatool.pipeline import diagnose
+from rcatool.simulate import FaultSpec, Scenario, scenario_preset, simulate
+
+NOISE_KINDS = ("white", "ar2")
+EXCITATIONS = ("constant", "steps", "prbs", "sine")
+
+
+def draw_fault(rng, valve: str, cause: str, t0: float, plant=None) -> FaultSpec:
+    """A moderate fault of the diagnosis matrix: dP, k +-20-40 %, leak +-5-10 % pc, mu x2-x3."""
+    from rcatool.plant import default_plant
+    v = (plant or default_plant()).valve(valve)
+    sign = rng.choice([-1.0, 1.0])
+    if cause == "pressure_drop":
+        change = sign * rng.uniform(0.2, 0.4) * v.dP
+    elif cause == "spring_stiffness":
+        change = sign * rng.uniform(0.2, 0.4) * v.k
+    elif cause == "pneumatic_leak":
+        change = sign * rng.uniform(0.05, 0.10) * v.pc_nominal
+    else:
+        change = rng.uniform(1.0, 2.0) * v.mu
+    return FaultSpec(valve, cause, t0, float(change))
+
+
+def cases(stratum: str, seeds: int, quick: bool):
+    """Yield (stratum, label, scenario) triples."""
+    for seed in range(seeds):
+        rng = np.random.default_rng(1000 + seed)
+        if stratum == "case-a" and seed == 0:
+            yield stratum, "case-a", scenario_preset("case-a")
+        elif stratum == "case-b":
+            yield stratum, f"case-b/{seed}", scenario_preset("case-b", seed=seed)
+        elif stratum == "healthy":
+            dur = 300.0 if quick else 1800.0
+            for noise in (0.0, 0.02, 0.05, 0.1):
+                for kind in NOISE_KINDS:
+                    if noise == 0.0 and kind == "ar2":
+                        continue
+                    for ex in EXCITATIONS:
+                        yield stratum, f"healthy/{ex}/{kind}/{noise}/{seed}", Scenario(
+                            name="healthy", duration=dur, noise=noise, noise_kind=kind,
+                            excitation=ex, seed=seed)
+        elif stratum == "moving":
+            for valve in ("process", "utility"):
+                for cause in CAUSE_IDS:
+                    ex = ("steps", "prbs")[seed % 2]
+                    noise = float(rng.uniform(0.02, 0.05))
+                    kind = NOISE_KINDS[int(rng.integers(2))]
+                    f = draw_fault(rng, valve, cause, float(rng.uniform(140, 160)))
+                    yield stratum, f"moving/{valve}/{cause}/{ex}/{seed}", Scenario(
+                        name="moving", duration=300.0, noise=noise, noise_kind=kind,
+                        excitation=ex, faults=(f,), seed=seed)
+        elif stratum == "constant":
+            for valve in ("process", "utility"):
+                for cause in ("pressure_drop", "pneumatic_leak", "spring_stiffness"):
+                    noise = float(rng.uniform(0.02, 0.05))
+                    f = draw_fault(rng, valve, cause, float(rng.uniform(100, 120)))
+                    yield stratum, f"constant/{valve}/{cause}/{seed}", Scenario(
+                        name="constant", duration=240.0, noise=noise, excitation="constant",
+                        faults=(f,), seed=seed)
+        elif stratum == "incipient":
+            for valve in ("process", "utility"):
+                for cause in ("pressure_drop", "pneumatic_leak", "spring_stiffness"):
+                    noise = float(rng.uniform(0.02, 0.05))
+                    f = draw_fault(rng, valve, cause, 100.0)
+                    f = dataclasses.replace(f, ramp_s=float(rng.uniform(60, 120)))
+                    yield stratum, f"incipient/{valve}/{cause}/{seed}", Scenario(
+                        name="incipient", duration=300.0, noise=noise, excitation="steps",
+                        faults=(f,), seed=seed)
+
+
+def first_move_after(pc: np.ndarray, t: np.ndarray, t0: float) -> float:
+    """Time of the first command change at or after t0 [s] (friction's visibility)."""
+    k = int(np.searchsorted(t, t0))
+    d = np.flatnonzero(np.abs(np.diff(pc[k:])) > 0)
+    return float(t[k + d[0] + 1]) if d.size else math.inf
+
+
+def score_one(item):
+    stratum, label, scen = item
+    sim = simulate(scen)
+    t0 = time.perf_counter()
+    d = diagnose(sim.log)
+    cpu = time.perf_counter() - t0
+    rows = []
+    faults = {f.valve: f for f in scen.faults}
+    t = sim.log["time"].to_numpy()
+    for v in d.valves:
+        f = faults.get(v.valve)
+        row = {"stratum": stratum, "label": label, "valve": v.valve, "status": v.status,
+               "duration_h": scen.duration / 3600.0, "cpu_s": cpu}
+        det = v.detection.time_s if v.detection else None
+        if f is None:
+            row["false_alarm"] = v.status == "faulty"
+        else:
+            start = f.t0
+            if f.cause == "stem_friction":
+                pc = sim.log["pc1" if v.valve == "process" else "pc2"].to_numpy()
+                start = first_move_after(pc, t, f.t0)
+            if not math.isfinite(start):
+                continue  # friction with no command move after onset: invisible by design
+            row["false_alarm"] = det is not None and det < f.t0 - 1.0
+            deadline = f.t0 + f.ramp_s if f.ramp_s > 0 else math.inf
+            row["detected"] = det is not None and det >= f.t0 - 1.0 and det <= deadline
+            row["delay_s"] = det - start if det is not None else None
+            if scen.excitation == "constant" and f.cause == "stem_friction":
+                continue
+            rc = v.root_cause
+            row["top1"] = rc is not None and rc.cause == f.cause
+            row["in_set"] = rc is not None and (rc.cause == f.cause or f.cause in rc.ambiguous_with)
+            row["confidence"] = rc.confidence if rc else None
+            cand = next((c for c in v.candidates if c.cause == f.cause), None)
+            if rc is not None and rc.cause == f.cause:
+                row["size_err_pct"] = 100.0 * abs(rc.estimated_change - f.change) / abs(f.change)
+        rows.append(row)
+    return rows
+
+
+def summarise(rows):
+    out = []
+    strata = sorted({r["stratum"] for r in rows}, key=lambda s: ["case-a", "case-b", "healthy",
+                                                                 "moving", "constant",
+                                                                 "incipient", "mismatch"].index(s)
+                    if s in ("case-a", "case-b", "healthy", "moving", "constant", "incipient",
+                             "mismatch") else 99)
+    for s in strata:
+        rs = [r for r in rows if r["stratum"] == s]
+        faulty = [r for r in rs if "detected" in r]
+        hours = sum(r["duration_h"] for r in rs) / 2.0  # two valves share a log
+        fa = sum(bool(r.get("false_alarm")) for r in rs)
+        delays = [r["delay_s"] for r in faulty if r.get("detected")]
+        top = [r["top1"] for r in faulty if "top1" in r and r.get("detected")]
+        inset = [r["in_set"] for r in faulty if "in_set" in r and r.get("detected")]
+        sizes = [r["size_err_pct"] for r in faulty if r.get("size_err_pct") is not None]
+        out.append({
+            "stratum": s, "valve-runs": len(rs),
+            "detection": f"{np.mean([r['detected'] for r in faulty]):.1%}" if faulty else "-",
+            "false alarms/h": f"{fa / hours:.2f}" if hours else "-",
+            "median delay s": f"{np.median(delays):.2f}" if delays else "-",
+            "top-1": f"{np.mean(top):.1%}" if top else "-",
+            "in set": f"{np.mean(inset):.1%}" if inset else "-",
+            "size err median %": f"{np.median(sizes):.1f}" if sizes else "-",
+            "size err p95 %": f"{np.percentile(sizes, 95):.1f}" if sizes else "-",
+        })
+    return out
+
+
+def print_table(summary):
+    cols = list(summary[0])
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "|".join("---" for _ in cols) + "|")
+    for row in summary:
+        print("| " + " | ".join(str(row[c]) for c in cols) + " |")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--quick", action="store_true", help="5-minute healthy logs instead of 30")
+    ap.add_argument("--strata", default="case-a,case-b,healthy,moving,constant,incipient")
+    ap.add_argument("--failures", action="store_true", help="list the runs that missed")
+    args = ap.parse_args(argv)
+    items = [it for s in args.strata.split(",") for it in cases(s, args.seeds, args.quick)]
+    t0 = time.time()
+    rows = []
+    with ProcessPoolExecutor(args.jobs) as ex:
+        for r in ex.map(score_one, items, chunksize=1):
+            rows.extend(r)
+    wall = time.time() - t0
+    print(f"# rcatool scorecard: {len(items)} logs, seeds={args.seeds}, quick={args.quick}, "
+          f"{wall:.0f} s wall, {sum(r['cpu_s'] for r in rows) / 2:.0f} s diagnosis CPU")
+    print_table(summarise(rows))
+    if args.failures:
+        for r in rows:
+            bad = r.get("false_alarm") or (("detected" in r) and not r["detected"]) or \
+                  (("in_set" in r) and not r["in_set"]) or (("top1" in r) and not r["top1"])
+            if bad:
+                print(r, file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,428 @@
+"""Offline confirmation of the root cause: fit every candidate cause and compare the fits.
+
+For a detected valve, each cause i is a hypothesis "parameter theta_i changed by
+Delta at onset t0, abruptly or along a linear ramp of length T_r". It is
+*replayed* in output-error form (:mod:`rcatool.replay`, model notes §6): the
+exact ZOH valve model (eq. 12) from the valve state at the window start, driven
+by the logged command, feeds the fluid's heat balance (eq. 11) with the other
+fluid's smoothed temperature as a known input, and the simulated reading is
+compared with the *measured* temperature over the fault window. No
+derivative of noisy data enters, so the estimator's smoothing cannot distort
+the shape of a fast transient (which is what separates an instant
+pressure-drop step from a leak's second-order response). The issue's
+suggestion was a replay against F~; fitting against the temperature the flow
+was reconstructed from is the same model with an honest likelihood.
+Delta is fitted by a safeguarded 1-D Gauss-Newton for every onset on a grid
+(coarse, then refined to one sample), and ramps of increasing length are tried.
+
+The residual ``T_meas - T_i`` is whitened with an AR model fitted on the
+healthy baseline's nominal replay residual (measurement noise is coloured in
+real logs), so its sum of squares is a Gaussian log-likelihood with the
+variance profiled out:
+``-2 ln L = N ln(SSR_w / N)``. Hypotheses are compared by the Bayesian
+information criterion ``BIC = -2 ln L + p ln N`` (p = 2 for Delta and t0, 3 with
+a ramp length; Schwarz 1978). With equal prior weight on the four causes the
+posterior weight of cause i is ``exp(-BIC_i/2) / sum_j exp(-BIC_j/2)``: the top
+weight is the reported ``confidence``; every cause within ``AMBIGUITY_BIC`` of
+the best (a Bayes factor under e^(AMBIGUITY_BIC/2), about 150 at 10) cannot be
+ruled out and is listed in ``ambiguous_with``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rcatool._jit import njit
+from rcatool.actuator import flow_gain
+from rcatool.faults import CAUSE_IDS
+from rcatool.observers import _cause_bounds
+from rcatool.plant import ValveParams
+from rcatool.replay import replay_temperature
+
+__all__ = ["CandidateFit", "Isolation", "FluidContext", "fit_ar", "isolate", "AMBIGUITY_BIC",
+           "whitened"]
+
+#: BIC difference below which a rival cause is reported as not ruled out.
+AMBIGUITY_BIC = 10.0
+#: Largest AR order tried for the whitening model.
+MAX_AR_ORDER = 12
+#: Onsets are searched this long before the detection [s] (abrupt faults).
+ONSET_SEARCH_S = 5.0
+
+
+@njit(cache=True)
+def whitened(r, phi):
+    """AR-whitened residual ``w[n] = r[n] - sum_k phi_k r[n-k]`` and its validity mask.
+
+    A sample is valid when it and its ``len(phi)`` lags are finite; invalid
+    samples get w = 0. The first ``len(phi)`` samples are invalid.
+    """
+    p = phi.shape[0]
+    n = r.shape[0]
+    w = np.zeros(n)
+    ok = np.zeros(n, dtype=np.bool_)
+    for i in range(p, n):
+        v = r[i]
+        good = np.isfinite(v)
+        for k in range(p):
+            rk = r[i - 1 - k]
+            if not np.isfinite(rk):
+                good = False
+                break
+            v -= phi[k] * rk
+        if good:
+            w[i] = v
+            ok[i] = True
+    return w, ok
+
+
+def fit_ar(r: np.ndarray, max_order: int = MAX_AR_ORDER) -> np.ndarray:
+    """AR coefficients phi of a residual by least squares, order chosen by BIC.
+
+    ``r[n] = sum_k phi_k r[n-k] + w[n]`` (Box & Jenkins 1976, §7.2); NaN samples
+    are dropped with their lags. Returns an empty array for white residuals and
+    whenever the fitted filter would not be minimum phase.
+    """
+    r = np.asarray(r, dtype=float)
+    if not np.isfinite(r).any():
+        return np.zeros(0)
+    r = r - np.nanmean(r)
+    best_bic, best = math.inf, np.zeros(0)
+    for p in range(0, max_order + 1):
+        if p == 0:
+            res = r[np.isfinite(r)]
+            phi = np.zeros(0)
+        else:
+            X = np.column_stack([r[p - k - 1: len(r) - k - 1] for k in range(p)])
+            y = r[p:]
+            ok = np.isfinite(y) & np.all(np.isfinite(X), axis=1)
+            if ok.sum() < 10 * p:
+                break
+            phi, *_ = np.linalg.lstsq(X[ok], y[ok], rcond=None)
+            res = y[ok] - X[ok] @ phi
+        ssr, cnt = float(res @ res), res.size
+        if cnt == 0 or ssr <= 0:
+            break
+        bic = cnt * math.log(ssr / cnt) + p * math.log(cnt)
+        if bic < best_bic:
+            best_bic, best = bic, phi
+    if best.size:
+        roots = np.roots(np.concatenate([[1.0], -best]))
+        if np.any(np.abs(roots) >= 1.0):
+            best = np.zeros(0)
+    return np.ascontiguousarray(best, dtype=float)
+
+
+@dataclass(frozen=True)
+class FluidContext:
+    """Everything the output-error replay of one valve needs, over the whole record.
+
+    Attributes
+    ----------
+    T_meas : ndarray
+        Measured temperature of this valve's fluid [degC] (raw reading).
+    T0, Tm0 : ndarray
+        Smoothed fluid temperature (sensor lag inverted) and smoothed reading [degC].
+    T_other, dT_other : ndarray
+        Smoothed temperature [degC] and rate [K/s] of the other fluid.
+    T_in : ndarray
+        Inlet temperature of this fluid [degC] per sample.
+    V : float
+        Fluid volume [m^3].
+    a_hx : float
+        Heat-exchange rate of this fluid (a or b of eq. 11) [1/s].
+    tau : float
+        Sensor time constant [s].
+    nsub : int
+        Integration sub-steps per sample.
+    dt : float
+        Sample period [s].
+    T_other_c : ndarray, optional
+        Causal (forward-filter) temperature of the other fluid [degC].
+    """
+
+    T_meas: np.ndarray
+    T0: np.ndarray
+    Tm0: np.ndarray
+    T_other: np.ndarray
+    dT_other: np.ndarray
+    T_in: np.ndarray
+    V: float
+    a_hx: float
+    tau: float
+    nsub: int
+    dt: float
+    T_other_c: np.ndarray | None = None
+
+    def replay(self, valve: ValveParams, pc, x0, a: int, b: int, cause_idx: int = 0,
+               delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0):
+        """Replay over samples [a, b): returns (F, T, Tm) (see :mod:`rcatool.replay`)."""
+        return replay_temperature(
+            cause_idx, valve.m, valve.mu, valve.k, valve.Aa, flow_gain(valve), valve.dP,
+            self.dt, self.nsub, np.ascontiguousarray(pc[a:b]), float(x0[0]), float(x0[1]),
+            float(delta), int(onset), float(ramp_n), float(self.T0[a]), float(self.Tm0[a]),
+            np.ascontiguousarray(self.T_other[a:b]), np.ascontiguousarray(self.dT_other[a:b]),
+            np.ascontiguousarray(self.T_in[a:b]), self.V, self.a_hx, self.tau)
+
+
+
+@dataclass(frozen=True)
+class CandidateFit:
+    """Best fit of one cause.
+
+    Attributes
+    ----------
+    cause : str
+    delta : float
+        Fitted parameter change [SI unit of the parameter].
+    onset_index : int
+        Sample index of the onset.
+    ramp_s : float
+        Ramp length [s] (0 = abrupt).
+    ssr : float
+        Whitened sum of squares [K^2].
+    n : int
+        Whitened samples used.
+    bic : float
+    residual_rms : float
+        RMS of ``T_meas - T_i`` over the window [K].
+    score : float
+        Posterior weight among the four causes.
+    delta_std : float
+        1-sigma uncertainty of ``delta`` from the Gauss-Newton curvature with the
+        profiled variance [SI unit]; NaN when not available.
+    flow : ndarray or None
+        The fitted flow over the window [m^3/s] (for figures).
+    """
+
+    cause: str
+    delta: float
+    onset_index: int
+    ramp_s: float
+    ssr: float
+    n: int
+    bic: float
+    residual_rms: float
+    score: float = 0.0
+    delta_std: float = float("nan")
+    flow: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Isolation:
+    """Result of :func:`isolate` for one valve."""
+
+    candidates: tuple[CandidateFit, ...]   # sorted best first
+    null_bic: float
+    window: tuple[int, int]
+    ambiguous_with: tuple[str, ...]
+    confidence: float
+    commands_moved: bool
+    isolation_index: int | None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def best(self) -> CandidateFit:
+        return self.candidates[0]
+
+
+def _bic(ssr: float, n: int, p: int) -> float:
+    n = max(n, 1)
+    return n * math.log(max(ssr, 1e-300) / n) + p * math.log(n)
+
+
+class _Problem:
+    """One valve's fit window [a, b): replay, whiten, and the 1-D fit of Delta."""
+
+    def __init__(self, valve: ValveParams, pc, ctx: FluidContext, x0, phi, a: int, b: int):
+        self.valve, self.pc, self.ctx, self.x0, self.phi = valve, pc, ctx, x0, phi
+        self.a, self.b = a, b
+        self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
+        self.bounds = _cause_bounds(valve)
+        self.evals = 0
+
+    def residual(self, ci, delta, onset, ramp_n, stop=None):
+        b = self.b if stop is None else self.a + stop
+        self.evals += 1
+        _, _, Tm = self.ctx.replay(self.valve, self.pc, self.x0, self.a, b, ci, delta, onset, ramp_n)
+        return self.y[: b - self.a] - Tm
+
+    def wres(self, ci, delta, onset, ramp_n, stop=None):
+        return whitened(self.residual(ci, delta, onset, ramp_n, stop), self.phi)
+
+    def fit_delta(self, ci, onset, ramp_n, stop=None, start=None):
+        """Safeguarded Gauss-Newton on Delta; returns (delta, ssr, n, curvature)."""
+        lo, hi, nominal = self.bounds[CAUSE_IDS[ci]]
+        h = 1e-3 * nominal
+        d = 0.0 if start is None else float(np.clip(start, lo, hi))
+        w, ok = self.wres(ci, d, onset, ramp_n, stop)
+        ssr = float(w @ w)
+        jj = 0.0
+        for _ in range(12):
+            hd = h if d + h <= hi else -h
+            w2, _ = self.wres(ci, d + hd, onset, ramp_n, stop)
+            J = (w2 - w) / hd
+            jj = float(J @ J)
+            if jj <= 0:
+                break
+            step = -float(w @ J) / jj
+            accepted = False
+            for _ in range(6):
+                dn = float(np.clip(d + step, lo, hi))
+                wn, okn = self.wres(ci, dn, onset, ramp_n, stop)
+                sn = float(wn @ wn)
+                if sn <= ssr:
+                    accepted = True
+                    break
+                step *= 0.5
+            if not accepted:
+                break
+            moved = abs(dn - d)
+            d, w, ok, ssr = dn, wn, okn, sn
+            if moved <= 1e-6 * nominal:
+                break
+        return d, ssr, int(ok.sum()), jj
+
+
+def _onset_grid(lo: int, hi: int, step: int) -> list[int]:
+    lo = max(lo, 1)
+    if hi < lo:
+        return [max(hi, 1)]
+    g = list(range(lo, hi + 1, max(1, step)))
+    if g[-1] != hi:
+        g.append(hi)
+    return g
+
+
+def _search_cause(prob: _Problem, ci: int, det_rel: int, dt: float, max_ramp_s: float):
+    """Candidate fits of one cause: abrupt (onset refined to a sample) and ramps.
+
+    Returns a list of (delta, onset, ramp_n, ssr, n, p, curvature).
+    """
+    out = []
+    n_back = max(2, int(round(ONSET_SEARCH_S / dt)))
+    coarse = _onset_grid(det_rel - n_back, det_rel, max(1, n_back // 10))
+    fits = [(prob.fit_delta(ci, k, 0.0), k) for k in coarse]
+    (d, s, cnt, jj), k = min(fits, key=lambda t: t[0][1])
+    for kk in _onset_grid(k - n_back // 10, min(k + n_back // 10, det_rel), 1):
+        if kk == k:
+            continue
+        dd, ss, cc, jjj = prob.fit_delta(ci, kk, 0.0, start=d)
+        if ss < s:
+            d, s, cnt, jj, k = dd, ss, cc, jjj, kk
+    out.append((d, k, 0.0, s, cnt, 2, jj))
+    T = 4.0
+    while T <= max_ramp_s:
+        rn = T / dt
+        lo = det_rel - int(rn) - n_back
+        onsets = _onset_grid(lo, det_rel, max(1, (det_rel - lo) // 8))
+        fits = [(prob.fit_delta(ci, kk, rn, start=d), kk) for kk in onsets]
+        (dr, sr, cr, jr), kr = min(fits, key=lambda t: t[0][1])
+        out.append((dr, kr, rn, sr, cr, 3, jr))
+        T *= 2.5
+    return out
+
+
+def isolate(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, dt: float, x_start,
+            window: tuple[int, int], detection_index: int, phi: np.ndarray, *,
+            max_ramp_s: float | None = None) -> Isolation:
+    """Fit the four causes over ``window`` and rank them (see module doc).
+
+    Parameters
+    ----------
+    valve : ValveParams
+    pc : ndarray
+        Whole-record command [Pa].
+    ctx : FluidContext
+        Temperatures and constants of this valve's fluid.
+    dt : float
+        Sample period [s].
+    x_start : (float, float)
+        Valve state at ``window[0]`` (e.g. from the detection observer).
+    window : (int, int)
+        Sample range [a, b) of the fit.
+    detection_index : int
+        Detection sample; onsets are searched before it.
+    phi : ndarray
+        AR whitening coefficients of the temperature residual (from the baseline).
+    max_ramp_s : float, optional
+        Longest ramp tried [s]; default the pre-detection part of the window.
+    """
+    a, b = window
+    prob = _Problem(valve, pc, ctx, x_start, phi, a, b)
+    det_rel = detection_index - a
+    if max_ramp_s is None:
+        max_ramp_s = max(0.0, det_rel * dt - ONSET_SEARCH_S)
+    w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
+    null_bic = _bic(float(w0 @ w0), int(ok0.sum()), 0)
+    per_cause = []
+    for ci, cid in enumerate(CAUSE_IDS):
+        fits = _search_cause(prob, ci, det_rel, dt, max_ramp_s)
+        d, k, rn, s, cnt, p, jj = min(fits, key=lambda t: _bic(t[3], t[4], t[5]))
+        res = prob.residual(ci, d, k, rn)
+        F, _, _ = ctx.replay(valve, pc, x_start, a, b, ci, d, k, rn)
+        std = math.sqrt(s / max(cnt, 1) / jj) if jj > 0 and s > 0 else float("nan")
+        per_cause.append(CandidateFit(cause=cid, delta=d, onset_index=a + k, ramp_s=rn * dt,
+                                      ssr=s, n=cnt, bic=_bic(s, cnt, p),
+                                      residual_rms=float(np.sqrt(np.nanmean(res ** 2))),
+                                      delta_std=std, flow=F))
+    bics = np.array([c.bic for c in per_cause])
+    wts = np.exp(-(bics - bics.min()) / 2)
+    wts /= wts.sum()
+    cands = sorted((CandidateFit(**{**c.__dict__, "score": float(x)})
+                    for c, x in zip(per_cause, wts)), key=lambda c: c.bic)
+    top = cands[0]
+    ambiguous = tuple(c.cause for c in cands[1:] if c.bic - top.bic < AMBIGUITY_BIC)
+    seg_pc = pc[a:b]
+    moved = bool(np.nanmax(seg_pc) - np.nanmin(seg_pc) > 1e-3 * abs(valve.pc_nominal))
+    notes = []
+    if ambiguous and not moved:
+        notes.append("the command did not move during the fault window, so pressure_drop, "
+                     "pneumatic_leak and spring_stiffness end as the same flow step (and "
+                     "stem_friction has no effect); a step test on this valve would separate them")
+    iso = _isolation_index(prob, cands, det_rel)
+    return Isolation(candidates=tuple(cands), null_bic=null_bic, window=window,
+                     ambiguous_with=ambiguous, confidence=top.score, commands_moved=moved,
+                     isolation_index=iso, notes=tuple(notes))
+
+
+def _isolation_index(prob: _Problem, cands, det_rel: int) -> int | None:
+    """First time after detection at which the final ranking is already clear.
+
+    The candidates are re-fitted (Delta only, onset and ramp kept) on growing
+    windows ending 0.2, 0.5, 1, 2.5, 6.25, ... s after detection; the isolation
+    time is the first end at which the final top cause leads every rival by at
+    least AMBIGUITY_BIC. None when the final ranking itself is ambiguous.
+    """
+    if len(cands) < 2 or cands[1].bic - cands[0].bic < AMBIGUITY_BIC:
+        return None
+    n = prob.b - prob.a
+    ends = []
+    t = 0.2
+    while True:
+        e = det_rel + int(round(t / prob.ctx.dt))
+        if e >= n:
+            break
+        ends.append(e)
+        t = {0.2: 0.5, 0.5: 1.0}.get(t, t * 2.5)
+    ends.append(n)
+    top = cands[0]
+    for e in ends:
+        scores = {}
+        for c in cands:
+            k = c.onset_index - prob.a
+            if k >= e:
+                continue
+            ci = CAUSE_IDS.index(c.cause)
+            rn = c.ramp_s / prob.ctx.dt
+            _, s, cnt, _ = prob.fit_delta(ci, k, rn, stop=e, start=c.delta)
+            scores[c.cause] = _bic(s, cnt, 3 if c.ramp_s > 0 else 2)
+        if top.cause not in scores or len(scores) < 2:
+            continue
+        best = scores[top.cause]
+        if all(v - best >= AMBIGUITY_BIC for kk, v in scores.items() if kk != top.cause):
+            return prob.a + e - 1
+    return None

@@ -1,0 +1,431 @@
+"""The diagnosis, step by step: ``diagnose(source, plant, settings) -> Diagnosis``.
+
+1. read the log (:func:`rcatool.io.read_log`): canonical, uniform, with quality notes;
+2. smooth and differentiate Tp, Tu (:func:`rcatool.derivative.estimate`), invert
+   the sensor lag if configured (:func:`rcatool.process.sensor_inverse`);
+3. reconstruct Fp~, Fu~ (:func:`rcatool.process.reconstruct_flows`) with the
+   conditioning guard;
+4. per valve: detection observer (eq. 14) -> residual -> thresholds from the
+   healthy baseline -> alarm (:mod:`rcatool.detection`);
+5. per detected valve: RCA observer bank (eq. 15) from the detection time, and
+   the offline confirmation fit of every cause (:mod:`rcatool.isolation`);
+6. plain results (:mod:`rcatool.result`), read by every writer.
+
+The two valves are judged independently: each on its own reconstructed flow,
+which already accounts for the other fluid's measured temperature.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from rcatool import derivative
+from rcatool.detection import DetectionSettings, detect, fit_baseline
+from rcatool.errors import ConfigError, InputError
+from rcatool.faults import CAUSES
+from rcatool.io import LogData, read_log
+from rcatool.isolation import FluidContext, fit_ar, isolate
+from rcatool.replay import smooth_given_flow
+from rcatool.observers import DEFAULT_GAMMA, DEFAULT_SPEEDUP, design_observer, \
+    run_detection_observer, run_rca_bank
+from rcatool.plant import Plant, default_plant, load_plant
+from rcatool.actuator import flow_gain
+from rcatool.process import DEFAULT_MIN_DRIVE_K, invert_fluid, reconstruct_flows, sensor_inverse
+from rcatool.result import Detection, Diagnosis, RootCause, Candidate, ValveDiagnosis, \
+    ValveTraces, FrontEnd
+
+__all__ = ["DiagnoseSettings", "diagnose", "load_log"]
+
+#: Default baseline: this fraction of the first segment ...
+BASELINE_FRACTION = 0.25
+#: ... but at most this long [s] ...
+BASELINE_MAX_S = 3600.0
+#: ... and at least this long [s].
+BASELINE_MIN_S = 10.0
+#: Fit window around a detection: this long before [s] and after [s].
+FIT_BEFORE_S = 60.0
+FIT_AFTER_S = 120.0
+#: A valve whose reconstruction is ill-conditioned on more than this fraction of
+#: samples is reported ``undetermined``.
+MAX_ILL_FRACTION = 0.5
+
+
+@dataclass(frozen=True)
+class DiagnoseSettings:
+    """Every setting of a diagnosis run (all recorded in the report).
+
+    Attributes
+    ----------
+    baseline_until_s : float or None
+        End of the healthy baseline window [s since the first sample]; None =
+        25 % of the first segment, between 10 s and 1 h.
+    estimator_model : str
+        ``auto``, ``cv`` or ``ca`` (Kalman derivative estimator).
+    estimator_q, estimator_r : float or None
+        Fix the estimator's process-noise density / measurement variance
+        (None = from the data).
+    detection : DetectionSettings
+    observer_speedup : float
+        Slow observer pole as a multiple of the valve's slow pole.
+    gamma : float
+        RCA adaptation gain.
+    min_drive_K : float
+        Conditioning guard of the reconstruction [K].
+    """
+
+    baseline_until_s: float | None = None
+    estimator_model: str = "auto"
+    estimator_q: float | None = None
+    estimator_r: float | None = None
+    detection: DetectionSettings = DetectionSettings()
+    observer_speedup: float = DEFAULT_SPEEDUP
+    gamma: float = DEFAULT_GAMMA
+    min_drive_K: float = DEFAULT_MIN_DRIVE_K
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def load_log(source, plant: Plant, *, mapping: dict[str, str] | None = None,
+             tz: str | None = None) -> LogData:
+    """Read a log with the plant's ``[log]`` settings, ``mapping`` overriding its columns."""
+    if isinstance(source, LogData):
+        return source
+    from rcatool.logconfig import LogConfig, parse_log_table
+    table = dict(plant.log)
+    if mapping:
+        table["mapping"] = {**dict(table.get("mapping", {})), **mapping}
+    cfg = parse_log_table(table) if table else LogConfig()
+    limits = {v.command_column: (v.pc_min, v.pc_max) for v in plant.valves}
+    return read_log(source, cfg, pc_limits=limits, tz=tz)
+
+
+@dataclass
+class _Front:
+    """Whole-record front-end arrays (NaN outside usable segments).
+
+    Temperatures are fluid temperatures (sensor lag inverted) [degC], rates
+    [K/s], flows [m^3/s]; ``*_c`` are the causal (forward-filter) versions used
+    for detection, the others the smoothed ones. ``Tpm``/``Tum`` are the
+    smoothed sensor readings.
+    """
+
+    arrays: dict
+    ok: np.ndarray
+    estimator: list
+
+
+def _estimates(y, dt, model, s: DiagnoseSettings, r=None):
+    """Smoothed and causal estimates of one temperature (value, rate, accel) + the fit."""
+    est = derivative.estimate(y, dt, model=model, q=s.estimator_q,
+                              r=s.estimator_r if r is None else r)
+    causal = _causal(y, dt, est.model, est.q, est.r)
+    return est, causal
+
+
+def _causal(y, dt, model, q, r):
+    """Forward-filter (causal) value, rate and acceleration with fixed q, r."""
+    xf = derivative.kalman_filter(y, dt, model, q, r).x_filt
+    return xf[:, 0], xf[:, 1], (xf[:, 2] if xf.shape[1] > 2 else None)
+
+
+def _front_end(log: LogData, plant: Plant, s: DiagnoseSettings, segs,
+               r_fixed: dict | None = None) -> _Front:
+    """Smooth/filter Tp, Tu per segment, invert the sensor, reconstruct the flows.
+
+    ``r_fixed`` maps "Tp"/"Tu" to a measurement-noise variance [K^2] to use
+    instead of the estimator's own (see :func:`_noise_from_baseline`).
+    """
+    n = len(log)
+    proc = plant.process
+    model = s.estimator_model
+    if proc.sensor_tau > 0 and model == "auto":
+        model = "ca"  # the sensor inverse needs the second derivative
+    keys = ("Tp", "Tu", "dTp", "dTu", "Tpm", "Tum", "Tp_c", "Tu_c", "dTp_c", "dTu_c",
+            "Fp", "Fu", "Fp_c", "Fu_c")
+    arr = {k: np.full(n, np.nan) for k in keys}
+    ok = np.zeros((2, n), dtype=bool)
+    info = []
+    tin = {k: (log.signals[k] if k in log.signals else None) for k in ("Tpi", "Tui")}
+    fmax = tuple(20.0 * v.flow_nominal for v in plant.valves)
+    for a, b in segs:
+        seg_info = {}
+        for name in ("Tp", "Tu"):
+            r = (r_fixed or {}).get(name)
+            est, (cv, cr, ca) = _estimates(log.signals[name][a:b], log.dt, model, s, r)
+            T, dT = sensor_inverse(est.value, est.rate, est.accel, proc.sensor_tau)
+            Tc, dTc = sensor_inverse(cv, cr, ca, proc.sensor_tau)
+            arr[name][a:b], arr["d" + name][a:b], arr[name + "m"][a:b] = T, dT, est.value
+            arr[name + "_c"][a:b], arr["d" + name + "_c"][a:b] = Tc, dTc
+            seg_info[name] = {"model": est.model, "q": est.q, "r": est.r, "loglik": est.loglik,
+                              "segment": [int(a), int(b)],
+                              "r_source": "baseline model residual" if r is not None
+                              else ("given" if s.estimator_r is not None else "differences")}
+        Tpi = None if tin["Tpi"] is None else tin["Tpi"][a:b]
+        Tui = None if tin["Tui"] is None else tin["Tui"][a:b]
+        for suffix in ("", "_c"):
+            rec = reconstruct_flows(arr["Tp" + suffix][a:b], arr["Tu" + suffix][a:b],
+                                    arr["dTp" + suffix][a:b], arr["dTu" + suffix][a:b], proc,
+                                    Tpi, Tui, min_drive=s.min_drive_K, max_flow=fmax)
+            arr["Fp" + suffix][a:b], arr["Fu" + suffix][a:b] = rec.Fp, rec.Fu
+            if suffix == "":
+                ok[0, a:b], ok[1, a:b] = rec.ok_p, rec.ok_u
+        info.append(seg_info)
+    return _Front(arrays=arr, ok=ok, estimator=info)
+
+
+#: Re-estimate with the baseline's noise level when it exceeds the estimator's by this factor.
+NOISE_RATIO = 1.5
+
+
+def _noise_from_baseline(log: LogData, plant: Plant, front: _Front, base, seg) -> dict:
+    """Measurement-noise variance of Tp and Tu from the nominal model's residual [K^2].
+
+    Over the healthy baseline, the output-error replay of each valve with the
+    nominal model (:mod:`rcatool.replay`) leaves only measurement noise (and
+    model error). Its robust variance is the noise level. Difference-based
+    estimates see only the high-frequency part of coloured noise, so a Kalman
+    filter tuned on them treats the rest as signal and differentiates it; with
+    the model residual's level it does not. Returns the fluids whose level
+    exceeds the estimator's by more than NOISE_RATIO (empty: keep as is).
+    """
+    bstart, bstop = base
+    if bstop - bstart < 50:
+        return {}
+    arr = front.arrays
+    out = {}
+    for j, valve in enumerate(plant.valves):
+        name = "Tp" if j == 0 else "Tu"
+        ctx = _fluid_context(j, log, plant, arr)
+        F = arr["Fp_c" if j == 0 else "Fu_c"]
+        pc = log.signals[valve.command_column]
+        design = design_observer(valve, log.dt)
+        a, b = seg
+        _, X, _ = run_detection_observer(design, pc[a:bstop], F[a:bstop],
+                                         _initial_state(valve, pc[a:b], F[a:b], log.dt))
+        _, _, Tm = ctx.replay(valve, pc, X[bstart - a], bstart, bstop)
+        skip = min(int(round(2.0 / log.dt)), (bstop - bstart) // 2)
+        res = (ctx.T_meas[bstart:bstop] - Tm)[skip:]
+        res = res[np.isfinite(res)]
+        if res.size < 20:
+            continue
+        var = float((1.4826 * np.median(np.abs(res - np.median(res)))) ** 2)
+        r_est = front.estimator[0][name]["r"]
+        if var > NOISE_RATIO * r_est:
+            out[name] = var
+    return out
+
+
+def _baseline_stop(log: LogData, seg: tuple[int, int], s: DiagnoseSettings) -> int:
+    a, b = seg
+    if s.baseline_until_s is not None:
+        stop = int(np.searchsorted(log.time_s, s.baseline_until_s, side="right"))
+        if stop <= a:
+            raise ConfigError(f"--baseline-until {s.baseline_until_s:g} s lies before the first "
+                              f"sample at {log.time_s[a]:g} s")
+        return min(stop, b)
+    dur = (b - a) * log.dt
+    want = min(max(BASELINE_FRACTION * dur, BASELINE_MIN_S), BASELINE_MAX_S)
+    return min(b, a + int(round(want / log.dt)))
+
+
+def diagnose(source, plant: Plant | str | Path | None = None,
+             settings: DiagnoseSettings | None = None, *, mapping: dict[str, str] | None = None,
+             tz: str | None = None, **overrides) -> Diagnosis:
+    """Diagnose both valves of one log.
+
+    Parameters
+    ----------
+    source : str, Path, pandas.DataFrame or LogData
+        The log (CSV/Parquet path, or a frame in the canonical wide layout).
+    plant : Plant, path to a plant TOML, or None
+        Plant configuration (default: the paper's pilot).
+    settings : DiagnoseSettings, optional
+    mapping : dict, optional
+        Canonical name -> source column (``--map``).
+    tz : str, optional
+        Time zone of naive timestamps (default UTC).
+    **overrides
+        Any field of :class:`DiagnoseSettings`, e.g. ``baseline_until_s=40``.
+
+    Returns
+    -------
+    Diagnosis
+        ``.to_report()`` gives the JSON report, ``.summary()`` a plain dict.
+    """
+    if not isinstance(plant, Plant):
+        plant = load_plant(plant) if plant is not None else default_plant()
+    settings = dataclasses.replace(settings or DiagnoseSettings(), **overrides)
+    log = load_log(source, plant, mapping=mapping, tz=tz)
+    n = len(log)
+    dt = log.dt
+    segs = [sg for sg in (log.segments or [(0, n)]) if sg[1] - sg[0] > 0]
+    warnings = list(log.warnings)
+    usable = []
+    for sg in segs:
+        if sg[1] - sg[0] < derivative.MIN_SAMPLES:
+            warnings.append(f"segment {log.time_s[sg[0]]:.1f}-{log.time_s[sg[1]-1]:.1f} s is too "
+                            "short to analyse; skipped")
+        else:
+            usable.append(sg)
+    if not usable:
+        raise InputError("no segment of the log is long enough to analyse "
+                         f"(need {derivative.MIN_SAMPLES} samples)", path=log.path)
+    first = usable[0]
+    bstop = _baseline_stop(log, first, settings)
+    warm = int(round(settings.detection.warmup_s / dt))
+    bstart = min(first[0] + warm, bstop)
+    front = _front_end(log, plant, settings, usable)
+    if settings.estimator_r is None:
+        r_fix = _noise_from_baseline(log, plant, front, (bstart, bstop), first)
+        if r_fix:
+            front = _front_end(log, plant, settings, usable, r_fixed=r_fix)
+    valves = []
+    traces = {}
+    arr = front.arrays
+    for j, valve in enumerate(plant.valves):
+        pc = log.signals[valve.command_column]
+        ctx = _fluid_context(j, log, plant, arr)
+        vd, tr = _diagnose_valve(valve, j, pc, arr, front.ok[j], usable, (bstart, bstop),
+                                 settings, log, ctx, front.estimator)
+        valves.append(vd)
+        traces[valve.name] = tr
+    fe = FrontEnd(Tp_smooth=arr["Tpm"], Tu_smooth=arr["Tum"], Fp=arr["Fp"], Fu=arr["Fu"],
+                  estimator=front.estimator)
+    return Diagnosis(log=log, plant=plant, settings=settings, valves=tuple(valves),
+                     traces=traces, front=fe, warnings=tuple(warnings),
+                     baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])))
+
+
+def _fluid_context(j: int, log: LogData, plant: Plant, arr: dict) -> FluidContext:
+    """Output-error context of valve j: its fluid's measured/smoothed T and the other's."""
+    proc = plant.process
+    n = len(log)
+    own, other = ("Tp", "Tu") if j == 0 else ("Tu", "Tp")
+    inlet = "Tpi" if j == 0 else "Tui"
+    T_in = log.signals.get(inlet)
+    if T_in is None:
+        T_in = np.full(n, proc.Tpi if j == 0 else proc.Tui)
+    return FluidContext(T_meas=log.signals[own], T0=arr[own], Tm0=arr[own + "m"],
+                        T_other=arr[other], dT_other=arr["d" + other],
+                        T_other_c=arr[other + "_c"],
+                        T_in=np.ascontiguousarray(T_in, dtype=float),
+                        V=proc.Vp if j == 0 else proc.Vu, a_hx=proc.a if j == 0 else proc.b,
+                        tau=proc.sensor_tau, nsub=max(1, int(np.ceil(log.dt / 0.01 - 1e-9))),
+                        dt=log.dt)
+
+
+def _matched_flow(valve, pc, Xh, ctx: FluidContext, seg, info: dict, own: str):
+    """The (causal) flow the front end would reconstruct if the observer's flow were true.
+
+    The observer's valve states drive the fluid's heat balance (output-error
+    form, :func:`rcatool.replay.smooth_given_flow`); the simulated reading goes
+    through the *same* forward Kalman filter (same model, q, r), sensor inverse
+    and inversion as the log. The residual ``F~ - this flow`` then carries no
+    estimator lag at command steps, only noise and faults.
+    """
+    a, b = seg
+    Tm = smooth_given_flow(valve.m, valve.mu, valve.k, valve.Aa, flow_gain(valve), ctx.dt,
+                           ctx.nsub, np.ascontiguousarray(pc[a:b]),
+                           np.ascontiguousarray(Xh[a:b]), float(ctx.T0[a]), float(ctx.Tm0[a]),
+                           np.ascontiguousarray(ctx.T_other[a:b]),
+                           np.ascontiguousarray(ctx.dT_other[a:b]),
+                           np.ascontiguousarray(ctx.T_in[a:b]), ctx.V, ctx.a_hx, ctx.tau)
+    est = info[own]
+    v, r, acc = _causal(Tm, ctx.dt, est["model"], est["q"], est["r"])
+    T, dT = sensor_inverse(v, r, acc, ctx.tau)
+    return invert_fluid(T, dT, ctx.T_other_c[a:b], ctx.T_in[a:b], ctx.V, ctx.a_hx)
+
+
+def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log: LogData,
+                    ctx: FluidContext, est_info: list):
+    """Detection and isolation for one valve over the usable segments."""
+    dt = log.dt
+    n = len(log)
+    own = "Tp" if j == 0 else "Tu"
+    Ft = arr["Fp" if j == 0 else "Fu"]          # smoothed reconstruction
+    Fc = arr["Fp_c" if j == 0 else "Fu_c"]      # causal reconstruction (detection)
+    design = design_observer(valve, dt, speedup=s.observer_speedup)
+    Fh = np.full(n, np.nan)
+    Fm = np.full(n, np.nan)
+    Xh = np.full((n, 2), np.nan)
+    for (a, b), info in zip(segs, est_info):
+        x0 = _initial_state(valve, pc[a:b], Fc[a:b], dt)
+        f, X, _ = run_detection_observer(design, pc[a:b], Fc[a:b], x0)
+        Fh[a:b], Xh[a:b] = f, X
+        Fm[a:b] = _matched_flow(valve, pc, Xh, ctx, (a, b), info, own)
+    e = Fc - Fm
+    bstart, bstop = base
+    notes = []
+    traces = ValveTraces(F_tilde=Ft, F_hat=Fh, residual=e, ok=ok, threshold=None, rca=None,
+                         F_matched=Fm, F_causal=Fc)
+    ill = 1.0 - ok[bstart:].mean() if bstop > bstart else 1.0
+    if ill > MAX_ILL_FRACTION:
+        notes.append(f"flow reconstruction ill-conditioned on {ill:.0%} of the log "
+                     "(inlet and fluid temperatures too close, or implausible flows)")
+        return ValveDiagnosis(valve=valve.name, status="undetermined", detection=None,
+                              root_cause=None, candidates=(), notes=tuple(notes)), traces
+    floor = s.detection.floor_fraction * valve.flow_nominal
+    baseline = fit_baseline(e, bstart, bstop, dt, floor, s.detection)
+    notes.extend(baseline.notes)
+    if not baseline.scales:
+        return ValveDiagnosis(valve=valve.name, status="undetermined", detection=None,
+                              root_cause=None, candidates=(), notes=tuple(notes)), traces
+    # detection: never inside a segment's warm-up
+    warm = int(round(s.detection.warmup_s / dt))
+    e_det = e.copy()
+    for a, b in segs:
+        e_det[a:min(b, a + warm)] = np.nan
+    alarm = detect(e_det, baseline, dt, begin=bstart, settings=s.detection)
+    traces = dataclasses.replace(traces, threshold=baseline)
+    if alarm is None:
+        return ValveDiagnosis(valve=valve.name, status="healthy", detection=None, root_cause=None,
+                              candidates=(), notes=tuple(notes), baseline=baseline), traces
+    kd = alarm.index
+    seg = next(sg for sg in segs if sg[0] <= kd < sg[1])
+    a = max(seg[0] + warm, kd - int(round(FIT_BEFORE_S / dt)))
+    b = min(seg[1], kd + int(round(FIT_AFTER_S / dt)) + 1)
+    # whitening model from the baseline's nominal output-error residual
+    _, _, Tb = ctx.replay(valve, pc, Xh[bstart], bstart, bstop)
+    phi = fit_ar(ctx.T_meas[bstart:bstop] - Tb)
+    iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi)
+    bank = run_rca_bank(design, pc[:b], Ft[:b], kd, Xh[kd], gamma=s.gamma)
+    traces = dataclasses.replace(traces, rca=bank, fit_window=(a, b))
+    notes.extend(iso.notes)
+    detection = Detection(index=kd, time_s=float(log.time_s[kd]), threshold=alarm.threshold,
+                          peak_residual=alarm.peak, scale_s=alarm.window_s, rule=alarm.rule,
+                          alarm_time_s=float(log.time_s[alarm.alarm_index]))
+    cands = tuple(Candidate(cause=c.cause, estimated_change=c.delta, residual_rms=c.residual_rms,
+                            score=c.score, bic=c.bic, onset_s=float(log.time_s[c.onset_index]),
+                            ramp_s=c.ramp_s, change_std=c.delta_std) for c in iso.candidates)
+    top = iso.best
+    cause = CAUSES[top.cause]
+    nominal = {"mu": valve.mu, "dP": valve.dP, "pc": valve.pc_nominal, "k": valve.k}[cause.parameter]
+    if iso.null_bic - top.bic < 10.0:
+        notes.append("the offline fit barely improves on the healthy model: the detection is "
+                     "weakly supported")
+    root = RootCause(cause=top.cause, parameter=cause.parameter, unit=cause.unit, nominal=nominal,
+                     estimated_change=top.delta, change_std=top.delta_std,
+                     isolation_time_s=None if iso.isolation_index is None
+                     else float(log.time_s[iso.isolation_index]),
+                     confidence=float(iso.confidence), ambiguous_with=iso.ambiguous_with,
+                     onset_s=float(log.time_s[top.onset_index]), ramp_s=top.ramp_s,
+                     commands_moved=iso.commands_moved)
+    return ValveDiagnosis(valve=valve.name, status="faulty", detection=detection, root_cause=root,
+                          candidates=cands, notes=tuple(notes), baseline=baseline), traces
+
+
+def _initial_state(valve, pc, Ft, dt):
+    """Observer start: travel from the median reconstructed flow of the first second."""
+    k = max(1, int(round(1.0 / dt)))
+    f = Ft[:k]
+    f = f[np.isfinite(f)]
+    from rcatool.actuator import flow_gain, steady_travel
+    if f.size:
+        return (float(np.median(f)) / flow_gain(valve), 0.0)
+    return (float(steady_travel(pc[0], valve)), 0.0)

@@ -1,0 +1,278 @@
+"""Diagnosis results as plain data; every writer reads these, never the engine.
+
+:meth:`Diagnosis.to_report` builds the JSON report of the interface contract
+(schema ``rcatool.report/1``, ``rcatool/schema/report.schema.json``), with
+these extensions (all optional for readers): ``root_cause.onset_s`` /
+``onset_at`` (fitted onset), ``root_cause.ramp_s`` (0 = abrupt),
+``root_cause.change_std`` (1-sigma of the size), ``root_cause.relative_change``
+(change / nominal), ``root_cause.explanation`` (why rivals remain),
+``detection.scale_s`` (time scale that fired), ``valves[].notes``, and the
+top-level ``settings`` and ``baseline`` blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rcatool import __version__
+from rcatool.faults import CAUSES
+
+__all__ = ["Detection", "RootCause", "Candidate", "ValveDiagnosis", "ValveTraces", "FrontEnd",
+           "Diagnosis", "SCHEMA_ID"]
+
+SCHEMA_ID = "rcatool.report/1"
+
+
+def _num(x) -> float | None:
+    """A JSON-safe float: None for NaN/inf."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+@dataclass(frozen=True)
+class Detection:
+    """When a valve's detection residual crossed its threshold."""
+
+    index: int
+    time_s: float
+    threshold: float        # [m^3/s]
+    peak_residual: float    # [m^3/s]
+    scale_s: float          # running-median window that fired [s] (0 for the CUSUM)
+    rule: str = "median"    # "median" (multi-scale) or "cusum"
+    alarm_time_s: float | None = None  # when the rule raised the alarm [s]
+
+
+@dataclass(frozen=True)
+class RootCause:
+    """The named cause of a detected fault, with its size and the rivals not ruled out."""
+
+    cause: str
+    parameter: str
+    unit: str
+    nominal: float
+    estimated_change: float
+    change_std: float
+    isolation_time_s: float | None
+    confidence: float
+    ambiguous_with: tuple[str, ...]
+    onset_s: float
+    ramp_s: float
+    commands_moved: bool
+
+    @property
+    def relative_change(self) -> float:
+        """Change as a fraction of the nominal value [-]."""
+        return self.estimated_change / self.nominal
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One cause's best fit (see :mod:`rcatool.isolation`)."""
+
+    cause: str
+    estimated_change: float
+    residual_rms: float
+    score: float
+    bic: float
+    onset_s: float
+    ramp_s: float
+    change_std: float
+
+
+@dataclass(frozen=True)
+class ValveDiagnosis:
+    """Verdict for one valve."""
+
+    valve: str
+    status: str
+    detection: Detection | None
+    root_cause: RootCause | None
+    candidates: tuple[Candidate, ...]
+    notes: tuple[str, ...] = ()
+    baseline: Any = None
+
+
+@dataclass(frozen=True)
+class ValveTraces:
+    """Per-sample signals of one valve, for figures (whole-record arrays)."""
+
+    F_tilde: np.ndarray
+    F_hat: np.ndarray
+    residual: np.ndarray
+    ok: np.ndarray
+    threshold: Any
+    rca: Any
+    F_matched: np.ndarray | None = None
+    F_causal: np.ndarray | None = None
+    fit_window: tuple[int, int] | None = None
+
+
+@dataclass(frozen=True)
+class FrontEnd:
+    """Smoothed temperatures [degC] and reconstructed flows [m^3/s]."""
+
+    Tp_smooth: np.ndarray
+    Tu_smooth: np.ndarray
+    Fp: np.ndarray
+    Fu: np.ndarray
+    estimator: list
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """Result of :func:`rcatool.diagnose`.
+
+    Attributes
+    ----------
+    log : LogData
+        The canonical record that was analysed.
+    plant : Plant
+    settings : DiagnoseSettings
+    valves : tuple of ValveDiagnosis
+        Process valve first.
+    traces : dict
+        Valve name -> :class:`ValveTraces`.
+    front : FrontEnd
+    warnings : tuple of str
+        Data-quality notes (reader repairs and analysis warnings).
+    baseline : (float, float)
+        Healthy baseline window used [s].
+    """
+
+    log: Any
+    plant: Any
+    settings: Any
+    valves: tuple[ValveDiagnosis, ...]
+    traces: dict
+    front: FrontEnd
+    warnings: tuple[str, ...] = ()
+    baseline: tuple[float, float] = (0.0, 0.0)
+    extra: dict = field(default_factory=dict)
+
+    def valve(self, name: str) -> ValveDiagnosis:
+        return next(v for v in self.valves if v.valve == name)
+
+    @property
+    def any_fault(self) -> bool:
+        return any(v.status == "faulty" for v in self.valves)
+
+    def timestamp(self, t_s: float | None) -> str | None:
+        """ISO timestamp of a time [s since the first sample], None without timestamps."""
+        if t_s is None or self.log.t0 is None:
+            return None
+        import pandas as pd
+        return (self.log.t0 + pd.Timedelta(seconds=float(t_s))).isoformat()
+
+    # ------------------------------------------------------------------ report
+    def to_report(self) -> dict[str, Any]:
+        """The JSON report (interface contract, schema rcatool.report/1, extended)."""
+        log = self.log
+        n = len(log.time_s)
+        source = {"path": str(log.path) if log.path is not None else "<frame>",
+                  "sha256": log.sha256 or _frame_sha(log),
+                  "rows": int(log.rows), "t_start_s": float(log.time_s[0]) if n else 0.0,
+                  "t_end_s": float(log.time_s[-1]) if n else 0.0,
+                  "sample_period_s": float(log.dt)}
+        if log.t0 is not None:
+            source["t_start_at"] = self.timestamp(0.0)
+        warnings = list(self.warnings)
+        for v in self.valves:
+            warnings.extend(f"{v.valve} valve: {note}" for note in v.notes)
+        return {
+            "schema": SCHEMA_ID,
+            "tool_version": __version__,
+            "source": source,
+            "plant": {"name": self.plant.name, "config_sha256": self.plant.config_sha256},
+            "data_quality": {"warnings": warnings,
+                             "gaps": [{"from_s": float(a), "to_s": float(b)} for a, b in log.gaps]},
+            "baseline": {"from_s": self.baseline[0], "to_s": self.baseline[1]},
+            "settings": _jsonable(self.settings.to_dict()),
+            "estimator": _jsonable(self.front.estimator),
+            "valves": [self._valve_report(v) for v in self.valves],
+        }
+
+    def _valve_report(self, v: ValveDiagnosis) -> dict[str, Any]:
+        out: dict[str, Any] = {"valve": v.valve, "status": v.status, "detection": None,
+                               "root_cause": None, "candidates": [], "notes": list(v.notes)}
+        if v.detection is not None:
+            d = v.detection
+            out["detection"] = {"time_s": d.time_s, "at": self.timestamp(d.time_s),
+                                "threshold": d.threshold, "peak_residual": d.peak_residual,
+                                "rule": d.rule, "scale_s": d.scale_s,
+                                "alarm_time_s": d.alarm_time_s}
+        if v.root_cause is not None:
+            r = v.root_cause
+            out["root_cause"] = {
+                "cause": r.cause, "parameter": r.parameter, "unit": r.unit,
+                "nominal": r.nominal, "estimated_change": r.estimated_change,
+                "change_std": _num(r.change_std), "relative_change": r.relative_change,
+                "isolation_time_s": r.isolation_time_s, "confidence": r.confidence,
+                "ambiguous_with": list(r.ambiguous_with), "onset_s": r.onset_s,
+                "onset_at": self.timestamp(r.onset_s), "ramp_s": r.ramp_s,
+                "explanation": explain_ambiguity(r),
+                "action": CAUSES[r.cause].action,
+            }
+        out["candidates"] = [{"cause": c.cause, "estimated_change": _num(c.estimated_change),
+                              "residual_rms": _num(c.residual_rms), "score": float(c.score),
+                              "onset_s": c.onset_s, "ramp_s": c.ramp_s}
+                             for c in v.candidates]
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """Plain-dict summary: per valve status, cause, size, times, confidence."""
+        out = {}
+        for v in self.valves:
+            item: dict[str, Any] = {"status": v.status}
+            if v.detection is not None:
+                item["detection_time_s"] = v.detection.time_s
+            if v.root_cause is not None:
+                r = v.root_cause
+                item.update(cause=r.cause, parameter=r.parameter, unit=r.unit,
+                            estimated_change=r.estimated_change,
+                            relative_change=r.relative_change, onset_s=r.onset_s,
+                            confidence=r.confidence, ambiguous_with=list(r.ambiguous_with))
+            out[v.valve] = item
+        return out
+
+
+def explain_ambiguity(r: RootCause) -> str | None:
+    """Why rival causes could not be ruled out, and what would separate them."""
+    if not r.ambiguous_with:
+        return None
+    rivals = ", ".join(r.ambiguous_with)
+    if not r.commands_moved:
+        return (f"{rivals} cannot be ruled out: the valve command stayed constant, so these "
+                "causes end in the same flow step and only the first ~1 s of the transient "
+                "differs. A step test on this valve (a few +-10 % command steps) would "
+                "separate them.")
+    return (f"{rivals} cannot be ruled out at this noise level; more command movement "
+            "(a step test on this valve) or a longer record after the fault would separate them.")
+
+
+def _frame_sha(log) -> str:
+    """sha256 of an in-memory log's canonical content (for frames with no file)."""
+    import hashlib
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(log.time_s).tobytes())
+    for k in sorted(log.signals):
+        h.update(k.encode())
+        h.update(np.ascontiguousarray(log.signals[k]).tobytes())
+    return h.hexdigest()
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return _num(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
