@@ -167,6 +167,183 @@ def simulate(scenario, faults, duration, rate, noise, noise_kind, excitation, ex
                f"{len(scen.faults)} fault(s)); truth: {paths[1]}, {paths[2]}", err=True)
 
 
+# --------------------------------------------------------------------------- diagnose
+
+def log_options(func):
+    """Options shared by every command that reads logs."""
+    func = click.option("--map", "maps", multiple=True, metavar="CANONICAL=SOURCE",
+                        help="Map a canonical column onto a column or historian tag of the "
+                             "log, e.g. --map Tp=TI-101.PV (repeatable; overrides [log] in "
+                             "the plant file).")(func)
+    func = click.option("--tz", default=None, metavar="ZONE",
+                        help="Time zone of naive timestamps (default UTC), e.g. Europe/Paris.")(func)
+    return func
+
+
+def _mapping(maps) -> dict[str, str]:
+    from rcatool.logconfig import parse_map_option
+    return dict(parse_map_option(m) for m in maps)
+
+
+@cli.command()
+@click.argument("log", type=click.Path(dir_okay=False))
+@plant_option
+@log_options
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the JSON report on stdout (and nothing else there).")
+@click.option("--baseline-until", type=float, default=None, metavar="SECONDS",
+              help="End of the healthy baseline window [s since the first sample] "
+                   "(default: the first 25 % of the log, 10 s to 1 h).")
+@click.option("--false-alarm-rate", type=float, default=None, metavar="PER_HOUR",
+              help="Target false alarms per hour of log per valve (default 0.001).")
+@click.option("--fail-on-fault", is_flag=True, help="Exit 1 when a fault is found.")
+@click.option("--output", "-o", "output_dir", type=click.Path(file_okay=False), default=None,
+              metavar="DIR", help="Write the reports into DIR: report.json (as --json), "
+                                  "report.md (+ figures/*.svg) and report.html "
+                                  "(self-contained, opens offline).")
+@click.option("--format", "formats", multiple=True, metavar="json,md,html",
+              help="With --output: which reports to write (comma list or repeatable; "
+                   "default all three).")
+@handle_errors
+def diagnose(log, plant_path, maps, tz, as_json, baseline_until, false_alarm_rate,
+             fail_on_fault, output_dir, formats):
+    """Diagnose both valves of one log: which valve, why, since when, how badly.
+
+    LOG is a .csv, .csv.gz or .parquet file with the columns time, Tp, Tu, pc1,
+    pc2 (or mapped onto them with --map / the plant file's [log] table).
+    """
+    import dataclasses
+
+    from rcatool.detection import DetectionSettings
+    from rcatool.pipeline import DiagnoseSettings, diagnose as run
+    from rcatool.report.json import report_json
+    from rcatool.report.text import summary_text, use_colour
+    from rcatool.report.writer import parse_formats, write_reports
+    try:
+        chosen = parse_formats(formats)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--format") from None
+    if formats and output_dir is None:
+        raise click.BadParameter("needs --output DIR", param_hint="--format")
+    settings = DiagnoseSettings(baseline_until_s=baseline_until)
+    if false_alarm_rate is not None:
+        if not false_alarm_rate > 0:
+            raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")
+        settings = dataclasses.replace(settings, detection=DetectionSettings(
+            false_alarm_rate_per_h=false_alarm_rate))
+    result = run(log, _load_plant(plant_path), settings, mapping=_mapping(maps), tz=tz)
+    report = result.to_report()
+    if output_dir is not None:
+        try:
+            paths = write_reports(result, output_dir, chosen)
+        except OSError as exc:  # unwritable DIR: a bad argument (exit 2)
+            from rcatool.errors import ConfigError
+            raise ConfigError(f"--output {output_dir}: could not write the reports ({exc}); "
+                              "nothing was written") from None
+        except Exception as exc:
+            from rcatool.errors import InternalError
+            if os.environ.get("RCATOOL_DEBUG") == "1":
+                raise
+            raise InternalError(f"could not write the reports to {output_dir} "
+                                f"({type(exc).__name__}: {exc}); nothing was written") from None
+        pages = [str(p) for p in paths if p.parent.name != "figures"]
+        n_figs = len(paths) - len(pages)
+        click.echo(f"wrote {', '.join(pages)}" + (f" and {n_figs} figure(s)" if n_figs else ""),
+                   err=True)
+    if as_json:
+        click.echo(report_json(report), nl=False)
+    else:
+        click.echo(summary_text(report, colour=use_colour(sys.stdout)))
+    if fail_on_fault and result.any_fault:
+        sys.exit(EXIT_FAULT)
+
+
+# --------------------------------------------------------------------------- batch
+
+@cli.command()
+@click.argument("inputs", nargs=-1, required=True, metavar="INPUT...")
+@click.option("--output", "-o", "output", type=click.Path(file_okay=False), required=True,
+              metavar="DIR", help="Output directory: reports/, summary.parquet, summary.csv, "
+                                  "index.html, manifest.json.")
+@plant_option
+@log_options
+@click.option("--format", "formats", multiple=True, metavar="LIST",
+              help="Report formats per unit, a comma list of json, md, html (default: all, "
+                   "as diagnose --output).")
+@click.option("--window", default=None, metavar="DURATION",
+              help="Cut each log into overlapping windows of this length (1h, 1d, 30min, "
+                   "600s) and diagnose each on its own.")
+@click.option("--overlap", default=None, metavar="DURATION",
+              help="Overlap of consecutive windows (default: the window's baseline + "
+                   "warm-up + fit window + 60 s, at least 3 min).")
+@click.option("--baseline-until", type=float, default=None, metavar="SECONDS",
+              help="End of the healthy baseline [s since the first sample of each log, or "
+                   "of each window with --window] (default: 25 % of it, 10 s to 1 h).")
+@click.option("--false-alarm-rate", type=float, default=None, metavar="PER_HOUR",
+              help="Target false alarms per hour of log per valve (default 0.001).")
+@click.option("--jobs", "-j", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Local worker processes (default: the CPUs available).")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True, help="Run units on local processes or a Dask cluster.")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Dask scheduler, e.g. tcp://10.0.0.5:8786 (with --executor dask; default: "
+                   "a LocalCluster of -j workers).")
+@click.option("--resume", is_flag=True,
+              help="Skip units an earlier run into DIR completed with the same input, "
+                   "version and settings.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar and no final line.")
+@handle_errors
+def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseline_until,
+          false_alarm_rate, jobs, executor, scheduler, resume, quiet):
+    """Diagnose many logs, in parallel, into one output directory.
+
+    INPUT is a log file, a glob, a directory (searched recursively for *.parquet,
+    *.csv, *.csv.gz; *.truth.* files and rcatool outputs are skipped) or a
+    hive-partitioned dataset (plant/date=2026-03-01/part-0.parquet: the partition
+    values go into the summary). A bad log never stops the batch: it gets a row
+    with status "error". Exit status: 0 every input processed; 3 some inputs were
+    refused (see the error column of the summary); 4 a worker crashed or an
+    internal error occurred; 2 bad arguments.
+    """
+    import dataclasses
+
+    from rcatool.batch import parse_duration, run_batch
+    from rcatool.detection import DetectionSettings
+    from rcatool.errors import ConfigError
+    from rcatool.pipeline import DiagnoseSettings
+    if scheduler and executor != "dask":
+        raise click.BadParameter("needs --executor dask", param_hint="--scheduler")
+    try:
+        window_s = parse_duration(window) if window is not None else None
+        overlap_s = None
+        if overlap is not None:
+            overlap_s = 0.0 if overlap.strip() in ("0", "0s") else parse_duration(overlap)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc), param_hint="--window/--overlap") from None
+    if overlap_s is not None and window_s is None:
+        raise click.BadParameter("needs --window", param_hint="--overlap")
+    settings = DiagnoseSettings(baseline_until_s=None if window_s else baseline_until)
+    if false_alarm_rate is not None:
+        if not false_alarm_rate > 0:
+            raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")
+        settings = dataclasses.replace(settings, detection=DetectionSettings(
+            false_alarm_rate_per_h=false_alarm_rate))
+    result = run_batch(inputs, output, plant=_load_plant(plant_path), settings=settings,
+                       mapping=_mapping(maps), tz=tz, formats=formats or None,
+                       window_s=window_s, overlap_s=overlap_s,
+                       baseline_s=baseline_until if window_s else None, jobs=jobs,
+                       executor=executor, scheduler=scheduler, resume=resume, quiet=quiet)
+    if not quiet:
+        c = result.counts
+        resumed = f", {result.skipped} from an earlier run" if result.skipped else ""
+        click.echo(f"rcatool batch: {result.units} unit(s){resumed}: {c['faulty']} faulty, "
+                   f"{c['healthy']} healthy, {c['undetermined']} undetermined, "
+                   f"{c['error']} error(s) in {result.elapsed_s:.1f} s; "
+                   f"summary: {result.files['summary_csv']}, index: {result.files['index']}",
+                   err=True)
+    sys.exit(result.exit_code)
+
+
 def main():
     """Console-script entry point."""
     cli(prog_name="rcatool")

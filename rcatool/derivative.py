@@ -35,8 +35,9 @@ likelihood estimates of linear dynamic systems", AIAA J. 3(8)). Because the
 model is time invariant, the covariances converge; the kernels
 (:mod:`rcatool._kalman_kernels`) run the exact time-varying recursion over the
 start-up transient (and after every missing sample) and switch to the
-constant steady-state gains (discrete algebraic Riccati equation,
-:func:`scipy.linalg.solve_discrete_are`, polished to the fixed point of the
+constant steady-state gains (discrete algebraic Riccati equation, solved by
+structured doubling with :func:`scipy.linalg.solve_discrete_are` as the
+fallback, polished to the fixed point of the
 kernels' own recursion) once the predicted covariance agrees with the
 steady-state one to a relative tolerance of :data:`CONVERGENCE_TOL` (1e-13),
 loosened to the rounding level ``64 eps / (1 - rho^2)`` of the recursion
@@ -66,6 +67,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import NamedTuple
+
+import math
 
 import numpy as np
 import scipy.linalg
@@ -175,12 +178,85 @@ class SteadyState(NamedTuple):
     Ps: np.ndarray
 
 
+#: Largest number of doubling steps of :func:`_dare_doubling`.
+DOUBLING_MAXIT = 100
+
+
+#: Largest relative Riccati residual of the doubling solution kept without
+#: also trying :func:`scipy.linalg.solve_discrete_are` (the better one is used).
+DOUBLING_ACCEPT = 1e-12
+
+
+def _riccati_residual(P: np.ndarray, F: np.ndarray, Q: np.ndarray, r: float) -> float:
+    """max_ij |R(P)_ij - P_ij| / sqrt(P_ii P_jj), R the Riccati map of y = x[0] + v."""
+    S = P[0, 0] + r
+    Pn = F @ (P - np.outer(P[:, 0], P[0, :]) / S) @ F.T + Q
+    d = np.sqrt(np.abs(np.outer(np.diag(P), np.diag(P))))
+    with np.errstate(all="ignore"):
+        out = np.max(np.abs(Pn - P) / np.where(d > 0, d, 1.0))
+    return float(out) if np.isfinite(out) else float("inf")
+
+
+def _dare_doubling(F: np.ndarray, Q: np.ndarray, r: float) -> np.ndarray | None:
+    r"""Prior covariance of the filter DARE by the structured doubling algorithm.
+
+    Solves :math:`P = F P F' - F P H'(HPH'+r)^{-1} H P F' + Q`, H = [1, 0, (0)],
+    with the iteration of Chu, Fan & Lin (2005, "A structure-preserving
+    doubling algorithm for continuous-time algebraic Riccati equations",
+    Linear Algebra Appl. 396; discrete form, their eq. 2.5) on the dual
+    (control) form with :math:`A_0 = F'`, :math:`G_0 = H'H/r`, :math:`H_0 = Q`::
+
+        W = I + G_k H_k
+        A_{k+1} = A_k W^{-1} A_k
+        G_{k+1} = G_k + A_k W^{-1} G_k A_k'
+        H_{k+1} = H_k + A_k' H_k W^{-1} A_k      -> P
+
+    The error contracts with the squared closed-loop spectral radius per
+    step (rho^(2^k)), so even rho = 1 - 1e-9 takes ~35 steps of tiny
+    matrix products. Used instead of :func:`scipy.linalg.solve_discrete_are`
+    (QZ-based) because that one is 20-40x slower on these 2x2 / 3x3 problems,
+    worst when the machine is busy (its LAPACK triangular solves wait on
+    the BLAS thread pool), and it is called at every likelihood evaluation
+    of the q search; its Riccati residual is also about 10x larger here.
+
+    Returns None when the iteration does not converge to a finite result
+    (the caller then falls back to scipy).
+    """
+    n = F.shape[0]
+    A = np.array(F.T, dtype=float)
+    G = np.zeros((n, n))
+    G[0, 0] = 1.0 / r
+    Hk = np.array(Q, dtype=float)
+    eye = np.eye(n)
+    for _ in range(DOUBLING_MAXIT):
+        W = eye + G @ Hk
+        try:
+            WA = np.linalg.solve(W, A)
+            WG = np.linalg.solve(W, G)
+        except np.linalg.LinAlgError:
+            return None
+        Hn = Hk + A.T @ Hk @ WA
+        G = G + A @ WG @ A.T
+        A = A @ WA
+        Hn = 0.5 * (Hn + Hn.T)
+        G = 0.5 * (G + G.T)
+        scale = np.max(np.abs(Hn))
+        if not (np.all(np.isfinite(Hn)) and scale > 0):
+            return None
+        change = np.max(np.abs(Hn - Hk)) / scale
+        Hk = Hn
+        if change <= 4 * np.finfo(float).eps:
+            return Hk
+    return None
+
+
 def steady_state(F: np.ndarray, Q: np.ndarray, r: float) -> SteadyState:
     r"""Steady-state Kalman filter and RTS smoother for y = x[0] + v.
 
     The prior covariance :math:`P` solves the discrete algebraic Riccati
     equation :math:`P = F P F' - F P H'(HPH'+r)^{-1} H P F' + Q`
-    (:func:`scipy.linalg.solve_discrete_are` with ``a=F'``, ``b=H'``);
+    (structured doubling, :func:`_dare_doubling`; if that fails,
+    :func:`scipy.linalg.solve_discrete_are` with ``a=F'``, ``b=H'``);
     then :math:`S = P_{00} + r`, :math:`K = P H'/S`,
     :math:`P_f = (I-KH)P(I-KH)' + rKK'`, :math:`C = P_f F' P^{-1}`, and the
     smoothed covariance solves the Stein equation
@@ -199,7 +275,12 @@ def steady_state(F: np.ndarray, Q: np.ndarray, r: float) -> SteadyState:
                       np.full((n, n), np.nan))
     try:
         with np.errstate(all="ignore"):
-            P = scipy.linalg.solve_discrete_are(F.T, H, Q, np.array([[r]]))
+            P = _dare_doubling(F, Q, r)
+            if P is None or _riccati_residual(P, F, Q, r) > DOUBLING_ACCEPT:
+                Pq = scipy.linalg.solve_discrete_are(F.T, H, Q, np.array([[r]]))
+                if P is None or _riccati_residual(Pq, F, Q, r) < \
+                        _riccati_residual(P, F, Q, r):
+                    P = Pq
             P = 0.5 * (P + P.T)
             if not np.all(np.isfinite(P)) or np.any(np.linalg.eigvalsh(P) <= 0):
                 return nan
@@ -641,8 +722,13 @@ class DerivativeEstimate:
     dt: float
 
 
-def _tune_q(yc, miss, dt, model, r, x0, P0, tol_log10=0.02):
+def _tune_q(yc, miss, dt, model, r, x0, P0, tol_log10=0.02, min_bandwidth=None):
     """Maximise the log-likelihood over log10(lambda), lambda = q dt^(2n-1)/r.
+
+    ``min_bandwidth`` [rad/s] bounds lambda below by ``(omega dt)^(2n)``: the
+    steady-state filter of a kinematic model of order n with white noise of
+    density q on the n-th derivative and measurement density r dt has natural
+    frequency ``omega = (q / (r dt))^(1/(2n))`` (Bar-Shalom et al. 2001, §6.5).
 
     Coarse grid (step 2 decades over LOG10_LAMBDA_BOUNDS) evaluated on the
     first TUNE_GRID_MAX_SAMPLES samples only (small lambdas keep the filter
@@ -668,6 +754,8 @@ def _tune_q(yc, miss, dt, model, r, x0, P0, tol_log10=0.02):
         return cache[lg]
 
     lo, hi = LOG10_LAMBDA_BOUNDS
+    if min_bandwidth:
+        lo = max(lo, min(hi - 1.0, 2 * n * math.log10(min_bandwidth * dt)))
     grid = np.arange(lo, hi + 1e-9, 2.0)
     m = TUNE_GRID_MAX_SAMPLES
     if yc.size > m and np.count_nonzero(~miss[:m]) >= MIN_SAMPLES:
@@ -683,7 +771,8 @@ def _tune_q(yc, miss, dt, model, r, x0, P0, tol_log10=0.02):
 
 
 def estimate(y: np.ndarray, dt: float, *, model: str = "auto", q: float | None = None,
-             r: float | None = None, missing: np.ndarray | None = None
+             r: float | None = None, missing: np.ndarray | None = None,
+             min_bandwidth: float | None = None
              ) -> DerivativeEstimate:
     r"""Smoothed value, rate (and acceleration) of a uniformly sampled signal.
 
@@ -716,6 +805,10 @@ def estimate(y: np.ndarray, dt: float, *, model: str = "auto", q: float | None =
         Measurement-noise variance [unit^2].
     missing : ndarray of bool (N,), optional
         True where the sample is missing (in addition to NaN).
+    min_bandwidth : float, optional
+        Lowest steady-state filter bandwidth [rad/s] the q search may choose
+        (see :func:`_tune_q`). A record with no movement would otherwise pick
+        q -> 0, a straight line that cannot follow a later change.
 
     Raises
     ------
@@ -751,7 +844,7 @@ def estimate(y: np.ndarray, dt: float, *, model: str = "auto", q: float | None =
     for m in models:
         x0, P0 = default_initial_state(yarr, dt, m, r, missing=missing)
         if q is None:
-            qm, ll = _tune_q(yc, miss, dt, m, r, x0, P0)
+            qm, ll = _tune_q(yc, miss, dt, m, r, x0, P0, min_bandwidth=min_bandwidth)
         else:
             qm = float(q)
             ll = None

@@ -27,10 +27,8 @@ baseline (``u = (e - mu - sum phi_k (e[n-k] - mu)) / sigma_w``), clipped to
 either exceeds h. h is set from Siegmund's approximation of the in-control
 average run length, ``ARL0 = (exp(2 kappa b) - 2 kappa b - 1) / (2 kappa^2)``
 with ``b = h + 1.166`` (Siegmund 1985, Basseville & Nikiforov 1993 §5.2), for
-the CUSUM's half of the false-alarm budget. The detection time is the last
-time g was zero before the alarm (the CUSUM's own onset estimate) moved
-forward to the first sample where the filtered residual leaves the noise band
-(1 sigma of the shortest scale) -- never earlier than the data show a change.
+the CUSUM's half of the false-alarm budget. Its detection time is the alarm
+itself (the onset is estimated later, by the isolation fit).
 """
 
 from __future__ import annotations
@@ -46,7 +44,7 @@ import scipy.stats
 from rcatool._jit import njit
 
 __all__ = ["DetectionSettings", "ScaleThreshold", "Baseline", "Alarm", "fit_baseline",
-           "detect", "filtered", "CusumModel", "cusum"]
+           "detect", "filtered", "CusumModel", "cusum", "fit_cusum", "siegmund_h"]
 
 #: A scale is calibrated only when the baseline holds this many of its windows.
 MIN_WINDOWS = 20
@@ -145,9 +143,11 @@ class Alarm:
     time_s: float
     threshold: float
     peak: float
-    rule: str           # "median" or "cusum"
+    rule: str           # "median", "cusum" or "output_error"
     window_s: float     # time scale of the rule [s]
     alarm_index: int    # sample at which the alarm was raised
+    unit: str = "m^3/s"  # unit of threshold and peak
+    onset_index: int | None = None  # the rule's own onset estimate (CUSUM: last zero)
 
 
 def filtered(e: np.ndarray, window_n: int) -> np.ndarray:
@@ -195,7 +195,8 @@ def _corr_time(x: np.ndarray, dt: float) -> float:
 
 
 def fit_baseline(e: np.ndarray, start: int, stop: int, dt: float, floor: float,
-                 settings: DetectionSettings = DetectionSettings()) -> Baseline:
+                 settings: DetectionSettings = DetectionSettings(), *,
+                 share: float = 1.0) -> Baseline:
     """Thresholds of every scale from the residual over ``[start, stop)`` (see module doc).
 
     Parameters
@@ -208,12 +209,15 @@ def fit_baseline(e: np.ndarray, start: int, stop: int, dt: float, floor: float,
         Sample period [s].
     floor : float
         Threshold floor [m^3/s].
+    share : float
+        Fraction of the false-alarm budget given to this residual's rules (the
+        rest goes to other detectors running beside it).
     """
     notes = []
     base = e[start:stop]
     tau = _corr_time(base, dt)
     dur = (stop - start) * dt
-    rate = settings.false_alarm_rate_per_h / (2.0 if settings.cusum else 1.0)
+    rate = share * settings.false_alarm_rate_per_h / (2.0 if settings.cusum else 1.0)
     scales = []
     for w_s in settings.scales_s:
         wn = max(1, int(round(w_s / dt)))
@@ -239,13 +243,25 @@ def fit_baseline(e: np.ndarray, start: int, stop: int, dt: float, floor: float,
                                      threshold=thr, z=z, k_tol=k_tol, n_eff=n_eff))
     if not scales:
         notes.append(f"baseline of {dur:.1f} s is too short to set a threshold")
-    model = _fit_cusum(base, dt, floor, rate) if settings.cusum and scales else None
+    model = fit_cusum(base, dt, floor, rate) if settings.cusum and scales else None
     return Baseline(start=start, stop=stop, scales=tuple(scales), corr_time_s=tau, floor=floor,
                     notes=tuple(notes), cusum=model)
 
 
-def _fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> CusumModel | None:
-    """AR whitening and decision interval of the CUSUM from the baseline residual."""
+def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> CusumModel | None:
+    """AR whitening and decision interval of a CUSUM rule from a baseline residual.
+
+    Parameters
+    ----------
+    base : ndarray
+        Residual over the healthy baseline [any unit].
+    dt : float
+        Sample period [s].
+    floor : float
+        Smallest persistent shift the rule may be tuned to [unit of base].
+    rate_per_h : float
+        This rule's false alarms per hour of log (both sides together) [1/h].
+    """
     from rcatool.isolation import fit_ar, whitened
     x = base[np.isfinite(base)]
     if x.size < 50:
@@ -261,10 +277,8 @@ def _fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> 
     sigma *= math.sqrt((n_eff - 1) / scipy.stats.chi2.ppf(0.01, n_eff - 1))
     gain = 1.0 - float(phi.sum())
     # decision interval for ARL0 = samples per hour / (rate per side)
-    arl0 = (3600.0 / dt) / (rate_per_h / 2.0)
     kappa = CUSUM_KAPPA
-    f = lambda h: (math.exp(2 * kappa * (h + 1.166)) - 2 * kappa * (h + 1.166) - 1) / (2 * kappa ** 2) - arl0
-    h = float(scipy.optimize.brentq(f, 0.1, 200.0))
+    h = siegmund_h(kappa, (3600.0 / dt) / (rate_per_h / 2.0))
     min_shift = 2 * kappa * sigma / max(gain, 1e-12)
     if not min_shift >= floor:
         # the model-accuracy floor also bounds the CUSUM: raise sigma to it
@@ -272,6 +286,18 @@ def _fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> 
         min_shift = floor
     return CusumModel(center=center, phi=phi, sigma_w=sigma, h=h, kappa=kappa,
                       min_shift=min_shift)
+
+
+def siegmund_h(kappa: float, arl0: float) -> float:
+    """CUSUM decision interval h for an in-control average run length ``arl0`` [steps].
+
+    Solves Siegmund's approximation ``ARL0 = (exp(2 kappa b) - 2 kappa b - 1) /
+    (2 kappa^2)``, ``b = h + 1.166``, for a unit-variance Gaussian statistic
+    (Siegmund 1985; Basseville & Nikiforov 1993, §5.2).
+    """
+    f = lambda h: (math.exp(2 * kappa * (h + 1.166)) - 2 * kappa * (h + 1.166) - 1) \
+        / (2 * kappa ** 2) - arl0
+    return float(scipy.optimize.brentq(f, 0.01, 500.0))
 
 
 @njit(cache=True)
@@ -351,15 +377,10 @@ def detect(e: np.ndarray, baseline: Baseline, dt: float, *, begin: int,
     if baseline.cusum is not None:
         hit = cusum(e, baseline.cusum, begin)
         if hit is not None and (best is None or hit[0] < best.alarm_index):
-            alarm_i, onset = hit
-            # first sample after the CUSUM onset where the residual leaves the noise band
-            sc0 = baseline.scales[0]
-            f = np.abs(filtered(e, sc0.window_n) - sc0.center)
-            idx = np.flatnonzero(np.nan_to_num(f[onset:alarm_i + 1], nan=0.0) > sc0.sigma)
-            first = onset + int(idx[0]) if idx.size else alarm_i
+            alarm_i = hit[0]
             m = baseline.cusum
-            dev = np.abs(f[first:])
-            best = Alarm(index=first, time_s=first * dt, threshold=m.min_shift,
-                         peak=float(np.nanmax(dev)) if dev.size else 0.0, rule="cusum",
-                         window_s=0.0, alarm_index=alarm_i)
+            dev = np.abs(e[alarm_i:] - m.center)
+            best = Alarm(index=alarm_i, time_s=alarm_i * dt, threshold=m.min_shift,
+                         peak=float(np.nanmax(dev)) if np.isfinite(dev).any() else 0.0,
+                         rule="cusum", window_s=0.0, alarm_index=alarm_i, onset_index=hit[1])
     return best

@@ -158,12 +158,22 @@ class FluidContext:
     T_other_c: np.ndarray | None = None
 
     def replay(self, valve: ValveParams, pc, x0, a: int, b: int, cause_idx: int = 0,
-               delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0):
-        """Replay over samples [a, b): returns (F, T, Tm) (see :mod:`rcatool.replay`)."""
+               delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None):
+        """Replay over samples [a, b): returns (F, T, Tm) (see :mod:`rcatool.replay`).
+
+        ``fluid0`` = (T, Tm) at sample a overrides the smoothed temperatures.
+        """
+        return self.replay_states(valve, pc, x0, a, b, cause_idx, delta, onset, ramp_n,
+                                  fluid0=fluid0)[:3]
+
+    def replay_states(self, valve: ValveParams, pc, x0, a: int, b: int, cause_idx: int = 0,
+                      delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None):
+        """As :meth:`replay`, also returning the valve velocity X' per sample."""
+        T0, S0 = (self.T0[a], self.Tm0[a]) if fluid0 is None else fluid0
         return replay_temperature(
             cause_idx, valve.m, valve.mu, valve.k, valve.Aa, flow_gain(valve), valve.dP,
             self.dt, self.nsub, np.ascontiguousarray(pc[a:b]), float(x0[0]), float(x0[1]),
-            float(delta), int(onset), float(ramp_n), float(self.T0[a]), float(self.Tm0[a]),
+            float(delta), int(onset), float(ramp_n), float(T0), float(S0),
             np.ascontiguousarray(self.T_other[a:b]), np.ascontiguousarray(self.dT_other[a:b]),
             np.ascontiguousarray(self.T_in[a:b]), self.V, self.a_hx, self.tau)
 
@@ -243,12 +253,20 @@ class _Problem:
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
         self.bounds = _cause_bounds(valve)
         self.evals = 0
+        # nominal replay of the whole window: states to restart faulty replays at the onset
+        F, T, S, V = ctx.replay_states(valve, pc, x0, a, b)
+        self.c0 = flow_gain(valve)
+        self.nom = (F / self.c0 if self.c0 else np.zeros_like(F), V, T, S)
 
     def residual(self, ci, delta, onset, ramp_n, stop=None):
+        """Measured minus replayed reading [K] over the window (up to ``stop``)."""
         b = self.b if stop is None else self.a + stop
+        k = int(min(max(onset, 0), b - self.a - 1))
         self.evals += 1
-        _, _, Tm = self.ctx.replay(self.valve, self.pc, self.x0, self.a, b, ci, delta, onset, ramp_n)
-        return self.y[: b - self.a] - Tm
+        X1, X2, T, S = self.nom
+        _, _, Tm = self.ctx.replay(self.valve, self.pc, (X1[k], X2[k]), self.a + k, b, ci, delta,
+                                   onset - k, ramp_n, fluid0=(T[k], S[k]))
+        return self.y[: b - self.a] - np.concatenate([S[:k], Tm])
 
     def wres(self, ci, delta, onset, ramp_n, stop=None):
         return whitened(self.residual(ci, delta, onset, ramp_n, stop), self.phi)
@@ -297,33 +315,62 @@ def _onset_grid(lo: int, hi: int, step: int) -> list[int]:
     return g
 
 
+def _refine_onset(prob: _Problem, ci: int, lo: int, hi: int, ramp_n: float, start=None):
+    """Best onset in [lo, hi] for one cause: a coarse grid, then finer grids around the best.
+
+    Returns (delta, onset, ssr, n, curvature).
+    """
+    step = max(1, (hi - lo) // 24)
+    grid = _onset_grid(lo, hi, step)
+    best = None
+    seen = set()
+    while True:
+        for k in grid:
+            if k in seen:
+                continue
+            seen.add(k)
+            d, s, cnt, jj = prob.fit_delta(ci, k, ramp_n, start=start if best is None else best[0])
+            if best is None or s < best[2]:
+                best = (d, k, s, cnt, jj)
+        if step == 1:
+            return best
+        k = best[1]
+        step = max(1, step // 4)
+        grid = _onset_grid(max(lo, k - 4 * step), min(hi, k + 4 * step), step)
+
+
 def _search_cause(prob: _Problem, ci: int, det_rel: int, dt: float, max_ramp_s: float):
-    """Candidate fits of one cause: abrupt (onset refined to a sample) and ramps.
+    """Candidate fits of one cause: abrupt (onset anywhere before detection, refined to
+    one sample) and linear ramps (incipient faults) of length 4 s up to ``max_ramp_s``,
+    which may run on past the detection.
 
     Returns a list of (delta, onset, ramp_n, ssr, n, p, curvature).
     """
     out = []
-    n_back = max(2, int(round(ONSET_SEARCH_S / dt)))
-    coarse = _onset_grid(det_rel - n_back, det_rel, max(1, n_back // 10))
-    fits = [(prob.fit_delta(ci, k, 0.0), k) for k in coarse]
-    (d, s, cnt, jj), k = min(fits, key=lambda t: t[0][1])
-    for kk in _onset_grid(k - n_back // 10, min(k + n_back // 10, det_rel), 1):
-        if kk == k:
-            continue
-        dd, ss, cc, jjj = prob.fit_delta(ci, kk, 0.0, start=d)
-        if ss < s:
-            d, s, cnt, jj, k = dd, ss, cc, jjj, kk
+    d, k, s, cnt, jj = _refine_onset(prob, ci, 1, det_rel, 0.0)
     out.append((d, k, 0.0, s, cnt, 2, jj))
-    T = 4.0
-    while T <= max_ramp_s:
+    back = int(round(ONSET_SEARCH_S / dt))
+
+    def ramp_fit(T):
         rn = T / dt
-        lo = det_rel - int(rn) - n_back
+        lo = max(1, det_rel - min(int(rn), det_rel) - back)
         onsets = _onset_grid(lo, det_rel, max(1, (det_rel - lo) // 8))
         fits = [(prob.fit_delta(ci, kk, rn, start=d), kk) for kk in onsets]
         (dr, sr, cr, jr), kr = min(fits, key=lambda t: t[0][1])
-        out.append((dr, kr, rn, sr, cr, 3, jr))
+        return (dr, kr, rn, sr, cr, 3, jr)
+
+    ramps = []
+    T = 4.0
+    while T <= max_ramp_s:
+        ramps.append(ramp_fit(T))
         T *= 2.5
-    return out
+    if ramps:
+        best = min(ramps, key=lambda t: t[3])
+        T0 = best[2] * dt
+        for f in (0.63, 0.8, 1.25, 1.58):
+            if 2.0 <= T0 * f <= max_ramp_s:
+                ramps.append(ramp_fit(T0 * f))
+    return out + ramps
 
 
 def isolate(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, dt: float, x_start,
@@ -349,13 +396,13 @@ def isolate(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, dt: float, x_
     phi : ndarray
         AR whitening coefficients of the temperature residual (from the baseline).
     max_ramp_s : float, optional
-        Longest ramp tried [s]; default the pre-detection part of the window.
+        Longest ramp tried [s]; default the window length.
     """
     a, b = window
     prob = _Problem(valve, pc, ctx, x_start, phi, a, b)
     det_rel = detection_index - a
     if max_ramp_s is None:
-        max_ramp_s = max(0.0, det_rel * dt - ONSET_SEARCH_S)
+        max_ramp_s = max(0.0, (b - a) * dt - ONSET_SEARCH_S)
     w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
     null_bic = _bic(float(w0 @ w0), int(ok0.sum()), 0)
     per_cause = []
@@ -380,9 +427,9 @@ def isolate(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, dt: float, x_
     moved = bool(np.nanmax(seg_pc) - np.nanmin(seg_pc) > 1e-3 * abs(valve.pc_nominal))
     notes = []
     if ambiguous and not moved:
-        notes.append("the command did not move during the fault window, so pressure_drop, "
-                     "pneumatic_leak and spring_stiffness end as the same flow step (and "
-                     "stem_friction has no effect); a step test on this valve would separate them")
+        notes.append("the command did not move during the fault window, so a pressure-drop "
+                     "change, a pneumatic leak and a spring fault end as the same flow step (and "
+                     "stem friction has no effect); a step test on this valve would separate them")
     iso = _isolation_index(prob, cands, det_rel)
     return Isolation(candidates=tuple(cands), null_bic=null_bic, window=window,
                      ambiguous_with=ambiguous, confidence=top.score, commands_moved=moved,

@@ -25,11 +25,12 @@ import numpy as np
 import pandas as pd
 
 from rcatool import derivative
-from rcatool.detection import DetectionSettings, detect, fit_baseline
+from rcatool.detection import Alarm, DetectionSettings, cusum, detect, fit_baseline, fit_cusum
 from rcatool.errors import ConfigError, InputError
 from rcatool.faults import CAUSES
 from rcatool.io import LogData, read_log
 from rcatool.isolation import FluidContext, fit_ar, isolate
+from rcatool.movetest import move_test
 from rcatool.replay import smooth_given_flow
 from rcatool.observers import DEFAULT_GAMMA, DEFAULT_SPEEDUP, design_observer, \
     run_detection_observer, run_rca_bank
@@ -50,6 +51,8 @@ BASELINE_MIN_S = 10.0
 #: Fit window around a detection: this long before [s] and after [s].
 FIT_BEFORE_S = 60.0
 FIT_AFTER_S = 120.0
+#: ... and at least this long before the detecting rule's own onset estimate [s].
+FIT_MARGIN_S = 20.0
 #: A valve whose reconstruction is ill-conditioned on more than this fraction of
 #: samples is reported ``undetermined``.
 MAX_ILL_FRACTION = 0.5
@@ -76,6 +79,11 @@ class DiagnoseSettings:
         RCA adaptation gain.
     min_drive_K : float
         Conditioning guard of the reconstruction [K].
+    estimator_min_bandwidth : float
+        Lowest bandwidth of the derivative estimator [rad/s]: the temperatures
+        answer a valve fault within about a second (process poles -2.56 and
+        -0.33 1/s), so the estimator must follow at least that fast even when
+        the baseline shows no movement.
     """
 
     baseline_until_s: float | None = None
@@ -86,6 +94,7 @@ class DiagnoseSettings:
     observer_speedup: float = DEFAULT_SPEEDUP
     gamma: float = DEFAULT_GAMMA
     min_drive_K: float = DEFAULT_MIN_DRIVE_K
+    estimator_min_bandwidth: float = 2.0
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -123,7 +132,8 @@ class _Front:
 def _estimates(y, dt, model, s: DiagnoseSettings, r=None):
     """Smoothed and causal estimates of one temperature (value, rate, accel) + the fit."""
     est = derivative.estimate(y, dt, model=model, q=s.estimator_q,
-                              r=s.estimator_r if r is None else r)
+                              r=s.estimator_r if r is None else r,
+                              min_bandwidth=s.estimator_min_bandwidth)
     causal = _causal(y, dt, est.model, est.q, est.r)
     return est, causal
 
@@ -179,6 +189,9 @@ def _front_end(log: LogData, plant: Plant, s: DiagnoseSettings, segs,
     return _Front(arrays=arr, ok=ok, estimator=info)
 
 
+#: Integration step of the output-error replays [s] (RK4 with exact valve
+#: sub-steps; 20 ms keeps the replay error near 1e-6 K on the pilot).
+REPLAY_STEP_S = 0.02
 #: Re-estimate with the baseline's noise level when it exceeds the estimator's by this factor.
 NOISE_RATIO = 1.5
 
@@ -316,7 +329,7 @@ def _fluid_context(j: int, log: LogData, plant: Plant, arr: dict) -> FluidContex
                         T_other_c=arr[other + "_c"],
                         T_in=np.ascontiguousarray(T_in, dtype=float),
                         V=proc.Vp if j == 0 else proc.Vu, a_hx=proc.a if j == 0 else proc.b,
-                        tau=proc.sensor_tau, nsub=max(1, int(np.ceil(log.dt / 0.01 - 1e-9))),
+                        tau=proc.sensor_tau, nsub=max(1, int(np.ceil(log.dt / REPLAY_STEP_S - 1e-9))),
                         dt=log.dt)
 
 
@@ -360,10 +373,15 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
         Fh[a:b], Xh[a:b] = f, X
         Fm[a:b] = _matched_flow(valve, pc, Xh, ctx, (a, b), info, own)
     e = Fc - Fm
+    # output-error residual: measured reading minus the nominal open-loop replay
+    e_T = np.full(n, np.nan)
+    for a, b in segs:
+        _, _, Tm = ctx.replay(valve, pc, Xh[a], a, b)
+        e_T[a:b] = ctx.T_meas[a:b] - Tm
     bstart, bstop = base
     notes = []
     traces = ValveTraces(F_tilde=Ft, F_hat=Fh, residual=e, ok=ok, threshold=None, rca=None,
-                         F_matched=Fm, F_causal=Fc)
+                         F_matched=Fm, F_causal=Fc, T_residual=e_T)
     ill = 1.0 - ok[bstart:].mean() if bstop > bstart else 1.0
     if ill > MAX_ILL_FRACTION:
         notes.append(f"flow reconstruction ill-conditioned on {ill:.0%} of the log "
@@ -371,7 +389,9 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
         return ValveDiagnosis(valve=valve.name, status="undetermined", detection=None,
                               root_cause=None, candidates=(), notes=tuple(notes)), traces
     floor = s.detection.floor_fraction * valve.flow_nominal
-    baseline = fit_baseline(e, bstart, bstop, dt, floor, s.detection)
+    baseline = fit_baseline(e, bstart, bstop, dt, floor, s.detection,
+                            share=1 - OE_SHARE - MOVE_SHARE)
+    oe = fit_cusum(e_T[bstart:bstop], dt, OE_FLOOR_K, OE_SHARE * s.detection.false_alarm_rate_per_h)
     notes.extend(baseline.notes)
     if not baseline.scales:
         return ValveDiagnosis(valve=valve.name, status="undetermined", detection=None,
@@ -381,25 +401,40 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     e_det = e.copy()
     for a, b in segs:
         e_det[a:min(b, a + warm)] = np.nan
+    for a, b in segs:
+        e_T[a:min(b, a + warm)] = np.nan
     alarm = detect(e_det, baseline, dt, begin=bstart, settings=s.detection)
+    alarm = _earliest(alarm, _oe_alarm(e_T, oe, bstart, dt))
+    if oe is not None:
+        mt = move_test(valve, pc, ctx, Xh, e_T, oe.phi, oe.sigma_w, bstart, n, dt,
+                       MOVE_SHARE * s.detection.false_alarm_rate_per_h)
+        traces = dataclasses.replace(traces, move_test=mt)
+        if mt.alarm_index is not None:
+            i = mt.alarm_index
+            alarm = _earliest(alarm, Alarm(index=i, time_s=i * dt, threshold=mt.h,
+                                           peak=float(np.nanmax(np.abs(mt.z))), rule="move_test",
+                                           window_s=0.0, alarm_index=i, unit="-",
+                                           onset_index=mt.onset_index))
     traces = dataclasses.replace(traces, threshold=baseline)
     if alarm is None:
         return ValveDiagnosis(valve=valve.name, status="healthy", detection=None, root_cause=None,
                               candidates=(), notes=tuple(notes), baseline=baseline), traces
     kd = alarm.index
     seg = next(sg for sg in segs if sg[0] <= kd < sg[1])
-    a = max(seg[0] + warm, kd - int(round(FIT_BEFORE_S / dt)))
+    back = kd - int(round(FIT_BEFORE_S / dt))
+    if alarm.onset_index is not None:
+        back = min(back, alarm.onset_index - int(round(FIT_MARGIN_S / dt)))
+    a = max(seg[0] + warm, back)
     b = min(seg[1], kd + int(round(FIT_AFTER_S / dt)) + 1)
-    # whitening model from the baseline's nominal output-error residual
-    _, _, Tb = ctx.replay(valve, pc, Xh[bstart], bstart, bstop)
-    phi = fit_ar(ctx.T_meas[bstart:bstop] - Tb)
+    # whitening model: the baseline's nominal output-error residual
+    phi = oe.phi if oe is not None else fit_ar(e_T[bstart:bstop])
     iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi)
     bank = run_rca_bank(design, pc[:b], Ft[:b], kd, Xh[kd], gamma=s.gamma)
     traces = dataclasses.replace(traces, rca=bank, fit_window=(a, b))
     notes.extend(iso.notes)
     detection = Detection(index=kd, time_s=float(log.time_s[kd]), threshold=alarm.threshold,
                           peak_residual=alarm.peak, scale_s=alarm.window_s, rule=alarm.rule,
-                          alarm_time_s=float(log.time_s[alarm.alarm_index]))
+                          alarm_time_s=float(log.time_s[alarm.alarm_index]), unit=alarm.unit)
     cands = tuple(Candidate(cause=c.cause, estimated_change=c.delta, residual_rms=c.residual_rms,
                             score=c.score, bic=c.bic, onset_s=float(log.time_s[c.onset_index]),
                             ramp_s=c.ramp_s, change_std=c.delta_std) for c in iso.candidates)
@@ -418,6 +453,34 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
                      commands_moved=iso.commands_moved)
     return ValveDiagnosis(valve=valve.name, status="faulty", detection=detection, root_cause=root,
                           candidates=cands, notes=tuple(notes), baseline=baseline), traces
+
+
+#: Share of the false-alarm budget given to the output-error CUSUM (the flow-
+#: residual rules of the detection observer get what the others leave).
+OE_SHARE = 0.25
+#: Share of the false-alarm budget given to the friction move test.
+MOVE_SHARE = 0.25
+#: Smallest persistent temperature shift the output-error rule is tuned to [K]
+#: (model and sensor accuracy; keeps noise-free logs from alarming on rounding).
+OE_FLOOR_K = 0.005
+
+
+def _oe_alarm(e_T, model, begin: int, dt: float):
+    """Alarm of the output-error CUSUM (detection time = the CUSUM's alarm)."""
+    if model is None:
+        return None
+    hit = cusum(e_T, model, begin)
+    if hit is None:
+        return None
+    i = hit[0]
+    peak = float(np.nanmax(np.abs(e_T[i:] - model.center)))
+    return Alarm(index=i, time_s=i * dt, threshold=model.min_shift, peak=peak,
+                 rule="output_error", window_s=0.0, alarm_index=i, unit="K", onset_index=hit[1])
+
+
+def _earliest(*alarms):
+    alarms = [a for a in alarms if a is not None]
+    return min(alarms, key=lambda a: a.alarm_index) if alarms else None
 
 
 def _initial_state(valve, pc, Ft, dt):

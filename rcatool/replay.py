@@ -76,7 +76,7 @@ def _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h):
 @njit(cache=True)
 def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, delta, k_on,
                        ramp_n, T0, Tm0, T_other, dT_other, T_in, V, a_hx, tau):
-    """Replay valve + one fluid temperature; returns (F, T, Tm) at the samples.
+    """Replay valve + one fluid temperature; returns (F, T, Tm, X') at the samples.
 
     Parameters (SI): valve ``m, mu0, k0, Aa``, nominal flow gain ``c0`` and
     pressure drop ``dP0``; ``dt`` sample period [s]; ``pc`` command [Pa];
@@ -91,6 +91,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, del
     F = np.empty(n)
     Tf = np.empty(n)
     Tm = np.empty(n)
+    Vs = np.empty(n)
     h = dt / nsub
     T = T0
     S = Tm0 if tau > 0.0 else T0
@@ -107,6 +108,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, del
         F[i] = c * x1
         Tf[i] = T
         Tm[i] = S
+        Vs[i] = x2
         if i == n - 1:
             break
         To0 = T_other[i]
@@ -149,7 +151,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, del
             T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
             x1 = nx1
             x2 = nx2
-    return F, Tf, Tm
+    return F, Tf, Tm, Vs
 
 
 @njit(cache=True)

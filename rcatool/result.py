@@ -41,11 +41,16 @@ class Detection:
 
     index: int
     time_s: float
-    threshold: float        # [m^3/s]
-    peak_residual: float    # [m^3/s]
+    threshold: float        # alarm level of the rule that fired, in ``unit``
+    peak_residual: float    # largest residual after the alarm, in ``unit``
     scale_s: float          # running-median window that fired [s] (0 for the CUSUM)
-    rule: str = "median"    # "median" (multi-scale) or "cusum"
+    rule: str = "median"    # "median" (multi-scale), "cusum" or "output_error"
     alarm_time_s: float | None = None  # when the rule raised the alarm [s]
+    #: unit of threshold and peak_residual: "m^3/s" for the flow-residual rules
+    #: ("median": running-median level; "cusum": the persistent shift it is tuned
+    #: to), "K" for "output_error" (temperature shift), "-" for "move_test"
+    #: (CUSUM decision interval and largest per-move score, in standard deviations)
+    unit: str = "m^3/s"
 
 
 @dataclass(frozen=True)
@@ -110,6 +115,8 @@ class ValveTraces:
     rca: Any
     F_matched: np.ndarray | None = None
     F_causal: np.ndarray | None = None
+    T_residual: np.ndarray | None = None
+    move_test: Any = None
     fit_window: tuple[int, int] | None = None
 
 
@@ -204,7 +211,7 @@ class Diagnosis:
             d = v.detection
             out["detection"] = {"time_s": d.time_s, "at": self.timestamp(d.time_s),
                                 "threshold": d.threshold, "peak_residual": d.peak_residual,
-                                "rule": d.rule, "scale_s": d.scale_s,
+                                "rule": d.rule, "unit": d.unit, "scale_s": d.scale_s,
                                 "alarm_time_s": d.alarm_time_s}
         if v.root_cause is not None:
             r = v.root_cause
@@ -245,7 +252,7 @@ def explain_ambiguity(r: RootCause) -> str | None:
     """Why rival causes could not be ruled out, and what would separate them."""
     if not r.ambiguous_with:
         return None
-    rivals = ", ".join(r.ambiguous_with)
+    rivals = ", ".join(CAUSES[c].title for c in r.ambiguous_with)
     if not r.commands_moved:
         return (f"{rivals} cannot be ruled out: the valve command stayed constant, so these "
                 "causes end in the same flow step and only the first ~1 s of the transient "

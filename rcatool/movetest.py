@@ -1,0 +1,136 @@
+"""Move-by-move test for stem friction (the cause that shows only when the command moves).
+
+A change of friction mu leaves the steady state alone and only slows or
+speeds the valve's response to command changes (model notes §3), so
+persistent-shift detectors see little of it. This rule looks where the
+evidence is: after every command move m it takes the output-error residual
+``e_T`` (measured reading minus the nominal replay, [K]) over the next
+``window_s`` seconds and its linearised friction signature ``s_m`` (the
+replayed reading's sensitivity to mu, [K per N s/m], from the valve state at
+the move), both whitened with the baseline AR model, and forms the matched
+filter score
+
+    z_m = <w(e_T), w(s_m)> / (sigma_w ||w(s_m)||)     ~ N(0, 1) when healthy,
+
+the standardised least-squares estimate of a friction change from that move
+alone. A two-sided CUSUM over the moves (``g = max(0, g + |z| - kappa)`` per
+sign) accumulates the evidence of successive moves; its decision interval
+comes from Siegmund's approximation for the rule's share of the false-alarm
+budget, counting one test per move. The alarm time is the end of the window
+of the move that crossed (the data were complete then).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rcatool.detection import CUSUM_CLIP, CUSUM_KAPPA, siegmund_h
+from rcatool.isolation import FluidContext, whitened
+from rcatool.plant import ValveParams
+
+__all__ = ["MoveTest", "move_test", "command_moves", "WINDOW_S"]
+
+#: Length of the response window after each move [s] (the valve settles in ~1 s,
+#: the process follows within ~1-2 s).
+WINDOW_S = 3.0
+#: A command change larger than this fraction of the nominal command is a move.
+MOVE_FRACTION = 1e-3
+
+
+@dataclass(frozen=True)
+class MoveTest:
+    """Outcome of :func:`move_test` for one valve."""
+
+    moves: np.ndarray        # sample indices of the command moves tested
+    z: np.ndarray            # matched-filter score per move [-]
+    h: float                 # decision interval [-]
+    alarm_index: int | None  # sample at which the rule fired
+    alarm_move: int | None   # index of the move that crossed
+    onset_index: int | None = None  # first move of the alarm run (the CUSUM's onset estimate)
+
+
+def command_moves(pc: np.ndarray, nominal: float, begin: int, end: int,
+                  spacing: int = 1) -> np.ndarray:
+    """Sample indices in [begin, end) where the command changes by > MOVE_FRACTION of nominal.
+
+    Successive moves closer than ``spacing`` samples are merged into the first
+    (a continuously moving command is tested once per window, so the tests
+    do not overlap and stay independent).
+    """
+    d = np.abs(np.diff(pc[begin - 1:end])) if begin > 0 else np.abs(np.diff(pc[:end]))
+    idx = np.flatnonzero(d > MOVE_FRACTION * abs(nominal)) + (begin if begin > 0 else 1)
+    keep = []
+    last = -spacing
+    for i in idx:
+        if i - last >= spacing:
+            keep.append(i)
+            last = i
+    return np.asarray(keep, dtype=np.int64)
+
+
+def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarray,
+              e_T: np.ndarray, phi: np.ndarray, sigma_w: float, begin: int, end: int,
+              dt: float, rate_per_h: float, *, window_s: float = WINDOW_S) -> MoveTest:
+    """Run the friction move test over samples [begin, end) (see module doc).
+
+    Parameters
+    ----------
+    valve : ValveParams
+    pc : ndarray
+        Command [Pa].
+    ctx : FluidContext
+        Output-error context of this valve's fluid.
+    X : ndarray (n, 2)
+        Valve state estimates (detection observer) at each sample.
+    e_T : ndarray
+        Output-error residual [K] (NaN where not usable).
+    phi, sigma_w : ndarray, float
+        Whitening AR coefficients and whitened std [K] from the baseline.
+    begin, end : int
+        Sample range to test.
+    dt : float
+        Sample period [s].
+    rate_per_h : float
+        This rule's false alarms per hour of log [1/h].
+    """
+    W = max(3, int(round(window_s / dt)))
+    p = len(phi)
+    moves = command_moves(pc, valve.pc_nominal, max(begin, p + 1), end - W, spacing=W)
+    zs = np.full(moves.size, np.nan)
+    dmu = 0.05 * valve.mu
+    for j, m in enumerate(moves):
+        a, b = m - p, m + W
+        x0 = X[m]
+        if not np.all(np.isfinite(x0)):
+            continue
+        _, _, T0 = ctx.replay(valve, pc, x0, m, b)
+        _, _, T1 = ctx.replay(valve, pc, x0, m, b, 0, dmu, 0, 0.0)
+        s = np.concatenate([np.zeros(p), (T1 - T0) / dmu])
+        ws, oks = whitened(s, phi)
+        we, oke = whitened(np.ascontiguousarray(e_T[a:b]), phi)
+        ok = oks & oke
+        nrm = math.sqrt(float(ws[ok] @ ws[ok]))
+        if nrm <= 0 or ok.sum() < W // 2:
+            continue
+        zs[j] = float(we[ok] @ ws[ok]) / (sigma_w * nrm)
+    duration_h = max((end - begin) * dt / 3600.0, 1e-9)
+    moves_per_h = max(moves.size / duration_h, 1.0)
+    h = siegmund_h(CUSUM_KAPPA, moves_per_h / (rate_per_h / 2.0))
+    gp = gm = 0.0
+    zp = zm = 0
+    for j, z in enumerate(zs):
+        if not math.isfinite(z):
+            continue
+        z = max(-CUSUM_CLIP, min(CUSUM_CLIP, z))
+        gp = max(0.0, gp + z - CUSUM_KAPPA)
+        gm = max(0.0, gm - z - CUSUM_KAPPA)
+        zp = j + 1 if gp == 0.0 else zp
+        zm = j + 1 if gm == 0.0 else zm
+        if gp > h or gm > h:
+            first = zp if gp > h else zm
+            return MoveTest(moves=moves, z=zs, h=h, alarm_index=int(moves[j] + W - 1),
+                            alarm_move=j, onset_index=int(moves[min(first, j)]))
+    return MoveTest(moves=moves, z=zs, h=h, alarm_index=None, alarm_move=None)

@@ -1,0 +1,110 @@
+"""Formatting of numbers with their engineering units, one way everywhere.
+
+Units are written as in the fault catalog: ``Pa`` (shown as kPa or MPa),
+``N/m``, ``N s/m``, ``m^3/s``, ``s``, ``degC``.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["fmt_quantity", "fmt_change", "fmt_time", "fmt_pct", "fmt_flow", "fmt_number",
+           "fmt_in_unit", "display_unit", "STATUS_WORDS", "FLOW_UNIT", "FLOW_FACTOR"]
+
+STATUS_WORDS = {"healthy": "HEALTHY", "faulty": "FAULTY", "undetermined": "UNDETERMINED"}
+
+#: Flows are shown to people in litres per hour (the JSON report keeps m^3/s).
+FLOW_UNIT = "L/h"
+FLOW_FACTOR = 3.6e6  # (L/h) per (m^3/s)
+
+
+def fmt_quantity(value: float, unit: str, *, signed: bool = False, digits: int = 3) -> str:
+    """``value`` in ``unit`` with a readable prefix for pressures (Pa -> kPa/MPa)."""
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    sign = "+" if signed and value > 0 else ""
+    if unit == "Pa":
+        a = abs(value)
+        if a >= 1e6:
+            return f"{sign}{value / 1e6:.{digits}g} MPa"
+        if a >= 1e3:
+            return f"{sign}{value / 1e3:.{digits}g} kPa"
+        return f"{sign}{value:.{digits}g} Pa"
+    if unit in ("m^3/s",):
+        return f"{sign}{value:.{digits}g} m^3/s"
+    a = abs(value)
+    if 1e3 <= a < 1e7:
+        return f"{sign}{value:.0f} {unit}"
+    return f"{sign}{value:.{digits}g} {unit}"
+
+
+def fmt_change(change: float, nominal: float, unit: str) -> str:
+    """``+50 kPa (+83 % of 60 kPa)``."""
+    rel = change / nominal if nominal else float("nan")
+    return (f"{fmt_quantity(change, unit, signed=True)} "
+            f"({fmt_pct(rel, signed=True)} of {fmt_quantity(nominal, unit)})")
+
+
+def fmt_pct(x: float, *, signed: bool = False) -> str:
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    sign = "+" if signed and x > 0 else ""
+    v = 100 * x
+    return f"{sign}{v:.0f} %" if abs(v) >= 10 else f"{sign}{v:.1f} %"
+
+
+def fmt_time(t_s: float | None, at: str | None = None) -> str:
+    """``80.2 s`` or ``80.2 s (2026-03-01T00:01:20.200000+00:00)``."""
+    if t_s is None:
+        return "n/a"
+    return f"{t_s:.1f} s" + (f" ({at})" if at else "")
+
+
+def fmt_flow(value_m3s: float | None, *, signed: bool = False, digits: int = 3) -> str:
+    """A flow given in m^3/s, written in L/h (``15.0 L/h``)."""
+    if value_m3s is None or not math.isfinite(value_m3s):
+        return "n/a"
+    v = value_m3s * FLOW_FACTOR
+    sign = "+" if signed and v > 0 else ""
+    if v != 0 and abs(v) < 1e-3:
+        return f"{sign}{v:.{digits}g} {FLOW_UNIT}"
+    return f"{sign}{_fixed(v, digits)} {FLOW_UNIT}"
+
+
+def _fixed(v: float, digits: int) -> str:
+    """``digits`` significant digits without an exponent for ordinary magnitudes."""
+    if v == 0:
+        return "0"
+    decimals = max(0, digits - 1 - int(math.floor(math.log10(abs(v)))))
+    return f"{v:.{decimals}f}"
+
+
+def fmt_number(value: float | None, digits: int = 4) -> str:
+    """A plain number with ``digits`` significant digits, ``n/a`` for None/NaN."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    if not math.isfinite(value):
+        return "n/a"
+    if isinstance(value, int):
+        return str(value)
+    return f"{value:.{digits}g}"
+
+
+def display_unit(unit: str) -> tuple[str, float]:
+    """(unit shown on plot axes, factor from the SI value): Pa is shown in kPa."""
+    if unit == "Pa":
+        return "kPa", 1e-3
+    if unit == "m^3/s":
+        return FLOW_UNIT, FLOW_FACTOR
+    return unit, 1.0
+
+
+def fmt_in_unit(value: float | None, unit: str, *, signed: bool = False) -> str:
+    """A value in its SI ``unit``: flows (m^3/s) in L/h, ``-`` as a plain number."""
+    if unit == "m^3/s":
+        return fmt_flow(value, signed=signed)
+    if unit in ("-", "", None):
+        return fmt_number(value, 3)
+    return fmt_quantity(value, unit, signed=signed)

@@ -1,0 +1,72 @@
+"""Terminal summary: one block per valve, readable in five seconds.
+
+Colour only on a terminal, and never when ``NO_COLOR`` is set (no-color.org).
+"""
+
+from __future__ import annotations
+
+import os
+
+from rcatool.faults import CAUSES
+from rcatool.report.format import STATUS_WORDS, fmt_change, fmt_pct, fmt_time
+
+__all__ = ["summary_text", "use_colour"]
+
+_COLOURS = {"healthy": "32", "faulty": "31", "undetermined": "33"}
+
+
+def use_colour(stream) -> bool:
+    """True when ``stream`` is a TTY and ``NO_COLOR`` is unset or empty."""
+    if os.environ.get("NO_COLOR"):
+        return False
+    return bool(getattr(stream, "isatty", lambda: False)())
+
+
+def _paint(text: str, status: str, colour: bool) -> str:
+    return f"\033[1;{_COLOURS[status]}m{text}\033[0m" if colour else text
+
+
+def summary_text(report: dict, *, colour: bool = False) -> str:
+    """The terminal summary of a JSON report (``Diagnosis.to_report()``)."""
+    src = report["source"]
+    lines = [f"rcatool {report['tool_version']}: {src['path']} ({src['rows']} rows, "
+             f"{src['t_start_s']:.1f}-{src['t_end_s']:.1f} s at "
+             f"{1.0 / src['sample_period_s']:.3g} Hz)"]
+    for v in report["valves"]:
+        head = f"{v['valve'].upper():<8} valve  " + _paint(f"{STATUS_WORDS[v['status']]:<12}",
+                                                           v["status"], colour)
+        rc, det = v.get("root_cause"), v.get("detection")
+        if v["status"] == "healthy":
+            lines.append(head + "no fault detected")
+            continue
+        if v["status"] == "undetermined":
+            lines.append(head + "the data cannot say: " + "; ".join(v.get("notes") or ["see report"]))
+            continue
+        if rc is None:
+            lines.append(head + "fault detected, cause not narrowed down")
+        else:
+            cause = CAUSES[rc["cause"]]
+            lines.append(head + f"{cause.title}: {fmt_change(rc['estimated_change'], rc['nominal'], rc['unit'])}")
+        pad = " " * 22
+        when = []
+        if rc is not None:
+            when.append(f"onset {fmt_time(rc['onset_s'], rc.get('onset_at'))}"
+                        + (f" (ramp {rc['ramp_s']:.0f} s)" if rc.get("ramp_s") else ""))
+        if det is not None:
+            when.append(f"detected {fmt_time(det['time_s'], det.get('at'))}")
+        if rc is not None:
+            when.append(f"confidence {fmt_pct(rc['confidence'])}")
+        lines.append(pad + ", ".join(when))
+        if rc is not None and rc["ambiguous_with"]:
+            lines.append(pad + "could also be: " + ", ".join(
+                CAUSES[c].title for c in rc["ambiguous_with"]))
+            if rc.get("explanation"):
+                lines.append(pad + rc["explanation"])
+        if rc is not None:
+            lines.append(pad + "action: " + CAUSES[rc["cause"]].action)
+    warns = report["data_quality"]["warnings"]
+    if warns:
+        lines.append(f"data quality: {len(warns)} note(s); see the report (--json) for all")
+        for w in warns[:3]:
+            lines.append("  - " + w)
+    return "\n".join(lines)
