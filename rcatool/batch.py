@@ -1050,7 +1050,7 @@ def write_index(rows: list[dict], out: Path, path, *, skipped: int = 0, window=N
             dq += f'<br><span class="st-error">{html.escape(r0["error"])}</span>'
         cells.append(dq)
         rep = r0.get("report") or ""
-        cells.append(f'<a href="{html.escape(quote(rep))}">report</a>' if rep else "")
+        cells.append(f'<a href="{html.escape(quote(rep, safe="/=+"))}">report</a>' if rep else "")
         tds = "".join(c if c.startswith("<td") else f"<td>{c}</td>" for c in cells)
         body.append(f'<tr class="{st}">{tds}</tr>')
     errors = [units[u][0] for u in order if _unit_status(units[u]) == "error"]

@@ -1,0 +1,175 @@
+"""Acceptance of the diagnosis on simulator logs (the diagnosis issue's matrix, in small).
+
+Every log is made here by the simulator, so the ground truth is known; several
+seeds per case. The full matrix over many seeds is benchmarks/scorecard.py.
+"""
+
+from __future__ import annotations
+
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+
+import rcatool
+from rcatool.faults import CAUSE_IDS
+from rcatool.report.json import load_schema
+from rcatool.simulate import FaultSpec, Scenario, scenario_preset, simulate
+
+SCHEMA = load_schema()
+
+
+def run(scen):
+    sim = simulate(scen)
+    d = rcatool.diagnose(sim.log)
+    jsonschema.validate(json.loads(json.dumps(d.to_report())), SCHEMA)
+    return sim, d
+
+
+def first_move_after(pc, t, t0):
+    k = int(np.searchsorted(t, t0))
+    idx = np.flatnonzero(np.abs(np.diff(pc[k:])) > 0)
+    return float(t[k + idx[0] + 1])
+
+
+# --------------------------------------------------------------------------- paper cases
+
+def test_case_a_noise_free_both_faults_named_with_sizes():
+    sim, d = run(scenario_preset("case-a"))
+    truth = {f.valve: f for f in sim.scenario.faults}
+    expect = {"process": "pressure_drop", "utility": "spring_stiffness"}
+    for v in d.valves:
+        f = truth[v.valve]
+        assert v.status == "faulty"
+        assert 0 <= v.detection.time_s - f.t0 <= 1.0, "paper: 0.1 s and 0.2 s"
+        assert v.root_cause.cause == expect[v.valve]
+        assert v.root_cause.ambiguous_with == ()
+        assert v.root_cause.estimated_change == pytest.approx(f.change, rel=0.05)
+        assert v.root_cause.onset_s == pytest.approx(f.t0, abs=0.2)
+        assert v.root_cause.confidence > 0.9
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_case_b_ar2_noise_detected_within_5s_truth_in_candidates(seed):
+    sim, d = run(scenario_preset("case-b", seed=seed))
+    for f in sim.scenario.faults:
+        v = d.valve(f.valve)
+        assert v.status == "faulty"
+        assert 0 <= v.detection.time_s - f.t0 <= 5.0
+        rc = v.root_cause
+        assert f.cause == rc.cause or f.cause in rc.ambiguous_with
+
+
+# --------------------------------------------------------------------------- healthy
+
+@pytest.mark.parametrize("excitation,kind,noise,seed", [
+    ("constant", "white", 0.1, 3), ("steps", "ar2", 0.05, 4), ("prbs", "white", 0.02, 5),
+    ("sine", "ar2", 0.1, 6), ("steps", "white", 0.0, 7),
+])
+def test_healthy_30_min_logs_raise_no_alarm(excitation, kind, noise, seed):
+    sim, d = run(Scenario(duration=1800.0, noise=noise, noise_kind=kind, excitation=excitation,
+                          seed=seed))
+    assert [v.status for v in d.valves] == ["healthy", "healthy"]
+
+
+# --------------------------------------------------------------------------- moving commands
+
+SIZES = {"pressure_drop": ("dP", 0.3), "spring_stiffness": ("k", -0.3),
+         "pneumatic_leak": ("pc_nominal", 0.08), "stem_friction": ("mu", 1.5)}
+
+
+def moderate_fault(valve_name, cause, t0, sign=1.0):
+    from rcatool.plant import default_plant
+    v = default_plant().valve(valve_name)
+    attr, frac = SIZES[cause]
+    frac = frac if cause == "stem_friction" else sign * frac
+    return FaultSpec(valve_name, cause, t0, frac * getattr(v, attr))
+
+
+@pytest.mark.parametrize("valve", ["process", "utility"])
+@pytest.mark.parametrize("cause", CAUSE_IDS)
+def test_moving_commands_each_cause_detected_and_isolated(valve, cause):
+    seed = 11 + CAUSE_IDS.index(cause) + (4 if valve == "utility" else 0)
+    f = moderate_fault(valve, cause, 150.0, sign=-1.0 if seed % 2 else 1.0)
+    scen = Scenario(duration=300.0, noise=0.03, noise_kind="white",
+                    excitation="prbs" if seed % 2 else "steps", faults=(f,), seed=seed)
+    sim, d = run(scen)
+    v = d.valve(valve)
+    other = d.valve("utility" if valve == "process" else "process")
+    assert other.status == "healthy", "a fault on one valve must not be blamed on the other"
+    assert v.status == "faulty"
+    start = f.t0
+    if cause == "stem_friction":
+        col = "pc1" if valve == "process" else "pc2"
+        start = first_move_after(sim.log[col].to_numpy(), sim.log["time"].to_numpy(), f.t0)
+    assert v.detection.time_s >= f.t0 - 0.5
+    rc = v.root_cause
+    assert cause == rc.cause or cause in rc.ambiguous_with
+    if rc.cause == cause:
+        assert rc.estimated_change == pytest.approx(f.change, rel=0.10)
+    if not (valve == "utility" and cause in ("pressure_drop", "spring_stiffness")):
+        # the utility valve's dP vs k is near the noise floor (model notes §6)
+        assert rc.cause == cause
+
+
+# --------------------------------------------------------------------------- constant commands
+
+@pytest.mark.parametrize("valve,cause,seed", [
+    ("process", "pneumatic_leak", 21), ("utility", "pressure_drop", 22),
+    ("process", "spring_stiffness", 23), ("utility", "pneumatic_leak", 24),
+])
+def test_constant_commands_truth_always_in_candidate_set(valve, cause, seed):
+    f = moderate_fault(valve, cause, 100.0)
+    sim, d = run(Scenario(duration=200.0, noise=0.04, excitation="constant", faults=(f,),
+                          seed=seed))
+    v = d.valve(valve)
+    assert v.status == "faulty"
+    rc = v.root_cause
+    assert cause == rc.cause or cause in rc.ambiguous_with
+    if rc.ambiguous_with:
+        assert rc.confidence < 0.95
+        assert "step test" in (rc.ambiguous_with and d.to_report()["valves"][
+            0 if valve == "process" else 1]["root_cause"]["explanation"])
+
+
+def test_friction_under_constant_command_is_invisible_by_design():
+    f = moderate_fault("process", "stem_friction", 100.0)
+    sim, d = run(Scenario(duration=200.0, noise=0.03, excitation="constant", faults=(f,), seed=5))
+    assert d.valve("process").status == "healthy"
+
+
+# --------------------------------------------------------------------------- incipient
+
+@pytest.mark.parametrize("valve,cause,seed", [
+    ("process", "pressure_drop", 31), ("utility", "pneumatic_leak", 32),
+    ("process", "spring_stiffness", 33),
+])
+def test_incipient_ramp_detected_before_it_ends(valve, cause, seed):
+    f = moderate_fault(valve, cause, 100.0)
+    f = FaultSpec(f.valve, f.cause, f.t0, f.change, ramp_s=90.0)
+    sim, d = run(Scenario(duration=300.0, noise=0.03, excitation="steps", faults=(f,), seed=seed))
+    v = d.valve(valve)
+    assert v.status == "faulty"
+    assert f.t0 <= v.detection.time_s <= f.t0 + f.ramp_s
+    rc = v.root_cause
+    assert cause == rc.cause or cause in rc.ambiguous_with
+
+
+# --------------------------------------------------------------------------- library & settings
+
+def test_library_call_on_a_frame_returns_plain_summary():
+    sim = simulate(scenario_preset("case-a"))
+    d = rcatool.diagnose(sim.log, baseline_until_s=50.0)
+    s = d.summary()
+    assert set(s) == {"process", "utility"}
+    assert s["process"]["cause"] == "pressure_drop"
+    json.dumps(s)  # plain data
+    assert d.to_report()["baseline"]["to_s"] <= 50.0
+
+
+def test_baseline_until_before_the_log_is_a_config_error():
+    from rcatool.errors import ConfigError
+    sim = simulate(scenario_preset("case-a"))
+    with pytest.raises(ConfigError, match="baseline"):
+        rcatool.diagnose(sim.log, baseline_until_s=-5.0)
