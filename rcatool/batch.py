@@ -719,13 +719,14 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
         base = default_baseline(window_s) if baseline_s is None else float(baseline_s)
         ov = default_overlap(window_s, base, settings) if overlap_s is None else float(overlap_s)
         need = base + settings.detection.warmup_s
+        if base + _fit_and_warmup_s(settings) + _MARGIN_S >= window_s:
+            raise ConfigError(f"window {window_s:g} s is too short: it must be longer than "
+                              f"its baseline ({base:g} s) + warm-up and fit window "
+                              f"({_fit_and_warmup_s(settings):g} s) + {_MARGIN_S:g} s; "
+                              "use a longer --window")
         if not 0 <= ov < window_s:
             raise ConfigError(f"window overlap {ov:g} s must be >= 0 and shorter than the "
                               f"window ({window_s:g} s)")
-        if base + _fit_and_warmup_s(settings) >= window_s:
-            raise ConfigError(f"window {window_s:g} s is too short: it must exceed its baseline "
-                              f"({base:g} s) + warm-up and fit window "
-                              f"({_fit_and_warmup_s(settings):g} s); use a longer --window")
         if ov < need:
             raise ConfigError(f"window overlap {ov:g} s is shorter than the baseline + warm-up "
                               f"({need:g} s): faults near window edges would be lost")
@@ -737,6 +738,7 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--output {output}: exists and is not a directory")
     (out / "units").mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(out)
     marker = out / OUTPUT_MARKER
     if not marker.exists():
         atomic_write_text(marker, "rcatool batch output directory (not searched for inputs)\n")
@@ -872,6 +874,16 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     return BatchResult(output=out, rows=rows, units=len(specs), skipped=skipped, counts=counts,
                        refused=refused, crashed=crashed, internal=internal, elapsed_s=elapsed,
                        files=paths)
+
+
+def _remove_stale_temporaries(out: Path) -> None:
+    """Temporary files of atomic writes a killed run left in DIR and DIR/units (one run per DIR)."""
+    for d in (out, out / "units"):
+        for p in d.glob(".*.tmp*"):
+            try:
+                p.unlink()
+            except OSError:
+                pass
 
 
 def _cpu_count() -> int:

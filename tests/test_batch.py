@@ -280,6 +280,10 @@ def test_resume_reruns_changed_inputs(logs_dir, tmp_path):
     assert "earlier run" not in res.output
 
 
+def _records(units: Path) -> list[Path]:
+    return [p for p in units.glob("*.json") if not p.name.startswith(".")]
+
+
 def test_kill9_then_resume_equals_an_uninterrupted_run(logs_dir, clean_run, tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "rcatool", "batch", str(logs_dir), "-o", str(out), "-j", "2",
@@ -290,14 +294,14 @@ def test_kill9_then_resume_equals_an_uninterrupted_run(logs_dir, clean_run, tmp_
     deadline = time.monotonic() + 120
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            if units.is_dir() and any(units.glob("*.json")):
+            if units.is_dir() and _records(units):
                 break
             time.sleep(0.01)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # parent and workers, like a machine crash
         proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the batch finished before it could be killed"
-    done_before = len(list(units.glob("*.json")))
+    done_before = len(_records(units))
     assert 1 <= done_before < len(LOGS)
     assert not (out / "summary.parquet").exists()
     res = _batch([logs_dir, "-o", out, "-j", 2, "--format", "json", "--resume"], code=0)

@@ -1,0 +1,133 @@
+"""Observer banks, detection rules and the isolation fit's building blocks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rcatool.actuator import simulate_valve
+from rcatool.detection import DetectionSettings, detect, filtered, fit_baseline, fit_cusum, \
+    cusum, siegmund_h
+from rcatool.faults import CAUSE_IDS
+from rcatool.isolation import fit_ar, whitened
+from rcatool.observers import design_observer, run_detection_observer, run_rca_bank
+from rcatool.plant import default_plant
+from rcatool.simulate import make_command
+
+PLANT = default_plant()
+DT = 0.1
+
+
+@pytest.mark.parametrize("name", ["process", "utility"])
+@pytest.mark.parametrize("speedup", [1.0, 2.0, 4.0])
+def test_observer_design_is_stable_with_lyapunov_certificate(name, speedup):
+    d = design_observer(PLANT.valve(name), DT, speedup=speedup)
+    assert np.all(np.abs(d.poles) < 1)
+    # slow pole placed at speedup x the valve's slow pole (-4.08 1/s)
+    assert d.poles_ct.max() == pytest.approx(-4.0815 * speedup, rel=1e-3)
+    assert np.all(np.linalg.eigvalsh(d.P) > 0)
+    assert np.allclose(d.P, d.P.T)
+
+
+def test_residual_dc_fraction_matches_a_simulated_bias():
+    v = PLANT.valve("process")
+    d = design_observer(v, DT)
+    pc = np.full(3000, v.pc_nominal)
+    _, F = simulate_valve(pc, DT, v)
+    bias = 0.1 * v.flow_nominal
+    Fh, _, _ = run_detection_observer(d, pc, F + bias)
+    r = (F + bias - Fh)[-1]
+    assert r / bias == pytest.approx(d.residual_dc_fraction, rel=1e-6)
+    assert 0 < d.residual_dc_fraction < 1
+
+
+@pytest.mark.parametrize("name", ["process", "utility"])
+@pytest.mark.parametrize("cause,rel", [("stem_friction", 1.0), ("pressure_drop", 0.3),
+                                       ("pneumatic_leak", 0.08), ("spring_stiffness", -0.25)])
+def test_matched_rca_observer_converges_to_the_true_change(name, cause, rel):
+    v = PLANT.valve(name)
+    n = 3000
+    pc = make_command("prbs", v.pc_nominal, 0.1, 5.0, n, DT, np.random.default_rng(1))
+    nominal = {"stem_friction": v.mu, "pressure_drop": v.dP, "pneumatic_leak": v.pc_nominal,
+               "spring_stiffness": v.k}[cause]
+    kw = {"stem_friction": "dmu", "pressure_drop": "ddP", "pneumatic_leak": "dpc",
+          "spring_stiffness": "dk"}[cause]
+    change = rel * nominal
+    _, F = simulate_valve(pc, DT, v, **{kw: change})
+    d = design_observer(v, DT)
+    bank = run_rca_bank(d, pc, F, 0)
+    i = CAUSE_IDS.index(cause)
+    assert bank.v_hat[i, -1] == pytest.approx(change, rel=0.05)
+    s = bank.residual(F)[:, -500:]
+    rms = np.sqrt(np.mean(s ** 2, axis=1))
+    # the matched observer tracks the data best (model notes §4)
+    assert np.argmin(rms) == i
+
+
+def white_residual(n, sigma, seed):
+    return sigma * np.random.default_rng(seed).standard_normal(n)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_no_alarm_on_an_hour_of_healthy_white_residual(seed):
+    e = white_residual(36000, 1e-8, seed)
+    base = fit_baseline(e, 0, 3000, DT, floor=1e-12)
+    assert detect(e, base, DT, begin=3000) is None
+
+
+def test_a_single_spike_is_not_an_alarm_but_a_step_is():
+    e = white_residual(6000, 1e-8, 7)
+    base = fit_baseline(e, 0, 3000, DT, floor=1e-12)
+    spiked = e.copy()
+    spiked[4000] = 1e-6  # 100 sigma, one sample
+    assert detect(spiked, base, DT, begin=3000) is None
+    stepped = e.copy()
+    stepped[4000:] += 1e-7
+    alarm = detect(stepped, base, DT, begin=3000)
+    assert alarm is not None and 4000 <= alarm.index <= 4010
+
+
+def test_cusum_catches_a_small_persistent_shift_the_medians_miss():
+    e = white_residual(20000, 1.0, 11)
+    model = fit_cusum(e[:3000], DT, 1e-9, 1e-3)
+    e[10000:] += 0.7  # 0.7 sigma: far below any median threshold
+    hit = cusum(e, model, 3000)
+    assert hit is not None and 10000 <= hit[0] <= 11000
+    assert hit[1] >= 9900  # the CUSUM's onset estimate is near the change
+
+
+def test_siegmund_interval_grows_with_the_run_length():
+    h1, h2 = siegmund_h(0.5, 1e4), siegmund_h(0.5, 1e8)
+    assert 0 < h1 < h2
+    assert h2 == pytest.approx(siegmund_h(0.5, 1e8))
+
+
+def test_trailing_median_is_causal_and_spike_proof():
+    e = np.zeros(50)
+    e[20] = 100.0
+    f = filtered(e, 3)
+    assert np.nanmax(np.abs(f)) == 0.0
+    e[30:] = 1.0
+    f = filtered(e, 3)
+    assert f[30] == 0.0 and f[31] == 1.0  # needs 2 of 3 samples, never looks ahead
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fit_ar_recovers_ar2_coefficients_and_whitens(seed):
+    from scipy.signal import lfilter
+    w = np.random.default_rng(seed).standard_normal(20000)
+    x = lfilter([1.0], [1.0, -1.5, 0.6], w)
+    phi = fit_ar(x)
+    assert phi[:2] == pytest.approx([1.5, -0.6], abs=0.03)
+    ww, ok = whitened(x, phi)
+    assert np.std(ww[ok]) == pytest.approx(1.0, rel=0.03)
+    assert abs(np.corrcoef(ww[ok][1:], ww[ok][:-1])[0, 1]) < 0.03
+
+
+def test_detection_settings_budget_is_respected_in_thresholds():
+    e = white_residual(6000, 1.0, 3)
+    loose = fit_baseline(e, 0, 3000, DT, 1e-12, DetectionSettings(false_alarm_rate_per_h=1.0))
+    strict = fit_baseline(e, 0, 3000, DT, 1e-12, DetectionSettings(false_alarm_rate_per_h=1e-4))
+    for a, b in zip(loose.scales, strict.scales):
+        assert b.threshold >= a.threshold
+    assert strict.cusum.h > loose.cusum.h
