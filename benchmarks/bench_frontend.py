@@ -18,10 +18,13 @@ Run:  python benchmarks/bench_frontend.py [--hours 24] [--slice 20000] [--keep D
    * ``reconstruction``: :func:`rcatool.process.reconstruct_flows` on the
      smoothed and on the causal estimates.
 
-   Each stage is timed once without tracing, then re-run under
-   :mod:`tracemalloc` for its peak of traced allocations (numpy and Python;
-   pyarrow's own pool is reported separately: it is not traced). ``ru_maxrss``
-   is read after each timed stage (high-water mark of the child so far).
+   Each stage is timed twice without tracing (best of two is printed), then
+   re-run under :mod:`tracemalloc` for its peak of traced allocations (numpy
+   and Python; pyarrow's own pool is reported separately: it is not traced).
+   ``ru_maxrss`` is read after each stage of the first pass (high-water mark
+   of the child so far: imports + warm-up + the stages up to this one). The
+   log is generated in a child of its own too, since ``ru_maxrss`` survives
+   ``exec``.
 3. The reference: filterpy's ``KalmanFilter`` predict/update loop +
    ``rts_smoother`` on a slice, same model, q, r, x0, P0, against
    :func:`rcatool.derivative.kalman_smooth` on the same slice; prints both
@@ -139,21 +142,26 @@ def run_stages(path: str) -> dict:
                               min_drive=s.min_drive_K, max_flow=fmax)
         return a, b
 
+    def timed(f):
+        t0 = time.perf_counter()
+        out = f()
+        return out, time.perf_counter() - t0
+
     res = {"path": path, "rss_start_mib": rss_start, "stages": {}}
     pool = pa.default_memory_pool()
-    t0 = time.perf_counter()
-    log = read()
-    t_read = time.perf_counter() - t0
+    log, t_read = timed(read)
     res["stages"]["read"] = {"s": t_read, "rss_mib": _rss_mib(),
                              "arrow_pool_peak_mib": pool.max_memory() / 2**20}
-    t0 = time.perf_counter()
-    ests = deriv(log)
-    t_der = time.perf_counter() - t0
+    ests, t_der = timed(lambda: deriv(log))
     res["stages"]["derivative"] = {"s": t_der, "rss_mib": _rss_mib()}
-    t0 = time.perf_counter()
-    rec = recon(ests)
-    t_rec = time.perf_counter() - t0
+    rec, t_rec = timed(lambda: recon(ests))
     res["stages"]["reconstruction"] = {"s": t_rec, "rss_mib": _rss_mib()}
+    res["rss_first_pass_mib"] = _rss_mib()
+    # second timed pass (best of two: the machine may be shared)
+    for name, f in (("read", read), ("derivative", lambda: deriv(log)),
+                    ("reconstruction", lambda: recon(ests))):
+        _, t = timed(f)
+        res["stages"][name]["s"] = min(res["stages"][name]["s"], t)
     res["rows"] = len(log)
     res["rss_end_mib"] = _rss_mib()
     res["estimator"] = {k: {"model": e.model, "q": e.q, "r": e.r}
@@ -240,8 +248,8 @@ def _print_run(kind: str, res: dict) -> float:
               f"{st['rss_mib']:12.0f}{extra}")
     peak = max(st["traced_peak_mib"] for st in res["stages"].values())
     print(f"  {'total':<15}{total:9.2f}{n / total:13,.0f}{peak:17.1f}"
-          f"{res['rss_end_mib']:12.0f}   (traced: largest stage peak; maxrss: child's "
-          "high-water mark)")
+          f"{res['rss_first_pass_mib']:12.0f}   (traced: largest stage peak; maxrss: child's "
+          "high-water mark after the first pass)")
     est = res["estimator"]
     print("  estimator: " + ", ".join(f"{k} {v['model']} q={v['q']:.3g} r={v['r']:.3g}"
                                       for k, v in est.items())
@@ -252,6 +260,18 @@ def _print_run(kind: str, res: dict) -> float:
     return total
 
 
+def _child(args: list[str], what: str):
+    out = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True,
+                         check=False)
+    lines = out.stdout.strip().splitlines()
+    for line in lines[:-1]:
+        print(line)
+    if out.returncode != 0:
+        print(out.stderr, file=sys.stderr)
+        raise SystemExit(f"{what} failed")
+    return json.loads(lines[-1])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, default=24.0, help="log length [h] (default 24)")
@@ -260,9 +280,14 @@ def main(argv=None):
     ap.add_argument("--keep", metavar="DIR", default=None,
                     help="write the generated files here and keep them")
     ap.add_argument("--child", metavar="FILE", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--make", metavar="DIR", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         print(json.dumps(run_stages(args.child)))
+        return
+    if args.make:
+        pq_path, csv_path, n = make_files(Path(args.make), args.hours)
+        print(json.dumps([str(pq_path), str(csv_path), n]))
         return
     print(f"$ python {' '.join(sys.argv)}")
     print(f"machine: {os.cpu_count()} CPU(s), load average "
@@ -270,15 +295,13 @@ def main(argv=None):
     with tempfile.TemporaryDirectory(prefix="bench_frontend_") as tmp:
         folder = Path(args.keep) if args.keep else Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        pq_path, csv_path, n = make_files(folder, args.hours)
+        # every heavy step runs in its own child: ru_maxrss survives exec(), so a
+        # child forked from a big parent would start at the parent's high-water mark
+        made = _child(["--make", str(folder), "--hours", str(args.hours)], "making the log")
+        pq_path, csv_path, n = Path(made[0]), Path(made[1]), int(made[2])
         results = {}
         for kind, path in (("parquet", pq_path), ("csv", csv_path)):
-            out = subprocess.run([sys.executable, __file__, "--child", str(path)],
-                                 capture_output=True, text=True, check=False)
-            if out.returncode != 0:
-                print(out.stderr, file=sys.stderr)
-                raise SystemExit(f"child run on {path} failed")
-            results[kind] = json.loads(out.stdout.strip().splitlines()[-1])
+            results[kind] = _child(["--child", str(path)], f"the run on {path}")
         totals = {k: _print_run(k, v) for k, v in results.items()}
         ref = reference(pq_path, args.slice, results["parquet"]["estimator"])
     fp_rows = ref["n"] / ref["filterpy_s"]

@@ -813,6 +813,9 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
                 continue
             rec = _valid_record(sp) if resume else None
             if rec is not None:
+                for r in rec["rows"]:  # as spelled on this run's command line
+                    r.update(input=sp["display"], input_name=sp["name"], unit=sp["id"],
+                             partitions=_base_row(sp)["partitions"])
                 records[sp["id"]] = rec
                 skipped += 1
             else:

@@ -29,7 +29,7 @@ from rcatool.detection import Alarm, DetectionSettings, cusum, detect, fit_basel
 from rcatool.errors import ConfigError, InputError
 from rcatool.faults import CAUSES
 from rcatool.io import LogData, read_log
-from rcatool.isolation import FluidContext, fit_ar, isolate
+from rcatool.isolation import FluidContext, fit_ar, isolate, whitened
 from rcatool.movetest import move_test
 from rcatool.replay import smooth_given_flow
 from rcatool.observers import DEFAULT_GAMMA, DEFAULT_SPEEDUP, design_observer, \
@@ -196,42 +196,89 @@ REPLAY_STEP_S = 0.02
 NOISE_RATIO = 1.5
 
 
-def _noise_from_baseline(log: LogData, plant: Plant, front: _Front, base, seg) -> dict:
-    """Measurement-noise variance of Tp and Tu from the nominal model's residual [K^2].
+def _baseline_residuals(log: LogData, plant: Plant, front: _Front, base, seg) -> dict:
+    """Output-error residual [K] of each fluid over the baseline, with the nominal model.
 
-    Over the healthy baseline, the output-error replay of each valve with the
-    nominal model (:mod:`rcatool.replay`) leaves only measurement noise (and
-    model error). Its robust variance is the noise level. Difference-based
-    estimates see only the high-frequency part of coloured noise, so a Kalman
-    filter tuned on them treats the rest as signal and differentiates it; with
-    the model residual's level it does not. Returns the fluids whose level
-    exceeds the estimator's by more than NOISE_RATIO (empty: keep as is).
+    Over a healthy baseline the replay of each valve with the nominal model
+    (:mod:`rcatool.replay`) leaves only measurement noise and model error.
+    The first 2 s of the replay (its start-up) are dropped.
     """
     bstart, bstop = base
-    if bstop - bstart < 50:
-        return {}
-    arr = front.arrays
     out = {}
+    if bstop - bstart < 50:
+        return out
+    arr = front.arrays
+    a, b = seg
     for j, valve in enumerate(plant.valves):
-        name = "Tp" if j == 0 else "Tu"
         ctx = _fluid_context(j, log, plant, arr)
         F = arr["Fp_c" if j == 0 else "Fu_c"]
         pc = log.signals[valve.command_column]
-        design = design_observer(valve, log.dt)
-        a, b = seg
-        _, X, _ = run_detection_observer(design, pc[a:bstop], F[a:bstop],
+        _, X, _ = run_detection_observer(design_observer(valve, log.dt), pc[a:bstop], F[a:bstop],
                                          _initial_state(valve, pc[a:b], F[a:b], log.dt))
         _, _, Tm = ctx.replay(valve, pc, X[bstart - a], bstart, bstop)
         skip = min(int(round(2.0 / log.dt)), (bstop - bstart) // 2)
-        res = (ctx.T_meas[bstart:bstop] - Tm)[skip:]
+        out["Tp" if j == 0 else "Tu"] = (bstart + skip, (ctx.T_meas[bstart:bstop] - Tm)[skip:])
+    return out
+
+
+def _noise_from_baseline(front: _Front, residuals: dict) -> dict:
+    """Measurement-noise variance of Tp and Tu from the baseline's model residual [K^2].
+
+    Difference-based estimates see only the high-frequency part of coloured
+    noise, so a Kalman filter tuned on them treats the rest as signal and
+    differentiates it; with the model residual's (robust) variance it does
+    not. Returns the fluids whose level exceeds the estimator's by more than
+    NOISE_RATIO (empty: keep the estimator's own).
+    """
+    out = {}
+    for name, (_, res) in residuals.items():
         res = res[np.isfinite(res)]
         if res.size < 20:
             continue
         var = float((1.4826 * np.median(np.abs(res - np.median(res)))) ** 2)
-        r_est = front.estimator[0][name]["r"]
-        if var > NOISE_RATIO * r_est:
+        if var > NOISE_RATIO * front.estimator[0][name]["r"]:
             out[name] = var
     return out
+
+
+#: Critical value of the baseline self-check (Kolmogorov: P(sup|B| > 1.95) = 0.1 %) ...
+CHANGE_POINT_CRIT = 1.95
+#: ... and the smallest mean change it reports, as a fraction of the residual's spread
+#: (slow noise from the smoothed other-fluid temperature can pass the test alone).
+CHANGE_POINT_SIZE = 1.0
+
+
+def _baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None:
+    """Earliest mean change inside the baseline, if any: (sample index, fluid).
+
+    The baseline's output-error residual is whitened with an AR model fitted on
+    it (so slow, correlated noise is not taken for a change; a real change
+    survives whitening as a step) and tested for one change of mean with the normalised
+    CUSUM ``max_k |S_k - k S_N / N| / (sigma sqrt(N))``, whose null law is the
+    supremum of a Brownian bridge (Kolmogorov; Basseville & Nikiforov 1993,
+    §2.6), and the change must exceed CHANGE_POINT_SIZE times the residual's
+    spread. A fault that starts inside the baseline would otherwise be taken for
+    normal behaviour.
+    """
+    found = []
+    for name, (start, res) in residuals.items():
+        if res.size < 60 or not np.isfinite(res).all():
+            continue
+        phi = fit_ar(res)
+        w, ok = whitened(np.ascontiguousarray(res - np.median(res)), phi)
+        w = w[ok]
+        sd = float(np.std(w))
+        if w.size < 60 or sd <= 0:
+            continue
+        S = np.cumsum(w - w.mean())
+        stat = np.abs(S) / (sd * np.sqrt(w.size))
+        k = int(np.argmax(stat))
+        kk = len(phi) + k
+        shift = abs(float(np.mean(res[kk:])) - float(np.mean(res[:kk]))) if 0 < kk < res.size else 0.0
+        spread = 1.4826 * float(np.median(np.abs(res - np.median(res))))
+        if stat[k] > CHANGE_POINT_CRIT and shift > max(4 * OE_FLOOR_K, CHANGE_POINT_SIZE * spread):
+            found.append((start + kk, name))
+    return min(found) if found else None
 
 
 def _baseline_stop(log: LogData, seg: tuple[int, int], s: DiagnoseSettings) -> int:
@@ -294,8 +341,24 @@ def diagnose(source, plant: Plant | str | Path | None = None,
     warm = int(round(settings.detection.warmup_s / dt))
     bstart = min(first[0] + warm, bstop)
     front = _front_end(log, plant, settings, usable)
+    residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
+    cp = _baseline_change_point(residuals, dt)
+    if cp is not None:
+        k, fluid = cp
+        t_cp = float(log.time_s[k])
+        shorter = k - int(round(2.0 / dt))
+        if settings.baseline_until_s is None and (shorter - first[0]) * dt >= BASELINE_MIN_S:
+            warnings.append(f"the default baseline looked faulty: the {fluid} model residual "
+                            f"changes near {t_cp:.1f} s; the baseline was shortened to end at "
+                            f"{log.time_s[shorter]:.1f} s (give --baseline-until to choose it)")
+            bstop = shorter
+            residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
+        else:
+            warnings.append(f"the baseline window looks faulty: the {fluid} model residual "
+                            f"changes near {t_cp:.1f} s; thresholds set on it may hide a fault "
+                            "that started there (choose a healthy window with --baseline-until)")
     if settings.estimator_r is None:
-        r_fix = _noise_from_baseline(log, plant, front, (bstart, bstop), first)
+        r_fix = _noise_from_baseline(front, residuals)
         if r_fix:
             front = _front_end(log, plant, settings, usable, r_fixed=r_fix)
     valves = []

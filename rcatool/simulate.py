@@ -45,7 +45,7 @@ from rcatool.process import steady_state
 __all__ = [
     "FaultSpec", "Scenario", "Simulation", "simulate", "scenario_preset", "SCENARIOS",
     "make_command", "make_noise", "parse_fault", "write_simulation", "EXCITATIONS",
-    "AR2_COEFFS", "DEFAULT_START",
+    "AR2_COEFFS", "DEFAULT_START", "mismatched_plant", "wandering_inlet", "simulate_readings",
 ]
 
 #: AR(2) colouring of the coloured-noise option, ``e[n] = a1 e[n-1] + a2 e[n-2] + w[n]``.
@@ -562,3 +562,119 @@ def write_simulation(sim: Simulation, path: str | Path, *, timestamps: str = "se
     atomic_write_text(jpath, json.dumps(truth, indent=2) + "\n")
     _write_frame(sim.truth, ppath)
     return [path, jpath, ppath]
+
+
+# --------------------------------------------------------------------------- plant mismatch
+
+def _rng(rng_or_seed) -> np.random.Generator:
+    if isinstance(rng_or_seed, np.random.Generator):
+        return rng_or_seed
+    return np.random.default_rng(rng_or_seed)
+
+
+def mismatched_plant(plant: Plant | None, rng_or_seed=None, *,
+                     hA: tuple[float, float] | None = (-0.05, 0.05),
+                     cv: tuple[float, float] | None = (-0.05, 0.05),
+                     inlet: tuple[float, float] | None = (-0.5, 0.5),
+                     tau: tuple[float, float] | None = (0.3, 1.5)) -> tuple[Plant, dict]:
+    """A random "true" plant near ``plant`` (default: the nominal pilot), and what was drawn.
+
+    Real plants never match their nominal model: surfaces foul (hA), valve
+    coefficients differ from the data sheet (Cv), inlet temperatures sit off
+    their design values, sensors lag. Each range is drawn uniformly:
+
+    * ``hA``: relative change of hA, ``hA_true = hA (1 + u)``;
+    * ``cv``: relative change of each valve's Cv (drawn per valve; dP held, so
+      the flow gain Cv sqrt(dP/sg) changes by the same fraction);
+    * ``inlet``: additive offsets of Tpi and Tui [degC] (drawn per inlet);
+    * ``tau``: the sensor time constant ``sensor_tau`` [s] (absolute, both sensors).
+
+    ``None`` for a range keeps that parameter at its value in ``plant``.
+
+    Returns
+    -------
+    (Plant, dict)
+        The true plant and ``info``: ``hA_rel``, ``cv_rel`` {valve: fraction},
+        ``inlet_offset`` {"Tpi", "Tui": degC}, ``sensor_tau`` [s], and the true
+        values ``hA``, ``Cv`` {valve}, ``Tpi``, ``Tui``.
+    """
+    plant = plant or default_plant()
+    rng = _rng(rng_or_seed)
+    proc = plant.process
+    hA_rel = float(rng.uniform(*hA)) if hA is not None else 0.0
+    cv_rel = {v.name: (float(rng.uniform(*cv)) if cv is not None else 0.0) for v in plant.valves}
+    off = {k: (float(rng.uniform(*inlet)) if inlet is not None else 0.0) for k in ("Tpi", "Tui")}
+    s_tau = float(rng.uniform(*tau)) if tau is not None else proc.sensor_tau
+    new_proc = dataclasses.replace(proc, hA=proc.hA * (1.0 + hA_rel), Tpi=proc.Tpi + off["Tpi"],
+                                   Tui=proc.Tui + off["Tui"], sensor_tau=s_tau)
+    valves = tuple(dataclasses.replace(v, Cv=v.Cv * (1.0 + cv_rel[v.name])) for v in plant.valves)
+    true = dataclasses.replace(plant, process=new_proc, valves=valves)
+    info = {"hA_rel": hA_rel, "cv_rel": cv_rel, "inlet_offset": off, "sensor_tau": s_tau,
+            "hA": new_proc.hA, "Cv": {v.name: v.Cv for v in valves},
+            "Tpi": new_proc.Tpi, "Tui": new_proc.Tui}
+    return true, info
+
+
+#: Periods of the wander's components as multiples of ``period_s``.
+_WANDER_PERIODS = (1.0, 0.55, 0.31)
+
+
+def wandering_inlet(n: int, dt: float, base_Tpi: float, base_Tui: float, amp_degC: float,
+                    period_s: float, rng=None) -> np.ndarray:
+    """Slowly wandering inlet temperatures for ``simulate(..., inlet=...)``: array (n, 2) [degC].
+
+    Each inlet (independently) is its base value plus a smooth wander
+    ``w(t) = sum_k c_k sin(2 pi t / P_k + phi_k)`` of three sinusoids with
+    periods ``P_k = period_s * (1, 0.55, 0.31) * U(0.8, 1.25)``, random phases
+    and weights ``c_k ~ U(0.5, 1) / (k + 1)`` (slower components larger), scaled
+    so that ``max |w - mean(w)|`` over the record equals ``amp_degC``; the
+    record mean of ``w`` is then subtracted, so the wander averages to the
+    base value over the whole record (a constant fitted over the record
+    should land near the base). All components are at least ``period_s * 0.25``
+    long: with ``period_s`` of minutes the wander is far slower than the
+    process (time constants 0.4 and 3 s).
+
+    Parameters
+    ----------
+    n, dt : int, float
+        Samples and sample period [s] (as in the simulated log).
+    base_Tpi, base_Tui : float
+        Mean inlet temperatures [degC].
+    amp_degC : float
+        Largest deviation from the mean [degC] (0 = constant inlets).
+    period_s : float
+        Period of the slowest component [s].
+    rng : Generator or int seed, optional
+    """
+    if n < 1 or dt <= 0 or period_s <= 0 or amp_degC < 0:
+        raise ConfigError("wandering_inlet: need n >= 1, dt > 0, period_s > 0, amp_degC >= 0")
+    rng = _rng(rng)
+    t = np.arange(n) * dt
+    out = np.empty((n, 2))
+    for j, base in enumerate((base_Tpi, base_Tui)):
+        w = np.zeros(n)
+        for k, rel in enumerate(_WANDER_PERIODS):
+            P = period_s * rel * rng.uniform(0.8, 1.25)
+            w += rng.uniform(0.5, 1.0) / (k + 1) * np.sin(2 * np.pi * t / P + rng.uniform(0, 2 * np.pi))
+        w -= w.mean()
+        peak = float(np.max(np.abs(w))) if n else 0.0
+        out[:, j] = base + (w * (amp_degC / peak) if peak > 0 else 0.0)
+    return out
+
+
+def simulate_readings(plant: Plant, commands: np.ndarray, inlet: np.ndarray, dt: float,
+                      nsub: int, state: np.ndarray) -> np.ndarray:
+    """Noise-free sensor readings (Tpm, Tum) of ``plant`` driven by ``commands``: (n, 2) [degC].
+
+    The simulator's kernel (exact valve ZOH sub-steps, RK4 on the temperatures
+    and sensors) without faults, from ``state`` = [X1, X1', X2, X2', Tp, Tu,
+    Tpm, Tum] at the first sample, ``nsub`` sub-steps per sample; used as the
+    output-error model of :mod:`rcatool.calibrate`. ``state`` is not modified.
+    """
+    proc = plant.process
+    out = _plant_kernel(np.ascontiguousarray(commands, dtype=float),
+                        np.ascontiguousarray(inlet, dtype=float), float(dt), int(nsub),
+                        _valve_array(plant), np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3)),
+                        np.array([proc.Vp, proc.Vu, proc.a, proc.b, proc.sensor_tau]),
+                        np.array(state, dtype=float))
+    return out[:, 6:8]

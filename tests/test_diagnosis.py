@@ -173,3 +173,16 @@ def test_baseline_until_before_the_log_is_a_config_error():
     sim = simulate(scenario_preset("case-a"))
     with pytest.raises(ConfigError, match="baseline"):
         rcatool.diagnose(sim.log, baseline_until_s=-5.0)
+
+
+def test_fault_inside_the_default_baseline_is_not_silently_absorbed():
+    import dataclasses
+    # 1200 s log: the default baseline (25 %) would hold both of case (b)'s faults
+    scen = dataclasses.replace(scenario_preset("case-b", seed=1), duration=1200.0)
+    sim, d = run(scen)
+    assert any("baseline looked faulty" in w for w in d.warnings)
+    assert d.baseline[1] < 40.0
+    for f in scen.faults:
+        v = d.valve(f.valve)
+        assert v.status == "faulty"
+        assert f.cause == v.root_cause.cause or f.cause in v.root_cause.ambiguous_with

@@ -1,0 +1,972 @@
+"""Plant calibration: fit the model constants that healthy data can identify.
+
+No real plant matches its nominal model: heat-transfer surfaces foul (hA),
+valve coefficients differ from the data sheet (Cv), inlet temperatures sit off
+their design values, temperature sensors lag and are quantised. A diagnoser
+that trusts the nominal model sees that mismatch as a fault. :func:`calibrate`
+fits, on logs (or windows of logs) the user declares healthy, the constants
+the data can actually determine, and says which it could not.
+
+Method: output-error least squares
+----------------------------------
+For candidate parameters theta the *whole plant* is replayed from the logged
+commands: both valves (eq. 12, exact zero-order-hold sub-steps, as in
+:mod:`rcatool.simulate` and :mod:`rcatool.replay`), both fluid temperatures
+coupled through eq. 11 and the first-order sensors, RK4 with 20 ms sub-steps
+(:func:`rcatool.simulate.simulate_readings`). The simulated readings are
+compared with the measured Tp, Tu; no derivative of noisy data is taken and
+neither fluid's noisy temperature is used as an input. Each window starts from
+its own first samples (a straight-line fit over the first 2 s gives the
+reading and its rate; the valve starts at rest at its first command), and the
+first ``burn_s`` seconds of every window (the start-up) are left out of the fit.
+
+The parameters (``fit``): ``hA`` [W/K]; the flow gain of each valve, fitted as
+its ``Cv`` with dP held (``Cv_process``, ``Cv_utility``); the inlet temperatures
+``Tpi``, ``Tui`` [degC] as constants, unless the log has Tpi/Tui columns (then
+they are inputs); the sensor time constant ``sensor_tau`` [s] (one for both
+sensors, as in :class:`rcatool.plant.ProcessParams`).
+
+Noise and uncertainty: a first fit weights each fluid by a difference-based
+noise level; the residual of that fit gives each fluid's noise model (AR
+coefficients by :func:`rcatool.isolation.fit_ar`, order by BIC, and the
+innovation std); the final fit minimises the AR-whitened residuals (feasible
+generalised least squares), so coloured noise and slow unmodelled wander do
+not make the uncertainties over-confident. The 1-sigma uncertainties are the
+square roots of the diagonal of ``s^2 (J^T J)^-1``, J the Jacobian of the
+whitened, noise-normalised residuals (forward differences of the replay) and
+``s^2`` their mean square (Gauss-Newton / Fisher information; Bard 1974,
+*Nonlinear Parameter Estimation*, ch. 7).
+
+Identifiability
+---------------
+Before (and after) fitting, the Fisher information of all candidate
+parameters is examined and parameters are removed one at a time, worst
+first, while any is *not identifiable*:
+
+* its 1-sigma uncertainty exceeds ``max_rel_std`` (default 50 %) of its
+  scale: the nominal value for hA and Cv, the mean inlet-to-fluid temperature
+  difference ``|Tin - T|`` for an inlet temperature (the inlet enters the model
+  only through that drive), and ``MAX_TAU_STD_S`` = 0.5 s for sensor_tau
+  (of the order of the process's fast time constant, 0.4 s); or
+* it is correlated with another remaining parameter by ``|rho| > max_corr``
+  (default 0.99): the data determine only a combination of the two, and any
+  model error is amplified along the poorly determined direction.
+
+A removed parameter is held at its nominal value and reported with the reason.
+With constant commands the readings sit at one steady state, which is two
+numbers (Tp, Tu) for five unknowns: hA, the two flow gains and the two inlet
+temperatures are nearly collinear and the sensor lag has no effect at all, so
+the calibration fits at most two of them and says the others could not be
+identified. With moving commands (steps, PRBS, a controller at work) the
+steady states at several operating points fix the ratios gain/hA and the
+inlets, and the transients fix the overall scale and the sensor lag. A
+parameter that was fitted while a collinear partner was held at nominal is
+flagged ``conditional`` (its value absorbs the partner's error), and its drift
+from nominal is not interpreted.
+
+Result: :class:`Calibration` (``.plant`` carries the fitted values and a
+``[calibration]`` table with the provenance; ``.to_toml()`` writes a plant file
+that :func:`rcatool.plant.load_plant` reads back).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from rcatool.errors import ConfigError, InputError
+from rcatool.plant import Plant, default_plant, load_plant, plant_to_toml
+
+__all__ = ["Calibration", "calibrate", "self_calibrate", "PARAMETERS", "FIT_GROUPS",
+           "DEFAULT_FIT", "MAX_REL_STD", "MAX_CORR", "MAX_TAU_STD_S", "DRIFT_WARN_PCT"]
+
+#: Fitted parameters, in the internal order: name -> (plant key, unit, meaning).
+PARAMETERS: dict[str, tuple[str, str, str]] = {
+    "hA": ("process.hA", "W/K", "overall heat-transfer coefficient x area"),
+    "Cv_process": ("valves.process.Cv", "m^3/(s Pa^0.5)",
+                   "process-valve coefficient (flow gain Cv sqrt(dP/sg), dP held)"),
+    "Cv_utility": ("valves.utility.Cv", "m^3/(s Pa^0.5)",
+                   "utility-valve coefficient (flow gain Cv sqrt(dP/sg), dP held)"),
+    "Tpi": ("process.Tpi", "degC", "process inlet temperature (constant)"),
+    "Tui": ("process.Tui", "degC", "utility inlet temperature (constant)"),
+    "sensor_tau": ("process.sensor_tau", "s", "temperature-sensor time constant"),
+}
+_NAMES = tuple(PARAMETERS)
+#: Names accepted in ``fit`` and the parameters they stand for.
+FIT_GROUPS: dict[str, tuple[str, ...]] = {
+    "hA": ("hA",), "flow_gain": ("Cv_process", "Cv_utility"), "Cv": ("Cv_process", "Cv_utility"),
+    "flow_gain.process": ("Cv_process",), "flow_gain.utility": ("Cv_utility",),
+    "Cv_process": ("Cv_process",), "Cv_utility": ("Cv_utility",),
+    "inlet": ("Tpi", "Tui"), "Tpi": ("Tpi",), "Tui": ("Tui",), "sensor_tau": ("sensor_tau",),
+}
+DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau")
+
+#: A parameter whose 1-sigma uncertainty exceeds this fraction of its scale is not identifiable.
+MAX_REL_STD = 0.5
+#: ... nor one correlated with another by more than this.
+MAX_CORR = 0.99
+#: Scale of sensor_tau for the uncertainty test [s].
+MAX_TAU_STD_S = 0.5
+#: A fitted hA or Cv further than this from nominal [%] raises a drift warning.
+DRIFT_WARN_PCT = 10.0
+#: A fitted inlet temperature further than this from nominal [K] raises a drift warning.
+DRIFT_WARN_INLET_K = 2.0
+#: A fitted sensor lag above this [s] raises a warning.
+DRIFT_WARN_TAU_S = 3.0
+#: Replay integration step [s] (exact valve + RK4; 20 ms: replay error ~1e-6 K).
+REPLAY_STEP_S = 0.02
+#: Start-up left out of each window [s] (at most a fifth of the window).
+BURN_S = 10.0
+#: Shortest usable window [s].
+MIN_WINDOW_S = 20.0
+#: Span of the straight-line fit that starts each window [s].
+INIT_FIT_S = 2.0
+
+_TAU_MAX = 10.0
+#: Sensor lags below this [s] are replayed as an ideal sensor (the RK4 sub-step of the
+#: replay must stay well below the sensor's time constant; 50 ms is invisible at 10 Hz).
+TAU_MIN_S = 0.05
+_SCHEMA = "rcatool.calibration/1"
+
+
+# =========================================================================
+# Result
+# =========================================================================
+@dataclass(frozen=True)
+class Calibration:
+    """Result of :func:`calibrate` / :func:`self_calibrate`.
+
+    Attributes
+    ----------
+    plant : Plant
+        The nominal plant with the fitted values substituted, its
+        ``calibration`` table filled with the provenance (sources with sha256,
+        windows, date, tool version, every parameter with std/identifiable/drift,
+        the noise model, the drift warnings).
+    nominal : Plant
+        The plant the calibration started from.
+    parameters : list of dict
+        One per candidate parameter: ``name``, ``key`` (plant key), ``unit``,
+        ``nominal``, ``value`` (the value now in ``plant``), ``std`` (1-sigma,
+        None when held), ``identifiable`` (bool), ``fitted`` (bool),
+        ``conditional`` (bool: fitted with a collinear partner held at nominal),
+        ``status`` (``fitted``, ``conditional``, ``held``, ``logged``,
+        ``not requested``), ``drift`` (value - nominal, in unit), ``drift_pct``
+        (hA, Cv, sensor_tau with nominal > 0; else None), ``reason`` (str).
+    noise : dict
+        Per fluid ``"Tp"``, ``"Tu"``: ``std`` [K] (residual std after the fit),
+        ``ar`` (AR coefficients phi of ``r[n] = sum phi_k r[n-k] + w[n]``),
+        ``innovation_std`` [K] (std of w), ``rms_nominal`` [K] (residual RMS of
+        the nominal model over the same samples).
+    drift_warnings : list of str
+    warnings : list of str
+        Notes on the data (windows dropped or split, etc.).
+    sources : list of dict
+        ``path``, ``sha256`` (file) or ``data_sha256`` (in-memory data).
+    windows : list of dict
+        ``source`` (index), ``start_s``, ``stop_s`` actually fitted.
+    """
+
+    plant: Plant
+    nominal: Plant
+    parameters: list[dict]
+    noise: dict[str, dict]
+    drift_warnings: list[str]
+    warnings: list[str] = field(default_factory=list)
+    sources: list[dict] = field(default_factory=list)
+    windows: list[dict] = field(default_factory=list)
+    samples: int = 0
+
+    def parameter(self, name: str) -> dict:
+        """The entry of :attr:`parameters` called ``name``."""
+        for p in self.parameters:
+            if p["name"] == name:
+                return p
+        raise KeyError(name)
+
+    @property
+    def fitted(self) -> list[str]:
+        """Names of the parameters whose fitted value was substituted."""
+        return [p["name"] for p in self.parameters if p["fitted"]]
+
+    @property
+    def identifiable(self) -> list[str]:
+        """Names of the parameters the data identified (unconditionally)."""
+        return [p["name"] for p in self.parameters if p["identifiable"]]
+
+    def to_toml(self) -> str:
+        """The calibrated plant as TOML that :func:`rcatool.plant.load_plant` reads back."""
+        return plant_to_toml(self.plant)
+
+    def write(self, path: str | Path) -> Path:
+        """Write :meth:`to_toml` to ``path`` (atomically); returns the path."""
+        from rcatool.atomic import atomic_write_text
+        path = Path(path)
+        atomic_write_text(path, self.to_toml())
+        return path
+
+    def summary_text(self) -> str:
+        """A table for a person: each parameter's nominal and fitted value, std, drift, status."""
+        lines = [f"Calibration of plant {self.nominal.name!r} on {self.samples} samples "
+                 f"({len(self.windows)} window(s) from {len(self.sources)} source(s))", ""]
+        head = f"{'parameter':<11} {'unit':<15} {'nominal':>12} {'value':>12} {'1-sigma':>10} " \
+               f"{'drift':>8}  status"
+        lines += [head, "-" * len(head)]
+        reasons = []
+        for p in self.parameters:
+            std = "-" if p["std"] is None else _fmt(p["std"])
+            if p["drift_pct"] is not None:
+                drift = f"{p['drift_pct']:+.1f}%"
+            elif p["unit"] in ("degC", "s"):
+                drift = f"{p['drift']:+.3f}"
+            else:
+                drift = "-"
+            lines.append(f"{p['name']:<11} {p['unit']:<15} {_fmt(p['nominal']):>12} "
+                         f"{_fmt(p['value']):>12} {std:>10} {drift:>8}  {p['status']}")
+            if p["reason"]:
+                reasons.append(f"  {p['name']}: {p['reason']}")
+        if reasons:
+            lines += ["", "Why:"] + reasons
+        lines += ["", "Measurement noise (residual of the fitted model):"]
+        for name, nz in self.noise.items():
+            ar = ", ".join(f"{c:.3f}" for c in nz["ar"]) or "white"
+            lines.append(f"  {name}: std {nz['std']:.4f} K (nominal model: {nz['rms_nominal']:.4f}"
+                         f" K), innovation std {nz['innovation_std']:.4f} K, AR [{ar}]")
+        if self.drift_warnings:
+            lines += ["", "Drift warnings:"] + [f"  - {w}" for w in self.drift_warnings]
+        if self.warnings:
+            lines += ["", "Notes:"] + [f"  - {w}" for w in self.warnings]
+        return "\n".join(lines) + "\n"
+
+
+def _fmt(v: float) -> str:
+    if v is None or not math.isfinite(v):
+        return str(v)
+    if v != 0 and (abs(v) < 1e-3 or abs(v) >= 1e5):
+        return f"{v:.5g}"
+    return f"{v:.5g}" if abs(v) >= 1 else f"{v:.4f}"
+
+
+# =========================================================================
+# Windows
+# =========================================================================
+@dataclass
+class _Window:
+    source: int
+    a: int
+    b: int
+    dt: float
+    nsub: int
+    burn: int
+    pc: np.ndarray          # (n, 2) [Pa]
+    y: np.ndarray           # (n, 2) measured Tp, Tu [degC], NaN = missing
+    tin: np.ndarray         # (n, 2) logged inlet (NaN columns when not logged)
+    logged: tuple[bool, bool]
+    y0: np.ndarray          # (2,) reading at the first sample
+    dy0: np.ndarray         # (2,) its rate [K/s]
+    t0: float
+    t1: float
+
+
+def _line_start(y: np.ndarray, dt: float) -> tuple[float, float]:
+    """Value and rate at the first sample from a straight line over the first INIT_FIT_S."""
+    m = max(3, min(int(round(INIT_FIT_S / dt)), y.size // 4))
+    seg = y[:m]
+    ok = np.isfinite(seg)
+    if ok.sum() < 2:
+        v = y[np.isfinite(y)]
+        return (float(v[0]) if v.size else float("nan")), 0.0
+    t = np.arange(m)[ok] * dt
+    slope, icpt = np.polyfit(t, seg[ok], 1)
+    return float(icpt), float(slope)
+
+
+def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) runs of True."""
+    d = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
+def _make_windows(k: int, log, ranges: list[tuple[int, int]], burn_s: float,
+                  notes: list[str]) -> list[_Window]:
+    dt = float(log.dt)
+    nsub = max(1, int(math.ceil(dt / REPLAY_STEP_S - 1e-9)))
+    pc = np.column_stack([log.signals["pc1"], log.signals["pc2"]])
+    y = np.column_stack([log.signals["Tp"], log.signals["Tu"]])
+    n = len(log)
+    tin = np.full((n, 2), np.nan)
+    for j, name in enumerate(("Tpi", "Tui")):
+        if name in log.signals:
+            tin[:, j] = log.signals[name]
+    segs = [tuple(s) for s in (log.segments or [(0, n)])]
+    label = log.path or f"source {k}"
+    out = []
+    min_n = int(math.ceil(MIN_WINDOW_S / dt))
+    for a0, b0 in ranges:
+        pieces = []
+        for sa, sb in segs:
+            a, b = max(a0, sa), min(b0, sb)
+            if b - a <= 0:
+                continue
+            good = np.all(np.isfinite(pc[a:b]), axis=1)
+            pieces += [(a + ra, a + rb) for ra, rb in _runs(good)]
+        if len(pieces) > 1:
+            notes.append(f"{label}: window {log.time_s[a0]:.1f}-{log.time_s[b0 - 1]:.1f} s split "
+                         f"into {len(pieces)} parts at gaps / missing commands")
+        for a, b in pieces:
+            if b - a < min_n:
+                notes.append(f"{label}: part {log.time_s[a]:.1f}-{log.time_s[b - 1]:.1f} s is "
+                             f"shorter than {MIN_WINDOW_S:g} s; not used")
+                continue
+            yy = y[a:b].copy()
+            if np.count_nonzero(np.isfinite(yy).all(axis=1)) < min_n // 2:
+                notes.append(f"{label}: part {log.time_s[a]:.1f}-{log.time_s[b - 1]:.1f} s has "
+                             "too few valid temperatures; not used")
+                continue
+            ti = tin[a:b].copy()
+            logged = []
+            for j in range(2):
+                col = ti[:, j]
+                fin = np.isfinite(col)
+                use = fin.mean() > 0.9
+                if use and not fin.all():
+                    idx = np.arange(col.size)
+                    col[~fin] = np.interp(idx[~fin], idx[fin], col[fin])
+                logged.append(bool(use))
+                if not use:
+                    ti[:, j] = np.nan
+            starts = [_line_start(yy[:, j], dt) for j in range(2)]
+            burn = min(int(round(burn_s / dt)), (b - a) // 5)
+            out.append(_Window(source=k, a=a, b=b, dt=dt, nsub=nsub, burn=burn,
+                               pc=np.ascontiguousarray(pc[a:b]), y=yy, tin=ti,
+                               logged=(logged[0], logged[1]),
+                               y0=np.array([s[0] for s in starts]),
+                               dy0=np.array([s[1] for s in starts]),
+                               t0=float(log.time_s[a]), t1=float(log.time_s[b - 1])))
+    return out
+
+
+# =========================================================================
+# Model and residuals
+# =========================================================================
+class _Problem:
+    """Output-error residuals of all windows as a function of the 6-vector theta.
+
+    theta = [hA/hA0, Cv1/Cv1_0, Cv2/Cv2_0, Tpi, Tui, sensor_tau].
+    """
+
+    def __init__(self, plant: Plant, windows: list[_Window]):
+        self.plant = plant
+        self.windows = windows
+        proc = plant.process
+        self.theta0 = np.array([1.0, 1.0, 1.0, proc.Tpi, proc.Tui, proc.sensor_tau])
+        self.phi = [np.zeros(0), np.zeros(0)]
+        self.sigma = np.array([_diff_noise(windows, 0), _diff_noise(windows, 1)])
+        self.nfev = 0
+
+    def plant_at(self, theta) -> Plant:
+        p = self.plant
+        proc = dataclasses.replace(p.process, hA=p.process.hA * theta[0], Tpi=float(theta[3]),
+                                   Tui=float(theta[4]), sensor_tau=_tau_eff(theta[5]))
+        valves = tuple(dataclasses.replace(v, Cv=v.Cv * theta[1 + i]) for i, v in enumerate(p.valves))
+        return dataclasses.replace(p, process=proc, valves=valves)
+
+    def readings(self, theta, w: _Window) -> np.ndarray:
+        from rcatool.simulate import simulate_readings
+        plant = self.plant_at(theta)
+        tin = w.tin.copy()
+        for j in range(2):
+            if not w.logged[j]:
+                tin[:, j] = theta[3 + j]
+        tau = plant.process.sensor_tau
+        state = [v.Aa * w.pc[0, i] / v.k for i, v in enumerate(plant.valves)]
+        state = [state[0], 0.0, state[1], 0.0, w.y0[0] + tau * w.dy0[0],
+                 w.y0[1] + tau * w.dy0[1], w.y0[0], w.y0[1]]
+        self.nfev += 1
+        return simulate_readings(plant, w.pc, tin, w.dt, w.nsub, np.array(state))
+
+    def raw_residuals(self, theta) -> list[np.ndarray]:
+        """Per window (n, 2) measured - simulated, NaN over the burn-in and missing samples."""
+        out = []
+        for w in self.windows:
+            r = w.y - self.readings(theta, w)
+            r[: w.burn] = np.nan
+            out.append(r)
+        return out
+
+    def residuals(self, theta) -> np.ndarray:
+        """Whitened, noise-normalised residual vector (fixed length; invalid samples 0)."""
+        from rcatool.isolation import whitened
+        parts = []
+        for r in self.raw_residuals(theta):
+            for j in range(2):
+                if self.phi[j].size:
+                    wr, ok = whitened(np.ascontiguousarray(r[:, j]), self.phi[j])
+                else:
+                    wr, ok = r[:, j], np.isfinite(r[:, j])
+                parts.append(np.where(ok, wr, 0.0) / self.sigma[j])
+        return np.concatenate(parts)
+
+    def count(self, theta) -> int:
+        return int(np.count_nonzero(self.residuals(theta)))
+
+    def jacobian(self, theta, idx: Sequence[int], r0=None) -> np.ndarray:
+        r0 = self.residuals(theta) if r0 is None else r0
+        J = np.empty((r0.size, len(idx)))
+        for c, i in enumerate(idx):
+            h = _STEP[i]
+            t = theta.copy()
+            if i == 5:
+                if t[5] + h > _TAU_MAX:
+                    h = -h
+                elif t[5] < TAU_MIN_S:   # ideal sensor: secant to the smallest replayed lag
+                    h = TAU_MIN_S + h - _tau_eff(t[5])
+                    t[5] = _tau_eff(t[5])
+            t[i] += h
+            J[:, c] = (self.residuals(t) - r0) / h
+        return J
+
+    def fit_noise(self, theta) -> None:
+        """AR model and innovation std of each fluid's residual at theta."""
+        from rcatool.isolation import fit_ar, whitened
+        raw = self.raw_residuals(theta)
+        for j in range(2):
+            r = _joined(raw, j)
+            phi = fit_ar(r)
+            if phi.size:
+                wr, ok = whitened(np.ascontiguousarray(r), phi)
+                wr = wr[ok]
+            else:
+                wr = r[np.isfinite(r)] - np.nanmean(r)
+            self.phi[j] = phi
+            self.sigma[j] = max(float(np.std(wr)), 1e-9)
+
+    def noise_summary(self, theta) -> dict:
+        raw = self.raw_residuals(theta)
+        nom = self.raw_residuals(self.theta0)
+        out = {}
+        for j, name in enumerate(("Tp", "Tu")):
+            r = _joined(raw, j)
+            rn = _joined(nom, j)
+            out[name] = {"std": float(np.nanstd(r)), "ar": [float(c) for c in self.phi[j]],
+                         "innovation_std": float(self.sigma[j]),
+                         "rms_nominal": float(np.sqrt(np.nanmean(rn ** 2)))}
+        return out
+
+
+def _tau_eff(tau: float) -> float:
+    """Sensor lag actually replayed: 0 below TAU_MIN_S."""
+    tau = float(tau)
+    return tau if tau >= TAU_MIN_S else 0.0
+
+
+#: Finite-difference steps of theta's components.
+_STEP = np.array([1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3])
+
+
+def _joined(raw: list[np.ndarray], j: int) -> np.ndarray:
+    """Residual column j of all windows, separated by NaN runs (no AR lag spans two windows)."""
+    from rcatool.isolation import MAX_AR_ORDER
+    gap = np.full(MAX_AR_ORDER + 2, np.nan)
+    parts = []
+    for r in raw:
+        parts += [r[:, j], gap]
+    return np.concatenate(parts[:-1]) if parts else np.zeros(0)
+
+
+def _diff_noise(windows: list[_Window], j: int) -> float:
+    """Robust white-noise level of reading j from first differences [K] (first-pass weight)."""
+    d = np.concatenate([np.diff(w.y[:, j]) for w in windows])
+    d = d[np.isfinite(d)]
+    if d.size < 10:
+        return 0.05
+    s = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2.0)
+    if s <= 0:
+        s = float(np.std(d)) / math.sqrt(2.0)
+    return max(s, 1e-4)
+
+
+# =========================================================================
+# Identifiability
+# =========================================================================
+def _covariance(J: np.ndarray, s2: float = 1.0):
+    """Covariance s2 (J^T J)^-1 (eigenvalue-floored), std and correlation matrix."""
+    F = J.T @ J
+    d = np.sqrt(np.diag(F))
+    dd = np.where(d > 0, d, 1.0)
+    Fn = F / np.outer(dd, dd)
+    lam, V = np.linalg.eigh(Fn)
+    floor = max(float(lam.max()), 1e-300) * 1e-15
+    Cn = (V / np.maximum(lam, floor)) @ V.T
+    cov = s2 * Cn / np.outer(dd, dd)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    std = np.where(d > 0, std, np.inf)
+    cs = np.sqrt(np.maximum(np.diag(Cn), 1e-300))
+    corr = Cn / np.outer(cs, cs)
+    return cov, std, corr
+
+
+def _scales(prob: _Problem, theta, max_rel_std: float) -> np.ndarray:
+    """Largest acceptable 1-sigma of each theta component (see module doc)."""
+    drive = []
+    for j in range(2):
+        num, cnt = 0.0, 0
+        for w in prob.windows:
+            v = w.y[:, j]
+            v = v[np.isfinite(v)]
+            num += float(np.sum(np.abs(theta[3 + j] - v)))
+            cnt += v.size
+        drive.append(num / max(cnt, 1))
+    return np.array([max_rel_std, max_rel_std, max_rel_std, max_rel_std * drive[0],
+                     max_rel_std * drive[1], MAX_TAU_STD_S])
+
+
+def _select(J: np.ndarray, cand: list[int], scale: np.ndarray, s2: float, max_corr: float):
+    """Greedy removal of non-identifiable parameters; returns (kept, {index: reason})."""
+    kept = list(cand)
+    cols = {i: c for c, i in enumerate(cand)}
+    dropped: dict[int, str] = {}
+    while kept:
+        Jk = J[:, [cols[i] for i in kept]]
+        _, std, corr = _covariance(Jk, s2)
+        ratio = std / scale[kept]
+        worst, why = None, ""
+        bad = []
+        for c, i in enumerate(kept):
+            others = [(abs(corr[c, e]), kept[e]) for e in range(len(kept)) if e != c]
+            rho, partner = max(others) if others else (0.0, None)
+            if not np.isfinite(std[c]):
+                bad.append((math.inf, i, "it has no effect on the readings in these windows"))
+            elif ratio[c] > 1.0:
+                bad.append((ratio[c], i, f"its 1-sigma uncertainty would be {_std_text(i, std[c])}, "
+                                         f"more than the limit {_std_text(i, scale[i])}"))
+            elif rho > max_corr:
+                bad.append((ratio[c], i, f"it is collinear with {_NAMES[partner]} "
+                                         f"(|rho| = {rho:.4f} > {max_corr:g}): the data fix only a "
+                                         "combination of the two"))
+        if not bad:
+            break
+        bad.sort(key=lambda t: (-t[0], _DROP_ORDER.index(t[1])))
+        _, worst, why = bad[0]
+        dropped[worst] = why
+        kept.remove(worst)
+    return kept, dropped
+
+
+#: Tie-break of the removal (first = removed first).
+_DROP_ORDER = [5, 0, 4, 3, 2, 1]
+
+
+def _std_text(i: int, v: float) -> str:
+    if i < 3:
+        return f"{100 * v:.0f} %" if math.isfinite(v) else "unbounded"
+    return f"{v:.3g} {'s' if i == 5 else 'K'}"
+
+
+# =========================================================================
+# Fitting
+# =========================================================================
+_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, TAU_MIN_S])
+_HI = np.array([5.0, 5.0, 5.0, np.inf, np.inf, _TAU_MAX])
+_XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3])
+
+
+def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int) -> np.ndarray:
+    from scipy.optimize import least_squares
+    theta = theta.copy()
+    if not idx:
+        return theta
+    lo = _LO[idx].copy()
+    hi = _HI[idx].copy()
+    for c, i in enumerate(idx):
+        if i in (3, 4):
+            lo[c], hi[c] = prob.theta0[i] - 20.0, prob.theta0[i] + 20.0
+    x0 = np.clip(theta[idx], lo + 1e-9, hi - 1e-9)
+
+    def full(x):
+        t = theta.copy()
+        t[idx] = x
+        return t
+
+    def fun(x):
+        return prob.residuals(full(x))
+
+    def jac(x):
+        return prob.jacobian(full(x), idx)
+
+    res = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=_XSCALE[idx], method="trf",
+                        xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+    return full(res.x)
+
+
+def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_std: float,
+            max_corr: float, max_nfev: int, rounds: int):
+    """Select, fit, re-select; returns (theta, kept, dropped, cov, prob, conditional)."""
+    prob = _Problem(plant, windows)
+    theta = prob.theta0.copy()
+    J = prob.jacobian(theta, cand)
+    kept, dropped = _select(J, cand, _scales(prob, theta, max_rel_std), 1.0, max_corr)
+    seen = set()
+    for _ in range(rounds):
+        seen.add(tuple(kept))
+        start = prob.theta0.copy()
+        start[kept] = theta[kept]
+        theta = _fit(prob, start, kept, max_nfev)
+        prob.fit_noise(theta)
+        theta = _fit(prob, theta, kept, max_nfev)
+        J = prob.jacobian(theta, cand)
+        new_kept, dropped = _select(J, cand, _scales(prob, theta, max_rel_std), 1.0, max_corr)
+        if tuple(new_kept) in seen or new_kept == kept:
+            break
+        kept = new_kept
+    prob.fit_noise(theta)
+    r = prob.residuals(theta)
+    n_ok = int(np.count_nonzero(r))
+    s2 = float(r @ r) / max(n_ok - len(kept), 1)
+    cov = np.zeros((0, 0))
+    if kept:
+        Jk = prob.jacobian(theta, kept, r)
+        cov, _, _ = _covariance(Jk, s2)
+    # conditional: a kept parameter collinear (in the full candidate set) with a held one
+    conditional: dict[int, list[int]] = {}
+    if dropped and kept:
+        Jc = prob.jacobian(theta, cand, r)
+        _, _, corr = _covariance(Jc, s2)
+        pos = {i: c for c, i in enumerate(cand)}
+        for i in kept:
+            partners = [j for j in dropped if abs(corr[pos[i], pos[j]]) > max_corr]
+            if partners:
+                conditional[i] = partners
+    return theta, kept, dropped, cov, prob, conditional, n_ok
+
+
+# =========================================================================
+# Public entry points
+# =========================================================================
+def _resolve_fit(fit: Iterable[str]) -> list[str]:
+    if isinstance(fit, str):
+        fit = (fit,)
+    names: list[str] = []
+    for f in fit:
+        if f not in FIT_GROUPS:
+            raise ConfigError(f"fit {f!r}: expected any of {', '.join(FIT_GROUPS)}")
+        for n in FIT_GROUPS[f]:
+            if n not in names:
+                names.append(n)
+    return [n for n in _NAMES if n in names]
+
+
+def _as_list(sources) -> list:
+    if isinstance(sources, (list, tuple)):
+        return list(sources)
+    return [sources]
+
+
+def _is_pair(w) -> bool:
+    return (isinstance(w, (list, tuple)) and len(w) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in w))
+
+
+def _window_spec(windows, nsrc: int) -> list:
+    """Per source: None (whole log) or a list of (start_s, stop_s)."""
+    if windows is None:
+        return [None] * nsrc
+    if _is_pair(windows):
+        return [[tuple(windows)]] * nsrc
+    windows = list(windows)
+    if windows and all(_is_pair(w) for w in windows):
+        return [[tuple(w) for w in windows]] * nsrc
+    if len(windows) != nsrc:
+        raise ConfigError("windows: give (start_s, stop_s) pairs for every source, or one entry "
+                          f"(None or a list of pairs) per source; got {len(windows)} entries for "
+                          f"{nsrc} sources")
+    out = []
+    for w in windows:
+        if w is None:
+            out.append(None)
+        elif _is_pair(w):
+            out.append([tuple(w)])
+        elif all(_is_pair(x) for x in w):
+            out.append([tuple(x) for x in w])
+        else:
+            raise ConfigError(f"windows entry {w!r}: expected None or (start_s, stop_s) pairs")
+    return out
+
+
+def _data_sha256(log) -> str:
+    h = hashlib.sha256()
+    h.update(np.asarray(log.time_s, dtype=float).tobytes())
+    for k in sorted(log.signals):
+        h.update(k.encode())
+        h.update(np.ascontiguousarray(log.signals[k], dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def _load(source, plant: Plant):
+    from rcatool.io import LogData
+    if isinstance(source, LogData):
+        return source
+    from rcatool.pipeline import load_log
+    return load_log(source, plant)
+
+
+def calibrate(sources, plant: Plant | str | Path | None = None, *,
+              windows=None, fit: Iterable[str] = DEFAULT_FIT,
+              max_rel_std: float = MAX_REL_STD, max_corr: float = MAX_CORR,
+              burn_s: float = BURN_S, drift_warn_pct: float = DRIFT_WARN_PCT,
+              allow_conditional: bool = True, max_nfev: int = 60,
+              method_note: str | None = None) -> Calibration:
+    """Fit the plant constants the healthy data can identify (output-error least squares).
+
+    Parameters
+    ----------
+    sources : path, DataFrame, LogData, or a list of them
+        Logs the user declares healthy (read with the plant's ``[log]`` settings).
+    plant : Plant, path to a plant TOML, or None
+        The nominal plant (default: the paper's pilot). Its values are the
+        starting point and the values held for parameters the data cannot
+        identify.
+    windows : optional
+        Healthy time windows [s since each log's first sample]: one
+        ``(start_s, stop_s)`` pair or a list of pairs applied to every source,
+        or one entry per source (None = the whole log, or a list of pairs).
+        Windows are split at gaps and missing commands; parts shorter than
+        ``MIN_WINDOW_S`` are dropped (noted in ``warnings``).
+    fit : iterable of str
+        What to fit: ``hA``, ``flow_gain`` (both valves; or ``flow_gain.process``,
+        ``flow_gain.utility``, ``Cv_process``, ``Cv_utility``), ``inlet`` (or
+        ``Tpi``, ``Tui``; skipped for an inlet the log records), ``sensor_tau``.
+    max_rel_std, max_corr : float
+        Identifiability limits (module doc).
+    burn_s : float
+        Start-up of each window left out of the fit [s].
+    drift_warn_pct : float
+        hA / Cv drift from nominal [%] that raises a warning.
+    allow_conditional : bool
+        Fit a parameter even when a collinear partner had to be held at nominal
+        (default; flagged ``conditional``). False holds such parameters too.
+    max_nfev : int
+        Evaluation limit of each least-squares run.
+
+    Returns
+    -------
+    Calibration
+
+    Raises
+    ------
+    ConfigError
+        Bad ``fit`` / ``windows``.
+    InputError
+        No usable window.
+    """
+    if not isinstance(plant, Plant):
+        plant = load_plant(plant) if plant is not None else default_plant()
+    srcs = _as_list(sources)
+    if not srcs:
+        raise ConfigError("calibrate: no source given")
+    names = _resolve_fit(fit)
+    spec = _window_spec(windows, len(srcs))
+    notes: list[str] = []
+    wins: list[_Window] = []
+    prov = []
+    for k, (src, wspec) in enumerate(zip(srcs, spec)):
+        log = _load(src, plant)
+        entry = {"path": str(log.path) if log.path else "<in-memory data>"}
+        if log.sha256:
+            entry["sha256"] = log.sha256
+        else:
+            entry["data_sha256"] = _data_sha256(log)
+        prov.append(entry)
+        n = len(log)
+        if wspec is None:
+            ranges = [(0, n)]
+        else:
+            ranges = []
+            for t0, t1 in wspec:
+                if not t1 > t0:
+                    raise ConfigError(f"window ({t0}, {t1}): expected start_s < stop_s")
+                a = int(np.searchsorted(log.time_s, t0, side="left"))
+                b = int(np.searchsorted(log.time_s, t1, side="right"))
+                if b - a < 2:
+                    raise ConfigError(f"window ({t0:g}, {t1:g}) s holds no samples of "
+                                      f"{entry['path']} (0-{log.time_s[-1]:g} s)")
+                ranges.append((a, b))
+        wins += _make_windows(k, log, ranges, burn_s, notes)
+    return _calibrate_windows(plant, wins, names, prov, notes, max_rel_std=max_rel_std,
+                              max_corr=max_corr, drift_warn_pct=drift_warn_pct,
+                              allow_conditional=allow_conditional, max_nfev=max_nfev,
+                              method_note=method_note)
+
+
+def self_calibrate(log, plant: Plant, window: tuple[int, int], *,
+                   fit: Iterable[str] = DEFAULT_FIT, max_rel_std: float = MAX_REL_STD,
+                   max_corr: float = MAX_CORR, burn_s: float = BURN_S,
+                   allow_conditional: bool = True, max_nfev: int = 30) -> Calibration:
+    """Calibrate ``plant`` on a log's own healthy baseline, samples ``[start_idx, stop_idx)``.
+
+    For the diagnosis: fits only what that window identifies (a constant-command
+    baseline identifies little; see the module doc) and returns quickly (a
+    75 s window at 10 Hz takes a few tens of milliseconds once compiled).
+    ``log`` is a :class:`rcatool.io.LogData`; the provenance names the log and
+    the window.
+    """
+    a, b = int(window[0]), int(window[1])
+    n = len(log)
+    if not 0 <= a < b <= n:
+        raise ConfigError(f"self_calibrate: window {window!r} outside the log's 0..{n} samples")
+    notes: list[str] = []
+    wins = _make_windows(0, log, [(a, b)], burn_s, notes)
+    entry = {"path": str(log.path) if log.path else "<in-memory data>"}
+    if log.sha256:
+        entry["sha256"] = log.sha256
+    else:
+        entry["data_sha256"] = _data_sha256(log)
+    return _calibrate_windows(plant, wins, _resolve_fit(fit), [entry], notes,
+                              max_rel_std=max_rel_std, max_corr=max_corr,
+                              drift_warn_pct=DRIFT_WARN_PCT, allow_conditional=allow_conditional,
+                              max_nfev=max_nfev, rounds=2,
+                              method_note="self-calibration on the log's own baseline window")
+
+
+def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov: list[dict],
+                       notes: list[str], *, max_rel_std: float, max_corr: float,
+                       drift_warn_pct: float, allow_conditional: bool, max_nfev: int,
+                       rounds: int = 3, method_note: str | None = None) -> Calibration:
+    if not wins:
+        raise InputError("calibrate: no usable window (each needs at least "
+                         f"{MIN_WINDOW_S:g} s of valid commands and temperatures)")
+    logged = [all(w.logged[j] for w in wins) for j in range(2)]
+    status: dict[int, str] = {}
+    reasons: dict[int, str] = {}
+    cand = []
+    for i, nm in enumerate(_NAMES):
+        if nm not in names:
+            status[i], reasons[i] = "not requested", ""
+        elif i in (3, 4) and logged[i - 3]:
+            status[i] = "logged"
+            reasons[i] = f"the log records {nm}; used as an input, not fitted"
+        else:
+            cand.append(i)
+    theta, kept, dropped, cov, prob, conditional, n_ok = _engine(
+        plant, wins, cand, max_rel_std=max_rel_std, max_corr=max_corr, max_nfev=max_nfev,
+        rounds=rounds)
+    if not allow_conditional and conditional:
+        for i, partners in conditional.items():
+            dropped[i] = ("collinear with " + ", ".join(_NAMES[j] for j in partners)
+                          + ", which the data could not identify (allow_conditional=False)")
+        kept2 = [i for i in kept if i not in conditional]
+        theta2 = prob.theta0.copy()
+        theta2[kept2] = theta[kept2]
+        theta, kept, dropped2, cov, prob, conditional, n_ok = _engine(
+            plant, wins, kept2, max_rel_std=max_rel_std, max_corr=max_corr,
+            max_nfev=max_nfev, rounds=1)
+        dropped.update(dropped2)
+    std = np.full(6, np.nan)
+    for c, i in enumerate(kept):
+        std[i] = math.sqrt(max(cov[c, c], 0.0))
+    for i in dropped:
+        status[i], reasons[i] = "held", f"not identifiable, held at nominal: {dropped[i]}"
+        theta[i] = prob.theta0[i]
+    for i in kept:
+        if i in conditional:
+            status[i] = "conditional"
+            reasons[i] = ("fitted with " + ", ".join(_NAMES[j] for j in conditional[i])
+                          + " held at nominal; they are collinear, so this value absorbs their "
+                          "error and its drift is not a diagnosis")
+        else:
+            status[i], reasons[i] = "fitted", ""
+    fitted_plant = prob.plant_at(theta)
+    if 5 not in kept:   # held: exactly the nominal lag (plant_at rounds tiny lags to 0)
+        fitted_plant = dataclasses.replace(fitted_plant, process=dataclasses.replace(
+            fitted_plant.process, sensor_tau=plant.process.sensor_tau))
+    base = plant.process
+    nominal = [base.hA, plant.valves[0].Cv, plant.valves[1].Cv, base.Tpi, base.Tui,
+               base.sensor_tau]
+    value = [fitted_plant.process.hA, fitted_plant.valves[0].Cv, fitted_plant.valves[1].Cv,
+             fitted_plant.process.Tpi, fitted_plant.process.Tui, fitted_plant.process.sensor_tau]
+    scale = [base.hA, plant.valves[0].Cv, plant.valves[1].Cv, 1.0, 1.0, 1.0]
+    params = []
+    for i, nm in enumerate(_NAMES):
+        key, unit, _ = PARAMETERS[nm]
+        fitted = i in kept
+        drift = value[i] - nominal[i]
+        pct = None
+        if i < 3 or (i == 5 and nominal[i] > 0):
+            pct = 100.0 * drift / nominal[i]
+        params.append({
+            "name": nm, "key": key, "unit": unit, "nominal": float(nominal[i]),
+            "value": float(value[i]),
+            "std": float(std[i] * scale[i]) if fitted else None,
+            "identifiable": bool(fitted and i not in conditional),
+            "fitted": bool(fitted), "conditional": bool(i in conditional),
+            "status": status[i], "drift": float(drift), "drift_pct": pct,
+            "reason": reasons[i]})
+    warn = _drift_warnings(params, drift_warn_pct)
+    noise = prob.noise_summary(theta)
+    win_list = [{"source": w.source, "start_s": w.t0, "stop_s": w.t1} for w in wins]
+    table = _calibration_table(params, noise, warn, prov, win_list, n_ok // 2, method_note)
+    fitted_plant = dataclasses.replace(fitted_plant, calibration=table)
+    return Calibration(plant=fitted_plant, nominal=plant, parameters=params, noise=noise,
+                       drift_warnings=warn, warnings=notes, sources=prov, windows=win_list,
+                       samples=n_ok // 2)
+
+
+def _drift_warnings(params: list[dict], pct_limit: float) -> list[str]:
+    out = []
+    for p in params:
+        if not p["identifiable"]:
+            continue
+        nm, pct = p["name"], p["drift_pct"]
+        sig = p["std"] is not None and abs(p["drift"]) > 2.0 * p["std"]
+        if nm == "hA" and pct is not None and abs(pct) > pct_limit and sig:
+            out.append(f"hA {abs(pct):.0f} % {'below' if pct < 0 else 'above'} nominal"
+                       + (" - fouling?" if pct < 0 else " - nominal value too low, or a cleaned "
+                          "heat-transfer surface?"))
+        elif nm.startswith("Cv_") and pct is not None and abs(pct) > pct_limit and sig:
+            valve = nm[3:]
+            out.append(f"{valve} valve Cv {abs(pct):.0f} % {'below' if pct < 0 else 'above'} "
+                       "nominal - valve mis-sized or partly blocked?")
+        elif nm in ("Tpi", "Tui") and abs(p["drift"]) > DRIFT_WARN_INLET_K and sig:
+            out.append(f"{nm} {abs(p['drift']):.1f} K {'below' if p['drift'] < 0 else 'above'} "
+                       "its design value - check the supply, or log the inlet temperature")
+        elif nm == "sensor_tau" and p["value"] > DRIFT_WARN_TAU_S:
+            out.append(f"temperature sensors lag by {p['value']:.1f} s - fouled thermowell or "
+                       "sensor mounted too far from the fluid?")
+    return out
+
+
+def _calibration_table(params, noise, warn, prov, win_list, samples, method_note) -> dict:
+    from rcatool import __version__
+    ptab = {}
+    for p in params:
+        row = {"key": p["key"], "unit": p["unit"], "nominal": p["nominal"], "value": p["value"],
+               "identifiable": p["identifiable"], "fitted": p["fitted"],
+               "conditional": p["conditional"], "status": p["status"], "drift": p["drift"]}
+        if p["std"] is not None:
+            row["std"] = p["std"]
+        if p["drift_pct"] is not None:
+            row["drift_pct"] = p["drift_pct"]
+        if p["reason"]:
+            row["reason"] = p["reason"]
+        ptab[p["name"]] = row
+    return {
+        "schema": _SCHEMA,
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "tool_version": __version__,
+        "method": method_note or ("output-error least squares: coupled replay of both valves "
+                                  "and temperatures, AR-whitened residuals"),
+        "samples": int(samples),
+        "sources": [dict(s) for s in prov],
+        "windows": [dict(w) for w in win_list],
+        "drift_warnings": list(warn),
+        "parameters": ptab,
+        "noise": {k: {"std": v["std"], "ar": list(v["ar"]), "innovation_std": v["innovation_std"],
+                      "rms_nominal": v["rms_nominal"]} for k, v in noise.items()},
+    }
