@@ -111,7 +111,7 @@ DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau")
 #: A parameter whose 1-sigma uncertainty exceeds this fraction of its scale is not identifiable.
 MAX_REL_STD = 0.5
 #: ... nor one correlated with another by more than this.
-MAX_CORR = 0.99
+MAX_CORR = 0.999
 #: Scale of sensor_tau for the uncertainty test [s].
 MAX_TAU_STD_S = 0.5
 #: A fitted hA or Cv further than this from nominal [%] raises a drift warning.
@@ -120,8 +120,9 @@ DRIFT_WARN_PCT = 10.0
 DRIFT_WARN_INLET_K = 2.0
 #: A fitted sensor lag above this [s] raises a warning.
 DRIFT_WARN_TAU_S = 3.0
-#: Replay integration step [s] (exact valve + RK4; 20 ms: replay error ~1e-6 K).
-REPLAY_STEP_S = 0.02
+#: Replay integration step [s] (exact valve + RK4; at 50 ms the replayed readings of the
+#: pilot differ from the 2 ms simulator by < 1e-5 K, far below any sensor noise).
+REPLAY_STEP_S = 0.05
 #: Start-up left out of each window [s] (at most a fifth of the window).
 BURN_S = 10.0
 #: Shortest usable window [s].
@@ -379,18 +380,22 @@ class _Problem:
         return dataclasses.replace(p, process=proc, valves=valves)
 
     def readings(self, theta, w: _Window) -> np.ndarray:
-        from rcatool.simulate import simulate_readings
-        plant = self.plant_at(theta)
+        """Replayed sensor readings (n, 2) of window w at theta [degC]."""
+        from rcatool.replay import replay_plant
+        proc = self.plant.process
+        tau = _tau_eff(theta[5])
         tin = w.tin.copy()
         for j in range(2):
             if not w.logged[j]:
                 tin[:, j] = theta[3 + j]
-        tau = plant.process.sensor_tau
-        state = [v.Aa * w.pc[0, i] / v.k for i, v in enumerate(plant.valves)]
-        state = [state[0], 0.0, state[1], 0.0, w.y0[0] + tau * w.dy0[0],
-                 w.y0[1] + tau * w.dy0[1], w.y0[0], w.y0[1]]
+        vpar = np.array([[v.m, v.mu, v.k, v.Aa, v.Cv * math.sqrt(v.dP / v.sg) * theta[1 + i]]
+                         for i, v in enumerate(self.plant.valves)])
+        x0 = np.array([self.plant.valves[0].Aa * w.pc[0, 0] / self.plant.valves[0].k, 0.0,
+                       self.plant.valves[1].Aa * w.pc[0, 1] / self.plant.valves[1].k, 0.0])
+        T0 = np.array([w.y0[0] + tau * w.dy0[0], w.y0[1] + tau * w.dy0[1], w.y0[0], w.y0[1]])
         self.nfev += 1
-        return simulate_readings(plant, w.pc, tin, w.dt, w.nsub, np.array(state))
+        return replay_plant(vpar, w.dt, w.nsub, w.pc, tin, x0, T0, proc.Vp, proc.Vu,
+                            proc.a * theta[0], proc.b * theta[0], tau)
 
     def raw_residuals(self, theta) -> list[np.ndarray]:
         """Per window (n, 2) measured - simulated, NaN over the burn-in and missing samples."""
@@ -578,7 +583,14 @@ _HI = np.array([5.0, 5.0, 5.0, np.inf, np.inf, _TAU_MAX])
 _XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3])
 
 
-def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int) -> np.ndarray:
+#: Weak prior of the first pass only (theta units: relative for hA and Cv, K, s): keeps the
+#: first fit finite along directions the data do not determine; the final fit has none.
+_PRIOR_SD = np.array([0.25, 0.25, 0.25, 2.0, 2.0, 1.0])
+
+
+def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
+         prior: bool = False) -> np.ndarray:
+    """Least squares over theta[idx] (others fixed); optionally with the weak prior."""
     from scipy.optimize import least_squares
     theta = theta.copy()
     if not idx:
@@ -589,6 +601,9 @@ def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int) -> np
         if i in (3, 4):
             lo[c], hi[c] = prob.theta0[i] - 20.0, prob.theta0[i] + 20.0
     x0 = np.clip(theta[idx], lo + 1e-9, hi - 1e-9)
+    mu0 = prob.theta0[idx].copy()
+    mu0[np.array(idx) == 5] = max(mu0[np.array(idx) == 5].max(initial=0.0), TAU_MIN_S)
+    psd = _PRIOR_SD[idx]
 
     def full(x):
         t = theta.copy()
@@ -596,10 +611,12 @@ def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int) -> np
         return t
 
     def fun(x):
-        return prob.residuals(full(x))
+        r = prob.residuals(full(x))
+        return np.concatenate([r, (x - mu0) / psd]) if prior else r
 
     def jac(x):
-        return prob.jacobian(full(x), idx)
+        J = prob.jacobian(full(x), idx)
+        return np.vstack([J, np.diag(1.0 / psd)]) if prior else J
 
     res = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=_XSCALE[idx], method="trf",
                         xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
@@ -608,42 +625,54 @@ def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int) -> np
 
 def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_std: float,
             max_corr: float, max_nfev: int, rounds: int):
-    """Select, fit, re-select; returns (theta, kept, dropped, cov, prob, conditional)."""
+    """First pass, select, final fit; returns (theta, kept, dropped, cov, prob, conditional, n).
+
+    1. all candidates, weak prior, first-pass noise weights (difference-based);
+    2. noise model (AR + innovation std) of each fluid from that fit's residual;
+    3. identifiability (whitened Fisher information of all candidates at that point);
+    4. the identifiable set, no prior, whitened residuals (held parameters at nominal);
+    5. re-check at the result: a parameter that fails now is removed and 4 repeated
+       (at most ``rounds`` times).
+    """
     prob = _Problem(plant, windows)
-    theta = prob.theta0.copy()
+    theta = _fit(prob, prob.theta0.copy(), cand, max_nfev, prior=True)
+    prob.fit_noise(theta)
     J = prob.jacobian(theta, cand)
     kept, dropped = _select(J, cand, _scales(prob, theta, max_rel_std), 1.0, max_corr)
-    seen = set()
-    for _ in range(rounds):
-        seen.add(tuple(kept))
+    Jk = None
+    for _ in range(max(rounds, 1)):
         start = prob.theta0.copy()
         start[kept] = theta[kept]
         theta = _fit(prob, start, kept, max_nfev)
-        prob.fit_noise(theta)
-        theta = _fit(prob, theta, kept, max_nfev)
-        J = prob.jacobian(theta, cand)
-        new_kept, dropped = _select(J, cand, _scales(prob, theta, max_rel_std), 1.0, max_corr)
-        if tuple(new_kept) in seen or new_kept == kept:
+        if not kept:
             break
-        kept = new_kept
-    prob.fit_noise(theta)
+        Jk = prob.jacobian(theta, kept)
+        kept2, dropped2 = _select(Jk, kept, _scales(prob, theta, max_rel_std), 1.0, max_corr)
+        if kept2 == kept:
+            break
+        dropped.update(dropped2)
+        kept = kept2
+        Jk = None
     r = prob.residuals(theta)
     n_ok = int(np.count_nonzero(r))
     s2 = float(r @ r) / max(n_ok - len(kept), 1)
     cov = np.zeros((0, 0))
     if kept:
-        Jk = prob.jacobian(theta, kept, r)
+        if Jk is None:
+            Jk = prob.jacobian(theta, kept, r)
         cov, _, _ = _covariance(Jk, s2)
-    # conditional: a kept parameter collinear (in the full candidate set) with a held one
+    # conditional: a kept parameter that would fail the test with the held ones free too
     conditional: dict[int, list[int]] = {}
     if dropped and kept:
-        Jc = prob.jacobian(theta, cand, r)
-        _, _, corr = _covariance(Jc, s2)
         pos = {i: c for c, i in enumerate(cand)}
+        _, std_all, corr = _covariance(J, 1.0)
+        scale = _scales(prob, theta, max_rel_std)
         for i in kept:
-            partners = [j for j in dropped if abs(corr[pos[i], pos[j]]) > max_corr]
-            if partners:
-                conditional[i] = partners
+            c = pos[i]
+            rho = {j: abs(corr[c, pos[j]]) for j in dropped}
+            if std_all[c] > scale[i] or max(rho.values()) > max_corr:
+                partners = sorted((j for j in dropped if rho[j] > 0.5), key=lambda j: -rho[j])
+                conditional[i] = partners or sorted(dropped)
     return theta, kept, dropped, cov, prob, conditional, n_ok
 
 

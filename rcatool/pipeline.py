@@ -281,6 +281,42 @@ def _baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None
     return min(found) if found else None
 
 
+def _hold_commands(log: LogData) -> LogData:
+    """Missing command samples hold the last valid command (the valve keeps its last input).
+
+    A valve positioner holds its last setpoint when a historian sample is lost,
+    so a zero-order hold is the physical repair; leading missing samples take
+    the first valid one. Done within each segment (gaps are never bridged);
+    the count is added to the log's warnings. Temperatures stay missing.
+    """
+    import dataclasses as dc
+    signals = dict(log.signals)
+    notes = []
+    for col in ("pc1", "pc2"):
+        x = np.asarray(signals[col], dtype=float)
+        miss = ~np.isfinite(x)
+        if not miss.any():
+            continue
+        y = x.copy()
+        for a, b in (log.segments or [(0, len(x))]):
+            seg = y[a:b]
+            ok = np.isfinite(seg)
+            if not ok.any():
+                continue
+            idx = np.where(ok, np.arange(seg.size), 0)
+            np.maximum.accumulate(idx, out=idx)
+            first = int(np.argmax(ok))
+            idx[:first] = first
+            y[a:b] = seg[idx]
+        filled = int((miss & np.isfinite(y)).sum())
+        if filled:
+            notes.append(f"{col}: {filled} missing command sample(s) held at the last valid value")
+        signals[col] = y
+    if not notes:
+        return log
+    return dc.replace(log, signals=signals, warnings=list(log.warnings) + notes)
+
+
 def _baseline_stop(log: LogData, seg: tuple[int, int], s: DiagnoseSettings) -> int:
     a, b = seg
     if s.baseline_until_s is not None:
@@ -322,6 +358,7 @@ def diagnose(source, plant: Plant | str | Path | None = None,
         plant = load_plant(plant) if plant is not None else default_plant()
     settings = dataclasses.replace(settings or DiagnoseSettings(), **overrides)
     log = load_log(source, plant, mapping=mapping, tz=tz)
+    log = _hold_commands(log)
     n = len(log)
     dt = log.dt
     segs = [sg for sg in (log.segments or [(0, n)]) if sg[1] - sg[0] > 0]

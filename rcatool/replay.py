@@ -26,7 +26,7 @@ import numpy as np
 from rcatool._jit import njit
 from rcatool.actuator import zoh_closed_form
 
-__all__ = ["replay_temperature", "smooth_given_flow"]
+__all__ = ["replay_temperature", "smooth_given_flow", "replay_plant"]
 
 
 @njit(cache=True)
@@ -196,3 +196,88 @@ def smooth_given_flow(m, mu0, k0, Aa, c0, dt, nsub, pc, X, T0, Tm0, T_other, dT_
             x1 = nx1
             x2 = nx2
     return Tm
+
+
+@njit(cache=True)
+def _coupled_rhs(Tp, Tu, Sp, Su, Fp, Fu, Tpi, Tui, Vp, Vu, a, b, tau):
+    """eq. 11 for both fluids plus first-order sensors; returns the four rates."""
+    dTp = Fp / Vp * (Tpi - Tp) + a * (Tu - Tp)
+    dTu = Fu / Vu * (Tui - Tu) + b * (Tp - Tu)
+    if tau > 0.0:
+        return dTp, dTu, (Tp - Sp) / tau, (Tu - Su) / tau
+    return dTp, dTu, dTp, dTu
+
+
+@njit(cache=True)
+def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
+    """Replay both valves and both (coupled) fluid temperatures from the commands, no fault.
+
+    The full-plant output-error model of :mod:`rcatool.calibrate`: unlike
+    :func:`replay_temperature` neither fluid's measured temperature is an
+    input. Same integration as :mod:`rcatool.simulate`: per sample ``nsub``
+    sub-steps, each valve advanced exactly (ZOH, command held over the
+    sample), RK4 on Tp, Tu and the sensor states with the exact flows at the
+    sub-step's start, middle and end.
+
+    Parameters (SI, temperatures degC): ``vpar`` (2, 5) per valve
+    ``[m, mu, k, Aa, flow_gain]``; ``dt`` sample period [s]; ``pc`` (n, 2)
+    commands [Pa]; ``tin`` (n, 2) inlet temperatures Tpi, Tui per sample;
+    ``x0`` = [X1, X1', X2, X2'] and ``T0`` = [Tp, Tu, Tpm, Tum] at the first
+    sample; ``Vp, Vu`` [m^3]; ``a, b`` heat-exchange rates of eq. 11 [1/s];
+    ``tau`` sensor time constant [s] (0 = ideal sensor; keep ``dt/nsub``
+    below about ``2.5 tau``, RK4's stability limit).
+
+    Returns
+    -------
+    ndarray (n, 2)
+        Sensor readings Tpm, Tum at the samples [degC].
+    """
+    n = pc.shape[0]
+    out = np.empty((n, 2))
+    h = dt / nsub
+    A1 = zoh_closed_form(vpar[0, 0], vpar[0, 1], vpar[0, 2], vpar[0, 3], h)
+    H1 = zoh_closed_form(vpar[0, 0], vpar[0, 1], vpar[0, 2], vpar[0, 3], 0.5 * h)
+    A2 = zoh_closed_form(vpar[1, 0], vpar[1, 1], vpar[1, 2], vpar[1, 3], h)
+    H2 = zoh_closed_form(vpar[1, 0], vpar[1, 1], vpar[1, 2], vpar[1, 3], 0.5 * h)
+    g1 = vpar[0, 4]
+    g2 = vpar[1, 4]
+    x1, v1, x2, v2 = x0[0], x0[1], x0[2], x0[3]
+    Tp, Tu, Sp, Su = T0[0], T0[1], T0[2], T0[3]
+    if tau <= 0.0:
+        Sp = Tp
+        Su = Tu
+    for i in range(n):
+        out[i, 0] = Sp
+        out[i, 1] = Su
+        if i == n - 1:
+            break
+        u1 = pc[i, 0]
+        u2 = pc[i, 1]
+        Tpi = tin[i, 0]
+        Tui = tin[i, 1]
+        for s in range(nsub):
+            f10 = g1 * x1
+            f20 = g2 * x2
+            f1m = g1 * (H1[0] * x1 + H1[1] * v1 + H1[4] * u1)
+            f2m = g2 * (H2[0] * x2 + H2[1] * v2 + H2[4] * u2)
+            nx1 = A1[0] * x1 + A1[1] * v1 + A1[4] * u1
+            nv1 = A1[2] * x1 + A1[3] * v1 + A1[5] * u1
+            nx2 = A2[0] * x2 + A2[1] * v2 + A2[4] * u2
+            nv2 = A2[2] * x2 + A2[3] * v2 + A2[5] * u2
+            f1e = g1 * nx1
+            f2e = g2 * nx2
+            k1p, k1u, l1p, l1u = _coupled_rhs(Tp, Tu, Sp, Su, f10, f20, Tpi, Tui, Vp, Vu, a, b, tau)
+            k2p, k2u, l2p, l2u = _coupled_rhs(Tp + 0.5 * h * k1p, Tu + 0.5 * h * k1u,
+                                              Sp + 0.5 * h * l1p, Su + 0.5 * h * l1u,
+                                              f1m, f2m, Tpi, Tui, Vp, Vu, a, b, tau)
+            k3p, k3u, l3p, l3u = _coupled_rhs(Tp + 0.5 * h * k2p, Tu + 0.5 * h * k2u,
+                                              Sp + 0.5 * h * l2p, Su + 0.5 * h * l2u,
+                                              f1m, f2m, Tpi, Tui, Vp, Vu, a, b, tau)
+            k4p, k4u, l4p, l4u = _coupled_rhs(Tp + h * k3p, Tu + h * k3u, Sp + h * l3p,
+                                              Su + h * l3u, f1e, f2e, Tpi, Tui, Vp, Vu, a, b, tau)
+            Tp += h / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
+            Tu += h / 6.0 * (k1u + 2.0 * k2u + 2.0 * k3u + k4u)
+            Sp += h / 6.0 * (l1p + 2.0 * l2p + 2.0 * l3p + l4p)
+            Su += h / 6.0 * (l1u + 2.0 * l2u + 2.0 * l3u + l4u)
+            x1, v1, x2, v2 = nx1, nv1, nx2, nv2
+    return out

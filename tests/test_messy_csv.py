@@ -238,10 +238,6 @@ def test_messy_parquet_long_layout(cases, tmp_path):
     _assert_repairs_listed(rep, long=True)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "pipeline bug: a missing command sample (NaN in pc1/pc2, e.g. one 'I/O Timeout' cell) "
-    "propagates through the observers/replay and wrecks isolation; the pipeline should hold "
-    "the last valid command (rcatool/pipeline.py, not owned here)"))
 def test_state_string_in_a_command_column(cases, tmp_path):
     log, _, clean = cases["case-a"]
     frame = messy_wide(log, "K")
