@@ -39,19 +39,27 @@ whitened, noise-normalised residuals (forward differences of the replay) and
 
 Identifiability
 ---------------
-Before (and after) fitting, the Fisher information of all candidate
-parameters is examined and parameters are removed one at a time, worst
-first, while any is *not identifiable*:
+A first pass fits all candidates with a weak prior (so that directions the
+data do not determine stay finite); at its result the whitened Fisher
+information of all candidates is examined, and parameters are removed one at
+a time, worst first, while any is *not identifiable*:
 
-* its 1-sigma uncertainty exceeds ``max_rel_std`` (default 50 %) of its
-  scale: the nominal value for hA and Cv, the mean inlet-to-fluid temperature
-  difference ``|Tin - T|`` for an inlet temperature (the inlet enters the model
-  only through that drive), and ``MAX_TAU_STD_S`` = 0.5 s for sensor_tau
-  (of the order of the process's fast time constant, 0.4 s); or
+* its 1-sigma uncertainty exceeds ``max_rel_std`` (default 0.5) times its
+  prior uncertainty :data:`PRIOR_SD` (10 % for hA and each Cv, 1 K for an
+  inlet temperature, 0.5 s for the sensor lag): the data would not even halve
+  what is known before calibration, so substituting the fit could make the
+  model worse; or
 * it is correlated with another remaining parameter by ``|rho| > max_corr``
-  (default 0.99): the data determine only a combination of the two, and any
-  model error is amplified along the poorly determined direction.
+  (default 0.999: the marginal uncertainty is then over 20 times the
+  conditional one, and any model error is amplified as much along the poorly
+  determined direction). The default is not 0.99 because the process valve's
+  flow gain and Tpi are physically correlated by 0.98-0.99 even on well
+  excited logs (the heat the process fluid brings is ``Fp (Tpi - Tp)``, and Tp
+  moves by only a few % of the 50 K drive), while both are still determined to
+  about 1 % and 0.3-1 K.
 
+The remaining set is then fitted without prior; at the result the test is
+repeated on it (a parameter failing now is removed and the set refitted).
 A removed parameter is held at its nominal value and reported with the reason.
 With constant commands the readings sit at one steady state, which is two
 numbers (Tp, Tu) for five unknowns: hA, the two flow gains and the two inlet
@@ -59,10 +67,16 @@ temperatures are nearly collinear and the sensor lag has no effect at all, so
 the calibration fits at most two of them and says the others could not be
 identified. With moving commands (steps, PRBS, a controller at work) the
 steady states at several operating points fix the ratios gain/hA and the
-inlets, and the transients fix the overall scale and the sensor lag. A
-parameter that was fitted while a collinear partner was held at nominal is
-flagged ``conditional`` (its value absorbs the partner's error), and its drift
-from nominal is not interpreted.
+inlets, and the transients fix the overall scale and the sensor lag.
+
+The reported 1-sigma of a fitted parameter includes the prior uncertainty of
+the held ones, propagated through the regression of the fitted on the held
+parameters (``B = -(Jf^T Jf)^-1 Jf^T Jh``, ``cov = cov_given_held + B P B^T``,
+P = diag(PRIOR_SD^2)). A fitted parameter whose 1-sigma then exceeds the
+limit is an *effective* value (status ``conditional``, not identifiable): with
+its collinear partners held at nominal it absorbs their error, which keeps the
+model consistent with the data (what the diagnosis needs), but its drift from
+nominal is not interpreted.
 
 Result: :class:`Calibration` (``.plant`` carries the fitted values and a
 ``[calibration]`` table with the provenance; ``.to_toml()`` writes a plant file
@@ -85,7 +99,7 @@ from rcatool.errors import ConfigError, InputError
 from rcatool.plant import Plant, default_plant, load_plant, plant_to_toml
 
 __all__ = ["Calibration", "calibrate", "self_calibrate", "PARAMETERS", "FIT_GROUPS",
-           "DEFAULT_FIT", "MAX_REL_STD", "MAX_CORR", "MAX_TAU_STD_S", "DRIFT_WARN_PCT"]
+           "DEFAULT_FIT", "PRIOR_SD", "MAX_REL_STD", "MAX_CORR", "DRIFT_WARN_PCT"]
 
 #: Fitted parameters, in the internal order: name -> (plant key, unit, meaning).
 PARAMETERS: dict[str, tuple[str, str, str]] = {
@@ -108,12 +122,15 @@ FIT_GROUPS: dict[str, tuple[str, ...]] = {
 }
 DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau")
 
-#: A parameter whose 1-sigma uncertainty exceeds this fraction of its scale is not identifiable.
+#: Typical uncertainty of a nominal value before calibration: relative for hA (fouling) and
+#: Cv (data-sheet tolerance), K for the inlet temperatures, s for the sensor lag.
+PRIOR_SD: dict[str, float] = {"hA": 0.10, "Cv_process": 0.10, "Cv_utility": 0.10,
+                              "Tpi": 1.0, "Tui": 1.0, "sensor_tau": 0.5}
+#: A parameter whose 1-sigma uncertainty from the data exceeds this fraction of its
+#: PRIOR_SD is not identifiable (the data would not even halve what is known already) ...
 MAX_REL_STD = 0.5
-#: ... nor one correlated with another by more than this.
-MAX_CORR = 0.999
-#: Scale of sensor_tau for the uncertainty test [s].
-MAX_TAU_STD_S = 0.5
+#: ... nor one correlated with another remaining parameter by more than this.
+MAX_CORR = 0.9999
 #: A fitted hA or Cv further than this from nominal [%] raises a drift warning.
 DRIFT_WARN_PCT = 10.0
 #: A fitted inlet temperature further than this from nominal [K] raises a drift warning.
@@ -518,19 +535,9 @@ def _covariance(J: np.ndarray, s2: float = 1.0):
     return cov, std, corr
 
 
-def _scales(prob: _Problem, theta, max_rel_std: float) -> np.ndarray:
-    """Largest acceptable 1-sigma of each theta component (see module doc)."""
-    drive = []
-    for j in range(2):
-        num, cnt = 0.0, 0
-        for w in prob.windows:
-            v = w.y[:, j]
-            v = v[np.isfinite(v)]
-            num += float(np.sum(np.abs(theta[3 + j] - v)))
-            cnt += v.size
-        drive.append(num / max(cnt, 1))
-    return np.array([max_rel_std, max_rel_std, max_rel_std, max_rel_std * drive[0],
-                     max_rel_std * drive[1], MAX_TAU_STD_S])
+def _scales(prior_sd: np.ndarray, max_rel_std: float) -> np.ndarray:
+    """Largest acceptable 1-sigma of each theta component: max_rel_std x the prior uncertainty."""
+    return max_rel_std * prior_sd
 
 
 def _select(J: np.ndarray, cand: list[int], scale: np.ndarray, s2: float, max_corr: float):
@@ -551,7 +558,8 @@ def _select(J: np.ndarray, cand: list[int], scale: np.ndarray, s2: float, max_co
                 bad.append((math.inf, i, "it has no effect on the readings in these windows"))
             elif ratio[c] > 1.0:
                 bad.append((ratio[c], i, f"its 1-sigma uncertainty would be {_std_text(i, std[c])}, "
-                                         f"more than the limit {_std_text(i, scale[i])}"))
+                                         f"more than the limit {_std_text(i, scale[i])}: the data "
+                                         "add little to the nominal value"))
             elif rho > max_corr:
                 bad.append((ratio[c], i, f"it is collinear with {_NAMES[partner]} "
                                          f"(|rho| = {rho:.4f} > {max_corr:g}): the data fix only a "
@@ -624,7 +632,7 @@ def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
 
 
 def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_std: float,
-            max_corr: float, max_nfev: int, rounds: int):
+            max_corr: float, max_nfev: int, rounds: int, prior: np.ndarray):
     """First pass, select, final fit; returns (theta, kept, dropped, cov, prob, conditional, n).
 
     1. all candidates, weak prior, first-pass noise weights (difference-based);
@@ -638,7 +646,7 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
     theta = _fit(prob, prob.theta0.copy(), cand, max_nfev, prior=True)
     prob.fit_noise(theta)
     J = prob.jacobian(theta, cand)
-    kept, dropped = _select(J, cand, _scales(prob, theta, max_rel_std), 1.0, max_corr)
+    kept, dropped = _select(J, cand, _scales(prior, max_rel_std), 1.0, max_corr)
     Jk = None
     for _ in range(max(rounds, 1)):
         start = prob.theta0.copy()
@@ -647,7 +655,7 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
         if not kept:
             break
         Jk = prob.jacobian(theta, kept)
-        kept2, dropped2 = _select(Jk, kept, _scales(prob, theta, max_rel_std), 1.0, max_corr)
+        kept2, dropped2 = _select(Jk, kept, _scales(prior, max_rel_std), 1.0, max_corr)
         if kept2 == kept:
             break
         dropped.update(dropped2)
@@ -657,23 +665,29 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
     n_ok = int(np.count_nonzero(r))
     s2 = float(r @ r) / max(n_ok - len(kept), 1)
     cov = np.zeros((0, 0))
+    cov_given = np.zeros((0, 0))
+    conditional: dict[int, list[int]] = {}
     if kept:
         if Jk is None:
             Jk = prob.jacobian(theta, kept, r)
-        cov, _, _ = _covariance(Jk, s2)
-    # conditional: a kept parameter that would fail the test with the held ones free too
-    conditional: dict[int, list[int]] = {}
-    if dropped and kept:
-        pos = {i: c for c, i in enumerate(cand)}
-        _, std_all, corr = _covariance(J, 1.0)
-        scale = _scales(prob, theta, max_rel_std)
-        for i in kept:
-            c = pos[i]
-            rho = {j: abs(corr[c, pos[j]]) for j in dropped}
-            if std_all[c] > scale[i] or max(rho.values()) > max_corr:
-                partners = sorted((j for j in dropped if rho[j] > 0.5), key=lambda j: -rho[j])
-                conditional[i] = partners or sorted(dropped)
-    return theta, kept, dropped, cov, prob, conditional, n_ok
+        cov_given, _, _ = _covariance(Jk, s2)
+        cov = cov_given
+        held = sorted(dropped)
+        if held:
+            # the held parameters are only known to their prior uncertainty: propagate it
+            # through the regression of the fitted ones on them, B = -(Jk'Jk)^-1 Jk'Jh
+            Jh = prob.jacobian(theta, held, r)
+            B = -np.linalg.lstsq(Jk, Jh, rcond=None)[0]
+            P = np.diag(prior[held] ** 2)
+            cov = cov_given + B @ P @ B.T
+            scale = _scales(prior, max_rel_std)
+            for c, i in enumerate(kept):
+                if math.sqrt(max(cov[c, c], 0.0)) > scale[i]:
+                    share = {j: abs(B[c, e]) * prior[j] for e, j in enumerate(held)}
+                    order = sorted(held, key=lambda j: -share[j])
+                    tot = sum(share.values()) or 1.0
+                    conditional[i] = [j for j in order if share[j] > 0.2 * tot] or order[:1]
+    return theta, kept, dropped, cov, cov_given, prob, conditional, n_ok
 
 
 # =========================================================================
@@ -751,6 +765,7 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
               max_rel_std: float = MAX_REL_STD, max_corr: float = MAX_CORR,
               burn_s: float = BURN_S, drift_warn_pct: float = DRIFT_WARN_PCT,
               allow_conditional: bool = True, max_nfev: int = 60,
+              prior_sd: dict[str, float] | None = None,
               method_note: str | None = None) -> Calibration:
     """Fit the plant constants the healthy data can identify (output-error least squares).
 
@@ -773,7 +788,12 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
         ``flow_gain.utility``, ``Cv_process``, ``Cv_utility``), ``inlet`` (or
         ``Tpi``, ``Tui``; skipped for an inlet the log records), ``sensor_tau``.
     max_rel_std, max_corr : float
-        Identifiability limits (module doc).
+        Identifiability limits (module doc): a parameter is not identifiable when
+        its 1-sigma exceeds ``max_rel_std`` x its prior uncertainty, or when it
+        is correlated with another by more than ``max_corr``.
+    prior_sd : dict, optional
+        Overrides of :data:`PRIOR_SD` (name -> typical uncertainty of the nominal
+        value: relative for hA and Cv, K for Tpi/Tui, s for sensor_tau).
     burn_s : float
         Start-up of each window left out of the fit [s].
     drift_warn_pct : float
@@ -831,13 +851,14 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
     return _calibrate_windows(plant, wins, names, prov, notes, max_rel_std=max_rel_std,
                               max_corr=max_corr, drift_warn_pct=drift_warn_pct,
                               allow_conditional=allow_conditional, max_nfev=max_nfev,
-                              method_note=method_note)
+                              prior_sd=prior_sd, method_note=method_note)
 
 
 def self_calibrate(log, plant: Plant, window: tuple[int, int], *,
                    fit: Iterable[str] = DEFAULT_FIT, max_rel_std: float = MAX_REL_STD,
                    max_corr: float = MAX_CORR, burn_s: float = BURN_S,
-                   allow_conditional: bool = True, max_nfev: int = 30) -> Calibration:
+                   allow_conditional: bool = True, max_nfev: int = 30,
+                   prior_sd: dict[str, float] | None = None) -> Calibration:
     """Calibrate ``plant`` on a log's own healthy baseline, samples ``[start_idx, stop_idx)``.
 
     For the diagnosis: fits only what that window identifies (a constant-command
@@ -860,14 +881,15 @@ def self_calibrate(log, plant: Plant, window: tuple[int, int], *,
     return _calibrate_windows(plant, wins, _resolve_fit(fit), [entry], notes,
                               max_rel_std=max_rel_std, max_corr=max_corr,
                               drift_warn_pct=DRIFT_WARN_PCT, allow_conditional=allow_conditional,
-                              max_nfev=max_nfev, rounds=2,
+                              max_nfev=max_nfev, rounds=2, prior_sd=prior_sd,
                               method_note="self-calibration on the log's own baseline window")
 
 
 def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov: list[dict],
                        notes: list[str], *, max_rel_std: float, max_corr: float,
                        drift_warn_pct: float, allow_conditional: bool, max_nfev: int,
-                       rounds: int = 3, method_note: str | None = None) -> Calibration:
+                       rounds: int = 3, prior_sd: dict[str, float] | None = None,
+                       method_note: str | None = None) -> Calibration:
     if not wins:
         raise InputError("calibrate: no usable window (each needs at least "
                          f"{MIN_WINDOW_S:g} s of valid commands and temperatures)")
@@ -883,34 +905,54 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
             reasons[i] = f"the log records {nm}; used as an input, not fitted"
         else:
             cand.append(i)
-    theta, kept, dropped, cov, prob, conditional, n_ok = _engine(
+    psd = dict(PRIOR_SD)
+    for k, v in (prior_sd or {}).items():
+        if k not in psd:
+            raise ConfigError(f"prior_sd {k!r}: expected any of {', '.join(psd)}")
+        if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
+            raise ConfigError(f"prior_sd {k} = {v!r}: must be a positive number")
+        psd[k] = float(v)
+    prior = np.array([psd[nm] for nm in _NAMES])
+    moving = [max(float(np.ptp(w.pc[:, j]) / max(abs(float(np.mean(w.pc[:, j]))), 1.0))
+                  for w in wins) for j in range(2)]
+    if max(moving) < 1e-3:
+        notes.append("the commands are constant in every window: the readings sit at one steady "
+                     "state, two numbers (Tp, Tu) for hA, two flow gains and two inlet "
+                     "temperatures, and the sensor lag has no effect; fit on windows where the "
+                     "commands move (steps, PRBS) to identify them separately")
+    theta, kept, dropped, cov, cov_given, prob, conditional, n_ok = _engine(
         plant, wins, cand, max_rel_std=max_rel_std, max_corr=max_corr, max_nfev=max_nfev,
-        rounds=rounds)
+        rounds=rounds, prior=prior)
     if not allow_conditional and conditional:
         for i, partners in conditional.items():
             dropped[i] = ("collinear with " + ", ".join(_NAMES[j] for j in partners)
                           + ", which the data could not identify (allow_conditional=False)")
         kept2 = [i for i in kept if i not in conditional]
-        theta2 = prob.theta0.copy()
-        theta2[kept2] = theta[kept2]
-        theta, kept, dropped2, cov, prob, conditional, n_ok = _engine(
+        theta, kept, dropped2, cov, cov_given, prob, conditional, n_ok = _engine(
             plant, wins, kept2, max_rel_std=max_rel_std, max_corr=max_corr,
-            max_nfev=max_nfev, rounds=1)
+            max_nfev=max_nfev, rounds=1, prior=prior)
         dropped.update(dropped2)
     std = np.full(6, np.nan)
+    std_given = np.full(6, np.nan)
     for c, i in enumerate(kept):
         std[i] = math.sqrt(max(cov[c, c], 0.0))
+        std_given[i] = math.sqrt(max(cov_given[c, c], 0.0))
     for i in dropped:
         status[i], reasons[i] = "held", f"not identifiable, held at nominal: {dropped[i]}"
         theta[i] = prob.theta0[i]
+    held_names = ", ".join(_NAMES[j] for j in sorted(dropped))
     for i in kept:
         if i in conditional:
             status[i] = "conditional"
-            reasons[i] = ("fitted with " + ", ".join(_NAMES[j] for j in conditional[i])
-                          + " held at nominal; they are collinear, so this value absorbs their "
-                          "error and its drift is not a diagnosis")
+            reasons[i] = ("an effective value, not identified on its own: fitted with "
+                          + ", ".join(_NAMES[j] for j in conditional[i]) + " held at nominal, it "
+                          "absorbs their error; with their prior uncertainty included its 1-sigma "
+                          "exceeds the limit (the given 1-sigma includes it; std_given_held "
+                          "assumes them exact), so its drift is not a diagnosis")
         else:
-            status[i], reasons[i] = "fitted", ""
+            status[i] = "fitted"
+            reasons[i] = (f"1-sigma includes the prior uncertainty of the held {held_names}"
+                          if dropped else "")
     fitted_plant = prob.plant_at(theta)
     if 5 not in kept:   # held: exactly the nominal lag (plant_at rounds tiny lags to 0)
         fitted_plant = dataclasses.replace(fitted_plant, process=dataclasses.replace(
@@ -928,11 +970,12 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
         drift = value[i] - nominal[i]
         pct = None
         if i < 3 or (i == 5 and nominal[i] > 0):
-            pct = 100.0 * drift / nominal[i]
+            pct = float(100.0 * drift / nominal[i])
         params.append({
             "name": nm, "key": key, "unit": unit, "nominal": float(nominal[i]),
             "value": float(value[i]),
             "std": float(std[i] * scale[i]) if fitted else None,
+            "std_given_held": float(std_given[i] * scale[i]) if fitted else None,
             "identifiable": bool(fitted and i not in conditional),
             "fitted": bool(fitted), "conditional": bool(i in conditional),
             "status": status[i], "drift": float(drift), "drift_pct": pct,
@@ -980,6 +1023,7 @@ def _calibration_table(params, noise, warn, prov, win_list, samples, method_note
                "conditional": p["conditional"], "status": p["status"], "drift": p["drift"]}
         if p["std"] is not None:
             row["std"] = p["std"]
+            row["std_given_held"] = p["std_given_held"]
         if p["drift_pct"] is not None:
             row["drift_pct"] = p["drift_pct"]
         if p["reason"]:

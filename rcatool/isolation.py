@@ -339,6 +339,32 @@ def _refine_onset(prob: _Problem, ci: int, lo: int, hi: int, ramp_n: float, star
         grid = _onset_grid(max(lo, k - 4 * step), min(hi, k + 4 * step), step)
 
 
+def _polish_ramp(prob: _Problem, ci: int, fit, det_rel: int, dt: float, max_ramp_s: float):
+    """Local search of onset and ramp length around a grid fit (pattern search).
+
+    Onset steps start at 1/8 of the ramp and halve down to one sample; the
+    ramp length moves by factors starting at 1.25 and shrinking to 1.02.
+    """
+    d, k, rn, s, cnt, p, jj = fit
+    step = max(1, int(rn // 8))
+    fac = 1.25
+    while True:
+        improved = False
+        trials = [(k - step, rn), (k + step, rn), (k, rn * fac), (k, rn / fac)]
+        for kk, rr in trials:
+            if not (1 <= kk <= det_rel) or not (2.0 / dt <= rr <= max_ramp_s / dt):
+                continue
+            dd, ss, cc, jr = prob.fit_delta(ci, kk, rr, start=d)
+            if ss < s:
+                d, k, rn, s, cnt, jj = dd, kk, rr, ss, cc, jr
+                improved = True
+        if not improved:
+            if step == 1 and fac <= 1.02:
+                return (d, k, rn, s, cnt, p, jj)
+            step = max(1, step // 2)
+            fac = max(1.02, fac ** 0.5)
+
+
 def _search_cause(prob: _Problem, ci: int, det_rel: int, dt: float, max_ramp_s: float):
     """Candidate fits of one cause: abrupt (onset anywhere before detection, refined to
     one sample) and linear ramps (incipient faults) of length 4 s up to ``max_ramp_s``,
@@ -365,11 +391,8 @@ def _search_cause(prob: _Problem, ci: int, det_rel: int, dt: float, max_ramp_s: 
         ramps.append(ramp_fit(T))
         T *= 2.5
     if ramps:
-        best = min(ramps, key=lambda t: t[3])
-        T0 = best[2] * dt
-        for f in (0.63, 0.8, 1.25, 1.58):
-            if 2.0 <= T0 * f <= max_ramp_s:
-                ramps.append(ramp_fit(T0 * f))
+        ramps.append(_polish_ramp(prob, ci, min(ramps, key=lambda t: t[3]), det_rel, dt,
+                                  max_ramp_s))
     return out + ramps
 
 

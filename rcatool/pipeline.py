@@ -415,6 +415,27 @@ def diagnose(source, plant: Plant | str | Path | None = None,
                      baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])))
 
 
+def _other_input(raw, smooth, rate, dt: float, tau: float):
+    """The other fluid's temperature [degC] and rate [K/s] as the replay's known input.
+
+    The raw reading is used (missing samples from the smoother): it is noisy but
+    unbiased, whereas a smoother's estimate lags or leads at every command step
+    by an amount that depends on the noise level, and that systematic error
+    looks like a valve fault (friction in particular). The rate is the centred
+    difference, so the replay's cubic Hermite interpolation is a Catmull-Rom
+    spline through the readings. With a sensor lag the reading is not the
+    fluid temperature, and the smoothed, lag-inverted estimate is used instead.
+    """
+    if tau > 0:
+        return smooth, rate
+    x = np.where(np.isfinite(raw), raw, smooth)
+    if np.isfinite(x).sum() < 3:
+        return smooth, rate
+    d = np.gradient(x, dt)
+    d = np.where(np.isfinite(d), d, rate)
+    return np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(d, dtype=float)
+
+
 def _fluid_context(j: int, log: LogData, plant: Plant, arr: dict) -> FluidContext:
     """Output-error context of valve j: its fluid's measured/smoothed T and the other's."""
     proc = plant.process
@@ -424,8 +445,10 @@ def _fluid_context(j: int, log: LogData, plant: Plant, arr: dict) -> FluidContex
     T_in = log.signals.get(inlet)
     if T_in is None:
         T_in = np.full(n, proc.Tpi if j == 0 else proc.Tui)
+    T_other, dT_other = _other_input(log.signals[other], arr[other], arr["d" + other],
+                                     log.dt, proc.sensor_tau)
     return FluidContext(T_meas=log.signals[own], T0=arr[own], Tm0=arr[own + "m"],
-                        T_other=arr[other], dT_other=arr["d" + other],
+                        T_other=T_other, dT_other=dT_other,
                         T_other_c=arr[other + "_c"],
                         T_in=np.ascontiguousarray(T_in, dtype=float),
                         V=proc.Vp if j == 0 else proc.Vu, a_hx=proc.a if j == 0 else proc.b,
