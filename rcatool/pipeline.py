@@ -553,6 +553,9 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     phi = oe.phi if oe is not None else fit_ar(e_T[bstart:bstop])
     iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi)
     bank = run_rca_bank(design, pc[:b], Ft[:b], kd, Xh[kd], gamma=s.gamma)
+    pad = np.full((bank.F_hat.shape[0], n - b), np.nan)   # whole-record arrays, NaN after b
+    bank = dataclasses.replace(bank, F_hat=np.hstack([bank.F_hat, pad]),
+                               v_hat=np.hstack([bank.v_hat, pad]))
     traces = dataclasses.replace(traces, rca=bank, fit_window=(a, b))
     notes.extend(iso.notes)
     detection = Detection(index=kd, time_s=float(log.time_s[kd]), threshold=alarm.threshold,
