@@ -89,6 +89,7 @@ import dataclasses
 import datetime as _dt
 import hashlib
 import math
+import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -248,8 +249,12 @@ class Calibration:
                 drift = "-"
             lines.append(f"{p['name']:<11} {p['unit']:<15} {_fmt(p['nominal']):>12} "
                          f"{_fmt(p['value']):>12} {std:>10} {drift:>8}  {p['status']}")
-            if p["reason"]:
+            if p["reason"] and not p["reason"].startswith("1-sigma includes"):
                 reasons.append(f"  {p['name']}: {p['reason']}")
+        held = [p["name"] for p in self.parameters if p["status"] == "held"]
+        if held and any(p["status"] == "fitted" for p in self.parameters):
+            reasons.append(f"  (each fitted 1-sigma includes the prior uncertainty of the held "
+                           f"{', '.join(held)})")
         if reasons:
             lines += ["", "Why:"] + reasons
         lines += ["", "Measurement noise (residual of the fitted model):"]
@@ -391,9 +396,12 @@ class _Problem:
 
     def plant_at(self, theta) -> Plant:
         p = self.plant
-        proc = dataclasses.replace(p.process, hA=p.process.hA * theta[0], Tpi=float(theta[3]),
-                                   Tui=float(theta[4]), sensor_tau=_tau_eff(theta[5]))
-        valves = tuple(dataclasses.replace(v, Cv=v.Cv * theta[1 + i]) for i, v in enumerate(p.valves))
+        # plain floats: plant_to_toml writes repr(), and numpy 2 spells np.float64(...)
+        proc = dataclasses.replace(p.process, hA=float(p.process.hA * theta[0]),
+                                   Tpi=float(theta[3]), Tui=float(theta[4]),
+                                   sensor_tau=_tau_eff(theta[5]))
+        valves = tuple(dataclasses.replace(v, Cv=float(v.Cv * theta[1 + i]))
+                       for i, v in enumerate(p.valves))
         return dataclasses.replace(p, process=proc, valves=valves)
 
     def readings(self, theta, w: _Window) -> np.ndarray:
@@ -435,9 +443,6 @@ class _Problem:
                     wr, ok = r[:, j], np.isfinite(r[:, j])
                 parts.append(np.where(ok, wr, 0.0) / self.sigma[j])
         return np.concatenate(parts)
-
-    def count(self, theta) -> int:
-        return int(np.count_nonzero(self.residuals(theta)))
 
     def jacobian(self, theta, idx: Sequence[int], r0=None) -> np.ndarray:
         r0 = self.residuals(theta) if r0 is None else r0
@@ -714,7 +719,7 @@ def _as_list(sources) -> list:
 
 def _is_pair(w) -> bool:
     return (isinstance(w, (list, tuple)) and len(w) == 2
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in w))
+            and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in w))
 
 
 def _window_spec(windows, nsrc: int) -> list:

@@ -133,6 +133,16 @@ def plant_check(plant_path, as_json):
 @click.option("--resolution", type=float, default=None,
               help="Temperature quantisation [degC] (default none).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
+@click.option("--mismatch", type=int, default=None, metavar="SEED",
+              help="Simulate a true plant off its nominal model: hA and each valve's Cv "
+                   "-5..+5 %, inlet temperatures -0.5..+0.5 degC, sensor lag 0.3-1.5 s, drawn "
+                   "with this seed (recorded in the truth file).")
+@click.option("--sensor-tau", type=float, default=None, metavar="S",
+              help="True temperature-sensor time constant [s] (overrides --mismatch's).")
+@click.option("--inlet-wander", type=float, default=None, metavar="DEGC",
+              help="Slow wander of the true inlet temperatures, peak amplitude [degC].")
+@click.option("--inlet-wander-period", type=float, default=600.0, show_default=True,
+              metavar="S", help="Main period of the inlet wander [s].")
 @click.option("--timestamps", type=click.Choice(["seconds", "datetime"]), default="seconds",
               show_default=True, help="Write time as float seconds or ISO timestamps (UTC).")
 @click.option("--start", default=None, metavar="ISO",
@@ -142,7 +152,8 @@ def plant_check(plant_path, as_json):
 @plant_option
 @handle_errors
 def simulate(scenario, faults, duration, rate, noise, noise_kind, excitation, excitation_amp,
-             excitation_period, resolution, seed, timestamps, start, output, plant_path):
+             excitation_period, resolution, seed, mismatch, sensor_tau, inlet_wander,
+             inlet_wander_period, timestamps, start, output, plant_path):
     """Simulate a log of the plant with injected valve faults.
 
     Writes the log with the canonical columns and its ground truth (faults,
@@ -159,7 +170,25 @@ def simulate(scenario, faults, duration, rate, noise, noise_kind, excitation, ex
             if v is not None}
     extra = tuple(sim_mod.parse_fault(f) for f in faults)
     scen = dataclasses.replace(base, seed=seed, faults=base.faults + extra, **over)
-    result = sim_mod.simulate(scen, plant_cfg)
+    true_plant, info = plant_cfg, {}
+    if mismatch is not None:
+        true_plant, info = sim_mod.mismatched_plant(plant_cfg, mismatch)
+    if sensor_tau is not None:
+        if sensor_tau < 0:
+            raise click.BadParameter("must be >= 0 s", param_hint="--sensor-tau")
+        true_plant = dataclasses.replace(true_plant, process=dataclasses.replace(
+            true_plant.process, sensor_tau=sensor_tau))
+    inlet = None
+    if inlet_wander:
+        import numpy as np
+        n = int(round(scen.duration * scen.rate)) + 1
+        inlet = sim_mod.wandering_inlet(n, 1.0 / scen.rate, true_plant.process.Tpi,
+                                        true_plant.process.Tui, inlet_wander,
+                                        inlet_wander_period, np.random.default_rng(seed + 7919))
+    result = sim_mod.simulate(scen, true_plant, inlet=inlet)
+    if info:
+        result.meta["mismatch"] = {k: (float(v) if hasattr(v, "__float__") else v)
+                                   for k, v in info.items()}
     paths = sim_mod.write_simulation(result, output, timestamps=timestamps,
                                      start=start or sim_mod.DEFAULT_START)
     n = len(result.log)
@@ -204,9 +233,13 @@ def _mapping(maps) -> dict[str, str]:
 @click.option("--format", "formats", multiple=True, metavar="json,md,html",
               help="With --output: which reports to write (comma list or repeatable; "
                    "default all three).")
+@click.option("--no-calibrate", is_flag=True,
+              help="Do not self-calibrate the plant on the log's healthy baseline (default: "
+                   "calibrate what the baseline identifies, unless --plant holds a stored "
+                   "calibration).")
 @handle_errors
 def diagnose(log, plant_path, maps, tz, as_json, baseline_until, false_alarm_rate,
-             fail_on_fault, output_dir, formats):
+             fail_on_fault, output_dir, formats, no_calibrate):
     """Diagnose both valves of one log: which valve, why, since when, how badly.
 
     LOG is a .csv, .csv.gz or .parquet file with the columns time, Tp, Tu, pc1,
@@ -225,7 +258,7 @@ def diagnose(log, plant_path, maps, tz, as_json, baseline_until, false_alarm_rat
         raise click.BadParameter(str(exc), param_hint="--format") from None
     if formats and output_dir is None:
         raise click.BadParameter("needs --output DIR", param_hint="--format")
-    settings = DiagnoseSettings(baseline_until_s=baseline_until)
+    settings = DiagnoseSettings(baseline_until_s=baseline_until, calibrate=not no_calibrate)
     if false_alarm_rate is not None:
         if not false_alarm_rate > 0:
             raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")
@@ -342,6 +375,49 @@ def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseli
                    f"summary: {result.files['summary_csv']}, index: {result.files['index']}",
                    err=True)
     sys.exit(result.exit_code)
+
+
+# --------------------------------------------------------------------------- calibrate
+
+def _window(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: expected START:END in seconds, e.g. 0:600",
+                                 param_hint="--window") from None
+    if not a < b:
+        raise click.BadParameter(f"{text!r}: START must be before END", param_hint="--window")
+    return a, b
+
+
+@cli.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--output", "-o", required=True, type=click.Path(dir_okay=False),
+              metavar="PLANT.toml", help="Calibrated plant file to write (accepted by --plant).")
+@click.option("--window", "windows", multiple=True, metavar="START:END",
+              help="Healthy time window [s since each log's first sample] (repeatable; "
+                   "default: the whole of each log).")
+@plant_option
+@log_options
+@handle_errors
+def calibrate(logs, output, windows, plant_path, maps, tz):
+    """Fit the plant to logs you declare healthy, so its own model raises no false alarms.
+
+    Fits what the data identify (heat-transfer coefficient, each valve's flow
+    gain, inlet temperatures when not logged, the temperature-sensor lag) with
+    uncertainties, reports what could not be identified (held at nominal), and
+    writes a plant TOML with the calibration's provenance.
+    """
+    from rcatool.calibrate import calibrate as run
+    from rcatool.pipeline import load_log
+    plant_cfg = _load_plant(plant_path)
+    mapping = _mapping(maps)
+    sources = [load_log(p, plant_cfg, mapping=mapping, tz=tz) for p in logs]
+    wins = [_window(w) for w in windows] or None
+    cal = run(sources, plant_cfg, windows=wins)
+    cal.write(output)
+    click.echo(cal.summary_text())
+    click.echo(f"wrote {output}", err=True)
 
 
 def main():

@@ -17,7 +17,9 @@ alone. A two-sided CUSUM over the moves (``g = max(0, g + |z| - kappa)`` per
 sign) accumulates the evidence of successive moves; its decision interval
 comes from Siegmund's approximation for the rule's share of the false-alarm
 budget, counting one test per move. The alarm time is the end of the window
-of the move that crossed (the data were complete then).
+of the move that crossed (the data were complete then). When the healthy
+baseline holds enough moves, their scores calibrate the rule's centre and
+spread.
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ __all__ = ["MoveTest", "move_test", "command_moves", "WINDOW_S"]
 #: Length of the response window after each move [s] (the valve settles in ~1 s,
 #: the process follows within ~1-2 s).
 WINDOW_S = 3.0
+#: Baseline moves needed to calibrate the per-move scores.
+MIN_BASELINE_MOVES = 5
 #: A command change larger than this fraction of the nominal command is a move.
 MOVE_FRACTION = 1e-3
 
@@ -73,7 +77,8 @@ def command_moves(pc: np.ndarray, nominal: float, begin: int, end: int,
 
 def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarray,
               e_T: np.ndarray, phi: np.ndarray, sigma_w: float, begin: int, end: int,
-              dt: float, rate_per_h: float, *, window_s: float = WINDOW_S) -> MoveTest:
+              dt: float, rate_per_h: float, *, window_s: float = WINDOW_S,
+              baseline_stop: int | None = None) -> MoveTest:
     """Run the friction move test over samples [begin, end) (see module doc).
 
     Parameters
@@ -91,6 +96,12 @@ def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarr
         Whitening AR coefficients and whitened std [K] from the baseline.
     begin, end : int
         Sample range to test.
+    baseline_stop : int, optional
+        End of the healthy baseline: when it holds at least MIN_BASELINE_MOVES
+        moves, their scores calibrate the rule (median removed, spread scaled
+        up to at least 1), so a systematic per-move misfit of the nominal model
+        (e.g. an estimator's lag at steps, a sensor lag known only roughly) is
+        not taken for friction.
     dt : float
         Sample period [s].
     rate_per_h : float
@@ -116,6 +127,12 @@ def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarr
         if nrm <= 0 or ok.sum() < W // 2:
             continue
         zs[j] = float(we[ok] @ ws[ok]) / (sigma_w * nrm)
+    if baseline_stop is not None:
+        base = zs[(moves < baseline_stop) & np.isfinite(zs)]
+        if base.size >= MIN_BASELINE_MOVES:
+            center = float(np.median(base))
+            spread = 1.4826 * float(np.median(np.abs(base - center)))
+            zs = (zs - center) / max(1.0, spread)
     duration_h = max((end - begin) * dt / 3600.0, 1e-9)
     moves_per_h = max(moves.size / duration_h, 1.0)
     h = siegmund_h(CUSUM_KAPPA, moves_per_h / (rate_per_h / 2.0))

@@ -79,6 +79,9 @@ class DiagnoseSettings:
         RCA adaptation gain.
     min_drive_K : float
         Conditioning guard of the reconstruction [K].
+    calibrate : bool
+        Self-calibrate the plant on the healthy baseline before the observer
+        banks run (skipped when the plant file carries a stored calibration).
     estimator_min_bandwidth : float
         Lowest bandwidth of the derivative estimator [rad/s]: the temperatures
         answer a valve fault within about a second (process poles -2.56 and
@@ -95,6 +98,7 @@ class DiagnoseSettings:
     gamma: float = DEFAULT_GAMMA
     min_drive_K: float = DEFAULT_MIN_DRIVE_K
     estimator_min_bandwidth: float = 2.0
+    calibrate: bool = True
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -394,6 +398,15 @@ def diagnose(source, plant: Plant | str | Path | None = None,
             warnings.append(f"the baseline window looks faulty: the {fluid} model residual "
                             f"changes near {t_cp:.1f} s; thresholds set on it may hide a fault "
                             "that started there (choose a healthy window with --baseline-until)")
+    calibration = None
+    if settings.calibrate and not plant.calibration:
+        plant, calibration = _self_calibrate(log, plant, (bstart, bstop), warnings)
+        if calibration is not None:
+            front = _front_end(log, plant, settings, usable)
+            residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
+    elif plant.calibration:
+        warnings.extend(f"stored calibration: {w}" for w in
+                        plant.calibration.get("drift_warnings", []) or [])
     if settings.estimator_r is None:
         r_fix = _noise_from_baseline(front, residuals)
         if r_fix:
@@ -410,9 +423,43 @@ def diagnose(source, plant: Plant | str | Path | None = None,
         traces[valve.name] = tr
     fe = FrontEnd(Tp_smooth=arr["Tpm"], Tu_smooth=arr["Tum"], Fp=arr["Fp"], Fu=arr["Fu"],
                   estimator=front.estimator)
+    extra = {"calibration": _calibration_summary(plant, calibration)}
     return Diagnosis(log=log, plant=plant, settings=settings, valves=tuple(valves),
                      traces=traces, front=fe, warnings=tuple(warnings),
-                     baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])))
+                     baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])),
+                     extra=extra)
+
+
+def _self_calibrate(log: LogData, plant: Plant, base, warnings: list):
+    """Fit what the healthy baseline identifies (hA, flow gains, inlets, sensor lag).
+
+    Returns the plant to diagnose with and the :class:`rcatool.calibrate.Calibration`
+    (None when nothing could be fitted). Large drifts from nominal are findings
+    in themselves (fouling, a mis-sized valve) and go into the warnings.
+    """
+    from rcatool.calibrate import self_calibrate
+    try:
+        cal = self_calibrate(log, plant, base)
+    except (ConfigError, InputError, ValueError, np.linalg.LinAlgError) as exc:
+        warnings.append(f"self-calibration on the baseline skipped: {exc}")
+        return plant, None
+    if not cal.fitted:
+        return plant, None
+    warnings.extend(f"calibration: {w}" for w in cal.drift_warnings)
+    return cal.plant, cal
+
+
+def _calibration_summary(plant: Plant, cal) -> dict:
+    """What was calibrated, for the report: source, and per parameter value/std/drift."""
+    if cal is not None:
+        keep = ("name", "unit", "nominal", "value", "std", "status", "identifiable", "drift_pct",
+                "reason")
+        return {"source": "baseline self-calibration",
+                "parameters": [{k: p.get(k) for k in keep} for p in cal.parameters],
+                "drift_warnings": list(cal.drift_warnings)}
+    if plant.calibration:
+        return {"source": "plant file", "table": dict(plant.calibration)}
+    return {"source": "none (nominal plant)"}
 
 
 def _other_input(raw, smooth, rate, dt: float, tau: float):
@@ -530,7 +577,7 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     alarm = _earliest(alarm, _oe_alarm(e_T, oe, bstart, dt))
     if oe is not None:
         mt = move_test(valve, pc, ctx, Xh, e_T, oe.phi, oe.sigma_w, bstart, n, dt,
-                       MOVE_SHARE * s.detection.false_alarm_rate_per_h)
+                       MOVE_SHARE * s.detection.false_alarm_rate_per_h, baseline_stop=bstop)
         traces = dataclasses.replace(traces, move_test=mt)
         if mt.alarm_index is not None:
             i = mt.alarm_index

@@ -352,6 +352,8 @@ def plant_to_table(plant: Plant) -> dict[str, Any]:
 
 
 def _toml_value(value: Any) -> str:
+    if hasattr(value, "item") and not isinstance(value, (list, tuple, dict)):
+        value = value.item()  # numpy scalars -> Python numbers
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):

@@ -201,6 +201,7 @@ class Diagnosis:
             "baseline": {"from_s": self.baseline[0], "to_s": self.baseline[1]},
             "settings": _jsonable(self.settings.to_dict()),
             "estimator": _jsonable(self.front.estimator),
+            "calibration": _jsonable(self.extra.get("calibration", {"source": "none"})),
             "valves": [self._valve_report(v) for v in self.valves],
         }
 

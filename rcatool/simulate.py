@@ -630,9 +630,10 @@ def wandering_inlet(n: int, dt: float, base_Tpi: float, base_Tui: float, amp_deg
     so that ``max |w - mean(w)|`` over the record equals ``amp_degC``; the
     record mean of ``w`` is then subtracted, so the wander averages to the
     base value over the whole record (a constant fitted over the record
-    should land near the base). All components are at least ``period_s * 0.25``
-    long: with ``period_s`` of minutes the wander is far slower than the
-    process (time constants 0.4 and 3 s).
+    should land near the base). The fastest component's period is at least
+    ``0.31 * 0.8 * period_s`` (about a quarter of it): with ``period_s`` of
+    minutes the wander is far slower than the process (time constants 0.4 and
+    3 s), yet fast enough that a constant inlet cannot follow it.
 
     Parameters
     ----------

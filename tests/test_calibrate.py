@@ -243,8 +243,7 @@ def test_calibrated_plant_file_runs_in_diagnose(file_calibration):
     diag = rcatool.diagnose(path, plant=plant_file)
     assert [v.valve for v in diag.valves] == ["process", "utility"]
     assert diag.plant.process.hA == cal.plant.process.hA
-    diag2 = rcatool.diagnose(path, plant=load_plant(plant_file))
-    assert len(diag2.valves) == 2
+    assert diag.plant.calibration == cal.plant.calibration
 
 
 # ----------------------------------------------------------------------------- logged inlets, drift
