@@ -17,7 +17,13 @@ Strata: ``case-a`` (noise-free), ``case-b`` (AR(2) 0.05 degC), ``healthy``
 (30 min, noise 0-0.1 degC white/AR(2), every excitation), ``moving`` (each
 cause on each valve, steps/PRBS +-10 %, noise 0.02-0.05 degC, moderate
 sizes), ``constant`` (constant commands, friction excluded), ``incipient``
-(linear ramps; detected before the ramp ends counts as detected).
+(linear ramps; detected before the ramp ends counts as detected), and on
+mismatched plants (hA, Cv -5..+5 %, inlets -0.5..+0.5 degC wandering up to
+0.3 degC, sensor lag 0.3-1.5 s, 0.01 degC resolution): ``mismatch-healthy``
+(10-60 min healthy logs, constant/steps/PRBS), ``mismatch-self`` (the
+``moving`` faults, diagnosed with the log's own baseline self-calibration)
+and ``mismatch-cal`` (the same faults, diagnosed with a plant calibrated by
+``rcatool.calibrate`` on a separate healthy 15-minute log of the same plant).
 """
 
 from __future__ import annotations
@@ -57,9 +63,25 @@ def draw_fault(rng, valve: str, cause: str, t0: float, plant=None) -> FaultSpec:
 
 
 def cases(stratum: str, seeds: int, quick: bool):
-    """Yield (stratum, label, scenario) triples."""
+    """Yield (stratum, label, scenario[, options]) items."""
     for seed in range(seeds):
         rng = np.random.default_rng(1000 + seed)
+        if stratum == "mismatch-healthy":
+            for ex in ("constant", "steps", "prbs"):
+                dur = float(rng.choice([600.0, 1800.0, 3600.0])) if not quick else 600.0
+                yield stratum, f"{stratum}/{ex}/{seed}", Scenario(
+                    name="mismatch", duration=dur, noise=float(rng.uniform(0.02, 0.05)),
+                    excitation=ex, resolution=0.01, seed=seed), {"mismatch": 7000 + seed}
+        elif stratum in ("mismatch-self", "mismatch-cal"):
+            for valve in ("process", "utility"):
+                for cause in CAUSE_IDS:
+                    ex = ("steps", "prbs")[seed % 2]
+                    f = draw_fault(rng, valve, cause, float(rng.uniform(290, 310)))
+                    yield stratum, f"{stratum}/{valve}/{cause}/{ex}/{seed}", Scenario(
+                        name="mismatch", duration=600.0, noise=float(rng.uniform(0.02, 0.05)),
+                        excitation=ex, faults=(f,), resolution=0.01, seed=seed), \
+                        {"mismatch": 8000 + seed + (100 if valve == "utility" else 0),
+                         "calibrate_first": stratum == "mismatch-cal"}
         if stratum == "case-a" and seed == 0:
             yield stratum, "case-a", scenario_preset("case-a")
         elif stratum == "case-b":
@@ -110,11 +132,33 @@ def first_move_after(pc: np.ndarray, t: np.ndarray, t0: float) -> float:
     return float(t[k + d[0] + 1]) if d.size else math.inf
 
 
+def _mismatched(scen, seed):
+    """True plant and wandering inlet of a mismatched-plant case."""
+    from rcatool.simulate import mismatched_plant, wandering_inlet
+    plant, _ = mismatched_plant(None, seed)
+    rng = np.random.default_rng(seed)
+    n = int(round(scen.duration * scen.rate)) + 1
+    inlet = wandering_inlet(n, 1.0 / scen.rate, plant.process.Tpi, plant.process.Tui,
+                            float(rng.uniform(0.0, 0.3)), 900.0, rng)
+    return plant, inlet
+
+
 def score_one(item):
-    stratum, label, scen = item
-    sim = simulate(scen)
+    stratum, label, scen = item[:3]
+    opts = item[3] if len(item) > 3 else {}
+    plant_used = None
+    if "mismatch" in opts:
+        true_plant, inlet = _mismatched(scen, opts["mismatch"])
+        sim = simulate(scen, true_plant, inlet=inlet)
+        if opts.get("calibrate_first"):
+            from rcatool.calibrate import calibrate
+            healthy = dataclasses.replace(scen, faults=(), duration=900.0, seed=scen.seed + 50)
+            h_plant, h_inlet = _mismatched(healthy, opts["mismatch"])
+            plant_used = calibrate(simulate(healthy, true_plant, inlet=h_inlet).log).plant
+    else:
+        sim = simulate(scen)
     t0 = time.perf_counter()
-    d = diagnose(sim.log)
+    d = diagnose(sim.log, plant_used)
     cpu = time.perf_counter() - t0
     rows = []
     faults = {f.valve: f for f in scen.faults}
@@ -152,11 +196,10 @@ def score_one(item):
 
 def summarise(rows):
     out = []
-    strata = sorted({r["stratum"] for r in rows}, key=lambda s: ["case-a", "case-b", "healthy",
-                                                                 "moving", "constant",
-                                                                 "incipient", "mismatch"].index(s)
-                    if s in ("case-a", "case-b", "healthy", "moving", "constant", "incipient",
-                             "mismatch") else 99)
+    order = ["case-a", "case-b", "healthy", "moving", "constant", "incipient",
+             "mismatch-healthy", "mismatch-self", "mismatch-cal"]
+    strata = sorted({r["stratum"] for r in rows},
+                    key=lambda s: order.index(s) if s in order else 99)
     for s in strata:
         rs = [r for r in rows if r["stratum"] == s]
         faulty = [r for r in rs if "detected" in r]

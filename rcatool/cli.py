@@ -233,13 +233,13 @@ def _mapping(maps) -> dict[str, str]:
 @click.option("--format", "formats", multiple=True, metavar="json,md,html",
               help="With --output: which reports to write (comma list or repeatable; "
                    "default all three).")
-@click.option("--no-calibrate", is_flag=True,
-              help="Do not self-calibrate the plant on the log's healthy baseline (default: "
-                   "calibrate what the baseline identifies, unless --plant holds a stored "
-                   "calibration).")
+@click.option("--self-calibrate", is_flag=True,
+              help="Calibrate the plant on the log's own healthy baseline first (applies only "
+                   "what the baseline identifies; experimental: short baselines give biased "
+                   "values; prefer `rcatool calibrate` on a longer healthy log + --plant).")
 @handle_errors
 def diagnose(log, plant_path, maps, tz, as_json, baseline_until, false_alarm_rate,
-             fail_on_fault, output_dir, formats, no_calibrate):
+             fail_on_fault, output_dir, formats, self_calibrate):
     """Diagnose both valves of one log: which valve, why, since when, how badly.
 
     LOG is a .csv, .csv.gz or .parquet file with the columns time, Tp, Tu, pc1,
@@ -258,7 +258,7 @@ def diagnose(log, plant_path, maps, tz, as_json, baseline_until, false_alarm_rat
         raise click.BadParameter(str(exc), param_hint="--format") from None
     if formats and output_dir is None:
         raise click.BadParameter("needs --output DIR", param_hint="--format")
-    settings = DiagnoseSettings(baseline_until_s=baseline_until, calibrate=not no_calibrate)
+    settings = DiagnoseSettings(baseline_until_s=baseline_until, calibrate=self_calibrate)
     if false_alarm_rate is not None:
         if not false_alarm_rate > 0:
             raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")

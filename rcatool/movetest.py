@@ -39,7 +39,7 @@ __all__ = ["MoveTest", "move_test", "command_moves", "WINDOW_S"]
 #: the process follows within ~1-2 s).
 WINDOW_S = 3.0
 #: Baseline moves needed to calibrate the per-move scores.
-MIN_BASELINE_MOVES = 5
+MIN_BASELINE_MOVES = 12
 #: A command change larger than this fraction of the nominal command is a move.
 MOVE_FRACTION = 1e-3
 
@@ -131,8 +131,12 @@ def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarr
         base = zs[(moves < baseline_stop) & np.isfinite(zs)]
         if base.size >= MIN_BASELINE_MOVES:
             center = float(np.median(base))
-            spread = 1.4826 * float(np.median(np.abs(base - center)))
-            zs = (zs - center) / max(1.0, spread)
+            spread = max(1.0, 1.4826 * float(np.median(np.abs(base - center))))
+            # remove the centre only when it is clearly there: a noisy centre
+            # estimate would shift every later score by the same error
+            if abs(center) < 2.0 * 1.25 * spread / np.sqrt(base.size):
+                center = 0.0
+            zs = (zs - center) / spread
     duration_h = max((end - begin) * dt / 3600.0, 1e-9)
     moves_per_h = max(moves.size / duration_h, 1.0)
     h = siegmund_h(CUSUM_KAPPA, moves_per_h / (rate_per_h / 2.0))

@@ -25,7 +25,8 @@ import numpy as np
 import pandas as pd
 
 from rcatool import derivative
-from rcatool.detection import Alarm, DetectionSettings, cusum, detect, fit_baseline, fit_cusum
+from rcatool.detection import Alarm, DetectionSettings, cusum, detect, fit_baseline, fit_cusum, \
+    remove_slow_drift
 from rcatool.errors import ConfigError, InputError
 from rcatool.faults import CAUSES
 from rcatool.io import LogData, read_log
@@ -79,9 +80,16 @@ class DiagnoseSettings:
         RCA adaptation gain.
     min_drive_K : float
         Conditioning guard of the reconstruction [K].
+    drift_window_s : float
+        Slow-drift tracking of the detection residuals [s]: changes slower than
+        this (inlet wander, fouling) are not alarms (0 = off).
     calibrate : bool
         Self-calibrate the plant on the healthy baseline before the observer
         banks run (skipped when the plant file carries a stored calibration).
+        Off by default: on baselines of a minute or two the fitted values are
+        biased beyond their reported uncertainty and hurt the diagnosis of an
+        exact plant (measured: see the calibration issue's note); calibrate on
+        a longer healthy log with ``rcatool calibrate`` instead.
     estimator_min_bandwidth : float
         Lowest bandwidth of the derivative estimator [rad/s]: the temperatures
         answer a valve fault within about a second (process poles -2.56 and
@@ -98,7 +106,8 @@ class DiagnoseSettings:
     gamma: float = DEFAULT_GAMMA
     min_drive_K: float = DEFAULT_MIN_DRIVE_K
     estimator_min_bandwidth: float = 2.0
-    calibrate: bool = True
+    calibrate: bool = False
+    drift_window_s: float = 120.0
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -443,10 +452,32 @@ def _self_calibrate(log: LogData, plant: Plant, base, warnings: list):
     except (ConfigError, InputError, ValueError, np.linalg.LinAlgError) as exc:
         warnings.append(f"self-calibration on the baseline skipped: {exc}")
         return plant, None
-    if not cal.fitted:
+    used = [p for p in cal.parameters if p.get("status") == "fitted" and p.get("std")
+            and abs(p["value"] - p["nominal"]) > SELF_CAL_SIGMA * p["std"]]
+    if not used:
         return plant, None
     warnings.extend(f"calibration: {w}" for w in cal.drift_warnings)
-    return cal.plant, cal
+    return _apply_parameters(plant, used), cal
+
+
+#: Self-calibration applies a fitted parameter only when the data identify it and
+#: it differs from nominal by more than this many standard deviations (effective,
+#: non-identifiable values from a short baseline would bias the diagnosis).
+SELF_CAL_SIGMA = 3.0
+
+
+def _apply_parameters(plant: Plant, params: list[dict]) -> Plant:
+    """The plant with the calibrated values of ``params`` (names of rcatool.calibrate)."""
+    import dataclasses as dc
+    proc = plant.process
+    valves = {v.name: v for v in plant.valves}
+    for p in params:
+        name, value = p["name"], float(p["value"])
+        if name in ("hA", "Tpi", "Tui", "sensor_tau"):
+            proc = dc.replace(proc, **{name: value})
+        elif name.startswith("Cv_") and name[3:] in valves:
+            valves[name[3:]] = dc.replace(valves[name[3:]], Cv=value)
+    return dc.replace(plant, process=proc, valves=tuple(valves[v.name] for v in plant.valves))
 
 
 def _calibration_summary(plant: Plant, cal) -> dict:
@@ -548,6 +579,10 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     for a, b in segs:
         _, _, Tm = ctx.replay(valve, pc, Xh[a], a, b)
         e_T[a:b] = ctx.T_meas[a:b] - Tm
+    # slow wander (inlet temperatures, fouling) is not a valve fault: track it out
+    for a, b in segs:
+        e[a:b] = remove_slow_drift(e[a:b], dt, s.drift_window_s)
+        e_T[a:b] = remove_slow_drift(e_T[a:b], dt, s.drift_window_s)
     bstart, bstop = base
     notes = []
     traces = ValveTraces(F_tilde=Ft, F_hat=Fh, residual=e, ok=ok, threshold=None, rca=None,
@@ -561,7 +596,11 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     floor = s.detection.floor_fraction * valve.flow_nominal
     baseline = fit_baseline(e, bstart, bstop, dt, floor, s.detection,
                             share=1 - OE_SHARE - MOVE_SHARE)
-    oe = fit_cusum(e_T[bstart:bstop], dt, OE_FLOOR_K, OE_SHARE * s.detection.false_alarm_rate_per_h)
+    base_T = e_T[bstart:bstop]
+    spread = 1.4826 * float(np.nanmedian(np.abs(base_T - np.nanmedian(base_T)))) \
+        if np.isfinite(base_T).any() else 0.0
+    oe = fit_cusum(base_T, dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread),
+                   OE_SHARE * s.detection.false_alarm_rate_per_h)
     notes.extend(baseline.notes)
     if not baseline.scales:
         return ValveDiagnosis(valve=valve.name, status="undetermined", detection=None,
@@ -636,6 +675,10 @@ MOVE_SHARE = 0.25
 #: Smallest persistent temperature shift the output-error rule is tuned to [K]
 #: (model and sensor accuracy; keeps noise-free logs from alarming on rounding).
 OE_FLOOR_K = 0.005
+#: ... and at least this fraction of the baseline residual's spread: a calibrated
+#: model is right to about the noise level, not to the whitened noise's
+#: resolution, so smaller persistent shifts are model error, not faults.
+OE_FLOOR_SPREAD = 1.0
 
 
 def _oe_alarm(e_T, model, begin: int, dt: float):
