@@ -13,7 +13,8 @@ filter score
     z_m = <w(e_T), w(s_m)> / (sigma_w ||w(s_m)||)     ~ N(0, 1) when healthy,
 
 the standardised least-squares estimate of a friction change from that move
-alone. A two-sided CUSUM over the moves (``g = max(0, g + |z| - kappa)`` per
+alone (the residual's level over the second before the move is removed first,
+so slow drift does not count). A two-sided CUSUM over the moves (``g = max(0, g + |z| - kappa)`` per
 sign) accumulates the evidence of successive moves; its decision interval
 comes from Siegmund's approximation for the rule's share of the false-alarm
 budget, counting one test per move. The alarm time is the end of the window
@@ -38,6 +39,8 @@ __all__ = ["MoveTest", "move_test", "command_moves", "WINDOW_S"]
 #: Length of the response window after each move [s] (the valve settles in ~1 s,
 #: the process follows within ~1-2 s).
 WINDOW_S = 3.0
+#: Samples before a move whose median is the residual's local level.
+PRE_N = 10
 #: Baseline moves needed to calibrate the per-move scores.
 MIN_BASELINE_MOVES = 12
 #: A command change larger than this fraction of the nominal command is a move.
@@ -121,7 +124,10 @@ def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarr
         _, _, T1 = ctx.replay(valve, pc, x0, m, b, 0, dmu, 0, 0.0)
         s = np.concatenate([np.zeros(p), (T1 - T0) / dmu])
         ws, oks = whitened(s, phi)
-        we, oke = whitened(np.ascontiguousarray(e_T[a:b]), phi)
+        # the level just before the move: slow drift is an offset here, not friction
+        pre = e_T[max(0, m - PRE_N):m]
+        level = float(np.nanmedian(pre)) if np.isfinite(pre).any() else 0.0
+        we, oke = whitened(np.ascontiguousarray(e_T[a:b] - level), phi)
         ok = oks & oke
         nrm = math.sqrt(float(ws[ok] @ ws[ok]))
         if nrm <= 0 or ok.sum() < W // 2:

@@ -579,6 +579,7 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     for a, b in segs:
         _, _, Tm = ctx.replay(valve, pc, Xh[a], a, b)
         e_T[a:b] = ctx.T_meas[a:b] - Tm
+    e_T_raw = e_T.copy()
     # slow wander (inlet temperatures, fouling) is not a valve fault: track it out
     for a, b in segs:
         e[a:b] = remove_slow_drift(e[a:b], dt, s.drift_window_s)
@@ -615,7 +616,7 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     alarm = detect(e_det, baseline, dt, begin=bstart, settings=s.detection)
     alarm = _earliest(alarm, _oe_alarm(e_T, oe, bstart, dt))
     if oe is not None:
-        mt = move_test(valve, pc, ctx, Xh, e_T, oe.phi, oe.sigma_w, bstart, n, dt,
+        mt = move_test(valve, pc, ctx, Xh, e_T_raw, oe.phi, oe.sigma_w, bstart, n, dt,
                        MOVE_SHARE * s.detection.false_alarm_rate_per_h, baseline_stop=bstop)
         traces = dataclasses.replace(traces, move_test=mt)
         if mt.alarm_index is not None:
