@@ -54,6 +54,11 @@ FIT_BEFORE_S = 60.0
 FIT_AFTER_S = 120.0
 #: ... and at least this long before the detecting rule's own onset estimate [s].
 FIT_MARGIN_S = 20.0
+#: An alarm is confirmed when the best cause's fit beats the healthy model by at
+#: least this BIC difference ...
+CONFIRM_BIC = 10.0
+#: ... and its fitted change is this many standard deviations away from zero.
+CONFIRM_SIGMA = 3.0
 #: A valve whose reconstruction is ill-conditioned on more than this fraction of
 #: samples is reported ``undetermined``.
 MAX_ILL_FRACTION = 0.5
@@ -654,9 +659,15 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     top = iso.best
     cause = CAUSES[top.cause]
     nominal = {"mu": valve.mu, "dP": valve.dP, "pc": valve.pc_nominal, "k": valve.k}[cause.parameter]
-    if iso.null_bic - top.bic < 10.0:
-        notes.append("the offline fit barely improves on the healthy model: the detection is "
-                     "weakly supported")
+    significant = not (np.isfinite(top.delta_std) and top.delta_std > 0) or \
+        abs(top.delta) > CONFIRM_SIGMA * top.delta_std
+    if iso.null_bic - top.bic < CONFIRM_BIC or not significant:
+        notes.append(f"an alarm at {detection.time_s:.1f} s ({detection.rule} rule) was not "
+                     f"confirmed by the offline fit (best: {top.cause} "
+                     f"{top.delta:+.4g} {cause.unit} +- {top.delta_std:.2g}, BIC gain over the "
+                     f"healthy model {iso.null_bic - top.bic:.1f}); treated as healthy")
+        return ValveDiagnosis(valve=valve.name, status="healthy", detection=None, root_cause=None,
+                              candidates=(), notes=tuple(notes), baseline=baseline), traces
     root = RootCause(cause=top.cause, parameter=cause.parameter, unit=cause.unit, nominal=nominal,
                      estimated_change=top.delta, change_std=top.delta_std,
                      isolation_time_s=None if iso.isolation_index is None
