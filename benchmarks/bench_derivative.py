@@ -64,9 +64,10 @@ def make_signal(n: int, seed: int = 0) -> np.ndarray:
     return y
 
 
-def filterpy_smooth(y, model, q, r, x0, P0):
+def filterpy_smooth(y, model, q, r, x0, P0, dt=DT):
+    """filterpy's KalmanFilter + rts_smoother: the reference the fast path is checked against."""
     from filterpy.kalman import KalmanFilter, rts_smoother
-    F, Q = kinematic_model(model, DT, q)
+    F, Q = kinematic_model(model, dt, q)
     n = F.shape[0]
     kf = KalmanFilter(dim_x=n, dim_z=1)
     kf.F, kf.Q, kf.H, kf.R = F, Q, np.eye(1, n), np.array([[r]])

@@ -181,25 +181,10 @@ def run_stages(path: str) -> dict:
 # --------------------------------------------------------------------------- reference
 
 def filterpy_smooth(y, dt, model, q, r, x0, P0):
-    from filterpy.kalman import KalmanFilter, rts_smoother
-
-    from rcatool.derivative import kinematic_model
-    F, Q = kinematic_model(model, dt, q)
-    n = F.shape[0]
-    kf = KalmanFilter(dim_x=n, dim_z=1)
-    kf.F, kf.Q, kf.H, kf.R = F, Q, np.eye(1, n), np.array([[r]])
-    kf.x = x0.reshape(n, 1).copy()
-    kf.P = P0.copy()
-    N = y.size
-    xs = np.empty((N, n))
-    Ps = np.empty((N, n, n))
-    for k in range(N):
-        kf.update(None if np.isnan(y[k]) else np.array([[y[k]]]))
-        xs[k] = kf.x[:, 0]
-        Ps[k] = kf.P
-        kf.predict()
-    xsm, _, _, _ = rts_smoother(xs, Ps, [F] * N, [Q] * N)
-    return xsm
+    """filterpy reference, shared with bench_derivative.py."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from bench_derivative import filterpy_smooth as reference_smooth
+    return reference_smooth(y, model, q, r, x0, P0, dt=dt)
 
 
 def reference(pq_path: Path, n_slice: int, est: dict) -> dict:

@@ -21,7 +21,7 @@ sizes), ``constant`` (constant commands, friction excluded), ``incipient``
 mismatched plants (hA, Cv -5..+5 %, inlets -0.5..+0.5 degC wandering up to
 0.3 degC, sensor lag 0.3-1.5 s, 0.01 degC resolution): ``mismatch-healthy``
 (10-60 min healthy logs, constant/steps/PRBS), ``mismatch-self`` (the
-``moving`` faults, diagnosed with the log's own baseline self-calibration)
+``moving`` faults, diagnosed with ``--self-calibrate`` on the log's own baseline)
 and ``mismatch-cal`` (the same faults, diagnosed with a plant calibrated by
 ``rcatool.calibrate`` on a separate healthy 15-minute log of the same plant).
 """
@@ -158,7 +158,7 @@ def score_one(item):
     else:
         sim = simulate(scen)
     t0 = time.perf_counter()
-    d = diagnose(sim.log, plant_used)
+    d = diagnose(sim.log, plant_used, calibrate=stratum == "mismatch-self")
     cpu = time.perf_counter() - t0
     rows = []
     faults = {f.valve: f for f in scen.faults}
