@@ -187,7 +187,6 @@ def score_one(item):
             row["top1"] = rc is not None and rc.cause == f.cause
             row["in_set"] = rc is not None and (rc.cause == f.cause or f.cause in rc.ambiguous_with)
             row["confidence"] = rc.confidence if rc else None
-            cand = next((c for c in v.candidates if c.cause == f.cause), None)
             if rc is not None and rc.cause == f.cause:
                 row["size_err_pct"] = 100.0 * abs(rc.estimated_change - f.change) / abs(f.change)
         rows.append(row)

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from rcatool import derivative
 from rcatool.detection import Alarm, DetectionSettings, cusum, detect, fit_baseline, fit_cusum, \
@@ -36,7 +35,7 @@ from rcatool.replay import smooth_given_flow
 from rcatool.observers import DEFAULT_GAMMA, DEFAULT_SPEEDUP, design_observer, \
     run_detection_observer, run_rca_bank
 from rcatool.plant import Plant, default_plant, load_plant
-from rcatool.actuator import flow_gain
+from rcatool.actuator import flow_gain, steady_travel
 from rcatool.process import DEFAULT_MIN_DRIVE_K, invert_fluid, reconstruct_flows, sensor_inverse
 from rcatool.result import Detection, Diagnosis, RootCause, Candidate, ValveDiagnosis, \
     ValveTraces, FrontEnd
@@ -307,7 +306,6 @@ def _hold_commands(log: LogData) -> LogData:
     the first valid one. Done within each segment (gaps are never bridged);
     the count is added to the log's warnings. Temperatures stay missing.
     """
-    import dataclasses as dc
     signals = dict(log.signals)
     notes = []
     for col in ("pc1", "pc2"):
@@ -332,7 +330,7 @@ def _hold_commands(log: LogData) -> LogData:
         signals[col] = y
     if not notes:
         return log
-    return dc.replace(log, signals=signals, warnings=list(log.warnings) + notes)
+    return dataclasses.replace(log, signals=signals, warnings=list(log.warnings) + notes)
 
 
 def _baseline_stop(log: LogData, seg: tuple[int, int], s: DiagnoseSettings) -> int:
@@ -473,7 +471,7 @@ SELF_CAL_SIGMA = 3.0
 
 def _apply_parameters(plant: Plant, params: list[dict]) -> Plant:
     """The plant with the calibrated values of ``params`` (names of rcatool.calibrate)."""
-    import dataclasses as dc
+    dc = dataclasses
     proc = plant.process
     valves = {v.name: v for v in plant.valves}
     for p in params:
@@ -616,7 +614,6 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     e_det = e.copy()
     for a, b in segs:
         e_det[a:min(b, a + warm)] = np.nan
-    for a, b in segs:
         e_T[a:min(b, a + warm)] = np.nan
     alarm = detect(e_det, baseline, dt, begin=bstart, settings=s.detection)
     alarm = _earliest(alarm, _oe_alarm(e_T, oe, bstart, dt))
@@ -716,7 +713,6 @@ def _initial_state(valve, pc, Ft, dt):
     k = max(1, int(round(1.0 / dt)))
     f = Ft[:k]
     f = f[np.isfinite(f)]
-    from rcatool.actuator import flow_gain, steady_travel
     if f.size:
         return (float(np.median(f)) / flow_gain(valve), 0.0)
     return (float(steady_travel(pc[0], valve)), 0.0)

@@ -416,7 +416,7 @@ def plant_to_toml(plant: Plant) -> str:
     Each value is written with full float precision and its unit in a comment.
     """
     table = plant_to_table(plant)
-    lines = [f"# rcatool plant configuration", f"name = {_toml_value(table['name'])}"]
+    lines = ["# rcatool plant configuration", f"name = {_toml_value(table['name'])}"]
     _emit_table(lines, "process", table["process"], PROCESS_KEYS)
     for vname, vt in table["valves"].items():
         _emit_table(lines, f"valves.{vname}", vt, VALVE_KEYS)

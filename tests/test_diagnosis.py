@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 
 import jsonschema
-import numpy as np
 import pytest
 
 import rcatool
@@ -25,12 +24,6 @@ def run(scen):
     d = rcatool.diagnose(sim.log)
     jsonschema.validate(json.loads(json.dumps(d.to_report())), SCHEMA)
     return sim, d
-
-
-def first_move_after(pc, t, t0):
-    k = int(np.searchsorted(t, t0))
-    idx = np.flatnonzero(np.abs(np.diff(pc[k:])) > 0)
-    return float(t[k + idx[0] + 1])
 
 
 # --------------------------------------------------------------------------- paper cases
@@ -99,10 +92,6 @@ def test_moving_commands_each_cause_detected_and_isolated(valve, cause):
     other = d.valve("utility" if valve == "process" else "process")
     assert other.status == "healthy", "a fault on one valve must not be blamed on the other"
     assert v.status == "faulty"
-    start = f.t0
-    if cause == "stem_friction":
-        col = "pc1" if valve == "process" else "pc2"
-        start = first_move_after(sim.log[col].to_numpy(), sim.log["time"].to_numpy(), f.t0)
     assert v.detection.time_s >= f.t0 - 0.5
     rc = v.root_cause
     assert cause == rc.cause or cause in rc.ambiguous_with
