@@ -37,8 +37,8 @@ from rcatool.observers import DEFAULT_GAMMA, DEFAULT_SPEEDUP, design_observer, \
 from rcatool.plant import Plant, default_plant, load_plant
 from rcatool.actuator import flow_gain, steady_travel
 from rcatool.process import DEFAULT_MIN_DRIVE_K, invert_fluid, reconstruct_flows, sensor_inverse
-from rcatool.result import Detection, Diagnosis, RootCause, Candidate, ValveDiagnosis, \
-    ValveTraces, FrontEnd
+from rcatool.result import Detection, Diagnosis, Episode, RootCause, Candidate, TrendPoint, \
+    ValveDiagnosis, ValveTraces, FrontEnd
 
 __all__ = ["DiagnoseSettings", "diagnose", "load_log"]
 
@@ -439,7 +439,24 @@ def diagnose(source, plant: Plant | str | Path | None = None,
     return Diagnosis(log=log, plant=plant, settings=settings, valves=tuple(valves),
                      traces=traces, front=fe, warnings=tuple(warnings),
                      baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])),
-                     extra=extra)
+                     extra=extra, episodes=episodes_of(valves))
+
+
+def episodes_of(valves) -> tuple[Episode, ...]:
+    """A short log's episodes: one per faulty valve, still active at the end of the log."""
+    out = []
+    for v in valves:
+        r, det = v.root_cause, v.detection
+        if v.status != "faulty" or r is None or det is None:
+            continue
+        out.append(Episode(valve=v.valve, cause=r.cause, parameter=r.parameter, unit=r.unit,
+                           nominal=r.nominal, onset_s=r.onset_s, detection_s=det.time_s,
+                           rule=det.rule, estimated_change=r.estimated_change,
+                           change_std=r.change_std, confidence=r.confidence,
+                           ambiguous_with=r.ambiguous_with,
+                           kind="incipient" if r.ramp_s > 0 else "abrupt", ramp_s=r.ramp_s,
+                           trend=(TrendPoint(det.time_s, r.estimated_change, r.change_std),)))
+    return tuple(sorted(out, key=lambda e: e.onset_s))
 
 
 def _self_calibrate(log: LogData, plant: Plant, base, warnings: list):

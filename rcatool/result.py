@@ -22,7 +22,7 @@ from rcatool import __version__
 from rcatool.faults import CAUSES
 
 __all__ = ["Detection", "RootCause", "Candidate", "ValveDiagnosis", "ValveTraces", "FrontEnd",
-           "Diagnosis", "SCHEMA_ID"]
+           "Diagnosis", "SCHEMA_ID", "RecordInfo", "Episode", "TrendPoint", "EpisodeWindow", "Timeline"]
 
 SCHEMA_ID = "rcatool.report/1"
 
@@ -132,6 +132,115 @@ class FrontEnd:
 
 
 @dataclass(frozen=True)
+class TrendPoint:
+    """Size of an episode's fault at one time: the cumulative change since nominal."""
+
+    time_s: float
+    estimated_change: float   # [unit of the episode's parameter]
+    change_std: float         # 1-sigma [same unit]
+
+
+@dataclass(frozen=True)
+class EpisodeWindow:
+    """Traces around an episode's detection, for its zoomed figure (window-local arrays).
+
+    ``T_meas`` is the raw reading of the valve's fluid, ``T_model`` the model
+    replay the detector compared it with (the valve's model before the
+    change), ``T_fit`` the replay with the fitted cause [degC]; ``pc`` the
+    command [Pa]; ``F_tilde`` the causal reconstructed flow and ``F_hat`` the
+    detection observer's flow [m^3/s].
+    """
+
+    time_s: np.ndarray
+    fluid: str                 # "Tp" or "Tu"
+    T_meas: np.ndarray
+    T_model: np.ndarray
+    T_fit: np.ndarray
+    pc: np.ndarray
+    F_tilde: np.ndarray
+    F_hat: np.ndarray
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One fault episode of one valve: from onset to return-to-healthy (or the end).
+
+    ``estimated_change`` / ``change_std`` are the latest cumulative size since
+    the nominal value; ``trend`` lists every size estimate in time order (an
+    incipient fault is re-estimated each time it grows past the detector's
+    threshold). ``end_s`` is the fitted onset of the change that brought the
+    valve back to its nominal behaviour (a repair), None while still active.
+    """
+
+    valve: str
+    cause: str
+    parameter: str
+    unit: str
+    nominal: float
+    onset_s: float
+    detection_s: float
+    rule: str
+    estimated_change: float
+    change_std: float
+    confidence: float
+    ambiguous_with: tuple[str, ...]
+    kind: str = "abrupt"            # "abrupt" or "incipient"
+    ramp_s: float = 0.0
+    end_s: float | None = None
+    trend: tuple[TrendPoint, ...] = ()
+    window: EpisodeWindow | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.end_s is None
+
+    @property
+    def relative_change(self) -> float:
+        return self.estimated_change / self.nominal if self.nominal else float("nan")
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """Coarse envelope of a whole record, bounded in size (for long logs' figures).
+
+    ``time_s`` are bucket starts [s since the first sample], ``step_s`` the
+    bucket length [s]; ``series`` maps a name (``Tp``, ``Tu`` [degC], ``pc1``,
+    ``pc2`` [Pa], ``e_T:process``, ``e_T:utility`` [K]: output-error residual
+    against the current model) to (min, mean, max) arrays per bucket (NaN for
+    an empty bucket).
+    """
+
+    time_s: np.ndarray
+    step_s: float
+    series: dict
+
+
+@dataclass(frozen=True)
+class RecordInfo:
+    """What a report needs of a streamed record that was never held in memory.
+
+    Stands in for :class:`rcatool.io.LogData` in :class:`Diagnosis` (same
+    attribute names): ``time_s`` holds only the first and last sample times
+    [s], ``signals`` is empty.
+    """
+
+    path: Any
+    sha256: str | None
+    rows: int
+    time_s: np.ndarray
+    dt: float
+    t0: Any = None
+    gaps: tuple = ()
+    warnings: tuple = ()
+    segments: tuple = ()
+    signals: dict = field(default_factory=dict)
+    sources: tuple = ()
+
+    def __len__(self) -> int:
+        return int(self.rows)
+
+
+@dataclass(frozen=True)
 class Diagnosis:
     """Result of :func:`rcatool.diagnose`.
 
@@ -150,6 +259,11 @@ class Diagnosis:
         Data-quality notes (reader repairs and analysis warnings).
     baseline : (float, float)
         Healthy baseline window used [s].
+    episodes : tuple of Episode
+        Every fault episode found, in onset order (a short log has at most
+        one per valve, still active at its end).
+    timeline : Timeline or None
+        Whole-record envelope (streamed long logs; their ``traces`` are empty).
     """
 
     log: Any
@@ -161,6 +275,8 @@ class Diagnosis:
     warnings: tuple[str, ...] = ()
     baseline: tuple[float, float] = (0.0, 0.0)
     extra: dict = field(default_factory=dict)
+    episodes: tuple = ()
+    timeline: Any = None
 
     def valve(self, name: str) -> ValveDiagnosis:
         return next(v for v in self.valves if v.valve == name)
@@ -203,7 +319,21 @@ class Diagnosis:
             "estimator": _jsonable(self.front.estimator),
             "calibration": _jsonable(self.extra.get("calibration", {"source": "none"})),
             "valves": [self._valve_report(v) for v in self.valves],
+            "episodes": [self._episode_report(e) for e in self.episodes],
         }
+
+    def _episode_report(self, e: Episode) -> dict[str, Any]:
+        return {"valve": e.valve, "cause": e.cause, "parameter": e.parameter, "unit": e.unit,
+                "nominal": e.nominal, "kind": e.kind, "status": "active" if e.active else "ended",
+                "onset_s": e.onset_s, "onset_at": self.timestamp(e.onset_s),
+                "detection_s": e.detection_s, "detection_at": self.timestamp(e.detection_s),
+                "rule": e.rule, "end_s": e.end_s, "end_at": self.timestamp(e.end_s),
+                "estimated_change": e.estimated_change, "change_std": _num(e.change_std),
+                "relative_change": _num(e.relative_change), "confidence": float(e.confidence),
+                "ambiguous_with": list(e.ambiguous_with), "ramp_s": e.ramp_s,
+                "trend": [{"time_s": p.time_s, "at": self.timestamp(p.time_s),
+                           "estimated_change": p.estimated_change,
+                           "change_std": _num(p.change_std)} for p in e.trend]}
 
     def _valve_report(self, v: ValveDiagnosis) -> dict[str, Any]:
         out: dict[str, Any] = {"valve": v.valve, "status": v.status, "detection": None,
