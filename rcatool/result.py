@@ -7,7 +7,8 @@ these extensions (all optional for readers): ``root_cause.onset_s`` /
 ``root_cause.change_std`` (1-sigma of the size), ``root_cause.relative_change``
 (change / nominal), ``root_cause.explanation`` (why rivals remain),
 ``detection.scale_s`` (time scale that fired), ``valves[].notes``, and the
-top-level ``settings`` and ``baseline`` blocks.
+top-level ``settings``, ``baseline`` and ``episodes`` blocks (``episodes`` is
+in the schema; ``valves[]`` describe the latest state, ``episodes`` the history).
 """
 
 from __future__ import annotations
@@ -246,15 +247,17 @@ class Diagnosis:
 
     Attributes
     ----------
-    log : LogData
-        The canonical record that was analysed.
+    log : LogData or RecordInfo
+        The canonical record that was analysed (a :class:`RecordInfo` for a
+        streamed record: no samples in memory).
     plant : Plant
     settings : DiagnoseSettings
     valves : tuple of ValveDiagnosis
         Process valve first.
     traces : dict
         Valve name -> :class:`ValveTraces`.
-    front : FrontEnd
+    front : FrontEnd or None
+        None for a streamed record (no whole-record arrays).
     warnings : tuple of str
         Data-quality notes (reader repairs and analysis warnings).
     baseline : (float, float)
@@ -271,7 +274,7 @@ class Diagnosis:
     settings: Any
     valves: tuple[ValveDiagnosis, ...]
     traces: dict
-    front: FrontEnd
+    front: FrontEnd | None
     warnings: tuple[str, ...] = ()
     baseline: tuple[float, float] = (0.0, 0.0)
     extra: dict = field(default_factory=dict)
@@ -316,7 +319,7 @@ class Diagnosis:
                              "gaps": [{"from_s": float(a), "to_s": float(b)} for a, b in log.gaps]},
             "baseline": {"from_s": self.baseline[0], "to_s": self.baseline[1]},
             "settings": _jsonable(self.settings.to_dict()),
-            "estimator": _jsonable(self.front.estimator),
+            "estimator": _jsonable(self.front.estimator if self.front is not None else []),
             "calibration": _jsonable(self.extra.get("calibration", {"source": "none"})),
             "valves": [self._valve_report(v) for v in self.valves],
             "episodes": [self._episode_report(e) for e in self.episodes],

@@ -1,0 +1,276 @@
+"""Chunkable per-sample kernels of the streaming diagnosis (numba, GIL released).
+
+Every kernel takes its complete state as arrays and updates them in place, so
+a record processed in chunks of any size gives the same numbers as one call
+over the whole record (the equivalence :mod:`rcatool.stream` relies on).
+
+``valve_chunk`` runs one valve's detection chain sample by sample:
+
+* detection observer (eq. 14 of Zhang et al. 2017): ``x[n+1] = Ad x[n] + Bd pc[n]
+  + L (F~[n] - c0 x1[n])``, with ``F^ = c0 x1``;
+* matched flow: the fluid heat balance (eq. 11, one row) integrated over each
+  period with the valve reset to the observer's state (exact ZOH sub-steps,
+  RK4 on the temperature and sensor), read through the same steady-state
+  Kalman filter, sensor inverse and inversion ``F = V (dT - a_hx (T_o - T)) /
+  (T_in - T)`` as the log (model.md sec. 5); residual ``e = F~ - F_matched``
+  [m^3/s];
+* output-error replay: the valve model run open loop from the commands and the
+  same heat balance; residual ``e_T = T_measured - T_replay`` [K];
+* slow-drift tracking of both residuals: minus the running median of the
+  last ``nb`` 1-s block medians (blocks completed before the sample).
+
+The other fluid's temperature is linearly interpolated within a period (its
+readings at both ends), so a sample's outputs need no later sample.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rcatool._jit import njit
+from rcatool.actuator import zoh_closed_form
+from rcatool.replay import _rk4_fluid
+
+# layout of the parameter vector P of valve_chunk
+P_M, P_MU, P_K, P_AA, P_C0, P_PCOFF = 0, 1, 2, 3, 4, 5
+P_AD = 6          # Ad00 Ad01 Ad10 Ad11
+P_BD = 10         # Bd0 Bd1
+P_L = 12          # L0 L1
+P_V, P_AHX, P_TAU, P_DT, P_NSUB = 14, 15, 16, 17, 18
+P_KF_ORDER = 19   # 2 or 3
+P_KF_F = 20       # 9 entries, row-major 3x3
+P_KF_K = 29       # 3 entries
+P_BLOCK, P_NB = 32, 33
+P_SIZE = 34
+
+# layout of the state vector S
+S_X1, S_X2 = 0, 1                 # observer
+S_MT, S_MS = 2, 3                 # matched replay: fluid, sensor [degC]
+S_KF = 4                          # matched Kalman state (3)
+S_OX1, S_OX2, S_OT, S_OS = 7, 8, 9, 10   # open-loop replay: valve, fluid, sensor
+S_PREV_PC, S_PREV_TO, S_PREV_TIN, S_PREV_X1, S_PREV_X2, S_HAVE = 11, 12, 13, 14, 15, 16
+S_SIZE = 17
+
+# drift tracker meta columns: [samples in block, ring position, values in ring, level]
+D_COUNT, D_POS, D_FILL, D_LEVEL = 0, 1, 2, 3
+
+
+@njit(cache=True, nogil=True)
+def _block_median(buf, n):
+    """Median of the finite values of buf[:n] (NaN if none)."""
+    tmp = np.empty(n)
+    m = 0
+    for i in range(n):
+        v = buf[i]
+        if v == v:
+            # insertion sort
+            j = m
+            while j > 0 and tmp[j - 1] > v:
+                tmp[j] = tmp[j - 1]
+                j -= 1
+            tmp[j] = v
+            m += 1
+    if m == 0:
+        return np.nan
+    if m % 2 == 1:
+        return tmp[m // 2]
+    return 0.5 * (tmp[m // 2 - 1] + tmp[m // 2])
+
+
+@njit(cache=True, nogil=True)
+def _drift_push(x, blk, ring, srt, meta, block_n, nb):
+    """Feed one sample to a drift tracker; returns the level before this sample."""
+    level = meta[D_LEVEL]
+    c = int(meta[D_COUNT])
+    blk[c] = x
+    c += 1
+    if c == block_n:
+        c = 0
+        med = _block_median(blk, block_n)
+        if med == med:
+            fill = int(meta[D_FILL])
+            pos = int(meta[D_POS])
+            if fill == nb:
+                # remove the oldest value from the sorted window
+                old = ring[pos]
+                j = 0
+                while j < fill and srt[j] != old:
+                    j += 1
+                for q in range(j, fill - 1):
+                    srt[q] = srt[q + 1]
+                fill -= 1
+            ring[pos] = med
+            meta[D_POS] = (pos + 1) % nb
+            j = fill
+            while j > 0 and srt[j - 1] > med:
+                srt[j] = srt[j - 1]
+                j -= 1
+            srt[j] = med
+            fill += 1
+            meta[D_FILL] = fill
+            if fill % 2 == 1:
+                meta[D_LEVEL] = srt[fill // 2]
+            else:
+                meta[D_LEVEL] = 0.5 * (srt[fill // 2 - 1] + srt[fill // 2])
+    meta[D_COUNT] = c
+    return level
+
+
+@njit(cache=True, nogil=True)
+def _advance_fluid(T, S, x1, x2, u, c0, A, Ah, To0, To1, Tin, V, a_hx, tau, h, nsub):
+    """Integrate valve (exact ZOH) + fluid (RK4) over one period; returns T, S, x1, x2."""
+    for s in range(nsub):
+        f0 = c0 * x1
+        fmid = c0 * (Ah[0] * x1 + Ah[1] * x2 + Ah[4] * u)
+        nx1 = A[0] * x1 + A[1] * x2 + A[4] * u
+        nx2 = A[2] * x1 + A[3] * x2 + A[5] * u
+        f1 = c0 * nx1
+        w0 = s / nsub
+        wm = (s + 0.5) / nsub
+        w1 = (s + 1.0) / nsub
+        o0 = To0 + w0 * (To1 - To0)
+        om = To0 + wm * (To1 - To0)
+        o1 = To0 + w1 * (To1 - To0)
+        T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
+        x1 = nx1
+        x2 = nx2
+    return T, S, x1, x2
+
+
+@njit(cache=True, nogil=True)
+def valve_chunk(P, S, DB, DR, DS, DM, pc, Fc, Tmeas, To, Toc, Tin,
+                out_e, out_eT, out_eTraw, out_X, out_Fh):
+    """One valve's detection chain over a chunk (see module doc); state updated in place.
+
+    P: parameters (layout P_*); S: state (layout S_*); DB, DR, DS, DM: the two
+    drift trackers (row 0: flow residual, row 1: temperature residual) block
+    buffers, rings, sorted windows and meta. Inputs per sample: ``pc`` command
+    [Pa], ``Fc`` causal reconstructed flow [m^3/s] (NaN = unavailable),
+    ``Tmeas`` raw reading of this fluid [degC], ``To`` other fluid's
+    temperature [degC] (raw reading, gaps filled), ``Toc`` its causal estimate
+    [degC], ``Tin`` this fluid's inlet temperature [degC]. Outputs per sample:
+    drift-free ``e`` [m^3/s] and ``e_T`` [K] (NaN until the tracker has a
+    level), raw ``e_T`` [K], observer state X [model units, 1/s], F^ [m^3/s].
+    """
+    n = pc.shape[0]
+    m, mu, kk, Aa, c0, pcoff = P[P_M], P[P_MU], P[P_K], P[P_AA], P[P_C0], P[P_PCOFF]
+    V, a_hx, tau, dt = P[P_V], P[P_AHX], P[P_TAU], P[P_DT]
+    nsub = int(P[P_NSUB])
+    h = dt / nsub
+    A = zoh_closed_form(m, mu, kk, Aa, h)
+    Ah = zoh_closed_form(m, mu, kk, Aa, 0.5 * h)
+    order = int(P[P_KF_ORDER])
+    Fk = P[P_KF_F:P_KF_F + 9]
+    Kk = P[P_KF_K:P_KF_K + 3]
+    block_n = int(P[P_BLOCK])
+    nb = int(P[P_NB])
+    x1, x2 = S[S_X1], S[S_X2]
+    mT, mS = S[S_MT], S[S_MS]
+    k0, k1, k2 = S[S_KF], S[S_KF + 1], S[S_KF + 2]
+    ox1, ox2, oT, oS = S[S_OX1], S[S_OX2], S[S_OT], S[S_OS]
+    have = S[S_HAVE] > 0.5
+    ppc, pTo, pTin, px1, px2 = S[S_PREV_PC], S[S_PREV_TO], S[S_PREV_TIN], S[S_PREV_X1], S[S_PREV_X2]
+    for i in range(n):
+        to_i = To[i]
+        if have:
+            mT, mS, _a, _b = _advance_fluid(mT, mS, px1, px2, ppc, c0, A, Ah, pTo, to_i, pTin,
+                                            V, a_hx, tau, h, nsub)
+            oT, oS, ox1, ox2 = _advance_fluid(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah, pTo,
+                                              to_i, pTin, V, a_hx, tau, h, nsub)
+            # matched Kalman filter: predict, update with the steady-state gain
+            if order == 3:
+                p0 = Fk[0] * k0 + Fk[1] * k1 + Fk[2] * k2
+                p1 = Fk[4] * k1 + Fk[5] * k2
+                p2 = Fk[8] * k2
+            else:
+                p0 = Fk[0] * k0 + Fk[1] * k1
+                p1 = Fk[4] * k1
+                p2 = 0.0
+            nu = mS - p0
+            k0 = p0 + Kk[0] * nu
+            k1 = p1 + Kk[1] * nu
+            k2 = p2 + Kk[2] * nu
+        Fh = c0 * x1
+        out_Fh[i] = Fh
+        out_X[i, 0] = x1
+        out_X[i, 1] = x2
+        # matched flow through the sensor inverse and the inversion
+        Th = k0 + tau * k1
+        dTh = k1 + tau * k2
+        Fm = V * (dTh - a_hx * (Toc[i] - Th)) / (Tin[i] - Th)
+        e = Fc[i] - Fm
+        eT = Tmeas[i] - oS
+        out_eTraw[i] = eT
+        lev = _drift_push(e, DB[0], DR[0], DS[0], DM[0], block_n, nb)
+        out_e[i] = e - lev
+        lev = _drift_push(eT, DB[1], DR[1], DS[1], DM[1], block_n, nb)
+        out_eT[i] = eT - lev
+        # observer update
+        ee = Fc[i] - Fh
+        if not (ee == ee):
+            ee = 0.0
+        u = pc[i] + pcoff
+        n1 = P[P_AD] * x1 + P[P_AD + 1] * x2 + P[P_BD] * u + P[P_L] * ee
+        n2 = P[P_AD + 2] * x1 + P[P_AD + 3] * x2 + P[P_BD + 1] * u + P[P_L + 1] * ee
+        ppc, pTo, pTin, px1, px2 = pc[i], to_i, Tin[i], x1, x2
+        x1 = n1
+        x2 = n2
+        have = True
+    S[S_X1], S[S_X2] = x1, x2
+    S[S_MT], S[S_MS] = mT, mS
+    S[S_KF], S[S_KF + 1], S[S_KF + 2] = k0, k1, k2
+    S[S_OX1], S[S_OX2], S[S_OT], S[S_OS] = ox1, ox2, oT, oS
+    S[S_PREV_PC], S[S_PREV_TO], S[S_PREV_TIN], S[S_PREV_X1], S[S_PREV_X2] = ppc, pTo, pTin, px1, px2
+    S[S_HAVE] = 1.0 if have else 0.0
+
+
+@njit(cache=True, nogil=True)
+def cusum_chunk(e, center, phi, sigma, kappa, clip, h, st, hist):
+    """Two-sided clipped CUSUM over a chunk, resumable (see :mod:`rcatool.detection`).
+
+    ``st`` = [g+, g-, last zero + (chunk-relative, may be negative), last zero -,
+    valid history count]; ``hist`` the last len(phi) residuals (newest first).
+    Returns (alarm index, onset index) relative to the chunk, or (-1, 0); on an
+    alarm the state is left at the alarm sample.
+    """
+    p = phi.shape[0]
+    gp, gm = st[0], st[1]
+    zp, zm = int(st[2]), int(st[3])
+    cnt = int(st[4])
+    n = e.shape[0]
+    for i in range(n):
+        x = e[i] - center
+        if not (x == x):
+            cnt = 0
+            continue
+        ok = cnt >= p
+        v = x
+        if ok:
+            for k in range(p):
+                v -= phi[k] * hist[k]
+        for k in range(p - 1, 0, -1):
+            hist[k] = hist[k - 1]
+        if p > 0:
+            hist[0] = x
+        cnt = min(cnt + 1, p)
+        if not ok:
+            continue
+        u = v / sigma
+        if u > clip:
+            u = clip
+        elif u < -clip:
+            u = -clip
+        gp = max(0.0, gp + u - kappa)
+        gm = max(0.0, gm - u - kappa)
+        if gp == 0.0:
+            zp = i
+        if gm == 0.0:
+            zm = i
+        if gp > h or gm > h:
+            z = zp if gp > h else zm
+            st[0], st[1], st[2], st[3], st[4] = gp, gm, zp - n, zm - n, cnt
+            return i, z + 1
+    st[0], st[1], st[2], st[3], st[4] = gp, gm, zp - n, zm - n, cnt
+    return -1, 0

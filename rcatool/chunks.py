@@ -1,0 +1,195 @@
+"""Read a long record in chunks: Parquet record batches or CSV blocks, one or many files.
+
+Each chunk goes through the same reader as a whole log (:func:`rcatool.io.read_log`
+on a frame: column mapping, units, time parsing, grid, quality checks), and
+is placed on the record's time axis: seconds since the record's first
+sample. Consecutive files (``--concat``) are one record; a jump in time
+between chunks larger than the sampling period starts a new segment (the
+engine restarts its states there, as the in-memory path does at a gap).
+
+Only the wide layout is streamed (one column per signal); a long
+(historian tag/value) layout needs the whole file to pivot, so it is read in
+memory by ``rcatool diagnose`` instead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from rcatool.errors import InputError
+from rcatool.io import LogData, read_log
+from rcatool.logconfig import LogConfig
+
+__all__ = ["Chunk", "RecordReader", "count_rows"]
+
+#: Default rows per chunk (about 28 h at 10 Hz; ~100 MB of working arrays).
+DEFAULT_CHUNK_ROWS = 1_000_000
+
+
+@dataclass
+class Chunk:
+    """One chunk of the record, on the record's time axis.
+
+    ``start_s`` is the time of the chunk's first sample [s since the record's
+    first sample]; ``log`` the chunk as read (its own ``time_s`` starts at 0);
+    ``new_segment`` is True when the chunk does not continue the previous one
+    (first chunk, a time gap, or a new file that does not join up).
+    """
+
+    start_s: float
+    log: LogData
+    new_segment: bool
+    path: str
+    first_row: int
+
+
+@dataclass
+class RecordReader:
+    """Iterate over the chunks of one record made of ``paths`` (in order).
+
+    Attributes filled while reading: ``t0`` (timestamp of the first sample or
+    None), ``dt`` [s], ``rows`` read, ``sha256`` per file, ``warnings``
+    (deduplicated reader notes, with the file and row where they first occurred),
+    ``gaps`` [(from_s, to_s)] between chunks.
+    """
+
+    paths: list[str]
+    config: LogConfig
+    pc_limits: dict
+    tz: str | None = None
+    chunk_rows: int = DEFAULT_CHUNK_ROWS
+    t0: pd.Timestamp | None = None
+    dt: float | None = None
+    rows: int = 0
+    sha256: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+    gaps: list = field(default_factory=list)
+    _seen: set = field(default_factory=set)
+    _first_time: float | None = None
+    _next_s: float | None = None
+
+    def total_rows(self) -> int | None:
+        """Rows of the record when cheap to know (Parquet metadata), else None."""
+        return count_rows(self.paths)
+
+    def __iter__(self) -> Iterator[Chunk]:
+        for path in self.paths:
+            self.sha256[path] = _file_sha256(path)
+            row = 0
+            for frame in _frames(path, self.chunk_rows, self.config):
+                if len(frame) == 0:
+                    continue
+                yield self._chunk(path, row, frame)
+                row += len(frame)
+
+    def _chunk(self, path: str, row: int, frame: pd.DataFrame) -> Chunk:
+        try:
+            log = read_log(frame, self.config, pc_limits=self.pc_limits, tz=self.tz)
+        except InputError as exc:
+            where = f"in rows {row + 1}-{row + len(frame)}: " if exc.row is None else ""
+            raise InputError(where + exc.reason, path=path, column=exc.column,
+                             row=None if exc.row is None else exc.row + row) from None
+        self.rows += log.rows
+        for w in log.warnings:
+            key = w.split(":")[0][:60]
+            if key not in self._seen and len(self._seen) < 50:
+                self._seen.add(key)
+                self.warnings.append(f"{Path(path).name}, from row {row + 1}: {w}")
+        if self.dt is None:
+            self.dt = log.dt
+        elif abs(log.dt - self.dt) > 1e-9 * self.dt:
+            raise InputError(f"rows {row + 1}-{row + len(frame)}: sampling period "
+                             f"{log.dt:g} s differs from the record's {self.dt:g} s "
+                             "(a streamed record needs one period; resample it first)",
+                             path=path)
+        start = self._start_s(log, frame)
+        new = self._next_s is None or abs(start - self._next_s) > 0.5 * self.dt
+        if new and self._next_s is not None:
+            if start < self._next_s - 0.5 * self.dt:
+                raise InputError(f"row {row + 1}: time {start:g} s goes back before the "
+                                 f"previous chunk's end {self._next_s - self.dt:g} s (files "
+                                 "out of order or overlapping?)", path=path)
+            self.gaps.append((self._next_s - self.dt, start))
+        self._next_s = start + len(log) * self.dt
+        return Chunk(start_s=start, log=log, new_segment=new, path=path, first_row=row)
+
+    def _start_s(self, log: LogData, frame: pd.DataFrame) -> float:
+        """Time of the chunk's first grid sample on the record axis [s]."""
+        if log.t0 is not None:
+            if self.t0 is None:
+                self.t0 = log.t0
+            return float((log.t0 - self.t0).total_seconds())
+        col = self.config.time_column
+        if col not in frame.columns:
+            col = next((c for c in frame.columns if str(c).lower() == col.lower()), None)
+        first = float(pd.to_numeric(frame[col], errors="coerce").dropna().iloc[0]) if col else 0.0
+        if self.config.time_unit == "ms":
+            first /= 1000.0
+        if self._first_time is None:
+            self._first_time = first
+        return first - self._first_time
+
+
+def count_rows(paths) -> int | None:
+    """Total data rows of Parquet files from their metadata (None if any is not Parquet)."""
+    total = 0
+    for p in paths:
+        if not str(p).lower().endswith((".parquet", ".pq")):
+            return None
+        try:
+            total += pq.ParquetFile(p).metadata.num_rows
+        except (OSError, pa.ArrowInvalid) as exc:
+            raise InputError(f"cannot read Parquet metadata: {exc}", path=str(p)) from None
+    return total
+
+
+def _file_sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _frames(path: str, chunk_rows: int, cfg: LogConfig) -> Iterator[pd.DataFrame]:
+    low = path.lower()
+    if not os.path.exists(path):
+        raise InputError("file not found", path=path)
+    try:
+        if low.endswith((".parquet", ".pq")):
+            pf = pq.ParquetFile(path)
+            for batch in pf.iter_batches(batch_size=chunk_rows):
+                yield batch.to_pandas()
+            return
+        if low.endswith((".csv", ".csv.gz", ".txt")):
+            read = pacsv.ReadOptions(block_size=max(1 << 20, chunk_rows * 60),
+                                     skip_rows=cfg.skip_rows)
+            parse = pacsv.ParseOptions(delimiter=cfg.delimiter or ",")
+            conv = pacsv.ConvertOptions(strings_can_be_null=True)
+            with pacsv.open_csv(path, read_options=read, parse_options=parse,
+                                convert_options=conv) as reader:
+                pending = []
+                size = 0
+                for batch in reader:
+                    pending.append(batch)
+                    size += batch.num_rows
+                    if size >= chunk_rows:
+                        yield pa.Table.from_batches(pending).to_pandas()
+                        pending, size = [], 0
+                if pending:
+                    yield pa.Table.from_batches(pending).to_pandas()
+            return
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise InputError(f"cannot read: {str(exc).splitlines()[0]}", path=path) from None
+    raise InputError("unsupported file type for streaming (expected .parquet, .csv or .csv.gz)",
+                     path=path)

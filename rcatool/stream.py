@@ -1,0 +1,957 @@
+"""Streaming diagnosis of long records in bounded memory, with every fault episode.
+
+``diagnose_stream(paths, plant)`` walks a record chunk by chunk
+(:mod:`rcatool.chunks`) and carries every state from one chunk to the next:
+
+1. **Baseline.** The first ``baseline_s`` of the record (default 25 % of it,
+   between 10 s and 1 h) tunes the derivative estimator (:func:`rcatool.derivative.estimate`,
+   noise level re-estimated from the model residual as the in-memory path
+   does) and is checked for a change-point (:mod:`rcatool.pipeline`).
+2. **Front end**, per chunk: causal Kalman filter of Tp, Tu with the tuned
+   q, r (state carried), sensor inverse, flow reconstruction (eq. 11 inverted,
+   conditioning guard).
+3. **Detection chain** per valve (:func:`rcatool._stream_kernels.valve_chunk`,
+   the two valves in parallel threads): detection observer, matched flow
+   residual and output-error residual, slow-drift tracking; thresholds from
+   the baseline (:func:`rcatool.detection.fit_cusum`): a CUSUM on the flow
+   residual, one on the temperature residual, and a slow CUSUM on 30-s block
+   means of the raw temperature residual that sees drifts too slow for the
+   others (incipient faults over hours to days).
+4. **Episodes.** An alarm waits ``FIT_AFTER_S`` for data, then the offline
+   fit of every cause over the window around it (:func:`rcatool.isolation.isolate`,
+   relative to the valve's *current* model) confirms or rejects it. A
+   confirmed change updates the valve's model (the detectors re-arm against
+   it): a new cause opens an episode; a further change of an active cause is
+   a new size estimate of its episode (the trend of an incipient fault); a
+   change that brings the cumulative deviation back to nominal (within
+   ``REPAIR_FRACTION`` of it or 3 sigma) ends the episode: the valve was
+   repaired, and detection continues against the nominal model.
+
+**Equivalence.** Every step is a function of the samples only: the kernels
+keep their complete state, alarms and re-arming happen at fixed samples, and
+the history kept for the fits (``HISTORY_S``) covers every window. The report
+is therefore the same for any chunk size; one chunk holding the whole record
+is the in-memory run of the same engine (tested). It is not the result of
+:func:`rcatool.pipeline.diagnose`, which smooths the whole record and runs the
+friction move test: on a short log both find the same faults (tested), with
+slightly different times and sizes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rcatool import _stream_kernels as K
+from rcatool import derivative
+from rcatool.actuator import flow_gain, steady_travel
+from rcatool.chunks import DEFAULT_CHUNK_ROWS, RecordReader
+from rcatool.detection import CUSUM_CLIP, fit_cusum, siegmund_h
+from rcatool.errors import InputError
+from rcatool.faults import CAUSES
+from rcatool.io import LogData
+from rcatool.isolation import FluidContext, isolate
+from rcatool.logconfig import LogConfig, parse_log_table
+from rcatool.observers import design_observer
+from rcatool.plant import Plant, default_plant, load_plant
+from rcatool.process import reconstruct_flows, sensor_inverse
+from rcatool.result import Candidate, Detection, Diagnosis, Episode, EpisodeWindow, RecordInfo, \
+    RootCause, Timeline, TrendPoint, ValveDiagnosis
+
+__all__ = ["StreamSettings", "diagnose_stream"]
+
+#: History kept for the fits around an alarm [s].
+HISTORY_S = 900.0
+#: An alarm is fitted with this much data after it [s] ...
+FIT_AFTER_S = 120.0
+#: ... and this much before it (or from the detector's onset estimate minus the margin) [s].
+FIT_BEFORE_S = 60.0
+FIT_MARGIN_S = 20.0
+#: Longest look-back of a fit window before the alarm [s].
+FIT_MAX_BEFORE_S = 300.0
+#: Shares of the false-alarm budget: flow CUSUM, temperature CUSUM, slow block CUSUM.
+FLOW_SHARE, OE_SHARE, SLOW_SHARE = 0.45, 0.45, 0.10
+#: A change that leaves less than this fraction of an episode's deviation ends it.
+REPAIR_FRACTION = 0.25
+#: Smallest block-mean shift the slow detector is tuned to [K].
+SLOW_FLOOR_K = 0.005
+#: Fewest baseline blocks that calibrate the slow detector.
+SLOW_MIN_BLOCKS = 20
+
+
+@dataclass(frozen=True)
+class StreamSettings:
+    """Settings of the streaming engine (recorded in the report).
+
+    chunk_rows : rows read per chunk (memory scales with it, not with the record).
+    baseline_s : healthy baseline at the record's start [s] (None: 25 % of
+        the record when its length is known, between 10 s and 1 h; 1 h otherwise).
+    replay_step_s : integration step of the detection replays [s].
+    slow_block_s : block length of the slow-drift detector [s].
+    timeline_buckets : about this many buckets in the report's timeline.
+    threads : valves processed in parallel (1 or 2).
+    """
+
+    chunk_rows: int = DEFAULT_CHUNK_ROWS
+    baseline_s: float | None = None
+    replay_step_s: float = 0.05
+    slow_block_s: float = 30.0
+    timeline_buckets: int = 4000
+    threads: int = 2
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# ----------------------------------------------------------------------------- state
+
+@dataclass
+class _Pending:
+    index: int          # global sample of the alarm
+    onset: int | None   # global sample of the detector's onset estimate
+    rule: str
+    threshold: float
+    unit: str
+    confirm: int        # global sample at which the fit runs
+
+
+@dataclass
+class _Ep:
+    """An episode while it is being followed."""
+
+    cause: str
+    onset_s: float
+    detection_s: float
+    rule: str
+    kind: str
+    ramp_s: float
+    deviation: float
+    std: float
+    confidence: float
+    ambiguous: tuple
+    candidates: tuple
+    isolation_s: float | None
+    moved: bool
+    threshold: float
+    unit: str
+    peak: float
+    trend: list = field(default_factory=list)
+    end_s: float | None = None
+    window: EpisodeWindow | None = None
+
+
+class _Channel:
+    """One valve: its model, kernel state, detectors and episodes."""
+
+    def __init__(self, j: int, valve, plant: Plant, dt: float, est: dict, s: StreamSettings,
+                 speedup: float):
+        self.j = j
+        self.nominal = valve
+        self.name = valve.name
+        self.own, self.other = ("Tp", "Tu") if j == 0 else ("Tu", "Tp")
+        self.cmd = valve.command_column
+        self.dt = dt
+        self.speedup = speedup
+        self.plant = plant
+        self.est = est[self.own]
+        self.nsub = max(1, int(math.ceil(dt / s.replay_step_s - 1e-9)))
+        self.block_n = max(1, int(round(1.0 / dt)))
+        self.nb = max(1, int(round(120.0 / (self.block_n * dt))))
+        self.dev = {c: 0.0 for c in CAUSES}
+        self.P = np.zeros(K.P_SIZE)
+        self.S = np.zeros(K.S_SIZE)
+        self._set_model()
+        self._set_filter()
+        self.reset_drift()
+        self.flow_model = self.oe_model = self.slow = None
+        self.pending: _Pending | None = None
+        self.begin = 0          # first global sample the detectors may look at
+        self.cus = {}           # detector states
+        self.episodes: list[_Ep] = []
+        self.active: dict[str, _Ep] = {}
+        self.rejected = 0
+        self.notes: list[str] = []
+
+    # model ---------------------------------------------------------------------------
+    @property
+    def model(self):
+        v = self.nominal
+        return dataclasses.replace(v, mu=v.mu + self.dev["stem_friction"],
+                                   dP=v.dP + self.dev["pressure_drop"],
+                                   k=v.k + self.dev["spring_stiffness"])
+
+    @property
+    def pcoff(self) -> float:
+        return self.dev["pneumatic_leak"]
+
+    def _set_model(self):
+        m = self.model
+        d = design_observer(m, self.dt, speedup=self.speedup)
+        proc = self.plant.process
+        P = self.P
+        P[K.P_M], P[K.P_MU], P[K.P_K], P[K.P_AA] = m.m, m.mu, m.k, m.Aa
+        P[K.P_C0], P[K.P_PCOFF] = flow_gain(m), self.pcoff
+        P[K.P_AD:K.P_AD + 4] = np.asarray(d.Ad, dtype=float).ravel()
+        P[K.P_BD:K.P_BD + 2] = np.asarray(d.Bd, dtype=float).ravel()
+        P[K.P_L:K.P_L + 2] = np.asarray(d.L, dtype=float).ravel()
+        P[K.P_V] = proc.Vp if self.j == 0 else proc.Vu
+        P[K.P_AHX] = proc.a if self.j == 0 else proc.b
+        P[K.P_TAU], P[K.P_DT], P[K.P_NSUB] = proc.sensor_tau, self.dt, self.nsub
+        P[K.P_BLOCK], P[K.P_NB] = self.block_n, self.nb
+
+    def _set_filter(self):
+        e = self.est
+        F, Q = derivative.kinematic_model(e["model"], self.dt, e["q"])
+        ss = derivative.steady_state(F, Q, e["r"])
+        n = F.shape[0]
+        F3 = np.zeros((3, 3))
+        F3[:n, :n] = F
+        K3 = np.zeros(3)
+        K3[:n] = np.asarray(ss.K, dtype=float).ravel()
+        self.P[K.P_KF_ORDER] = n
+        self.P[K.P_KF_F:K.P_KF_F + 9] = F3.ravel()
+        self.P[K.P_KF_K:K.P_KF_K + 3] = K3
+
+    def reset_drift(self):
+        self.DB = np.zeros((2, self.block_n))
+        self.DR = np.zeros((2, self.nb))
+        self.DS = np.zeros((2, self.nb))
+        self.DM = np.zeros((2, 4))
+        self.DM[:, K.D_LEVEL] = np.nan
+
+    def init_state(self, x, T, kf):
+        """Restart the chain at a sample: observer/open-loop valve state x, fluid T, Kalman kf."""
+        S = self.S
+        S[:] = 0.0
+        S[K.S_X1], S[K.S_X2] = x
+        S[K.S_OX1], S[K.S_OX2] = x
+        S[K.S_MT] = S[K.S_OT] = T
+        S[K.S_MS] = S[K.S_OS] = kf[0]
+        S[K.S_KF:K.S_KF + 3] = kf
+        S[K.S_HAVE] = 0.0
+        self.reset_drift()
+
+    def run(self, h: "_History", lo: int, hi: int):
+        A = h.a
+        K.valve_chunk(self.P, self.S, self.DB, self.DR, self.DS, self.DM,
+                      A[self.cmd][lo:hi], A["F" + self.own[1] + "_c"][lo:hi],
+                      A[self.own][lo:hi], A["To:" + self.name][lo:hi],
+                      A[self.other + "_c"][lo:hi], A["Tin:" + self.name][lo:hi],
+                      A["e:" + self.name][lo:hi], A["eT:" + self.name][lo:hi],
+                      A["eTr:" + self.name][lo:hi], A["X:" + self.name][lo:hi],
+                      A["Fh:" + self.name][lo:hi])
+
+    # detectors -----------------------------------------------------------------------
+    def reset_detectors(self):
+        self.cus = {"flow": (np.zeros(5), np.zeros(max(1, self._p(self.flow_model)))),
+                    "oe": (np.zeros(5), np.zeros(max(1, self._p(self.oe_model)))),
+                    "slow": (np.zeros(5), np.zeros(1)), "block": [0.0, 0, 0]}
+
+    @staticmethod
+    def _p(m):
+        return 0 if m is None else len(m.phi)
+
+
+class _History:
+    """The last HISTORY_S of every per-sample array, plus the chunk being processed."""
+
+    def __init__(self):
+        self.a: dict[str, np.ndarray] = {}
+        self.g0 = 0          # global index of row 0
+        self.n = 0
+
+    def append(self, new: dict[str, np.ndarray], keep: int):
+        if not self.a:
+            self.a = {k: np.ascontiguousarray(v) for k, v in new.items()}
+            self.n = len(next(iter(new.values())))
+            return
+        drop = max(0, self.n - keep)
+        for k, v in new.items():
+            old = self.a[k][drop:]
+            self.a[k] = np.concatenate([old, v])
+        self.g0 += drop
+        self.n = self.n - drop + len(next(iter(new.values())))
+
+
+class _Envelope:
+    """Per-bucket min/mean/max of a few series, streamed (the report's timeline)."""
+
+    def __init__(self, step_s: float, names):
+        self.step = step_s
+        self.names = list(names)
+        self.idx: list[np.ndarray] = []
+        self.stats = {k: [] for k in self.names}
+
+    def add(self, t: np.ndarray, series: dict):
+        b = np.floor(t / self.step).astype(np.int64)
+        if b.size == 0:
+            return
+        starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+        self.idx.append(b[starts])
+        for k in self.names:
+            x = series[k]
+            fin = np.isfinite(x)
+            xs = np.where(fin, x, 0.0)
+            cnt = np.add.reduceat(fin.astype(np.int64), starts)
+            tot = np.add.reduceat(xs, starts)
+            lo = np.minimum.reduceat(np.where(fin, x, np.inf), starts)
+            hi = np.maximum.reduceat(np.where(fin, x, -np.inf), starts)
+            self.stats[k].append((cnt, tot, lo, hi))
+
+    def timeline(self) -> Timeline:
+        if not self.idx:
+            return Timeline(time_s=np.zeros(0), step_s=self.step, series={})
+        idx = np.concatenate(self.idx)
+        uniq, inv = np.unique(idx, return_inverse=True)
+        series = {}
+        for k in self.names:
+            cnt, tot, lo, hi = (np.concatenate(p) for p in zip(*self.stats[k]))
+            c = np.bincount(inv, cnt, len(uniq))
+            s = np.bincount(inv, tot, len(uniq))
+            mn = np.full(len(uniq), np.inf)
+            mx = np.full(len(uniq), -np.inf)
+            np.minimum.at(mn, inv, lo)
+            np.maximum.at(mx, inv, hi)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mean = np.where(c > 0, s / np.maximum(c, 1), np.nan)
+            mn[~np.isfinite(mn)] = np.nan
+            mx[~np.isfinite(mx)] = np.nan
+            series[k] = (mn, mean, mx)
+        return Timeline(time_s=uniq * self.step, step_s=self.step, series=series)
+
+
+# ----------------------------------------------------------------------------- engine
+
+def _nice_step(total_s: float, buckets: int) -> float:
+    raw = max(1.0, total_s / max(buckets, 1))
+    for s in (1, 2, 5, 10, 15, 30, 60, 120, 300, 600, 900, 1800, 3600, 7200, 10800, 21600,
+              43200, 86400):
+        if s >= raw:
+            return float(s)
+    return 86400.0 * math.ceil(raw / 86400.0)
+
+
+class StreamEngine:
+    """The streaming diagnosis (see module doc); feed chunks, then :meth:`finish`."""
+
+    def __init__(self, plant: Plant, dsettings, s: StreamSettings, total_rows: int | None):
+        self.plant = plant
+        self.ds = dsettings
+        self.s = s
+        self.total_rows = total_rows
+        self.dt = None
+        self.channels: list[_Channel] = []
+        self.hist = _History()
+        self.env = None
+        self.warnings: list[str] = []
+        self.baseline_rows: list = []     # buffered pieces until the baseline is complete
+        self.baseline_n = None
+        self.baseline_span = (0.0, 0.0)
+        self.est = None
+        self.fluid_kf = {}
+        self.rows = 0
+        self.g = 0                        # global sample counter (rows fed)
+        self.seg_start = 0
+        self.t_last = 0.0
+        self.pool = ThreadPoolExecutor(max_workers=2) if s.threads > 1 else None
+        self.has_inlet = {}
+        self._seg_t0 = None
+        self._seg_row = 0
+
+    # input ---------------------------------------------------------------------------
+    def feed(self, start_s: float, log: LogData, new_segment: bool):
+        """Add one chunk (a LogData on the record axis starting at ``start_s``)."""
+        if self.dt is None:
+            self.dt = log.dt
+        segs = log.segments or [(0, len(log))]
+        for k, (a, b) in enumerate(segs):
+            if b <= a:
+                continue
+            piece = {n: np.asarray(v[a:b], dtype=float) for n, v in log.signals.items()}
+            new = new_segment or k > 0
+            t_first = start_s + float(log.time_s[a])
+            if new or self._seg_t0 is None:
+                self._seg_t0, self._seg_row = t_first, 0
+            # times from the row count within the segment: independent of the chunking
+            piece["t"] = self._seg_t0 + (self._seg_row + np.arange(b - a)) * self.dt
+            self._seg_row += b - a
+            self._piece(piece, new)
+
+    def _piece(self, piece: dict, new_segment: bool):
+        if self.est is None:
+            self.baseline_rows.append((piece, new_segment))
+            have = sum(len(p["t"]) for p, _ in self.baseline_rows)
+            if self.baseline_n is None:
+                self.baseline_n = self._baseline_rows()
+            if have >= self.baseline_n or (len(self.baseline_rows) > 1 and new_segment):
+                self._start()
+            return
+        self._process(piece, new_segment)
+
+    def _baseline_rows(self) -> int:
+        from rcatool.pipeline import BASELINE_FRACTION, BASELINE_MAX_S, BASELINE_MIN_S
+        if self.s.baseline_s is not None:
+            return max(2, int(round(self.s.baseline_s / self.dt)))
+        if self.total_rows:
+            want = min(max(BASELINE_FRACTION * self.total_rows * self.dt, BASELINE_MIN_S),
+                       BASELINE_MAX_S)
+        else:
+            want = BASELINE_MAX_S
+        return max(2, int(round(want / self.dt)))
+
+    # baseline ------------------------------------------------------------------------
+    def _start(self):
+        """Tune the estimator on the baseline, then process the buffered pieces."""
+        from rcatool import pipeline as PL
+        pieces = self.baseline_rows
+        self.baseline_rows = []
+        # the baseline lies in the first segment: join its pieces
+        k = 1
+        while k < len(pieces) and not pieces[k][1]:
+            k += 1
+        first = {key: np.concatenate([p[key] for p, _ in pieces[:k]]) for key in pieces[0][0]}
+        nb = min(self.baseline_n, len(first["t"]))
+        if nb < derivative.MIN_SAMPLES:
+            raise InputError(f"the record's first segment has {nb} samples: too short for a "
+                             f"baseline (need {derivative.MIN_SAMPLES})")
+        sig = {k: v[:nb] for k, v in first.items() if k != "t"}
+        lb = LogData(path=None, sha256=None, rows=nb, time_s=first["t"][:nb] - first["t"][0],
+                     t0=None, dt=self.dt, signals=sig, segments=[(0, nb)])
+        self.has_inlet = {k: k in sig for k in ("Tpi", "Tui")}
+        warm = min(int(round(self.ds.detection.warmup_s / self.dt)), nb)
+        front = PL._front_end(lb, self.plant, self.ds, [(0, nb)])
+        res = PL._baseline_residuals(lb, self.plant, front, (warm, nb), (0, nb))
+        cp = PL._baseline_change_point(res, self.dt)
+        if cp is not None:
+            k, fluid = cp
+            self.warnings.append(
+                f"the baseline window looks faulty: the {fluid} model residual changes near "
+                f"{first['t'][k]:.1f} s; thresholds set on it may hide a fault that started there "
+                "(choose a healthy window with --baseline-until)")
+        if self.ds.estimator_r is None:
+            r_fix = PL._noise_from_baseline(front, res)
+            if r_fix:
+                front = PL._front_end(lb, self.plant, self.ds, [(0, nb)], r_fixed=r_fix)
+        self.est = front.estimator[0]
+        self.baseline_span = (float(first["t"][0]), float(first["t"][nb - 1]))
+        self.baseline_end_g = nb            # global rows [0, nb) are the baseline
+        total_s = (self.total_rows or nb * 4) * self.dt
+        self.env = _Envelope(_nice_step(total_s, self.s.timeline_buckets),
+                             ["Tp", "Tu", "pc1", "pc2", "e_T:process", "e_T:utility"])
+        self.channels = [_Channel(j, v, self.plant, self.dt, self.est, self.s,
+                                  self.ds.observer_speedup) for j, v in enumerate(self.plant.valves)]
+        self.keep = int(round(HISTORY_S / self.dt))
+        self.warm_n = warm
+        for piece, new in pieces:
+            self._process(piece, new)
+
+    def _fit_thresholds(self):
+        """Detector thresholds from the baseline rows (still in the history)."""
+        from rcatool.pipeline import OE_FLOOR_K, OE_FLOOR_SPREAD
+        rate = self.ds.detection.false_alarm_rate_per_h
+        h = self.hist
+        lo = self.warm_n - h.g0
+        hi = self.baseline_end_g - h.g0
+        for ch in self.channels:
+            e = h.a["e:" + ch.name][lo:hi]
+            eT = h.a["eT:" + ch.name][lo:hi]
+            raw = h.a["eTr:" + ch.name][lo:hi]
+            floor = self.ds.detection.floor_fraction * ch.nominal.flow_nominal
+            ch.flow_model = fit_cusum(e, self.dt, floor, FLOW_SHARE * rate)
+            fin = eT[np.isfinite(eT)]
+            spread = 1.4826 * float(np.median(np.abs(fin - np.median(fin)))) if fin.size else 0.0
+            ch.oe_model = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread),
+                                    OE_SHARE * rate)
+            ch.slow = self._fit_slow(raw, SLOW_SHARE * rate)
+            if ch.flow_model is None and ch.oe_model is None:
+                ch.notes.append("baseline too short to set thresholds; not diagnosed")
+            ch.reset_detectors()
+            ch.begin = self.warm_n
+
+    def _fit_slow(self, raw: np.ndarray, rate: float):
+        bn = max(1, int(round(self.s.slow_block_s / self.dt)))
+        nbk = raw.size // bn
+        if nbk < SLOW_MIN_BLOCKS:
+            return None
+        with np.errstate(invalid="ignore"):
+            blocks = np.nanmean(raw[: nbk * bn].reshape(nbk, bn), axis=1)
+        blocks = blocks[np.isfinite(blocks)]
+        if blocks.size < SLOW_MIN_BLOCKS:
+            return None
+        import scipy.stats
+        center = float(np.median(blocks))
+        sigma = max(1.4826 * float(np.median(np.abs(blocks - center))), 0.5 * float(np.std(blocks)))
+        n = blocks.size
+        sigma *= math.sqrt((n - 1) / scipy.stats.chi2.ppf(0.01, n - 1))
+        kappa = 0.5
+        if 2 * kappa * sigma < SLOW_FLOOR_K:
+            sigma = SLOW_FLOOR_K / (2 * kappa)
+        hh = siegmund_h(kappa, (3600.0 / self.s.slow_block_s) / (rate / 2.0))
+        return {"center": center, "sigma": sigma, "kappa": kappa, "h": hh, "block_n": bn,
+                "min_shift": 2 * kappa * sigma}
+
+    # per-piece processing ------------------------------------------------------------
+    def _front(self, piece: dict, new_segment: bool) -> dict:
+        """Causal estimates and reconstructed flows of one piece."""
+        proc = self.plant.process
+        out = {}
+        for name in ("Tp", "Tu"):
+            e = self.est[name]
+            st = None if new_segment else self.fluid_kf.get(name)
+            y = piece[name]
+            if st is None:
+                # prior from the first samples only, so it does not depend on the chunk size
+                x0, P0 = derivative.default_initial_state(y[:10], self.dt, e["model"], e["r"])
+                res = derivative.kalman_filter(y, self.dt, e["model"], e["q"], e["r"],
+                                               x0=x0, P0=P0)
+            else:
+                res = derivative.kalman_filter(y, self.dt, e["model"], e["q"], e["r"],
+                                               x0=st[0], P0=st[1], n_updates0=st[2])
+            self.fluid_kf[name] = (res.x_next, res.P_next, res.n_updates)
+            xf = res.x_filt
+            acc = xf[:, 2] if xf.shape[1] > 2 else np.zeros(len(y))
+            T, dT = sensor_inverse(xf[:, 0], xf[:, 1], acc, proc.sensor_tau)
+            out[name + "_c"], out["d" + name + "_c"] = T, dT
+            out[name + "_kf0"], out[name + "_kf1"], out[name + "_kf2"] = xf[:, 0], xf[:, 1], acc
+        fmax = tuple(20.0 * v.flow_nominal for v in self.plant.valves)
+        rec = reconstruct_flows(out["Tp_c"], out["Tu_c"], out["dTp_c"], out["dTu_c"], proc,
+                                piece.get("Tpi"), piece.get("Tui"), min_drive=self.ds.min_drive_K,
+                                max_flow=fmax)
+        out["Fp_c"], out["Fu_c"] = rec.Fp, rec.Fu
+        return out
+
+    def _process(self, piece: dict, new_segment: bool):
+        n = len(piece["t"])
+        proc = self.plant.process
+        front = self._front(piece, new_segment)
+        arrs = {"t": piece["t"]}
+        for k in ("Tp", "Tu", "pc1", "pc2"):
+            arrs[k] = piece[k]
+        arrs.update(front)
+        for ch in self.channels:
+            inlet = "Tpi" if ch.j == 0 else "Tui"
+            arrs["Tin:" + ch.name] = piece[inlet] if inlet in piece else \
+                np.full(n, proc.Tpi if ch.j == 0 else proc.Tui)
+            raw = piece[ch.other]
+            arrs["To:" + ch.name] = np.where(np.isfinite(raw), raw, front[ch.other + "_c"])
+            for key in ("e:", "eT:", "eTr:", "Fh:"):
+                arrs[key + ch.name] = np.empty(n)
+            arrs["X:" + ch.name] = np.empty((n, 2))
+        h = self.hist
+        fitted = bool(self.channels) and bool(self.channels[0].cus)
+        h.append(arrs, self.keep if fitted else max(self.keep, self.baseline_end_g + 1))
+        lo, hi = h.n - n, h.n
+        if new_segment:
+            self.seg_start = h.g0 + lo
+            for ch in self.channels:
+                self._restart(ch, lo, segment=True)
+        self._run_channels(lo, hi)
+        if self.channels and self.channels[0].cus == {} and h.g0 + hi >= self.baseline_end_g:
+            self._fit_thresholds()
+            lo_scan = max(0, self.warm_n - h.g0)
+        else:
+            lo_scan = lo
+        for ch in self.channels:
+            if ch.cus:
+                self._scan(ch, lo_scan, hi)
+        self.env.add(piece["t"], {"Tp": piece["Tp"], "Tu": piece["Tu"], "pc1": piece["pc1"],
+                                  "pc2": piece["pc2"],
+                                  "e_T:process": h.a["eTr:process"][lo:hi],
+                                  "e_T:utility": h.a["eTr:utility"][lo:hi]})
+        self.rows += n
+        self.g = h.g0 + hi
+        self.t_last = float(piece["t"][-1])
+
+    def _run_channels(self, lo, hi, only=None):
+        chans = [c for c in self.channels if only is None or c is only]
+        if self.pool is not None and len(chans) > 1:
+            list(self.pool.map(lambda c: c.run(self.hist, lo, hi), chans))
+        else:
+            for c in chans:
+                c.run(self.hist, lo, hi)
+
+    def _restart(self, ch: _Channel, i: int, *, segment: bool):
+        """Re-initialise a channel's chain at history row i (segment start or model switch)."""
+        A = self.hist.a
+        kf = np.array([A[ch.own + "_kf0"][i], A[ch.own + "_kf1"][i], A[ch.own + "_kf2"][i]])
+        T = float(A[ch.own + "_c"][i])
+        if segment:
+            from rcatool.pipeline import _initial_state
+            x = _initial_state(ch.model, A[ch.cmd][i:i + 20] + ch.pcoff,
+                               A["F" + ch.own[1] + "_c"][i:i + 20], self.dt)
+            ch.begin = max(ch.begin, self.hist.g0 + i + self.warm_n)
+        else:
+            x = (float(A["X:" + ch.name][i, 0]), float(A["X:" + ch.name][i, 1]))
+        ch.init_state(x, T, kf)
+
+    # detection and episodes ----------------------------------------------------------
+    def _scan(self, ch: _Channel, lo: int, hi: int):
+        h = self.hist
+        pos = max(lo, ch.begin - h.g0)
+        while True:
+            if ch.pending is not None:
+                c = ch.pending.confirm - h.g0
+                if c >= hi:
+                    return
+                self._confirm(ch, c, hi)
+                ch.reset_detectors()
+                pos = max(c + 1, ch.begin - h.g0)
+                continue
+            if pos >= hi:
+                return
+            alarm = self._detect(ch, pos, hi)
+            if alarm is None:
+                return
+            ch.pending = alarm
+            pos = hi
+
+    def _detect(self, ch: _Channel, lo: int, hi: int) -> _Pending | None:
+        A = self.hist.a
+        g0 = self.hist.g0
+        found = []
+        for key, model, arr, unit in (("flow", ch.flow_model, "e:", "m^3/s"),
+                                      ("oe", ch.oe_model, "eT:", "K")):
+            if model is None:
+                continue
+            st, hist = ch.cus[key]
+            i, z = K.cusum_chunk(A[arr + ch.name][lo:hi], model.center, model.phi,
+                                 model.sigma_w, model.kappa, CUSUM_CLIP, model.h, st, hist)
+            if i >= 0:
+                rule = "cusum" if key == "flow" else "output_error"
+                found.append(_Pending(index=g0 + lo + i, onset=g0 + lo + z, rule=rule,
+                                      threshold=model.min_shift, unit=unit, confirm=0))
+        slow = self._detect_slow(ch, lo, hi)
+        if slow is not None:
+            found.append(slow)
+        if not found:
+            return None
+        best = min(found, key=lambda p: p.index)
+        best.confirm = best.index + int(round(FIT_AFTER_S / self.dt))
+        return best
+
+    def _detect_slow(self, ch: _Channel, lo: int, hi: int) -> _Pending | None:
+        m = ch.slow
+        if m is None:
+            return None
+        raw = self.hist.a["eTr:" + ch.name]
+        acc = ch.cus["block"]          # [sum, count, samples in block]
+        bn = m["block_n"]
+        st, hist = ch.cus["slow"]
+        i = lo
+        while i < hi:
+            take = min(bn - acc[2], hi - i)
+            seg = raw[i:i + take]
+            fin = np.isfinite(seg)
+            acc[0] += float(seg[fin].sum())
+            acc[1] += int(fin.sum())
+            acc[2] += take
+            i += take
+            if acc[2] == bn:
+                mean = acc[0] / acc[1] if acc[1] * 2 >= bn else np.nan
+                acc[:] = [0.0, 0, 0]
+                k, z = K.cusum_chunk(np.array([mean]), m["center"], np.zeros(0), m["sigma"],
+                                     m["kappa"], CUSUM_CLIP, m["h"], st, hist)
+                if k >= 0:
+                    g = self.hist.g0 + i - 1
+                    onset = self.hist.g0 + i - bn + z * bn   # first block after the last zero
+                    return _Pending(index=g, onset=onset, rule="slow_drift",
+                                    threshold=m["min_shift"], unit="K", confirm=0)
+        return None
+
+    def _window_context(self, ch: _Channel, a: int, b: int) -> tuple[FluidContext, np.ndarray]:
+        """Output-error context of the fit window [a, b) (history rows), window-local."""
+        A = self.hist.a
+        proc = self.plant.process
+        e = self.est[ch.own]
+        y = A[ch.own][a:b]
+        xs, _ = derivative.kalman_smooth(y, self.dt, e["model"], e["q"], e["r"])
+        acc = xs[:, 2] if xs.shape[1] > 2 else None
+        T, _ = sensor_inverse(xs[:, 0], xs[:, 1], acc, proc.sensor_tau)
+        To = np.ascontiguousarray(A["To:" + ch.name][a:b])
+        dTo = np.gradient(To, self.dt) if To.size > 1 else np.zeros_like(To)
+        from rcatool.pipeline import REPLAY_STEP_S
+        ctx = FluidContext(T_meas=np.ascontiguousarray(y), T0=np.ascontiguousarray(T),
+                           Tm0=np.ascontiguousarray(xs[:, 0]), T_other=To,
+                           dT_other=np.ascontiguousarray(dTo),
+                           T_other_c=np.ascontiguousarray(A[ch.other + "_c"][a:b]),
+                           T_in=np.ascontiguousarray(A["Tin:" + ch.name][a:b]),
+                           V=proc.Vp if ch.j == 0 else proc.Vu,
+                           a_hx=proc.a if ch.j == 0 else proc.b, tau=proc.sensor_tau,
+                           nsub=max(1, int(math.ceil(self.dt / REPLAY_STEP_S - 1e-9))),
+                           dt=self.dt)
+        pc = np.ascontiguousarray(A[ch.cmd][a:b] + ch.pcoff)
+        return ctx, pc
+
+    def _confirm(self, ch: _Channel, c: int, hi: int):
+        """Fit the causes around a pending alarm; update episodes and the model."""
+        from rcatool.pipeline import CONFIRM_BIC, CONFIRM_SIGMA
+        p = ch.pending
+        ch.pending = None
+        h = self.hist
+        g0 = h.g0
+        kd = p.index - g0
+        back = kd - int(round(FIT_BEFORE_S / self.dt))
+        if p.onset is not None:
+            back = min(back, p.onset - g0 - int(round(FIT_MARGIN_S / self.dt)))
+        back = max(back, kd - int(round(FIT_MAX_BEFORE_S / self.dt)))
+        a = max(0, back, self.seg_start - g0, ch.begin - self.warm_n - g0)
+        b = c + 1
+        ch.begin = p.index + 1 + (c - kd)      # detectors resume after the fit window
+        if b - a < 50 or kd <= a:
+            return
+        ctx, pc = self._window_context(ch, a, b)
+        X = h.a["X:" + ch.name]
+        x0 = (float(X[a, 0]), float(X[a, 1]))
+        phi = ch.oe_model.phi if ch.oe_model is not None else np.zeros(0)
+        model = ch.model
+        iso = isolate(model, pc, ctx, self.dt, x0, (0, b - a), kd - a, phi)
+        top = iso.best
+        significant = not (np.isfinite(top.delta_std) and top.delta_std > 0) or \
+            abs(top.delta) > CONFIRM_SIGMA * top.delta_std
+        t = h.a["t"]
+        if iso.null_bic - top.bic < CONFIRM_BIC or not significant:
+            ch.rejected += 1
+            return
+        onset_s = float(t[a + top.onset_index]) if a + top.onset_index < h.n else float(t[kd])
+        p.threshold = self._peak(ch, p, kd, b) if p.unit else p.threshold
+        det_s = float(t[kd])
+        fit = top
+        # the change of an active episode's cause (or one it cannot be told from) continues it
+        same = [e for e in ch.active.values()
+                if e.cause == top.cause or e.cause in iso.ambiguous_with]
+        if same:
+            ep = same[0]
+            fit = next(cf for cf in iso.candidates if cf.cause == ep.cause)
+        cause = fit.cause
+        delta, std = float(fit.delta), float(fit.delta_std)
+        window = self._episode_window(ch, iso, fit, ctx, pc, x0, a, b)
+        if same:
+            ep = same[0]
+            total = ep.deviation + delta
+            tot_std = math.hypot(ep.std if np.isfinite(ep.std) else 0.0,
+                                 std if np.isfinite(std) else 0.0)
+            if abs(total) <= max(REPAIR_FRACTION * abs(ep.deviation), 3 * tot_std):
+                ep.end_s = float(t[a + fit.onset_index])
+                ep.trend.append(TrendPoint(det_s, 0.0, tot_std))
+                del ch.active[cause]
+                ch.dev[cause] = 0.0
+            else:
+                ep.deviation, ep.std = total, tot_std
+                ep.trend.append(TrendPoint(det_s, total, tot_std))
+                if p.rule == "slow_drift" or fit.ramp_s > 0:
+                    ep.kind = "incipient"
+                ch.dev[cause] = total
+        else:
+            moved = bool(np.nanmax(pc) - np.nanmin(pc) > 1e-3 * abs(model.pc_nominal))
+            ep = _Ep(cause=cause, onset_s=onset_s, detection_s=det_s, rule=p.rule,
+                     kind="incipient" if (p.rule == "slow_drift" or fit.ramp_s > 0) else "abrupt",
+                     ramp_s=float(fit.ramp_s), deviation=delta, std=std,
+                     confidence=float(iso.confidence), ambiguous=tuple(iso.ambiguous_with),
+                     candidates=tuple(
+                         Candidate(cause=cf.cause, estimated_change=cf.delta,
+                                   residual_rms=cf.residual_rms, score=cf.score, bic=cf.bic,
+                                   onset_s=float(t[min(a + cf.onset_index, h.n - 1)]),
+                                   ramp_s=cf.ramp_s, change_std=cf.delta_std)
+                         for cf in iso.candidates),
+                     isolation_s=None if iso.isolation_index is None
+                     else float(t[min(a + iso.isolation_index, h.n - 1)]),
+                     moved=moved, window=window, threshold=float(p.threshold), unit=p.unit,
+                     peak=self._last_peak)
+            ep.trend.append(TrendPoint(det_s, delta, std))
+            ch.episodes.append(ep)
+            ch.active[cause] = ep
+            ch.dev[cause] = delta
+        ch._set_model()
+        self._restart(ch, c, segment=False)
+        self._run_channels(c, hi, only=ch)
+        ch.begin = g0 + c + self.warm_n
+
+    def _peak(self, ch: _Channel, p: _Pending, kd: int, b: int) -> float:
+        """Largest deviation of the firing rule's residual from its centre after the alarm."""
+        key, model = {"cusum": ("e:", ch.flow_model), "output_error": ("eT:", ch.oe_model)}.get(
+            p.rule, ("eTr:", None))
+        x = self.hist.a[key + ch.name][kd:b]
+        center = model.center if model is not None else (ch.slow or {}).get("center", 0.0)
+        x = x[np.isfinite(x)]
+        self._last_peak = float(np.max(np.abs(x - center))) if x.size else float("nan")
+        return p.threshold
+
+    def _episode_window(self, ch, iso, fit, ctx, pc, x0, a, b) -> EpisodeWindow:
+        A = self.hist.a
+        model = ch.model
+        _, _, Tm0 = ctx.replay(model, pc, x0, 0, b - a)
+        from rcatool.faults import CAUSE_IDS
+        ci = list(CAUSE_IDS).index(fit.cause)
+        _, _, Tm1 = ctx.replay(model, pc, x0, 0, b - a, ci, fit.delta, fit.onset_index,
+                               fit.ramp_s / self.dt)
+        return EpisodeWindow(time_s=A["t"][a:b].copy(), fluid=ch.own, T_meas=ctx.T_meas.copy(),
+                             T_model=Tm0, T_fit=Tm1, pc=A[ch.cmd][a:b].copy(),
+                             F_tilde=A["F" + ch.own[1] + "_c"][a:b].copy(),
+                             F_hat=A["Fh:" + ch.name][a:b].copy())
+
+    # result --------------------------------------------------------------------------
+    def finish(self, info: RecordInfo, settings_dict: dict) -> Diagnosis:
+        if self.est is None and self.baseline_rows:
+            self.baseline_n = sum(len(p["t"]) for p, _ in self.baseline_rows)
+            self._start()
+        if self.pool is not None:
+            self.pool.shutdown()
+        if self.est is None:
+            raise InputError("the record holds no usable samples", path=str(info.path))
+        if not self.channels[0].cus:
+            self.warnings.append("the record is not longer than its baseline: thresholds set, "
+                                 "nothing left to test")
+        valves, episodes = [], []
+        for ch in self.channels:
+            for ep in ch.episodes:
+                episodes.append(self._episode(ch, ep))
+            valves.append(self._valve(ch))
+        episodes.sort(key=lambda e: e.onset_s)
+        warnings = list(info.warnings) + self.warnings
+        pend = [ch.name for ch in self.channels if ch.pending is not None]
+        if pend:
+            warnings.append(f"an alarm on the {', '.join(pend)} valve less than "
+                            f"{FIT_AFTER_S:.0f} s before the end of the record could not be "
+                            "confirmed (too little data after it)")
+        return Diagnosis(log=info, plant=self.plant, settings=_SettingsView(settings_dict),
+                         valves=tuple(valves), traces={}, front=None, warnings=tuple(warnings),
+                         baseline=self.baseline_span,
+                         extra={"calibration": _calibration(self.plant)},
+                         episodes=tuple(episodes), timeline=self.env.timeline())
+
+    def _episode(self, ch: _Channel, ep: _Ep) -> Episode:
+        cause = CAUSES[ep.cause]
+        nominal = {"mu": ch.nominal.mu, "dP": ch.nominal.dP, "pc": ch.nominal.pc_nominal,
+                   "k": ch.nominal.k}[cause.parameter]
+        return Episode(valve=ch.name, cause=ep.cause, parameter=cause.parameter, unit=cause.unit,
+                       nominal=nominal, onset_s=ep.onset_s, detection_s=ep.detection_s,
+                       rule=ep.rule, estimated_change=ep.deviation, change_std=ep.std,
+                       confidence=ep.confidence, ambiguous_with=ep.ambiguous, kind=ep.kind,
+                       ramp_s=ep.ramp_s, end_s=ep.end_s, trend=tuple(ep.trend), window=ep.window)
+
+    def _valve(self, ch: _Channel) -> ValveDiagnosis:
+        notes = list(ch.notes)
+        ended = [e for e in ch.episodes if e.end_s is not None]
+        if ended:
+            notes.append(f"{len(ended)} earlier fault episode(s) ended (see episodes)")
+        if ch.rejected:
+            notes.append(f"{ch.rejected} alarm(s) not confirmed by the offline fit; treated as "
+                         "healthy")
+        if ch.flow_model is None and ch.oe_model is None:
+            return ValveDiagnosis(valve=ch.name, status="undetermined", detection=None,
+                                  root_cause=None, candidates=(), notes=tuple(notes))
+        if not ch.active:
+            return ValveDiagnosis(valve=ch.name, status="healthy", detection=None,
+                                  root_cause=None, candidates=(), notes=tuple(notes))
+        ep = max(ch.active.values(), key=lambda e: e.detection_s)
+        if len(ch.active) > 1:
+            notes.append("more than one cause active: " + ", ".join(ch.active))
+        cause = CAUSES[ep.cause]
+        nominal = {"mu": ch.nominal.mu, "dP": ch.nominal.dP, "pc": ch.nominal.pc_nominal,
+                   "k": ch.nominal.k}[cause.parameter]
+        det = Detection(index=0, time_s=ep.detection_s, threshold=ep.threshold,
+                        peak_residual=ep.peak, scale_s=0.0, rule=ep.rule,
+                        alarm_time_s=ep.detection_s, unit=ep.unit)
+        root = RootCause(cause=ep.cause, parameter=cause.parameter, unit=cause.unit,
+                         nominal=nominal, estimated_change=ep.deviation, change_std=ep.std,
+                         isolation_time_s=ep.isolation_s, confidence=ep.confidence,
+                         ambiguous_with=ep.ambiguous, onset_s=ep.onset_s, ramp_s=ep.ramp_s,
+                         commands_moved=ep.moved)
+        return ValveDiagnosis(valve=ch.name, status="faulty", detection=det, root_cause=root,
+                              candidates=ep.candidates, notes=tuple(notes))
+
+
+class _SettingsView:
+    """What Diagnosis.settings must offer a report: ``to_dict()``."""
+
+    def __init__(self, d: dict):
+        self._d = d
+
+    def to_dict(self) -> dict:
+        return dict(self._d)
+
+    def __getattr__(self, name):
+        try:
+            return self._d[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+def _calibration(plant: Plant) -> dict:
+    if plant.calibration:
+        return {"source": "plant file", "table": dict(plant.calibration)}
+    return {"source": "none (nominal plant)"}
+
+
+def diagnose_stream(paths, plant: Plant | str | Path | None = None, settings=None,
+                    stream: StreamSettings | None = None, *, mapping: dict | None = None,
+                    tz: str | None = None, progress=None, **overrides) -> Diagnosis:
+    """Diagnose one long record (one file, or consecutive files in order) in one pass.
+
+    Parameters
+    ----------
+    paths : str, Path or list of them
+        The record: a Parquet/CSV file, or files that continue one another.
+    plant : Plant, path to a plant TOML, or None
+    settings : rcatool.pipeline.DiagnoseSettings, optional
+    stream : StreamSettings, optional
+    mapping, tz : as :func:`rcatool.pipeline.diagnose`.
+    progress : callable(rows_done, rows_total or None), optional
+        Called after every chunk.
+    **overrides : fields of DiagnoseSettings.
+
+    Returns
+    -------
+    Diagnosis
+        With ``episodes`` (every fault episode) and a ``timeline``; ``traces``
+        are empty (the record was never held in memory).
+    """
+    from rcatool.pipeline import DiagnoseSettings
+    if not isinstance(plant, Plant):
+        plant = load_plant(plant) if plant is not None else default_plant()
+    settings = dataclasses.replace(settings or DiagnoseSettings(), **overrides)
+    stream = stream or StreamSettings()
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    paths = [str(p) for p in paths]
+    table = dict(plant.log)
+    if mapping:
+        table["mapping"] = {**dict(table.get("mapping", {})), **mapping}
+    cfg = parse_log_table(table) if table else LogConfig()
+    if cfg.layout == "long":
+        raise InputError("a long (tag/value) layout cannot be streamed; diagnose it in memory "
+                         "(without --stream)", path=paths[0])
+    limits = {v.command_column: (v.pc_min, v.pc_max) for v in plant.valves}
+    reader = RecordReader(paths=paths, config=cfg, pc_limits=limits, tz=tz,
+                          chunk_rows=stream.chunk_rows)
+    total = reader.total_rows()
+    eng = StreamEngine(plant, settings, stream, total)
+    t_start = time.monotonic()
+    for chunk in reader:
+        eng.feed(chunk.start_s, chunk.log, chunk.new_segment)
+        if progress is not None:
+            progress(reader.rows, total)
+    if reader.dt is None:
+        raise InputError("the record holds no data rows", path=paths[0])
+    sha = reader.sha256[paths[0]] if len(paths) == 1 else _combined_sha(reader.sha256, paths)
+    info = RecordInfo(path=paths[0] if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} files)",
+                      sha256=sha, rows=reader.rows, time_s=np.array([0.0, eng.t_last]),
+                      dt=reader.dt, t0=reader.t0, gaps=tuple(reader.gaps),
+                      warnings=tuple(reader.warnings), sources=tuple(paths))
+    sd = {**settings.to_dict(), "stream": stream.to_dict(),
+          "elapsed_s": round(time.monotonic() - t_start, 3)}
+    return eng.finish(info, sd)
+
+
+def _combined_sha(shas: dict, paths) -> str:
+    import hashlib
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(shas[p].encode())
+    return h.hexdigest()
