@@ -16,8 +16,8 @@ over the whole record (the equivalence :mod:`rcatool.stream` relies on).
   [m^3/s];
 * output-error replay: the valve model run open loop from the commands and the
   same heat balance; residual ``e_T = T_measured - T_replay`` [K];
-* slow-drift tracking of both residuals: minus the running median of the
-  last ``nb`` 1-s block medians (blocks completed before the sample).
+* (``drift_chunk``) slow-drift tracking of both residuals: minus the running
+  median of the last ``nb`` 1-s block medians (blocks completed before the sample).
 
 The other fluid's temperature is linearly interpolated within a period (its
 readings at both ends), so a sample's outputs need no later sample.
@@ -58,67 +58,70 @@ D_COUNT, D_POS, D_FILL, D_LEVEL = 0, 1, 2, 3
 
 
 @njit(cache=True, nogil=True)
-def _block_median(buf, n):
-    """Median of the finite values of buf[:n] (NaN if none)."""
-    tmp = np.empty(n)
-    m = 0
-    for i in range(n):
-        v = buf[i]
-        if v == v:
-            # insertion sort
-            j = m
-            while j > 0 and tmp[j - 1] > v:
-                tmp[j] = tmp[j - 1]
-                j -= 1
-            tmp[j] = v
-            m += 1
-    if m == 0:
-        return np.nan
-    if m % 2 == 1:
-        return tmp[m // 2]
-    return 0.5 * (tmp[m // 2 - 1] + tmp[m // 2])
+def drift_chunk(x, out, blk, ring, srt, meta, block_n, nb):
+    """``out[i] = x[i] - level``: the running median of the last ``nb`` block medians.
 
-
-@njit(cache=True, nogil=True)
-def _drift_push(x, blk, ring, srt, meta, block_n, nb):
-    """Feed one sample to a drift tracker; returns the level before this sample."""
+    Blocks of ``block_n`` samples; the level known at sample i is that of the
+    blocks completed before it (NaN until one is). ``blk`` holds the open
+    block's values and sort scratch (2 block_n), ``ring`` the last block
+    medians in arrival order, ``srt`` the same sorted, ``meta`` = [samples in
+    block, ring position, values in ring, level]; all updated in place.
+    """
     level = meta[D_LEVEL]
     c = int(meta[D_COUNT])
-    blk[c] = x
-    c += 1
-    if c == block_n:
+    pos = int(meta[D_POS])
+    fill = int(meta[D_FILL])
+    for i in range(x.shape[0]):
+        v = x[i]
+        out[i] = v - level
+        blk[c] = v
+        c += 1
+        if c < block_n:
+            continue
         c = 0
-        med = _block_median(blk, block_n)
-        if med == med:
-            fill = int(meta[D_FILL])
-            pos = int(meta[D_POS])
-            if fill == nb:
-                # remove the oldest value from the sorted window
-                old = ring[pos]
-                j = 0
-                while j < fill and srt[j] != old:
-                    j += 1
-                for q in range(j, fill - 1):
-                    srt[q] = srt[q + 1]
-                fill -= 1
-            ring[pos] = med
-            meta[D_POS] = (pos + 1) % nb
-            j = fill
-            while j > 0 and srt[j - 1] > med:
-                srt[j] = srt[j - 1]
-                j -= 1
-            srt[j] = med
-            fill += 1
-            meta[D_FILL] = fill
-            if fill % 2 == 1:
-                meta[D_LEVEL] = srt[fill // 2]
-            else:
-                meta[D_LEVEL] = 0.5 * (srt[fill // 2 - 1] + srt[fill // 2])
+        m = 0
+        for q in range(block_n):
+            w = blk[q]
+            if w == w:
+                j = m
+                while j > 0 and blk[block_n + j - 1] > w:
+                    blk[block_n + j] = blk[block_n + j - 1]
+                    j -= 1
+                blk[block_n + j] = w
+                m += 1
+        if m == 0:
+            continue
+        if m % 2 == 1:
+            med = blk[block_n + m // 2]
+        else:
+            med = 0.5 * (blk[block_n + m // 2 - 1] + blk[block_n + m // 2])
+        if fill == nb:
+            old = ring[pos]
+            j = 0
+            while j < fill - 1 and srt[j] != old:
+                j += 1
+            for q in range(j, fill - 1):
+                srt[q] = srt[q + 1]
+            fill -= 1
+        ring[pos] = med
+        pos = (pos + 1) % nb
+        j = fill
+        while j > 0 and srt[j - 1] > med:
+            srt[j] = srt[j - 1]
+            j -= 1
+        srt[j] = med
+        fill += 1
+        if fill % 2 == 1:
+            level = srt[fill // 2]
+        else:
+            level = 0.5 * (srt[fill // 2 - 1] + srt[fill // 2])
+    meta[D_LEVEL] = level
     meta[D_COUNT] = c
-    return level
+    meta[D_POS] = pos
+    meta[D_FILL] = fill
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _advance_fluid(T, S, x1, x2, u, c0, A, Ah, To0, To1, Tin, V, a_hx, tau, h, nsub):
     """Integrate valve (exact ZOH) + fluid (RK4) over one period; returns T, S, x1, x2."""
     for s in range(nsub):
@@ -140,19 +143,16 @@ def _advance_fluid(T, S, x1, x2, u, c0, A, Ah, To0, To1, Tin, V, a_hx, tau, h, n
 
 
 @njit(cache=True, nogil=True)
-def valve_chunk(P, S, DB, DR, DS, DM, pc, Fc, Tmeas, To, Toc, Tin,
-                out_e, out_eT, out_eTraw, out_X, out_Fh):
+def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_Fh):
     """One valve's detection chain over a chunk (see module doc); state updated in place.
 
-    P: parameters (layout P_*); S: state (layout S_*); DB, DR, DS, DM: the two
-    drift trackers (row 0: flow residual, row 1: temperature residual) block
-    buffers, rings, sorted windows and meta. Inputs per sample: ``pc`` command
+    P: parameters (layout P_*); S: state (layout S_*). Inputs per sample: ``pc`` command
     [Pa], ``Fc`` causal reconstructed flow [m^3/s] (NaN = unavailable),
     ``Tmeas`` raw reading of this fluid [degC], ``To`` other fluid's
     temperature [degC] (raw reading, gaps filled), ``Toc`` its causal estimate
     [degC], ``Tin`` this fluid's inlet temperature [degC]. Outputs per sample:
-    drift-free ``e`` [m^3/s] and ``e_T`` [K] (NaN until the tracker has a
-    level), raw ``e_T`` [K], observer state X [model units, 1/s], F^ [m^3/s].
+    ``e`` [m^3/s] and ``e_T`` [K] (before drift tracking, see :func:`drift_chunk`),
+    observer state X [model units, 1/s], F^ [m^3/s].
     """
     n = pc.shape[0]
     m, mu, kk, Aa, c0, pcoff = P[P_M], P[P_MU], P[P_K], P[P_AA], P[P_C0], P[P_PCOFF]
@@ -164,8 +164,6 @@ def valve_chunk(P, S, DB, DR, DS, DM, pc, Fc, Tmeas, To, Toc, Tin,
     order = int(P[P_KF_ORDER])
     Fk = P[P_KF_F:P_KF_F + 9]
     Kk = P[P_KF_K:P_KF_K + 3]
-    block_n = int(P[P_BLOCK])
-    nb = int(P[P_NB])
     x1, x2 = S[S_X1], S[S_X2]
     mT, mS = S[S_MT], S[S_MS]
     k0, k1, k2 = S[S_KF], S[S_KF + 1], S[S_KF + 2]
@@ -200,13 +198,8 @@ def valve_chunk(P, S, DB, DR, DS, DM, pc, Fc, Tmeas, To, Toc, Tin,
         Th = k0 + tau * k1
         dTh = k1 + tau * k2
         Fm = V * (dTh - a_hx * (Toc[i] - Th)) / (Tin[i] - Th)
-        e = Fc[i] - Fm
-        eT = Tmeas[i] - oS
-        out_eTraw[i] = eT
-        lev = _drift_push(e, DB[0], DR[0], DS[0], DM[0], block_n, nb)
-        out_e[i] = e - lev
-        lev = _drift_push(eT, DB[1], DR[1], DS[1], DM[1], block_n, nb)
-        out_eT[i] = eT - lev
+        out_e[i] = Fc[i] - Fm
+        out_eTraw[i] = Tmeas[i] - oS
         # observer update
         ee = Fc[i] - Fh
         if not (ee == ee):

@@ -86,7 +86,7 @@ class RecordReader:
         for path in self.paths:
             self.sha256[path] = _file_sha256(path)
             row = 0
-            for frame in _frames(path, self.chunk_rows, self.config):
+            for frame in _merge_small(_frames(path, self.chunk_rows, self.config)):
                 if len(frame) == 0:
                     continue
                 yield self._chunk(path, row, frame)
@@ -138,6 +138,26 @@ class RecordReader:
         if self._first_time is None:
             self._first_time = first
         return first - self._first_time
+
+
+#: A batch shorter than this is joined to the one before it (the reader needs
+#: a minimum number of rows to check a chunk).
+MIN_CHUNK_ROWS = 1000
+
+
+def _merge_small(frames):
+    """Join batches shorter than MIN_CHUNK_ROWS to their predecessor."""
+    held = None
+    for f in frames:
+        if held is None:
+            held = f
+        elif len(f) < MIN_CHUNK_ROWS:
+            held = pd.concat([held, f], ignore_index=True)
+        else:
+            yield held
+            held = f
+    if held is not None:
+        yield held
 
 
 def count_rows(paths) -> int | None:

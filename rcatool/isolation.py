@@ -79,6 +79,10 @@ def whitened(r, phi):
     return w, ok
 
 
+#: fit_ar uses at most the last this many samples.
+MAX_AR_SAMPLES = 12000
+
+
 def fit_ar(r: np.ndarray, max_order: int = MAX_AR_ORDER) -> np.ndarray:
     """AR coefficients phi of a residual by least squares, order chosen by BIC.
 
@@ -87,6 +91,8 @@ def fit_ar(r: np.ndarray, max_order: int = MAX_AR_ORDER) -> np.ndarray:
     whenever the fitted filter would not be minimum phase.
     """
     r = np.asarray(r, dtype=float)
+    if r.size > MAX_AR_SAMPLES:   # plenty for <= 20 coefficients; keeps long baselines cheap
+        r = r[-MAX_AR_SAMPLES:]
     if not np.isfinite(r).any():
         return np.zeros(0)
     r = r - np.nanmean(r)
@@ -101,8 +107,12 @@ def fit_ar(r: np.ndarray, max_order: int = MAX_AR_ORDER) -> np.ndarray:
             ok = np.isfinite(y) & np.all(np.isfinite(X), axis=1)
             if ok.sum() < 10 * p:
                 break
-            phi, *_ = np.linalg.lstsq(X[ok], y[ok], rcond=None)
-            res = y[ok] - X[ok] @ phi
+            Xo, yo = X[ok], y[ok]
+            try:   # normal equations: ~10x faster than an SVD on long baselines
+                phi = np.linalg.solve(Xo.T @ Xo, Xo.T @ yo)
+            except np.linalg.LinAlgError:
+                phi, *_ = np.linalg.lstsq(Xo, yo, rcond=None)
+            res = yo - Xo @ phi
         ssr, cnt = float(res @ res), res.size
         if cnt == 0 or ssr <= 0:
             break

@@ -20,6 +20,12 @@ Noise is added to the measured temperatures after the simulation: white
 Gaussian, or AR(2) ``e[n] = 1.5 e[n-1] - 0.6 e[n-2] + w[n]`` (poles 0.775
 at +-14.5 deg, per sample) scaled so that the stationary std is the requested
 level; optional quantisation to a sensor resolution.
+
+Long records (a month at 10 Hz is 26 M samples) are simulated in bounded
+memory by :func:`simulate_chunks`: the kernel's state and the AR(2) filter
+state are carried from chunk to chunk, faults are evaluated at global times,
+and the commands are a deterministic function of the global sample index
+(:func:`command_chunk`), so the record does not depend on the chunk size.
 """
 
 from __future__ import annotations
@@ -46,6 +52,7 @@ __all__ = [
     "FaultSpec", "Scenario", "Simulation", "simulate", "scenario_preset", "SCENARIOS",
     "make_command", "make_noise", "parse_fault", "write_simulation", "EXCITATIONS",
     "AR2_COEFFS", "DEFAULT_START", "mismatched_plant", "wandering_inlet", "simulate_readings",
+    "simulate_chunks", "command_chunk",
 ]
 
 #: AR(2) colouring of the coloured-noise option, ``e[n] = a1 e[n-1] + a2 e[n-2] + w[n]``.
@@ -278,13 +285,21 @@ def _fault_offsets(t, valve_idx, f_valve, f_cause, f_t0, f_change, f_ramp, out):
 
 
 @njit(cache=True)
-def _plant_kernel(pc, tin, dt, nsub, vpar, fpar_i, fpar_f, proc, state):
+def _plant_kernel(pc, tin, dt, nsub, vpar, fpar_i, fpar_f, proc, state, i0):
     """Simulate valves + process over the log grid; returns per-sample truth.
 
-    pc: (n, 2) commands [Pa]; tin: (n, 2) inlet temperatures [degC];
-    vpar: (2, 6) per valve [m, Aa, mu, k, Cv, dP/sg... ] as [m, Aa, mu, k, Cv, sg, dP];
-    fpar_i: (nf, 2) [valve, cause]; fpar_f: (nf, 3) [t0, change, ramp];
-    proc: [Vp, Vu, a, b, tau]; state: [X1, V1, X2, V2, Tp, Tu, Tpm, Tum] (updated).
+    pc: (n, 2) commands [Pa]; tin: (n, 2) inlet temperatures [degC]; dt: sample
+    period [s]; nsub: sub-steps per sample;
+    vpar: (2, 7) per valve [m, Aa, mu, k, Cv, sg, dP] (SI units);
+    fpar_i: (nf, 2) [valve, cause]; fpar_f: (nf, 3) [t0 s, change, ramp s];
+    proc: [Vp m^3, Vu m^3, a 1/s, b 1/s, tau s]; state: [X1 m, V1 m/s, X2, V2,
+    Tp, Tu, Tpm, Tum degC] at the first sample (updated in place to the state
+    one sample period after the last one, so the next chunk can continue from it);
+    i0: global index of the first sample (time offset ``i0 * dt`` [s]): sample
+    ``i`` of this call is at ``t = (i0 + i) dt``, the time the fault schedule is
+    evaluated at. The offset is an integer sample index, not a float time, so
+    that a record simulated chunk by chunk sees exactly the same sample and
+    sub-step times whatever the chunk size.
     Returns out (n, 8): X1, X2, F1, F2, Tp, Tu, Tpm, Tum at the sample instants.
     """
     n = pc.shape[0]
@@ -315,7 +330,7 @@ def _plant_kernel(pc, tin, dt, nsub, vpar, fpar_i, fpar_f, proc, state):
     for i in range(n):
         # parameters at t_n for the output equation
         for v in range(2):
-            _fault_offsets(i * dt, v, f_valve, f_cause, f_t0, f_change, f_ramp, off)
+            _fault_offsets((i0 + i) * dt, v, f_valve, f_cause, f_t0, f_change, f_ramp, off)
             dPv = vpar[v, 6] + off[1]
             g = vpar[v, 4] * math.sqrt(dPv / vpar[v, 5]) if dPv > 0 else 0.0
             out[i, 2 + v] = g * X[v]
@@ -324,15 +339,13 @@ def _plant_kernel(pc, tin, dt, nsub, vpar, fpar_i, fpar_f, proc, state):
         for j in range(4):
             out[i, 4 + j] = T[j]
         for s in range(nsub):
-            t = i * dt + s * h
+            t = (i0 + i) * dt + s * h
             tm = t + 0.5 * h
             for v in range(2):
                 _fault_offsets(tm, v, f_valve, f_cause, f_t0, f_change, f_ramp, off)
-                changed = False
-                for j in range(4):
-                    if off[j] != last[v, j]:
-                        changed = True
-                if changed:
+                # recompute only what the changed offsets affect (a leak ramp
+                # moves u alone; the ZOH coefficients depend on mu and k only)
+                if off[0] != last[v, 0] or off[3] != last[v, 3]:
                     mu = vpar[v, 2] + off[0]
                     kk = vpar[v, 3] + off[3]
                     c = zoh_closed_form(vpar[v, 0], mu, kk, vpar[v, 1], h)
@@ -340,10 +353,11 @@ def _plant_kernel(pc, tin, dt, nsub, vpar, fpar_i, fpar_f, proc, state):
                     for j in range(6):
                         Ah[v, j] = c[j]
                         Ahh[v, j] = ch[j]
+                if off[1] != last[v, 1]:
                     dPv = vpar[v, 6] + off[1]
                     gain[v] = vpar[v, 4] * math.sqrt(dPv / vpar[v, 5]) if dPv > 0 else 0.0
-                    for j in range(4):
-                        last[v, j] = off[j]
+                for j in range(4):
+                    last[v, j] = off[j]
                 u = pc[i, v] + last[v, 2]
                 F0[v] = gain[v] * X[v]
                 Fm[v] = gain[v] * (Ahh[v, 0] * X[v] + Ahh[v, 1] * V[v] + Ahh[v, 4] * u)
@@ -423,6 +437,7 @@ class Simulation:
 
 
 def _valve_array(plant: Plant) -> np.ndarray:
+    """The kernel's valve table (2, 7): m [kg], Aa [m^2], mu [N s/m], k [N/m], Cv, sg [-], dP [Pa]."""
     return np.array([[v.m, v.Aa, v.mu, v.k, v.Cv, v.sg, v.dP] for v in plant.valves])
 
 
@@ -470,7 +485,7 @@ def simulate(scenario: Scenario, plant: Plant | None = None, *, commands: np.nda
     state = _initial_state(plant, commands[0], inlet[0], faults)
     proc = plant.process
     out = _plant_kernel(commands, inlet, dt, nsub, _valve_array(plant), fpar_i, fpar_f,
-                        np.array([proc.Vp, proc.Vu, proc.a, proc.b, proc.sensor_tau]), state)
+                        np.array([proc.Vp, proc.Vu, proc.a, proc.b, proc.sensor_tau]), state, 0)
     t = np.arange(n) * dt
     meas = out[:, 6:8].copy()
     for j in range(2):
@@ -502,6 +517,192 @@ def _initial_state(plant: Plant, pc0, tin0, faults) -> np.ndarray:
         F.append(v.Cv * math.sqrt(dP / v.sg) * x if dP > 0 else 0.0)
     Tp, Tu = steady_state(F[0], F[1], plant.process, Tpi=tin0[0], Tui=tin0[1])
     return np.array([X[0], 0.0, X[1], 0.0, Tp, Tu, Tp, Tu])
+
+
+# --------------------------------------------------------------------------- chunked driver
+
+#: Slots (step dwells / PRBS clock periods) per block of chunked command draws.
+_SLOT_BLOCK = 4096
+#: Second entropy word of the chunked generators' seeds (keeps the streams apart).
+_STREAM_COMMAND, _STREAM_NOISE = 0xC0, 0xE0
+
+
+def _slot_uniforms(seed: int, stream: int, slot: np.ndarray) -> np.ndarray:
+    """One uniform [0, 1) per excitation slot index (``slot >= 0``), a pure function of the slot.
+
+    Slots are grouped in blocks of :data:`_SLOT_BLOCK`; block ``b`` of stream
+    ``stream`` draws its uniforms from ``default_rng([seed, 0xC0, stream, b])``,
+    so the value of a slot does not depend on which chunk asks for it.
+    """
+    out = np.zeros(slot.shape)
+    valid = slot >= 0
+    if not valid.any():
+        return out
+    s = slot[valid]
+    lo, hi = int(s.min()) // _SLOT_BLOCK, int(s.max()) // _SLOT_BLOCK
+    table = np.concatenate([np.random.default_rng([seed, _STREAM_COMMAND, stream, b]).random(_SLOT_BLOCK)
+                            for b in range(lo, hi + 1)])
+    out[valid] = table[s - lo * _SLOT_BLOCK]
+    return out
+
+
+def command_chunk(kind: str, nominal: float, amp: float, period: float, i0: int, m: int,
+                  dt: float, seed: int, stream: int, phase: float = 0.0) -> np.ndarray:
+    """Valve command [Pa] at the global samples ``i0 .. i0 + m - 1`` of a chunked record.
+
+    The same excitation kinds as :func:`make_command` (``nominal`` [Pa],
+    ``amp`` fraction of nominal, ``period`` [s], first slot at ``phase`` [s],
+    sample period ``dt`` [s]), but every sample is a deterministic function of
+    its global index, ``seed`` and ``stream`` (one stream per valve), so the
+    sequence does not depend on how the record is cut into chunks:
+
+    * ``steps``: slot ``j`` (``j`` = floor((t - phase) / period)) holds
+      ``nominal (1 + u_j)``, ``|u_j| = amp (1 + U_j) / 2`` (uniform in
+      ``[amp/2, amp]``), sign ``+`` for even ``j``, ``-`` for odd ``j``;
+    * ``prbs``: slot ``j`` holds ``nominal (1 +- amp)``, sign ``+`` if ``U_j < 1/2``
+      (a fair independent sign per clock period; the same law as
+      :func:`make_command`'s cumulative flips);
+    * ``constant``, ``sine``: as :func:`make_command`.
+
+    ``U_j`` are the per-slot uniforms of :func:`_slot_uniforms`. The draws are
+    not those of :func:`make_command` (whose sequence depends on the record length).
+    """
+    t = np.arange(i0, i0 + m) * dt
+    if kind == "constant" or amp == 0:
+        return np.full(m, float(nominal))
+    if kind == "sine":
+        return nominal * (1 + amp * np.sin(2 * np.pi * (t - phase) / period))
+    if kind not in ("steps", "prbs"):
+        raise ConfigError(f"excitation {kind!r}: expected one of {', '.join(EXCITATIONS)}")
+    slot = np.floor((t - phase) / period).astype(np.int64)
+    slot = np.where(t < phase, -1, slot)
+    uni = _slot_uniforms(seed, stream, slot)
+    if kind == "steps":
+        u = 0.5 * amp * (1.0 + uni) * np.where(slot % 2 == 0, 1.0, -1.0)
+    else:
+        u = amp * np.where(uni < 0.5, 1.0, -1.0)
+    return nominal * (1 + np.where(slot >= 0, u, 0.0))
+
+
+class _NoiseStream:
+    """Measurement noise of stationary std ``std`` [degC] drawn chunk by chunk.
+
+    White or AR(2) as :func:`make_noise` (same scaling and 200-sample burn-in);
+    the AR(2) filter state (``scipy.signal.lfilter``'s ``zi``) is carried from
+    one chunk to the next, so consecutive draws concatenate to one continuous
+    record, whatever their lengths.
+    """
+
+    def __init__(self, std: float, kind: str, rng: np.random.Generator):
+        self.std, self.kind, self.rng = std, kind, rng
+        self.scale, self.zi = std, None
+        if std > 0 and kind == "ar2":
+            from scipy.signal import lfilter
+            a1, a2 = AR2_COEFFS
+            self.scale = std / math.sqrt((1 - a2) / ((1 + a2) * ((1 - a2) ** 2 - a1 ** 2)))
+            self._den = [1.0, -a1, -a2]
+            _, self.zi = lfilter([1.0], self._den, rng.standard_normal(200) * self.scale,
+                                 zi=np.zeros(2))
+
+    def draw(self, m: int) -> np.ndarray:
+        """The next ``m`` noise samples [degC]."""
+        if self.std == 0:
+            return np.zeros(m)
+        w = self.rng.standard_normal(m) * self.scale
+        if self.zi is None:
+            return w
+        from scipy.signal import lfilter
+        e, self.zi = lfilter([1.0], self._den, w, zi=self.zi)
+        return e
+
+
+def simulate_chunks(scenario: Scenario, plant: Plant | None = None, *, chunk_rows: int = 864_000,
+                    inlet_fn=None):
+    """Simulate a long record of ``scenario`` chunk by chunk, in bounded memory.
+
+    The record (``round(duration * rate) + 1`` samples, as :func:`simulate`) is
+    produced ``chunk_rows`` samples at a time; the plant state (valve travels
+    and velocities, temperatures, sensors) and the AR(2) noise state are carried
+    across chunks, so the record is one continuous simulation and, noise aside,
+    the same whatever ``chunk_rows``:
+
+    * commands: :func:`command_chunk` (a deterministic function of the global
+      sample index and ``scenario.seed``, one stream per valve, same phases as
+      :func:`simulate`); not :func:`simulate`'s draws, but ``simulate(...,
+      commands=...)`` with the concatenated commands reproduces the record;
+    * faults: the kernel evaluates ``scenario.faults`` at global times, so an
+      onset or a ramp may straddle a chunk boundary;
+    * noise: per temperature, drawn from its own Generator seeded from
+      ``[scenario.seed, 0xE0, j]`` (j = 0 Tp, 1 Tu), chunk by chunk; then the
+      quantisation to ``scenario.resolution`` [degC].
+
+    Parameters
+    ----------
+    scenario : Scenario
+    plant : Plant, optional
+        The true plant (default: the nominal pilot).
+    chunk_rows : int
+        Samples per chunk (memory is about 250 bytes per row of a chunk).
+    inlet_fn : callable, optional
+        ``inlet_fn(t)`` with ``t`` an array of times [s] returns the true inlet
+        temperatures Tpi, Tui [degC] as an array (len(t), 2); default constant,
+        from the plant.
+
+    Yields
+    ------
+    (log, truth) : pandas.DataFrame, pandas.DataFrame
+        Consecutive chunks of :func:`simulate`'s ``log`` (``time`` [s], ``Tp``,
+        ``Tu`` [degC], ``pc1``, ``pc2`` [Pa]) and ``truth`` (``time``, ``Fp``,
+        ``Fu`` [m^3/s], ``X1``, ``X2`` [m], ``Tp_true``, ``Tu_true``,
+        ``Tp_sensor``, ``Tu_sensor``, ``Tpi``, ``Tui`` [degC]), indexed by the
+        global sample index.
+    """
+    if int(chunk_rows) < 1:
+        raise ConfigError(f"chunk_rows = {chunk_rows!r}: must be >= 1")
+    chunk_rows = int(chunk_rows)
+    plant = plant or default_plant()
+    dt = 1.0 / scenario.rate
+    n = int(round(scenario.duration * scenario.rate)) + 1
+    nsub = max(1, int(math.ceil(dt / scenario.substep_s - 1e-9)))
+    proc = plant.process
+    proc_arr = np.array([proc.Vp, proc.Vu, proc.a, proc.b, proc.sensor_tau])
+    vpar = _valve_array(plant)
+    faults = scenario.faults
+    fpar_i = np.array([[VALVE_NAMES.index(f.valve), _CAUSE_INDEX[f.cause]] for f in faults],
+                      dtype=np.int64).reshape(-1, 2)
+    fpar_f = np.array([[f.t0, f.change, f.ramp_s] for f in faults], dtype=float).reshape(-1, 3)
+    noise = [_NoiseStream(scenario.noise, scenario.noise_kind,
+                          np.random.default_rng([scenario.seed, _STREAM_NOISE, j])) for j in range(2)]
+    state = None
+    for i0 in range(0, n, chunk_rows):
+        m = min(chunk_rows, n - i0)
+        t = np.arange(i0, i0 + m) * dt
+        commands = np.column_stack([
+            command_chunk(scenario.excitation, v.pc_nominal, scenario.excitation_amp, scenario.period,
+                          i0, m, dt, scenario.seed, idx, phase=scenario.period * (0.25 + 0.5 * idx))
+            for idx, v in enumerate(plant.valves)])
+        if inlet_fn is None:
+            inlet = np.tile([proc.Tpi, proc.Tui], (m, 1))
+        else:
+            inlet = np.ascontiguousarray(inlet_fn(t), dtype=float)
+            if inlet.shape != (m, 2):
+                raise ConfigError(f"inlet_fn must return shape ({m}, 2), got {inlet.shape}")
+        if state is None:
+            state = _initial_state(plant, commands[0], inlet[0], faults)
+        out = _plant_kernel(commands, inlet, dt, nsub, vpar, fpar_i, fpar_f, proc_arr, state, i0)
+        meas = out[:, 6:8].copy()
+        for j in range(2):
+            meas[:, j] += noise[j].draw(m)
+        if scenario.resolution > 0:
+            meas = np.round(meas / scenario.resolution) * scenario.resolution
+        index = pd.RangeIndex(i0, i0 + m)
+        log = pd.DataFrame({"time": t, "Tp": meas[:, 0], "Tu": meas[:, 1],
+                            "pc1": commands[:, 0], "pc2": commands[:, 1]}, index=index)
+        truth = pd.DataFrame({"time": t, "Fp": out[:, 2], "Fu": out[:, 3], "X1": out[:, 0],
+                              "X2": out[:, 1], "Tp_true": out[:, 4], "Tu_true": out[:, 5],
+                              "Tp_sensor": out[:, 6], "Tu_sensor": out[:, 7],
+                              "Tpi": inlet[:, 0], "Tui": inlet[:, 1]}, index=index)
+        yield log, truth
 
 
 # --------------------------------------------------------------------------- output
@@ -677,5 +878,5 @@ def simulate_readings(plant: Plant, commands: np.ndarray, inlet: np.ndarray, dt:
                         np.ascontiguousarray(inlet, dtype=float), float(dt), int(nsub),
                         _valve_array(plant), np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3)),
                         np.array([proc.Vp, proc.Vu, proc.a, proc.b, proc.sensor_tau]),
-                        np.array(state, dtype=float))
+                        np.array(state, dtype=float), 0)
     return out[:, 6:8]

@@ -219,7 +219,7 @@ class _Channel:
         self.P[K.P_KF_K:K.P_KF_K + 3] = K3
 
     def reset_drift(self):
-        self.DB = np.zeros((2, self.block_n))
+        self.DB = np.zeros((2, 2 * self.block_n))   # block values + sort scratch
         self.DR = np.zeros((2, self.nb))
         self.DS = np.zeros((2, self.nb))
         self.DM = np.zeros((2, 4))
@@ -239,13 +239,16 @@ class _Channel:
 
     def run(self, h: "_History", lo: int, hi: int):
         A = h.a
-        K.valve_chunk(self.P, self.S, self.DB, self.DR, self.DS, self.DM,
-                      A[self.cmd][lo:hi], A["F" + self.own[1] + "_c"][lo:hi],
+        e = A["e:" + self.name][lo:hi]
+        K.valve_chunk(self.P, self.S, A[self.cmd][lo:hi], A["F" + self.own[1] + "_c"][lo:hi],
                       A[self.own][lo:hi], A["To:" + self.name][lo:hi],
                       A[self.other + "_c"][lo:hi], A["Tin:" + self.name][lo:hi],
-                      A["e:" + self.name][lo:hi], A["eT:" + self.name][lo:hi],
-                      A["eTr:" + self.name][lo:hi], A["X:" + self.name][lo:hi],
+                      e, A["eTr:" + self.name][lo:hi], A["X:" + self.name][lo:hi],
                       A["Fh:" + self.name][lo:hi])
+        K.drift_chunk(e, e, self.DB[0], self.DR[0], self.DS[0], self.DM[0], self.block_n,
+                      self.nb)
+        K.drift_chunk(A["eTr:" + self.name][lo:hi], A["eT:" + self.name][lo:hi], self.DB[1],
+                      self.DR[1], self.DS[1], self.DM[1], self.block_n, self.nb)
 
     # detectors -----------------------------------------------------------------------
     def reset_detectors(self):
@@ -636,15 +639,18 @@ class StreamEngine:
         return best
 
     def _detect_slow(self, ch: _Channel, lo: int, hi: int) -> _Pending | None:
+        """Slow CUSUM on block means of the raw temperature residual (resumable)."""
         m = ch.slow
         if m is None:
             return None
         raw = self.hist.a["eTr:" + ch.name]
-        acc = ch.cus["block"]          # [sum, count, samples in block]
+        acc = ch.cus["block"]          # [sum, finite count, samples] of the open block
         bn = m["block_n"]
         st, hist = ch.cus["slow"]
         i = lo
-        while i < hi:
+        means = []
+        ends = []
+        if acc[2]:                     # finish the open block
             take = min(bn - acc[2], hi - i)
             seg = raw[i:i + take]
             fin = np.isfinite(seg)
@@ -652,17 +658,34 @@ class StreamEngine:
             acc[1] += int(fin.sum())
             acc[2] += take
             i += take
-            if acc[2] == bn:
-                mean = acc[0] / acc[1] if acc[1] * 2 >= bn else np.nan
-                acc[:] = [0.0, 0, 0]
-                k, z = K.cusum_chunk(np.array([mean]), m["center"], np.zeros(0), m["sigma"],
-                                     m["kappa"], CUSUM_CLIP, m["h"], st, hist)
-                if k >= 0:
-                    g = self.hist.g0 + i - 1
-                    onset = self.hist.g0 + i - bn + z * bn   # first block after the last zero
-                    return _Pending(index=g, onset=onset, rule="slow_drift",
-                                    threshold=m["min_shift"], unit="K", confirm=0)
-        return None
+            if acc[2] < bn:
+                return None
+            means.append(acc[0] / acc[1] if acc[1] * 2 >= bn else np.nan)
+            ends.append(i)
+        nfull = (hi - i) // bn
+        if nfull:
+            blk = raw[i:i + nfull * bn].reshape(nfull, bn)
+            fin = np.isfinite(blk)
+            cnt = fin.sum(axis=1)
+            tot = np.where(fin, blk, 0.0).sum(axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                means.extend(np.where(cnt * 2 >= bn, tot / np.maximum(cnt, 1), np.nan))
+            ends.extend(i + bn * (np.arange(nfull) + 1))
+            i += nfull * bn
+        rest = raw[i:hi]
+        fin = np.isfinite(rest)
+        acc[:] = [float(rest[fin].sum()), int(fin.sum()), hi - i]
+        if not means:
+            return None
+        k, z = K.cusum_chunk(np.asarray(means, dtype=float), m["center"], np.zeros(0),
+                             m["sigma"], m["kappa"], CUSUM_CLIP, m["h"], st, hist)
+        if k < 0:
+            return None
+        end = int(ends[k])
+        g = self.hist.g0 + end - 1
+        onset = self.hist.g0 + end - bn * (k - z + 1)    # first block after the last zero
+        return _Pending(index=g, onset=onset, rule="slow_drift", threshold=m["min_shift"],
+                        unit="K", confirm=0)
 
     def _window_context(self, ch: _Channel, a: int, b: int) -> tuple[FluidContext, np.ndarray]:
         """Output-error context of the fit window [a, b) (history rows), window-local."""

@@ -7,6 +7,7 @@ against stored outputs of the simulator itself.
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 import math
@@ -20,8 +21,9 @@ from numpy.testing import assert_allclose
 from rcatool.errors import ConfigError
 from rcatool.plant import default_plant
 from rcatool.simulate import (AR2_COEFFS, DEFAULT_START, EXCITATIONS, SCENARIOS, FaultSpec,
-                              Scenario, make_command, make_noise, parse_fault,
-                              scenario_preset, simulate, truth_paths, write_simulation)
+                              Scenario, command_chunk, make_command, make_noise, parse_fault,
+                              scenario_preset, simulate, simulate_chunks, truth_paths,
+                              write_simulation)
 
 from reference import max_temperature_error, reference_solution
 
@@ -409,3 +411,119 @@ def test_write_simulation_rejects_unknown_format(tmp_path, short_sim):
     with pytest.raises(ConfigError, match=r"timestamps 'epoch': expected 'seconds' or "
                                           r"'datetime'"):
         write_simulation(short_sim, tmp_path / "run.csv", timestamps="epoch")
+
+
+# =========================================================================== chunked simulation
+
+#: Faults whose onsets sit on, or straddle, the chunk boundaries of chunk sizes
+#: 1000 and 7777 at 10 Hz (samples 1000, 2000, 7777 are t = 100, 200, 777.7 s).
+BOUNDARY_FAULTS = (
+    FaultSpec("process", "pressure_drop", 100.0, -20e3),           # on a 1000-boundary
+    FaultSpec("process", "pressure_drop", 199.95, 20e3),           # repair, mid-sample before one
+    FaultSpec("utility", "pneumatic_leak", 777.7, -0.1e6, 250.0),  # ramp from a 7777-boundary...
+    FaultSpec("process", "spring_stiffness", 1499.99, -1500.0),    # ...over 3 more boundaries
+    FaultSpec("utility", "stem_friction", 1555.4, 2000.0),         # sample 15554 = 2 x 7777
+)
+
+
+def _chunked(scenario, chunk_rows, **kw):
+    logs, truths = zip(*simulate_chunks(scenario, chunk_rows=chunk_rows, **kw))
+    return pd.concat(logs), pd.concat(truths)
+
+
+@pytest.fixture(scope="module")
+def chunked_runs():
+    sc = Scenario(duration=1700.0, excitation="steps", faults=BOUNDARY_FAULTS, seed=5)
+    return sc, {c: _chunked(sc, c) for c in (1000, 7777)}
+
+
+def test_chunked_record_does_not_depend_on_chunk_size(chunked_runs):
+    sc, runs = chunked_runs
+    (la, ta), (lb, tb) = runs[1000], runs[7777]
+    n = 17001
+    assert list(la.columns) == LOG_COLUMNS and len(la) == len(lb) == n
+    assert list(ta.columns) == list(simulate(Scenario(duration=1.0)).truth.columns)
+    assert (la.index == np.arange(n)).all()
+    assert_allclose(la.time, np.arange(n) * 0.1, rtol=0, atol=1e-9)
+    pd.testing.assert_frame_equal(la[["time", "pc1", "pc2"]], lb[["time", "pc1", "pc2"]])
+    for col in ("Tp", "Tu"):
+        assert_allclose(la[col], lb[col], rtol=0, atol=1e-12)
+    assert_allclose(ta.to_numpy(), tb.to_numpy(), rtol=1e-12, atol=1e-15)
+    # the faults did act (the comparison is not between two healthy records)
+    healthy = simulate(dataclasses.replace(sc, faults=()), commands=la[["pc1", "pc2"]].to_numpy())
+    assert np.abs(la.Tp.to_numpy() - healthy.log.Tp.to_numpy()).max() > 0.5
+
+
+def test_chunked_record_matches_one_shot_simulate(chunked_runs):
+    sc, runs = chunked_runs
+    log, truth = runs[7777]
+    sim = simulate(sc, commands=log[["pc1", "pc2"]].to_numpy())
+    for col in ("Tp", "Tu"):
+        assert_allclose(log[col], sim.log[col], rtol=0, atol=1e-9)
+    for col in ("Fp", "Fu", "X1", "X2"):
+        assert_allclose(truth[col], sim.truth[col], rtol=1e-9, atol=0)
+    # the onsets land on the same samples: the truth flows change at the same rows
+    onset = int(np.argmax(np.abs(np.diff(truth.Fp.to_numpy()[995:1005])) > 1e-9))
+    assert onset == int(np.argmax(np.abs(np.diff(sim.truth.Fp.to_numpy()[995:1005])) > 1e-9))
+
+
+def test_chunked_commands_are_moving_steps_independent_of_chunking():
+    dt, amp, nominal = 0.1, 0.1, 1.2e6
+    whole = command_chunk("steps", nominal, amp, 20.0, 0, 100_000, dt, seed=1, stream=0, phase=5.0)
+    parts = np.concatenate([command_chunk("steps", nominal, amp, 20.0, i0, min(3333, 100_000 - i0),
+                                          dt, seed=1, stream=0, phase=5.0)
+                            for i0 in range(0, 100_000, 3333)])
+    assert np.array_equal(whole, parts)
+    u = whole / nominal - 1
+    t = np.arange(100_000) * dt
+    assert np.all(u[t < 5.0] == 0)
+    moved = u[t >= 5.0]
+    assert np.all(np.abs(moved) >= amp / 2 - 1e-12) and np.all(np.abs(moved) <= amp + 1e-12)
+    assert len(np.unique(moved)) == 500                # 10 000 s / 20 s dwell
+    slot_sign = np.where(np.floor((t[t >= 5.0] - 5.0) / 20.0) % 2 == 0, 1, -1)
+    assert np.all(np.sign(moved) == slot_sign)         # alternating, as make_command
+    other = command_chunk("steps", nominal, amp, 20.0, 0, 100_000, dt, seed=2, stream=0, phase=5.0)
+    valve2 = command_chunk("steps", nominal, amp, 20.0, 0, 100_000, dt, seed=1, stream=1, phase=5.0)
+    assert not np.allclose(whole, other) and not np.allclose(whole, valve2)
+    prbs = command_chunk("prbs", nominal, amp, 5.0, 0, 100_000, dt, seed=1, stream=0)
+    assert_allclose(np.unique(prbs), nominal * np.array([1 - amp, 1 + amp]))
+    assert np.mean(prbs > nominal) == pytest.approx(0.5, abs=0.05)
+    with pytest.raises(ConfigError, match="excitation"):
+        command_chunk("chirp", nominal, amp, 5.0, 0, 10, dt, seed=1, stream=0)
+
+
+@pytest.mark.parametrize("kind", ["white", "ar2"])
+def test_chunked_noise_is_continuous_across_chunks(kind):
+    sc = Scenario(duration=3000.0, excitation="constant", noise=0.05, noise_kind=kind, seed=2,
+                  substep_s=0.1)
+    (la, ta), (lb, _) = _chunked(sc, 1000), _chunked(sc, 7777)
+    assert_allclose(la[["Tp", "Tu"]].to_numpy(), lb[["Tp", "Tu"]].to_numpy(), rtol=0, atol=1e-12)
+    a1, a2 = AR2_COEFFS
+    rho1 = a1 / (1 - a2) if kind == "ar2" else 0.0
+    for j, col in enumerate(("Tp", "Tu")):
+        e = la[col].to_numpy() - ta[col + "_sensor"].to_numpy()
+        assert e.std() == pytest.approx(0.05, rel=0.06)
+        assert _acf(e, 1) == pytest.approx(rho1, abs=0.03)
+        # no break at the chunk boundaries: the chunks concatenate to one
+        # uninterrupted make_noise record of that channel's generator
+        whole = make_noise(e.size, 0.05, kind, np.random.default_rng([2, 0xE0, j]))
+        assert_allclose(e, whole, rtol=0, atol=1e-12)
+
+
+def test_chunked_inlet_and_quantisation():
+    sc = Scenario(duration=200.0, excitation="sine", noise=0.02, resolution=0.01, seed=1,
+                  substep_s=0.01)
+
+    def inlet(t):
+        return np.column_stack([76.0 + 0.5 * np.sin(t / 30.0), np.full(t.size, 15.6)])
+    log, truth = _chunked(sc, 333, inlet_fn=inlet)
+    assert_allclose(truth.Tpi, 76.0 + 0.5 * np.sin(truth.time / 30.0))
+    sim = simulate(dataclasses.replace(sc, noise=0.0, resolution=0.0),
+                   commands=log[["pc1", "pc2"]].to_numpy(), inlet=truth[["Tpi", "Tui"]].to_numpy())
+    assert_allclose(truth.Tp_sensor, sim.truth.Tp_sensor, rtol=0, atol=1e-9)
+    q = log[["Tp", "Tu"]].to_numpy() / 0.01
+    assert_allclose(q, np.round(q), atol=1e-6)
+    with pytest.raises(ConfigError, match="inlet_fn"):
+        next(simulate_chunks(sc, inlet_fn=lambda t: np.zeros((t.size, 3))))
+    with pytest.raises(ConfigError, match="chunk_rows"):
+        next(simulate_chunks(sc, chunk_rows=0))

@@ -13,11 +13,13 @@ import re
 from dataclasses import dataclass, field
 
 from rcatool.faults import CAUSES
-from rcatool.report.format import (STATUS_WORDS, fmt_change, fmt_flow, fmt_in_unit,
-                                   fmt_number, fmt_pct, fmt_quantity, fmt_time)
+from rcatool.report.format import (STATUS_WORDS, fmt_change, fmt_change_std, fmt_duration,
+                                   fmt_flow, fmt_in_unit, fmt_number, fmt_pct, fmt_quantity,
+                                   fmt_time)
 
-__all__ = ["ValveView", "valve_views", "reproducibility", "header_facts", "cause_nominal",
-           "humanize", "rule_text", "STATUS_HEADLINES"]
+__all__ = ["ValveView", "valve_views", "EpisodeView", "episode_views", "EPISODE_HEAD",
+           "TREND_HEAD", "reproducibility",
+           "header_facts", "cause_nominal", "humanize", "rule_text", "STATUS_HEADLINES"]
 
 STATUS_HEADLINES = {"healthy": "No fault detected", "faulty": "Fault detected",
                     "undetermined": "The data cannot decide"}
@@ -96,20 +98,22 @@ def valve_views(d, report: dict) -> list[ValveView]:
     """One :class:`ValveView` per valve, in report order (process first)."""
     out = []
     t_end = report["source"]["t_end_s"]
+    episodes = report.get("episodes") or []
     for rv in report["valves"]:
         name, status = rv["valve"], rv["status"]
         view = ValveView(valve=name, status=status, status_word=STATUS_WORDS[status],
                          headline=STATUS_HEADLINES[status],
                          notes=[humanize(n) for n in rv.get("notes") or []])
+        mine = [e for e in episodes if e.get("valve") == name]
+        ended = [e for e in mine if e.get("status") == "ended"]
         det, rc = rv.get("detection"), rv.get("root_cause")
         nominal_flow = d.plant.valve(name).flow_nominal
         if rc is not None:
             cause = CAUSES[rc["cause"]]
             view.headline = _cap(cause.title)
             view.size = fmt_change(rc["estimated_change"], rc["nominal"], rc["unit"])
-            size = view.size
-            if rc.get("change_std") is not None:
-                size += f", \u00b1 {fmt_quantity(rc['change_std'], rc['unit'])} (1\u03c3)"
+            size = fmt_change_std(rc["estimated_change"], rc.get("change_std"), rc["nominal"],
+                                  rc["unit"])
             view.facts.append(("Root cause", _cap(cause.title)))
             view.facts.append(("Fault size", size))
             view.facts.append(("Parameter", f"{rc['parameter']}: "
@@ -141,17 +145,106 @@ def valve_views(d, report: dict) -> list[ValveView]:
                                                           for c in rc["ambiguous_with"])
                                if rc["ambiguous_with"] else "nothing else: the other causes "
                                "are ruled out"))
+        if len(mine) > 1 or ended:
+            view.facts.append(("Episodes", _episode_count(mine, ended)))
         if status == "healthy":
             b = report.get("baseline") or {}
             view.facts.append(("Monitored", f"{fmt_time(b.get('to_s'))} to {fmt_time(t_end)}, "
                                "after the healthy baseline"))
-            view.facts.append(("Evidence", "the detection residual stayed inside its "
-                               "thresholds on every time scale"))
+            if ended:
+                last = max(ended, key=lambda e: e["end_s"])
+                view.headline = "No active fault at the end of the record"
+                view.facts.append(("Evidence", "the last fault episode ended at "
+                                   f"{fmt_time(last['end_s'], last.get('end_at'))}; no fault "
+                                   "detected after it"))
+            else:
+                view.facts.append(("Evidence", "the detection residual stayed inside its "
+                                   "thresholds on every time scale"))
         if status == "undetermined" and not view.notes:
             view.notes.append("see the data-quality notes")
         view.candidates = _candidates(d, name, rv)
         view.thresholds, view.threshold_notes = _thresholds(d, name)
         out.append(view)
+    return out
+
+
+def _episode_count(mine: list[dict], ended: list[dict]) -> str:
+    n, k = len(mine), len(ended)
+    parts = [f"{k} ended"] if k else []
+    if n - k:
+        parts.append(f"{n - k} still active")
+    return (f"{n} fault episode{'s' if n != 1 else ''} in the record "
+            f"({', '.join(parts)}); see Episodes")
+
+
+@dataclass
+class EpisodeView:
+    """One fault episode (``report["episodes"][number - 1]``), as display strings."""
+
+    number: int
+    valve: str
+    status: str            # "active" or "ended"
+    cause: str
+    kind: str
+    onset: str
+    detection: str
+    end: str
+    size: str
+    confidence: str
+    ambiguous: str
+    rule: str
+    trend: list[dict[str, str]] = field(default_factory=list)
+
+    @property
+    def title(self) -> str:
+        cause = self.cause[:1].lower() + self.cause[1:]
+        return f"Episode {self.number}: {self.valve} valve, {cause}"
+
+    @property
+    def anchor(self) -> str:
+        return f"episode-{self.number}"
+
+    def row(self) -> list[str]:
+        """The cells of the episodes table (see :data:`EPISODE_HEAD`)."""
+        return [str(self.number), self.valve, self.cause, self.kind, self.onset, self.detection,
+                self.end, self.size, self.confidence, self.ambiguous]
+
+
+#: Column heads of the episodes table, in :meth:`EpisodeView.row` order.
+EPISODE_HEAD = ["#", "Valve", "Cause", "Kind", "Onset", "Detected", "Ended", "Size",
+                "Confidence", "Could also be"]
+#: Column heads of an episode's trend table.
+TREND_HEAD = ["Estimated at", "Size since nominal"]
+
+
+def episode_views(d, report: dict) -> list[EpisodeView]:
+    """One :class:`EpisodeView` per entry of ``report["episodes"]``, in report (onset) order."""
+    out = []
+    for i, e in enumerate(report.get("episodes") or [], start=1):
+        cause = CAUSES[e["cause"]]
+        nominal = e.get("nominal")
+        if nominal is None:
+            nominal = cause_nominal(d.plant, e["valve"], e["parameter"])
+        ramp = e.get("ramp_s") or 0.0
+        kind = e.get("kind") or ("incipient" if ramp else "abrupt")
+        if kind == "incipient" and ramp:
+            kind = f"incipient (ramp {ramp:.0f} s)"
+        active = e.get("status") == "active" or e.get("end_s") is None
+        amb = e.get("ambiguous_with") or []
+        out.append(EpisodeView(
+            number=i, valve=e["valve"], status="active" if active else "ended",
+            cause=_cap(cause.title), kind=kind,
+            onset=fmt_time(e.get("onset_s"), e.get("onset_at")),
+            detection=fmt_time(e.get("detection_s"), e.get("detection_at")),
+            end="still active" if active else fmt_time(e.get("end_s"), e.get("end_at")),
+            size=fmt_change_std(e["estimated_change"], e.get("change_std"), nominal, e["unit"]),
+            confidence=fmt_pct(e.get("confidence")),
+            ambiguous=", ".join(_cap(CAUSES[c].title) for c in amb) if amb else "none",
+            rule=rule_text({"rule": e.get("rule")}) if e.get("rule") else "n/a",
+            trend=[{"time": fmt_time(p.get("time_s"), p.get("at")),
+                    "size": fmt_change_std(p["estimated_change"], p.get("change_std"), nominal,
+                                           e["unit"])}
+                   for p in e.get("trend") or []]))
     return out
 
 
@@ -189,9 +282,13 @@ def _rms(x) -> str:
 
 
 def _thresholds(d, valve: str) -> tuple[list[dict[str, str]], list[str]]:
-    tr = d.traces.get(valve)
+    tr = (d.traces or {}).get(valve)
     base = getattr(tr, "threshold", None) if tr is not None else None
+    if base is None:    # a streamed record keeps no traces: the valve carries its baseline
+        base = getattr(d.valve(valve), "baseline", None)
     if base is None:
+        if getattr(d, "timeline", None) is not None:
+            return [], ["no threshold recorded for this valve by the streamed analysis"]
         return [], ["no threshold: the baseline could not be calibrated"]
     rows = []
     for sc in getattr(base, "scales", ()) or ():
@@ -216,9 +313,11 @@ def _thresholds(d, valve: str) -> tuple[list[dict[str, str]], list[str]]:
 
 def header_facts(d, report: dict) -> list[tuple[str, str]]:
     src = report["source"]
+    span = src["t_end_s"] - src["t_start_s"]
+    length = f" ({fmt_duration(span)})" if span >= 7200.0 else ""
     rows = [("Log file", src["path"]),
             ("Record", f"{src['rows']} rows, {fmt_time(src['t_start_s'])} to "
-                       f"{fmt_time(src['t_end_s'])}, sampled every "
+                       f"{fmt_time(src['t_end_s'])}{length}, sampled every "
                        f"{fmt_quantity(src['sample_period_s'], 's')}")]
     if src.get("t_start_at"):
         rows.append(("Starts at", src["t_start_at"]))
@@ -226,6 +325,15 @@ def header_facts(d, report: dict) -> list[tuple[str, str]]:
     b = report.get("baseline")
     if b:
         rows.append(("Healthy baseline", f"{fmt_time(b['from_s'])} to {fmt_time(b['to_s'])}"))
+    tl = getattr(d, "timeline", None)
+    if tl is not None:
+        rows.append(("Analysis", "streamed (the record was never held in memory whole); "
+                     f"record figures show min, mean and max per "
+                     f"{fmt_quantity(float(tl.step_s), 's')} bucket"))
+    eps = report.get("episodes") or []
+    if eps:
+        n_active = sum(1 for e in eps if e.get("status") == "active")
+        rows.append(("Fault episodes", f"{len(eps)} ({n_active} still active at the end)"))
     return rows
 
 

@@ -14,6 +14,13 @@ valve have a second panel zoomed in on the fault (onset - 10 s to detection +
 Figures (ids): ``fig-temperatures``; per valve ``fig-flow-<valve>``,
 ``fig-residual-<valve>``, and when the valve was detected ``fig-rca-<valve>``
 and ``fig-estimates-<valve>``.
+
+A streamed record (``d.timeline`` set: no whole-record traces) has instead
+``fig-timeline``, the whole record as per-bucket envelopes with every fault
+episode shaded. Whatever the record, episode ``n`` (1-based, onset order) has
+``fig-episode-<n>-<valve>`` when it carries a window of traces around its
+detection, and ``fig-trend-<n>-<valve>`` when its size was estimated at least
+twice (:attr:`ReportFigure.episode` is then its 0-based index in ``d.episodes``).
 """
 
 from __future__ import annotations
@@ -38,7 +45,8 @@ from rcatool.faults import CAUSE_IDS, CAUSES  # noqa: E402
 from rcatool.report.format import FLOW_FACTOR, FLOW_UNIT, display_unit  # noqa: E402
 
 __all__ = ["ReportFigure", "make_figures", "envelope", "zoom_window", "fig_temperatures",
-           "fig_flow", "fig_residual", "fig_rca", "fig_estimates", "PIXELS"]
+           "fig_flow", "fig_residual", "fig_rca", "fig_estimates", "fig_timeline",
+           "fig_episode_window", "fig_episode_trend", "time_axis", "PIXELS"]
 
 #: Buckets of the min/max envelope of a full-width panel (about its width in pixels).
 PIXELS = 900
@@ -57,6 +65,9 @@ C_ISOL = "#6a3d9a"
 C_BASE = "#2e8b57"
 CAUSE_COLOURS = {"stem_friction": "#0072b2", "pressure_drop": "#d55e00",
                  "pneumatic_leak": "#009e73", "spring_stiffness": "#cc79a7"}
+#: Episode marks are coloured by valve.
+VALVE_COLOURS = {"process": "#d55e00", "utility": "#7b3294"}
+C_FIT = "#009e73"
 
 _RC = {
     "svg.hashsalt": "rcatool",
@@ -92,6 +103,7 @@ class ReportFigure:
     caption: str
     svg: str
     valve: str | None = None
+    episode: int | None = None   # index in ``d.episodes`` of an episode's figure
 
     @property
     def filename(self) -> str:
@@ -492,15 +504,311 @@ def fig_estimates(d, valve: str) -> ReportFigure | None:
                         _svg_text(fig, fid), valve)
 
 
+# --------------------------------------------------------------------------- streamed records
+
+#: Short names of the causes, for labels on crowded plots.
+CAUSE_SHORT = {"stem_friction": "stem friction", "pressure_drop": "pressure drop",
+               "pneumatic_leak": "pneumatic leak", "spring_stiffness": "spring/diaphragm"}
+_FLUID_OF = {"process": "Tp", "utility": "Tu"}
+
+
+def time_axis(span_s: float) -> tuple[str, float]:
+    """(unit, seconds per unit) of a time axis spanning ``span_s``: s, min, h or d."""
+    span_s = abs(float(span_s)) if span_s is not None and math.isfinite(span_s) else 0.0
+    if span_s >= 3 * 86400.0:
+        return "d", 86400.0
+    if span_s >= 3 * 3600.0:
+        return "h", 3600.0
+    if span_s >= 1800.0:
+        return "min", 60.0
+    return "s", 1.0
+
+
+def _record_span(d) -> tuple[float, float]:
+    """First and last sample time of the record [s] (a streamed record keeps only these)."""
+    t = np.asarray(d.log.time_s, dtype=float)
+    if t.size:
+        return float(t[0]), float(t[-1])
+    tl = d.timeline
+    if tl is not None and np.size(tl.time_s):
+        return float(tl.time_s[0]), float(tl.time_s[-1]) + float(tl.step_s)
+    return 0.0, 0.0
+
+
+def _axis_label(d, unit: str) -> str:
+    at = d.timestamp(0.0)
+    return f"time [{unit}] since {at}" if at else f"time [{unit}]"
+
+
+def _coarsen(lo, mid, hi, n_max: int):
+    """Merge consecutive buckets so at most ``n_max`` remain: (first index, min, mean, max)."""
+    lo, mid, hi = (np.asarray(a, dtype=float) for a in (lo, mid, hi))
+    m = lo.size
+    if m <= n_max:
+        return np.arange(m), lo, mid, hi
+    w = -(-m // n_max)
+    k = -(-m // w)
+    pad = k * w - m
+
+    def blocks(a):
+        return np.concatenate([a, np.full(pad, np.nan)]).reshape(k, w)
+    import warnings
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)   # all-NaN (empty) buckets stay NaN
+        return (np.arange(k) * w, np.nanmin(blocks(lo), axis=1), np.nanmean(blocks(mid), axis=1),
+                np.nanmax(blocks(hi), axis=1))
+
+
+def _bucket_grid(time_s: np.ndarray, step: float):
+    """(dense bucket starts, position of each given bucket in them).
+
+    A timeline lists only the buckets that hold samples; a gap in the record
+    must stay a gap in the plot, so the buckets are put back on their regular
+    grid (empty ones NaN). Irregular or huge grids are used as given.
+    """
+    if time_s.size < 2 or not (step > 0):
+        return time_s, None
+    pos = np.rint((time_s - time_s[0]) / step).astype(np.int64)
+    m = int(pos[-1]) + 1
+    if m > 50 * max(time_s.size, 2 * PIXELS) or np.any(np.diff(pos) <= 0):
+        return time_s, None
+    return time_s[0] + step * np.arange(m), pos
+
+
+def _on_grid(a, pos, m: int) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    if pos is None:
+        return a
+    out = np.full(m, np.nan)
+    out[pos] = a
+    return out
+
+
+def _episode_span(e, t_end: float) -> tuple[float, float]:
+    return float(e.onset_s), float(e.end_s) if e.end_s is not None else t_end
+
+
+@_styled
+def fig_timeline(d) -> ReportFigure:
+    """The whole streamed record: Tp, Tu and per-valve e_T envelopes, episodes shaded."""
+    from matplotlib.patches import Patch
+    tl = d.timeline
+    t0, t1 = _record_span(d)
+    unit, k = time_axis(t1 - t0)
+    rows = [(key, title, ylabel) for key, title, ylabel in (
+        ("Tp", "process fluid outlet Tp", "Tp [degC]"),
+        ("Tu", "utility fluid outlet Tu", "Tu [degC]"),
+        ("e_T:process", "process valve: temperature residual (measured - model)", "e_T [K]"),
+        ("e_T:utility", "utility valve: temperature residual (measured - model)", "e_T [K]"))
+        if key in tl.series]
+    owner = {"Tp": "process", "Tu": "utility", "e_T:process": "process",
+             "e_T:utility": "utility"}
+    fig = _new_figure(10.0, 1.9 * max(len(rows), 1) + 1.0)
+    axes = np.atleast_1d(fig.subplots(max(len(rows), 1), 1, sharex=True, squeeze=False)[:, 0])
+    step = float(tl.step_s)
+    starts, pos = _bucket_grid(np.asarray(tl.time_s, dtype=float), step)
+    handles = []
+    for ax, (key, title, ylabel) in zip(axes, rows):
+        lo, mid, hi = (_on_grid(a, pos, starts.size) for a in tl.series[key])
+        idx, lo, mid, hi = _coarsen(lo, mid, hi, 2 * PIXELS)
+        w = (idx[1] - idx[0]) if idx.size > 1 else 1
+        x = (starts[idx] + 0.5 * w * step) / k
+        band = ax.fill_between(x, lo, hi, color=C_SMOOTH, alpha=0.22, lw=0,
+                               label="min to max per bucket")
+        (line,) = ax.plot(x, mid, color=C_SMOOTH, lw=1.0, label="bucket mean")
+        if not handles:
+            handles = [band, line]
+        if key.startswith("e_T"):
+            ax.axhline(0.0, color="#7f8c8d", lw=0.7, ls=":")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, loc="left")
+    for ax in axes:
+        ax.set_xlim(t0 / k, t1 / k if t1 > t0 else t0 / k + 1.0)
+    b = d.baseline
+    if b is not None and b[1] > b[0]:
+        for ax in axes:
+            ax.axvspan(b[0] / k, b[1] / k, color=C_BASE, alpha=0.12, lw=0)
+        handles.append(Patch(color=C_BASE, alpha=0.3, label="healthy baseline"))
+    seen = set()
+    counts: dict = {}
+    for n, e in enumerate(d.episodes, start=1):
+        c = VALVE_COLOURS.get(e.valve, C_ONSET)
+        lo_s, hi_s = _episode_span(e, t1)
+        for ax, (key, _, _) in zip(axes, rows):
+            ax.axvspan(lo_s / k, max(hi_s, lo_s) / k, color=c, alpha=0.16, lw=0)
+            ax.axvline(e.detection_s / k, color=c, lw=0.8, alpha=0.9)
+            if owner[key] == e.valve:
+                j = counts.get((key, e.valve), 0)
+                counts[(key, e.valve)] = j + 1
+                ax.annotate(f"#{n} {CAUSE_SHORT.get(e.cause, e.cause)}"
+                            + ("" if e.end_s is not None else " (active)"),
+                            xy=(lo_s / k, 1.0), xycoords=("data", "axes fraction"),
+                            xytext=(2, -3 - 9 * (j % 3)), textcoords="offset points",
+                            fontsize=7, color=c, va="top", annotation_clip=True,
+                            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none",
+                                      alpha=0.75))
+        if e.valve not in seen:
+            seen.add(e.valve)
+            handles.append(Patch(color=c, alpha=0.35, label=f"{e.valve} valve fault episode"))
+    axes[-1].set_xlabel(_axis_label(d, unit))
+    if handles:
+        fig.legend(handles, [h.get_label() for h in handles], loc="outside upper center",
+                   ncols=min(len(handles), 5), fontsize=8.0)
+    n_ep = len(d.episodes)
+    cap = (f"The whole record as an envelope: for every {step:.3g} s bucket the range of the "
+           "readings (band) and their mean (line). The temperature residuals compare each "
+           "valve's fluid temperature with the model of that valve as currently diagnosed. "
+           f"Shaded: the {n_ep} fault episode{'s' if n_ep != 1 else ''} from onset to end "
+           "(or to the end of the record while active), coloured by valve and labelled with "
+           "its number and cause; the thin line is its detection.")
+    return ReportFigure("fig-timeline", "Whole-record timeline", cap,
+                        _svg_text(fig, "fig-timeline"))
+
+
+@_styled
+def fig_episode_window(d, index: int) -> ReportFigure | None:
+    """Zoom on one episode's detection: temperatures vs models, flows, command."""
+    from rcatool.report.format import fmt_quantity, fmt_time
+    e = d.episodes[index]
+    w = e.window
+    if w is None or np.size(w.time_s) == 0:
+        return None
+    n = index + 1
+    t = np.asarray(w.time_s, dtype=float)
+    ref = float(e.detection_s)
+    unit, k = time_axis(float(t[-1]) - float(t[0]))
+    x = (t - ref) / k
+    fig = _new_figure(10.0, 6.2)
+    axes = fig.subplots(3, 1, sharex=True)
+    fluid = w.fluid or _FLUID_OF.get(e.valve, "T")
+    _line(axes[0], x, np.asarray(w.T_meas, dtype=float), color=C_MEAS, lw=1.0,
+          label="measured")
+    _line(axes[0], x, np.asarray(w.T_model, dtype=float), color=C_MODEL, lw=1.2, ls="--",
+          label="model before the change")
+    _line(axes[0], x, np.asarray(w.T_fit, dtype=float), color=C_FIT, lw=1.3,
+          label="model with the fitted cause")
+    axes[0].set_ylabel(f"{fluid} [degC]")
+    axes[0].set_title(f"{fluid}: measured vs models", loc="left")
+    _line(axes[1], x, np.asarray(w.F_tilde, dtype=float) * FLOW_FACTOR, color=C_SMOOTH,
+          lw=1.3, label="flow reconstructed from temperatures")
+    _line(axes[1], x, np.asarray(w.F_hat, dtype=float) * FLOW_FACTOR, color=C_MODEL, lw=1.2,
+          ls=":", label="nominal valve model (observer)")
+    axes[1].set_ylabel(f"flow [{FLOW_UNIT}]")
+    axes[1].set_title("valve flow", loc="left")
+    pc_unit, pk = display_unit("Pa")
+    cmd = d.plant.valve(e.valve).command_column
+    _line(axes[2], x, np.asarray(w.pc, dtype=float) * pk, color="#4a535c", lw=1.1,
+          label="command")
+    axes[2].set_ylabel(f"{cmd} [{pc_unit}]")
+    axes[2].set_title(f"valve command {cmd}", loc="left")
+    onset = (float(e.onset_s) - ref) / k
+    end = (float(e.end_s) - ref) / k if e.end_s is not None else None
+    for i, ax in enumerate(axes):
+        ax.set_xlim(float(x[0]), float(x[-1]))
+        _marks(ax, onset=onset if x[0] <= onset <= x[-1] else None, detect=0.0, legend=i == 0)
+        if end is not None and x[0] <= end <= x[-1]:
+            ax.axvline(end, color=C_BASE, lw=1.1, ls="--", label="end" if i == 0 else None)
+    if onset < x[0]:    # an incipient fault starts long before its detection
+        axes[0].set_title(f"fitted onset {fmt_quantity(ref - float(e.onset_s), 's')} before "
+                          f"the detection, at {fmt_time(e.onset_s, d.timestamp(e.onset_s))}",
+                          loc="right", fontsize=7.5, fontweight="normal", color=C_ONSET)
+    at = d.timestamp(ref)
+    axes[2].set_xlabel(f"time [{unit}] from the detection at {fmt_time(ref, at)}")
+    handles, labels = [], []
+    for ax in axes:
+        h, lab = ax.get_legend_handles_labels()
+        handles += h
+        labels += lab
+    fig.legend(handles, labels, loc="outside upper center", ncols=4, fontsize=8.0)
+    fid = f"fig-episode-{n}-{e.valve}"
+    cap = (f"Episode {n}, {e.valve} valve ({CAUSES[e.cause].title}): the {fluid} reading "
+           "(grey), the replay of the valve's model before the change (orange, dashed) and "
+           "with the fitted cause (green); below, the flow reconstructed from the temperatures "
+           "and the nominal valve model's flow, and the valve command. Red: detection at "
+           f"{fmt_time(ref, at)}; "
+           + ("dotted: " if onset >= x[0] else "before the window: ")
+           + f"fitted onset {fmt_time(e.onset_s, d.timestamp(e.onset_s))}.")
+    return ReportFigure(fid, f"Episode {n}: {e.valve} valve around its detection", cap,
+                        _svg_text(fig, fid), e.valve, index)
+
+
+@_styled
+def fig_episode_trend(d, index: int) -> ReportFigure | None:
+    """An episode's size estimates over time, with their 1-sigma error bars."""
+    e = d.episodes[index]
+    pts = tuple(e.trend)
+    if len(pts) < 2:
+        return None
+    n = index + 1
+    t0, t1 = _record_span(d)
+    t = np.array([p.time_s for p in pts], dtype=float)
+    y = np.array([p.estimated_change for p in pts], dtype=float)
+    sd = np.array([p.change_std if p.change_std is not None else np.nan for p in pts],
+                  dtype=float)
+    lo_t = min(float(e.onset_s), float(t.min()))
+    hi_t = max(float(t.max()), float(e.end_s) if e.end_s is not None else float(t.max()))
+    unit, k = time_axis(max(t1 - t0, hi_t - lo_t))
+    y_unit, yk = display_unit(e.unit)
+    c = VALVE_COLOURS.get(e.valve, C_SMOOTH)
+    fig = _new_figure(10.0, 3.4)
+    ax = fig.subplots(1, 1)
+    ax.errorbar(t / k, y * yk, yerr=np.where(np.isfinite(sd), sd, 0.0) * yk, fmt="o-",
+                color=c, ms=4, lw=1.2, capsize=3, elinewidth=1.0,
+                label="estimated size ± 1σ")
+    ax.axhline(0.0, color="#b0b7be", lw=0.7)
+    pad = 0.05 * (hi_t - lo_t or 1.0)
+    ax.set_xlim((lo_t - pad) / k, (hi_t + pad) / k)
+    ax.axvline(float(e.onset_s) / k, color=C_ONSET, ls=":", lw=1.1, label="fitted onset")
+    ax.axvline(float(e.detection_s) / k, color=C_DETECT, lw=1.1, alpha=0.85, label="detection")
+    if e.end_s is not None:
+        ax.axvline(float(e.end_s) / k, color=C_BASE, ls="--", lw=1.1, label="end")
+    ax.set_ylabel(f"Δ{e.parameter} [{y_unit}]")
+    ax.set_xlabel(_axis_label(d, unit))
+    ax.set_title(f"{CAUSES[e.cause].title}, {e.kind}", loc="left")
+    if e.nominal:
+        nom = float(e.nominal) * yk
+        sec = ax.secondary_yaxis("right", functions=(lambda v: 100.0 * v / nom,
+                                                     lambda p: p * nom / 100.0))
+        sec.set_ylabel("% of nominal")
+    _fig_legend(fig, ax)
+    fid = f"fig-trend-{n}-{e.valve}"
+    cap = (f"Episode {n}, {e.valve} valve: size of the change of {e.parameter} since its "
+           f"nominal value each time it was re-estimated (error bars: 1σ; right axis: "
+           "percent of nominal). A growing size is an incipient fault getting worse.")
+    return ReportFigure(fid, f"Episode {n}: {e.valve} valve fault-size trend", cap,
+                        _svg_text(fig, fid), e.valve, index)
+
+
+def _has_traces(d, valve: str) -> bool:
+    return bool(d.traces) and valve in d.traces and np.size(d.log.time_s) > 2
+
+
 def make_figures(d) -> list[ReportFigure]:
-    """Every figure of the report, in reading order (raises if any fails)."""
-    figs = [fig_temperatures(d)]
-    for vd in d.valves:
-        name = vd.valve
-        figs.append(fig_flow(d, name))
-        figs.append(fig_residual(d, name))
-        for make in (fig_rca, fig_estimates):
-            f = make(d, name)
+    """Every figure of the report, in reading order (raises if any fails).
+
+    A streamed record (``d.timeline`` set) has no whole-record traces: its
+    record figure is :func:`fig_timeline`. Episodes with a window or a trend
+    add their own figures after the record's.
+    """
+    if getattr(d, "timeline", None) is not None:
+        figs = [fig_timeline(d)]
+    else:
+        figs = []
+        if d.front is not None and d.log.signals:
+            figs.append(fig_temperatures(d))
+        for vd in d.valves:
+            name = vd.valve
+            if not _has_traces(d, name):
+                continue
+            figs.append(fig_flow(d, name))
+            figs.append(fig_residual(d, name))
+            for make in (fig_rca, fig_estimates):
+                f = make(d, name)
+                if f is not None:
+                    figs.append(f)
+    for i in range(len(getattr(d, "episodes", ()) or ())):
+        for make in (fig_episode_window, fig_episode_trend):
+            f = make(d, i)
             if f is not None:
                 figs.append(f)
     return figs

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["fmt_quantity", "fmt_change", "fmt_time", "fmt_pct", "fmt_flow", "fmt_number",
+__all__ = ["fmt_quantity", "fmt_change", "fmt_change_std", "fmt_time", "fmt_duration", "fmt_pct",
+           "fmt_flow", "fmt_number",
            "fmt_in_unit", "display_unit", "STATUS_WORDS", "FLOW_UNIT", "FLOW_FACTOR"]
 
 STATUS_WORDS = {"healthy": "HEALTHY", "faulty": "FAULTY", "undetermined": "UNDETERMINED"}
@@ -45,6 +46,15 @@ def fmt_change(change: float, nominal: float, unit: str) -> str:
             f"({fmt_pct(rel, signed=True)} of {fmt_quantity(nominal, unit)})")
 
 
+def fmt_change_std(change: float, std: float | None, nominal: float | None, unit: str) -> str:
+    """``+50 kPa (+83 % of 60 kPa), ± 1.2 kPa (1σ)`` (no relative part without a nominal)."""
+    text = (fmt_change(change, nominal, unit) if nominal
+            else fmt_quantity(change, unit, signed=True))
+    if std is not None and math.isfinite(std):
+        text += f", ± {fmt_quantity(std, unit)} (1σ)"
+    return text
+
+
 def fmt_pct(x: float, *, signed: bool = False) -> str:
     if x is None or not math.isfinite(x):
         return "n/a"
@@ -58,6 +68,17 @@ def fmt_time(t_s: float | None, at: str | None = None) -> str:
     if t_s is None:
         return "n/a"
     return f"{t_s:.1f} s" + (f" ({at})" if at else "")
+
+
+def fmt_duration(seconds: float | None) -> str:
+    """A duration in the largest fitting unit: ``45.0 s``, ``30 min``, ``5.2 h``, ``3.47 d``."""
+    if seconds is None or not math.isfinite(seconds):
+        return "n/a"
+    a = abs(seconds)
+    for unit, k in (("d", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if a >= 2 * k:
+            return f"{seconds / k:.3g} {unit}"
+    return f"{seconds:.1f} s"
 
 
 def fmt_flow(value_m3s: float | None, *, signed: bool = False, digits: int = 3) -> str:

@@ -6,14 +6,18 @@ the data (file paths, notes, cause texts, the plant TOML) is escaped.
 
 Stable hooks for tests and tooling: ``<article id="verdict-<valve>" class="verdict
 <status>">`` per valve, ``<figure id="fig-...">`` per figure (ids from
-:mod:`rcatool.report.figures`), ``<section id="reproducibility">``.
+:mod:`rcatool.report.figures`), ``<section id="episodes">`` with
+``<table id="episodes-table">`` (one ``<tr class="episode active|ended">`` per
+episode) and ``<section id="episode-<n>">`` per episode with a trend or figures,
+``<section id="reproducibility">``.
 """
 
 from __future__ import annotations
 
 from html import escape
 
-from rcatool.report.content import header_facts, reproducibility, valve_views
+from rcatool.report.content import (EPISODE_HEAD, TREND_HEAD, episode_views, header_facts,
+                                    reproducibility, valve_views)
 
 __all__ = ["render_html", "CSS"]
 
@@ -93,6 +97,13 @@ th, td { text-align: left; padding: 6px 10px; border-bottom: 1px solid var(--lin
   vertical-align: top; }
 th { font-weight: 600; color: var(--muted); background: #f8f9fb; }
 tr.best td { font-weight: 600; }
+.scroll { overflow-x: auto; }
+#episodes-table { font-size: 13px; }
+#episodes-table th, #episodes-table td { padding: 6px 6px; }
+#episodes-table .nw { white-space: nowrap; }
+#episodes-table .ts { font-size: 12px; color: var(--muted); }
+tr.episode.active td.end { color: var(--bad); font-weight: 600; }
+.episode-detail { border-top: 1px solid var(--line); margin-top: 14px; }
 td.mono, dd.mono { word-break: break-all; }
 details { border: 1px solid var(--line); border-radius: 8px; padding: 8px 12px; margin: 10px 0; }
 details summary { cursor: pointer; font-weight: 600; }
@@ -185,6 +196,70 @@ def _valve_detail(v, figs) -> str:
     return "".join(parts)
 
 
+def _time_cell(text: str) -> str:
+    """``80.2 s (timestamp)``: the seconds, then the timestamp (broken only after its date)."""
+    sec, sep, ts = text.partition(" (")
+    if not sep:
+        return escape(text)
+    date, t, clock = ts.partition("T")
+    ts_html = (f'<span class="nw">({escape(date)}{t}</span><wbr><span class="nw">'
+               f"{escape(clock)}</span>" if t else f'<span class="nw">({escape(ts)}</span>')
+    return f'<span class="nw">{escape(sec)}</span><br><span class="ts">{ts_html}</span>'
+
+
+def _size_cell(text: str) -> str:
+    """The size, then its uncertainty; each quantity kept on one line."""
+    main, sep, std = text.partition(", \u00b1 ")
+    value, paren, rel = main.partition(" (")
+    out = f'<span class="nw">{escape(value)}</span>'
+    if paren:
+        out += f' <span class="nw">({escape(rel)}</span>'
+    if sep:
+        out += f'<br><span class="nw">\u00b1 {escape(std)}</span>'
+    return out
+
+
+def _episodes_table(episodes) -> str:
+    th = "".join(f"<th>{escape(h)}</th>" for h in EPISODE_HEAD)
+    body = []
+    for e in episodes:
+        c = e.row()
+        cells = [escape(c[0]), escape(c[1]), escape(c[2]), escape(c[3]), _time_cell(c[4]),
+                 _time_cell(c[5]), _time_cell(c[6]), _size_cell(c[7]), escape(c[8]),
+                 escape(c[9])]
+        tds = "".join(f'<td class="end">{x}</td>' if j == 6 else f"<td>{x}</td>"
+                      for j, x in enumerate(cells))
+        body.append(f'<tr class="episode {escape(e.status)}" id="{escape(e.anchor)}-row">'
+                    f"{tds}</tr>")
+    return ('<div class="scroll"><table id="episodes-table"><thead><tr>' + th
+            + f"</tr></thead><tbody>{''.join(body)}</tbody></table></div>")
+
+
+def _episodes(episodes, by_episode) -> str:
+    parts = ['<section class="panel" id="episodes"><h2>Episodes</h2>',
+             '<p class="muted">Every fault episode found in the record, in onset order; the '
+             "verdicts above describe each valve's state at the end of the record. Size: change "
+             "of the cause's parameter since its nominal value.</p>",
+             _episodes_table(episodes)]
+    for i, e in enumerate(episodes):
+        figs = by_episode.get(i, [])
+        if len(e.trend) < 2 and not figs:
+            continue
+        parts.append(f'<section class="episode-detail" id="{escape(e.anchor)}">'
+                     f"<h3>{escape(e.title)}</h3>")
+        parts.append(_dl([("Detection rule", e.rule), ("Latest size", e.size),
+                          ("Ended", e.end)]))
+        if len(e.trend) >= 2:
+            parts.append("<details><summary>Trend: size re-estimated as the fault grew "
+                         f"({len(e.trend)} estimates)</summary>")
+            parts.append(_table(TREND_HEAD, [[p["time"], p["size"]] for p in e.trend]))
+            parts.append("</details>")
+        parts.extend(_figure(f) for f in figs)
+        parts.append("</section>")
+    parts.append("</section>")
+    return "".join(parts)
+
+
 def _reproducibility(rep) -> str:
     parts = ['<section class="panel" id="reproducibility"><h2>Reproducibility</h2>',
              _dl(rep["facts"], cls="facts mono-values")]
@@ -216,13 +291,21 @@ def _data_quality(rep) -> str:
 def render_html(d, report: dict, figures) -> str:
     """The complete HTML page of a diagnosis (``figures`` from :func:`make_figures`)."""
     views = valve_views(d, report)
+    episodes = episode_views(d, report)
     rep = reproducibility(d, report)
     by_valve: dict = {}
+    by_episode: dict = {}
     for f in figures:
-        by_valve.setdefault(f.valve, []).append(f)
+        if getattr(f, "episode", None) is not None:
+            by_episode.setdefault(f.episode, []).append(f)
+        else:
+            by_valve.setdefault(f.valve, []).append(f)
     src = report["source"]
     title = f"rcatool diagnosis: {src['path']}"
-    toc = ['<a href="#verdicts">Verdicts</a>', '<a href="#signals">Signals</a>']
+    toc = ['<a href="#verdicts">Verdicts</a>']
+    if episodes:
+        toc.append('<a href="#episodes">Episodes</a>')
+    toc.append('<a href="#signals">Signals</a>')
     toc += [f'<a href="#valve-{escape(v.valve)}">{escape(v.title)}</a>' for v in views]
     toc += ['<a href="#data-quality">Data quality</a>',
             '<a href="#reproducibility">Reproducibility</a>']
@@ -243,6 +326,7 @@ def render_html(d, report: dict, figures) -> str:
         '<section id="verdicts" class="verdicts">',
         *(_verdict(v) for v in views),
         "</section>",
+        _episodes(episodes, by_episode) if episodes else "",
         '<section class="panel" id="signals"><h2>Signals</h2>',
         *(_figure(f) for f in by_valve.get(None, [])),
         "</section>",

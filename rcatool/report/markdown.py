@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import re
 
-from rcatool.report.content import header_facts, reproducibility, valve_views
+from rcatool.report.content import (EPISODE_HEAD, TREND_HEAD, episode_views, header_facts,
+                                    reproducibility, valve_views)
 
 __all__ = ["render_markdown", "FIGURE_DIR"]
 
@@ -47,13 +48,39 @@ def _figure(f, fig_dir: str) -> list[str]:
             f"*{_esc(f.title)}.* {_esc(f.caption)}", ""]
 
 
+def _episodes(episodes, by_episode, fig_dir: str) -> list[str]:
+    """The Episodes section: one table row per episode, then each one's trend and figures."""
+    L = ["## Episodes", "",
+         "Every fault episode found in the record, in onset order; the verdicts above "
+         "describe each valve's state at the end of the record. Size: change of the "
+         "cause's parameter since its nominal value.", ""]
+    L += _table(EPISODE_HEAD, [e.row() for e in episodes])
+    for i, e in enumerate(episodes):
+        figs = by_episode.get(i, [])
+        if len(e.trend) < 2 and not figs:
+            continue
+        L += [f'<a id="{e.anchor}"></a>', "", f"### {_esc(e.title)}", ""]
+        L += _facts([("Detection rule", e.rule), ("Latest size", e.size), ("Ended", e.end)])
+        if len(e.trend) >= 2:
+            L += ["**Trend (size re-estimated as the fault grew).**", ""]
+            L += _table(TREND_HEAD, [[p["time"], p["size"]] for p in e.trend])
+        for f in figs:
+            L += _figure(f, fig_dir)
+    return L
+
+
 def render_markdown(d, report: dict, figures, fig_dir: str = FIGURE_DIR) -> str:
     """The Markdown report; ``figures`` are written by the caller to ``fig_dir/<id>.svg``."""
     views = valve_views(d, report)
+    episodes = episode_views(d, report)
     rep = reproducibility(d, report)
     by_valve: dict = {}
+    by_episode: dict = {}
     for f in figures:
-        by_valve.setdefault(f.valve, []).append(f)
+        if getattr(f, "episode", None) is not None:
+            by_episode.setdefault(f.episode, []).append(f)
+        else:
+            by_valve.setdefault(f.valve, []).append(f)
     L = ["# rcatool diagnosis report", ""]
     L += _facts(header_facts(d, report))
     L += ["## Verdicts", ""]
@@ -69,6 +96,8 @@ def render_markdown(d, report: dict, figures, fig_dir: str = FIGURE_DIR) -> str:
             L += [f"> **Recommended action.** {_esc(v.action)}", ""]
         if v.notes:
             L += ["Notes:", ""] + [f"- {_esc(n)}" for n in v.notes] + [""]
+    if episodes:
+        L += _episodes(episodes, by_episode, fig_dir)
     L += ["## Signals", ""]
     for f in by_valve.get(None, []):
         L += _figure(f, fig_dir)

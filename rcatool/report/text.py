@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 
 from rcatool.faults import CAUSES
-from rcatool.report.format import STATUS_WORDS, fmt_change, fmt_pct, fmt_time
+from rcatool.report.format import STATUS_WORDS, fmt_change, fmt_change_std, fmt_pct, fmt_time
 
 __all__ = ["summary_text", "use_colour"]
 
@@ -64,9 +64,29 @@ def summary_text(report: dict, *, colour: bool = False) -> str:
                 lines.append(pad + rc["explanation"])
         if rc is not None:
             lines.append(pad + "action: " + CAUSES[rc["cause"]].action)
+    lines.extend(_episode_lines(report))
     warns = report["data_quality"]["warnings"]
     if warns:
         lines.append(f"data quality: {len(warns)} note(s); see the report (--json) for all")
         for w in warns[:3]:
             lines.append("  - " + w)
     return "\n".join(lines)
+
+
+def _episode_lines(report: dict) -> list[str]:
+    """The fault history, when it says more than the verdicts (ended or repeated episodes)."""
+    eps = report.get("episodes") or []
+    per_valve: dict = {}
+    for e in eps:
+        per_valve[e["valve"]] = per_valve.get(e["valve"], 0) + 1
+    if not any(e.get("status") == "ended" for e in eps) and max(per_valve.values(), default=0) < 2:
+        return []
+    out = [f"episodes: {len(eps)} in the record"]
+    for i, e in enumerate(eps, start=1):
+        end = ("still active" if e.get("end_s") is None
+               else f"ended {fmt_time(e['end_s'], e.get('end_at'))}")
+        size = fmt_change_std(e["estimated_change"], e.get("change_std"), e.get("nominal"),
+                              e["unit"])
+        out.append(f"  {i}. {e['valve']} valve, {CAUSES[e['cause']].title} ({e.get('kind')}): "
+                   f"onset {fmt_time(e['onset_s'], e.get('onset_at'))}, {end}, {size}")
+    return out
