@@ -215,9 +215,18 @@ def _mapping(maps) -> dict[str, str]:
 
 
 @cli.command()
-@click.argument("log", type=click.Path(dir_okay=False))
+@click.argument("logs", nargs=-1, required=True, metavar="LOG...")
 @plant_option
 @log_options
+@click.option("--stream/--no-stream", "stream", default=None,
+              help="Read the log in chunks in bounded memory and list every fault episode "
+                   "(default: on for records of more than 2 million rows or several files).")
+@click.option("--concat", is_flag=True,
+              help="Treat the LOG files (or the log files under LOG directories, in name "
+                   "order) as one continuous record; implies --stream.")
+@click.option("--chunk-rows", type=click.IntRange(min=1000), default=None, metavar="N",
+              help="Rows per chunk when streaming (default 1000000; memory grows with it).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar on stderr.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the JSON report on stdout (and nothing else there).")
 @click.option("--baseline-until", type=float, default=None, metavar="SECONDS",
@@ -238,12 +247,15 @@ def _mapping(maps) -> dict[str, str]:
                    "what the baseline identifies; experimental: short baselines give biased "
                    "values; prefer `rcatool calibrate` on a longer healthy log + --plant).")
 @handle_errors
-def diagnose(log, plant_path, maps, tz, as_json, baseline_until, false_alarm_rate,
-             fail_on_fault, output_dir, formats, self_calibrate):
+def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_json,
+             baseline_until, false_alarm_rate, fail_on_fault, output_dir, formats,
+             self_calibrate):
     """Diagnose both valves of one log: which valve, why, since when, how badly.
 
     LOG is a .csv, .csv.gz or .parquet file with the columns time, Tp, Tu, pc1,
-    pc2 (or mapped onto them with --map / the plant file's [log] table).
+    pc2 (or mapped onto them with --map / the plant file's [log] table). A long
+    record (months of history) is streamed in chunks and every fault episode is
+    reported: onset, detection, return to healthy, cause, size and its trend.
     """
     import dataclasses
 
@@ -264,7 +276,21 @@ def diagnose(log, plant_path, maps, tz, as_json, baseline_until, false_alarm_rat
             raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")
         settings = dataclasses.replace(settings, detection=DetectionSettings(
             false_alarm_rate_per_h=false_alarm_rate))
-    result = run(log, _load_plant(plant_path), settings, mapping=_mapping(maps), tz=tz)
+    paths = _record_paths(logs, concat)
+    if stream is None:
+        stream = concat or len(paths) > 1 or _long_record(paths)
+    if len(paths) > 1 and not stream:
+        raise click.BadParameter("several logs are one record only when streamed: drop "
+                                 "--no-stream", param_hint="LOG")
+    if stream:
+        if self_calibrate:
+            raise click.BadParameter("not available when streaming; calibrate with "
+                                     "`rcatool calibrate` and pass --plant",
+                                     param_hint="--self-calibrate")
+        result = _run_stream(paths, _load_plant(plant_path), settings, _mapping(maps), tz,
+                             chunk_rows, baseline_until, quiet)
+    else:
+        result = run(paths[0], _load_plant(plant_path), settings, mapping=_mapping(maps), tz=tz)
     report = result.to_report()
     if output_dir is not None:
         try:
@@ -289,6 +315,67 @@ def diagnose(log, plant_path, maps, tz, as_json, baseline_until, false_alarm_rat
         click.echo(summary_text(report, colour=use_colour(sys.stdout)))
     if fail_on_fault and result.any_fault:
         sys.exit(EXIT_FAULT)
+
+
+#: Records with more rows than this are streamed by default ...
+STREAM_AUTO_ROWS = 2_000_000
+#: ... and text logs larger than this [bytes] (about 2 M rows of 6 columns).
+STREAM_AUTO_BYTES = 120_000_000
+
+
+def _record_paths(logs, concat: bool) -> list[str]:
+    """The files of the record, in order: LOGs as given, directories expanded with --concat."""
+    from rcatool.errors import InputError
+    if not concat:
+        if len(logs) > 1:
+            raise click.BadParameter("one LOG, or several with --concat", param_hint="LOG")
+        if os.path.isdir(logs[0]):
+            raise click.BadParameter(f"{logs[0]} is a directory: give --concat to read its "
+                                     "files as one record", param_hint="LOG")
+        return [logs[0]]
+    from rcatool.inputs import discover
+    found = discover(logs)
+    missing = [f.path for f in found if not f.exists]
+    if missing:
+        raise InputError("file not found", path=str(missing[0]))
+    files = sorted(str(f.path) for f in found)
+    if not files:
+        raise InputError("no log files (*.parquet, *.csv, *.csv.gz) found", path=logs[0])
+    return files
+
+
+def _long_record(paths) -> bool:
+    """True when the record is long enough to stream by default."""
+    from rcatool.chunks import count_rows
+    try:
+        n = count_rows(paths)
+    except Exception:   # unreadable: let the reader report it
+        return False
+    if n is not None:
+        return n > STREAM_AUTO_ROWS
+    return sum(os.path.getsize(p) for p in paths if os.path.exists(p)) > STREAM_AUTO_BYTES
+
+
+def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until, quiet):
+    """Streamed diagnosis with a progress bar (rows done, rate, ETA) on stderr."""
+    from rcatool.progress import Progress
+    from rcatool.stream import StreamSettings, diagnose_stream
+    ss = StreamSettings(baseline_s=baseline_until,
+                        **({"chunk_rows": chunk_rows} if chunk_rows else {}))
+    bar = None
+
+    def progress(done, total):
+        nonlocal bar
+        if bar is None:
+            bar = Progress(total or 0, label="rows", quiet=quiet)
+        bar.set(done)
+
+    try:
+        return diagnose_stream(paths, plant, settings, ss, mapping=mapping, tz=tz,
+                               progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 # --------------------------------------------------------------------------- batch

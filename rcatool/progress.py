@@ -22,6 +22,15 @@ def format_duration(seconds: float | None) -> str:
     return f"{s}s"
 
 
+def _compact(n: float) -> str:
+    """``25920001`` -> ``25.9M``; ``1500`` -> ``1.5k``."""
+    n = float(n)
+    for div, suffix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if abs(n) >= div:
+            return f"{n / div:.1f}{suffix}"
+    return f"{n:.0f}"
+
+
 class Progress:
     """Progress of ``total`` units, redrawn in place on ``stream``.
 
@@ -60,15 +69,24 @@ class Progress:
         self.errors += int(error)
         self.draw()
 
+    def set(self, done: int) -> None:
+        """Set the count done (e.g. rows read so far) and redraw."""
+        self.done = done
+        self.draw()
+
     def line(self) -> str:
         elapsed = time.monotonic() - self.start
         fresh = self.done - self.skipped
         rate = fresh / elapsed if elapsed > 0 else 0.0
+        num = _compact if self.label == "rows" else str
+        if not self.total:      # unknown total (e.g. a CSV being streamed)
+            return f"{num(self.done)} {self.label}  {num(rate)}/s"
         left = self.total - self.done
         eta = left / rate if rate > 0 else None
         frac = self.done / self.total if self.total else 1.0
         bar = "#" * int(round(20 * frac))
-        text = (f"[{bar:<20}] {self.done}/{self.total} {self.label}  {rate:.2f}/s  "
+        shown = num(rate) if self.label == "rows" else f"{rate:.2f}"
+        text = (f"[{bar:<20}] {num(self.done)}/{num(self.total)} {self.label}  {shown}/s  "
                 f"ETA {format_duration(eta if left else 0)}")
         if self.errors:
             text += f"  {self.errors} error(s)"

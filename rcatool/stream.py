@@ -67,18 +67,22 @@ from rcatool.result import Candidate, Detection, Diagnosis, Episode, EpisodeWind
 __all__ = ["StreamSettings", "diagnose_stream"]
 
 #: History kept for the fits around an alarm [s].
-HISTORY_S = 900.0
+HISTORY_S = 1800.0
 #: An alarm is fitted with this much data after it [s] ...
 FIT_AFTER_S = 120.0
 #: ... and this much before it (or from the detector's onset estimate minus the margin) [s].
 FIT_BEFORE_S = 60.0
 FIT_MARGIN_S = 20.0
-#: Longest look-back of a fit window before the alarm [s].
+#: Longest look-back of a fit window before the alarm [s] (fast rules / slow rule).
 FIT_MAX_BEFORE_S = 300.0
+SLOW_WINDOW_S = 1200.0
 #: Shares of the false-alarm budget: flow CUSUM, temperature CUSUM, slow block CUSUM.
 FLOW_SHARE, OE_SHARE, SLOW_SHARE = 0.45, 0.45, 0.10
 #: A change that leaves less than this fraction of an episode's deviation ends it.
 REPAIR_FRACTION = 0.25
+#: Rows are processed in blocks of this length [s] (a model switch re-runs the
+#: rest of one block with the new model).
+BLOCK_S = 3600.0
 #: Smallest block-mean shift the slow detector is tuned to [K].
 SLOW_FLOOR_K = 0.005
 #: Fewest baseline blocks that calibrate the slow detector.
@@ -181,10 +185,13 @@ class _Channel:
     # model ---------------------------------------------------------------------------
     @property
     def model(self):
+        return self.model_for(self.dev)
+
+    def model_for(self, dev: dict):
+        """The valve with the parameter deviations ``dev`` (the leak is a command offset)."""
         v = self.nominal
-        return dataclasses.replace(v, mu=v.mu + self.dev["stem_friction"],
-                                   dP=v.dP + self.dev["pressure_drop"],
-                                   k=v.k + self.dev["spring_stiffness"])
+        return dataclasses.replace(v, mu=v.mu + dev["stem_friction"], dP=v.dP + dev["pressure_drop"],
+                                   k=v.k + dev["spring_stiffness"])
 
     @property
     def pcoff(self) -> float:
@@ -395,7 +402,15 @@ class StreamEngine:
             if have >= self.baseline_n or (len(self.baseline_rows) > 1 and new_segment):
                 self._start()
             return
-        self._process(piece, new_segment)
+        self._process_blocks(piece, new_segment)
+
+    def _process_blocks(self, piece: dict, new_segment: bool):
+        """Process a piece in blocks of BLOCK_S: a model switch re-runs at most one block."""
+        n = len(piece["t"])
+        step = max(1, int(round(BLOCK_S / self.dt)))
+        for a in range(0, n, step):
+            sub = {k: v[a:a + step] for k, v in piece.items()}
+            self._process(sub, new_segment and a == 0)
 
     def _baseline_rows(self) -> int:
         from rcatool.pipeline import BASELINE_FRACTION, BASELINE_MAX_S, BASELINE_MIN_S
@@ -452,7 +467,7 @@ class StreamEngine:
         self.keep = int(round(HISTORY_S / self.dt))
         self.warm_n = warm
         for piece, new in pieces:
-            self._process(piece, new)
+            self._process_blocks(piece, new)
 
     def _fit_thresholds(self):
         """Detector thresholds from the baseline rows (still in the history)."""
@@ -698,7 +713,6 @@ class StreamEngine:
         T, _ = sensor_inverse(xs[:, 0], xs[:, 1], acc, proc.sensor_tau)
         To = np.ascontiguousarray(A["To:" + ch.name][a:b])
         dTo = np.gradient(To, self.dt) if To.size > 1 else np.zeros_like(To)
-        from rcatool.pipeline import REPLAY_STEP_S
         ctx = FluidContext(T_meas=np.ascontiguousarray(y), T0=np.ascontiguousarray(T),
                            Tm0=np.ascontiguousarray(xs[:, 0]), T_other=To,
                            dT_other=np.ascontiguousarray(dTo),
@@ -706,7 +720,7 @@ class StreamEngine:
                            T_in=np.ascontiguousarray(A["Tin:" + ch.name][a:b]),
                            V=proc.Vp if ch.j == 0 else proc.Vu,
                            a_hx=proc.a if ch.j == 0 else proc.b, tau=proc.sensor_tau,
-                           nsub=max(1, int(math.ceil(self.dt / REPLAY_STEP_S - 1e-9))),
+                           nsub=max(1, int(math.ceil(self.dt / self.s.replay_step_s - 1e-9))),
                            dt=self.dt)
         pc = np.ascontiguousarray(A[ch.cmd][a:b] + ch.pcoff)
         return ctx, pc
@@ -722,7 +736,8 @@ class StreamEngine:
         back = kd - int(round(FIT_BEFORE_S / self.dt))
         if p.onset is not None:
             back = min(back, p.onset - g0 - int(round(FIT_MARGIN_S / self.dt)))
-        back = max(back, kd - int(round(FIT_MAX_BEFORE_S / self.dt)))
+        longest = SLOW_WINDOW_S if p.rule == "slow_drift" else FIT_MAX_BEFORE_S
+        back = max(back, kd - int(round(longest / self.dt)))
         a = max(0, back, self.seg_start - g0, ch.begin - self.warm_n - g0)
         b = c + 1
         ch.begin = p.index + 1 + (c - kd)      # detectors resume after the fit window
@@ -733,11 +748,15 @@ class StreamEngine:
         x0 = (float(X[a, 0]), float(X[a, 1]))
         phi = ch.oe_model.phi if ch.oe_model is not None else np.zeros(0)
         model = ch.model
+        t = h.a["t"]
+        if p.rule == "slow_drift" or any(e.kind == "incipient" for e in ch.active.values()):
+            # a drift, or any alarm while an incipient fault grows: quasi-static fits
+            self._confirm_slow(ch, p, ctx, pc, x0, phi, a, b, kd, c, hi)
+            return
         iso = isolate(model, pc, ctx, self.dt, x0, (0, b - a), kd - a, phi)
         top = iso.best
         significant = not (np.isfinite(top.delta_std) and top.delta_std > 0) or \
             abs(top.delta) > CONFIRM_SIGMA * top.delta_std
-        t = h.a["t"]
         if iso.null_bic - top.bic < CONFIRM_BIC or not significant:
             ch.rejected += 1
             return
@@ -755,21 +774,8 @@ class StreamEngine:
         delta, std = float(fit.delta), float(fit.delta_std)
         window = self._episode_window(ch, iso, fit, ctx, pc, x0, a, b)
         if same:
-            ep = same[0]
-            total = ep.deviation + delta
-            tot_std = math.hypot(ep.std if np.isfinite(ep.std) else 0.0,
-                                 std if np.isfinite(std) else 0.0)
-            if abs(total) <= max(REPAIR_FRACTION * abs(ep.deviation), 3 * tot_std):
-                ep.end_s = float(t[a + fit.onset_index])
-                ep.trend.append(TrendPoint(det_s, 0.0, tot_std))
-                del ch.active[cause]
-                ch.dev[cause] = 0.0
-            else:
-                ep.deviation, ep.std = total, tot_std
-                ep.trend.append(TrendPoint(det_s, total, tot_std))
-                if p.rule == "slow_drift" or fit.ramp_s > 0:
-                    ep.kind = "incipient"
-                ch.dev[cause] = total
+            self._grow(ch, same[0], delta, std, det_s,
+                       float(t[min(a + fit.onset_index, h.n - 1)]), p, fit.ramp_s)
         else:
             moved = bool(np.nanmax(pc) - np.nanmin(pc) > 1e-3 * abs(model.pc_nominal))
             ep = _Ep(cause=cause, onset_s=onset_s, detection_s=det_s, rule=p.rule,
@@ -790,10 +796,161 @@ class StreamEngine:
             ch.episodes.append(ep)
             ch.active[cause] = ep
             ch.dev[cause] = delta
+        self._switch(ch, c, hi)
+
+    def _switch(self, ch: _Channel, c: int, hi: int):
+        """The valve's model changed: restart its chain at history row c and re-run to hi."""
         ch._set_model()
         self._restart(ch, c, segment=False)
         self._run_channels(c, hi, only=ch)
-        ch.begin = g0 + c + self.warm_n
+        ch.begin = self.hist.g0 + c + self.warm_n
+
+    @staticmethod
+    def _grow(ch: _Channel, ep: _Ep, delta: float, std: float, det_s: float, onset_s: float,
+              p: _Pending, ramp_s: float):
+        """A further change of an active episode's cause: a new size, or the repair."""
+        total = ep.deviation + delta
+        tot_std = math.hypot(ep.std if np.isfinite(ep.std) else 0.0,
+                             std if np.isfinite(std) else 0.0)
+        if abs(total) <= max(REPAIR_FRACTION * abs(ep.deviation), 3 * tot_std):
+            ep.end_s = onset_s
+            ep.trend.append(TrendPoint(det_s, 0.0, tot_std))
+            del ch.active[ep.cause]
+            ch.dev[ep.cause] = 0.0
+            return
+        ep.deviation, ep.std = total, tot_std
+        ep.trend.append(TrendPoint(det_s, total, tot_std))
+        if p.rule == "slow_drift" or ramp_s > 0:
+            ep.kind = "incipient"
+        ch.dev[ep.cause] = total
+
+    def _confirm_slow(self, ch: _Channel, p: _Pending, ctx, pc, x0, phi, a, b, kd, c, hi):
+        """Confirm a slow-drift alarm: each cause fitted as a change present over the window.
+
+        A drift too slow for the fast detectors is quasi-static over the window
+        (up to SLOW_WINDOW_S before the alarm), so each cause is one 1-D fit of
+        its change, ranked by BIC like :func:`rcatool.isolation.isolate`; no onset
+        or ramp search. A change of an active episode's cause (or one the fit cannot
+        tell from it) is a new size of that episode: the trend of an incipient fault.
+        """
+        from rcatool.faults import CAUSE_IDS
+        from rcatool.isolation import AMBIGUITY_BIC, _Problem, _bic
+        from rcatool.pipeline import CONFIRM_BIC, CONFIRM_SIGMA
+        t = self.hist.a["t"]
+        growing = [e for e in sorted(ch.active.values(), key=lambda e: -e.detection_s)
+                   if e.kind == "incipient"]
+        if growing:
+            self._regrow(ch, growing[0], p, ctx, x0, phi, a, b, kd, c, hi)
+            return
+        model = ch.model
+        prob = _Problem(model, pc, ctx, x0, phi, 0, b - a)
+        w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
+        null = _bic(float(w0 @ w0), int(ok0.sum()), 0)
+        fits = []
+        for ci, cid in enumerate(CAUSE_IDS):
+            d, ssr, cnt, jj = prob.fit_delta(ci, 0, 0.0)
+            std = math.sqrt(ssr / max(cnt, 1) / jj) if jj > 0 and ssr > 0 else float("nan")
+            res = prob.residual(ci, d, 0, 0.0)
+            fits.append((cid, float(d), std, _bic(ssr, cnt, 1),
+                         float(np.sqrt(np.nanmean(res ** 2)))))
+        fits.sort(key=lambda f: f[3])
+
+        def confirmed(f):
+            return null - f[3] >= CONFIRM_BIC and abs(f[1]) > CONFIRM_SIGMA * f[2]
+
+        det_s = float(t[kd])
+        # one fault at a time: a drift the active episode's cause explains continues it
+        same = [f for e in sorted(ch.active.values(), key=lambda e: -e.detection_s)
+                for f in fits if f[0] == e.cause and confirmed(f)]
+        best = fits[0]
+        if not same and not confirmed(best):
+            ch.rejected += 1
+            return
+        rivals = tuple(f[0] for f in fits[1:] if f[3] - best[3] < AMBIGUITY_BIC)
+        p.threshold = self._peak(ch, p, kd, b)
+        if same:
+            f = same[0]
+            self._grow(ch, ch.active[f[0]], f[1], f[2], det_s, float(t[a]), p, 0.0)
+        else:
+            bics = np.array([f[3] for f in fits])
+            wts = np.exp(-(bics - bics.min()) / 2)
+            wts /= wts.sum()
+            moved = bool(np.nanmax(pc) - np.nanmin(pc) > 1e-3 * abs(model.pc_nominal))
+            cands = tuple(Candidate(cause=f[0], estimated_change=f[1], residual_rms=f[4],
+                                    score=float(w), bic=f[3], onset_s=float(t[a]), ramp_s=0.0,
+                                    change_std=f[2]) for f, w in zip(fits, wts))
+            ci = list(CAUSE_IDS).index(best[0])
+            _, _, Tm0 = ctx.replay(model, pc, x0, 0, b - a)
+            _, _, Tm1 = ctx.replay(model, pc, x0, 0, b - a, ci, best[1], 0, 0.0)
+            A = self.hist.a
+            window = EpisodeWindow(time_s=t[a:b].copy(), fluid=ch.own, T_meas=ctx.T_meas.copy(),
+                                   T_model=Tm0, T_fit=Tm1, pc=A[ch.cmd][a:b].copy(),
+                                   F_tilde=A["F" + ch.own[1] + "_c"][a:b].copy(),
+                                   F_hat=A["Fh:" + ch.name][a:b].copy())
+            onset = float(t[max(a, (p.onset or 0) - self.hist.g0)])
+            ep = _Ep(cause=best[0], onset_s=onset, detection_s=det_s, rule=p.rule,
+                     kind="incipient", ramp_s=0.0, deviation=best[1], std=best[2],
+                     confidence=float(wts.max()), ambiguous=rivals, candidates=cands,
+                     isolation_s=None, moved=moved, window=window,
+                     threshold=float(p.threshold), unit=p.unit, peak=self._last_peak)
+            ep.trend.append(TrendPoint(det_s, best[1], best[2]))
+            ch.episodes.append(ep)
+            ch.active[best[0]] = ep
+            ch.dev[best[0]] = best[1]
+        self._switch(ch, c, hi)
+
+    def _regrow(self, ch: _Channel, ep: _Ep, p: _Pending, ctx, x0, phi, a, b, kd, c, hi):
+        """Refit a growing (incipient) episode's *total* change, every cause again.
+
+        The valve's model without this episode's deviation is the reference; each
+        cause is fitted as a total change present over the window (the episode's
+        own cause starting from its current size). The episode keeps its cause
+        unless another one fits the total better by AMBIGUITY_BIC (evidence
+        accumulates as the fault grows: an early, small change can be ambiguous).
+        The update is accepted when it beats the current model by CONFIRM_BIC; a
+        total back near zero ends the episode (repair).
+        """
+        from rcatool.faults import CAUSE_IDS
+        from rcatool.isolation import AMBIGUITY_BIC, _Problem, _bic
+        from rcatool.pipeline import CONFIRM_BIC
+        t = self.hist.a["t"]
+        dev0 = dict(ch.dev)
+        dev0[ep.cause] = 0.0
+        pc0 = np.ascontiguousarray(self.hist.a[ch.cmd][a:b] + dev0["pneumatic_leak"])
+        prob = _Problem(ch.model_for(dev0), pc0, ctx, x0, phi, 0, b - a)
+        ids = list(CAUSE_IDS)
+        w, ok = prob.wres(ids.index(ep.cause), ep.deviation, 0, 0.0)
+        current = _bic(float(w @ w), int(ok.sum()), 1)
+        fits = {}
+        for ci, cid in enumerate(ids):
+            d, ssr, cnt, jj = prob.fit_delta(ci, 0, 0.0,
+                                             start=ep.deviation if cid == ep.cause else None)
+            std = math.sqrt(ssr / max(cnt, 1) / jj) if jj > 0 and ssr > 0 else float("nan")
+            fits[cid] = (float(d), std, _bic(ssr, cnt, 1))
+        best = min(fits, key=lambda k: fits[k][2])
+        cause = best if fits[best][2] < fits[ep.cause][2] - AMBIGUITY_BIC else ep.cause
+        total, std, bic = fits[cause]
+        if current - bic < CONFIRM_BIC:
+            ch.rejected += 1
+            return
+        det_s = float(t[kd])
+        if abs(total) <= max(REPAIR_FRACTION * abs(ep.deviation), 3 * std):
+            ep.end_s = float(t[a])
+            ep.trend.append(TrendPoint(det_s, 0.0, std))
+            del ch.active[ep.cause]
+            ch.dev[ep.cause] = 0.0
+        else:
+            if cause != ep.cause:     # re-identified: the trend restarts in the new parameter
+                del ch.active[ep.cause]
+                ch.dev[ep.cause] = 0.0
+                ep.ambiguous = tuple(x for x in (ep.cause, *ep.ambiguous) if x != cause)
+                ep.cause = cause
+                ep.trend = []
+                ch.active[cause] = ep
+            ep.deviation, ep.std = total, std
+            ep.trend.append(TrendPoint(det_s, total, std))
+            ch.dev[cause] = total
+        self._switch(ch, c, hi)
 
     def _peak(self, ch: _Channel, p: _Pending, kd: int, b: int) -> float:
         """Largest deviation of the firing rule's residual from its centre after the alarm."""
