@@ -27,13 +27,13 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from rcatool.errors import InputError
-from rcatool.io import LogData, read_log
+from rcatool.io import PLAUSIBLE_DEGC, LogData, read_log
 from rcatool.logconfig import LogConfig
 
 __all__ = ["Chunk", "RecordReader", "count_rows"]
 
-#: Default rows per chunk (about 28 h at 10 Hz; ~100 MB of working arrays).
-DEFAULT_CHUNK_ROWS = 1_000_000
+#: Default rows per chunk (about 7 h at 10 Hz; ~70 MB of working arrays).
+DEFAULT_CHUNK_ROWS = 250_000
 
 
 @dataclass
@@ -77,6 +77,8 @@ class RecordReader:
     _seen: set = field(default_factory=set)
     _first_time: float | None = None
     _next_s: float | None = None
+    _sources: dict | None = None
+    _time_col: str | None = None
 
     def total_rows(self) -> int | None:
         """Rows of the record when cheap to know (Parquet metadata), else None."""
@@ -93,6 +95,80 @@ class RecordReader:
                 row += len(frame)
 
     def _chunk(self, path: str, row: int, frame: pd.DataFrame) -> Chunk:
+        fast = self._fast(frame)
+        if fast is not None:
+            log, start = fast
+            self.rows += log.rows
+            new = abs(start - self._next_s) > 0.5 * self.dt
+            if new:
+                return self._chunk_slow(path, row, frame)
+            self._next_s = start + len(log) * self.dt
+            return Chunk(start_s=start, log=log, new_segment=False, path=path, first_row=row)
+        return self._chunk_slow(path, row, frame)
+
+    def _fast(self, frame: pd.DataFrame):
+        """A clean chunk continuing the record, converted without the full reader.
+
+        Taken only when the first chunk was read in canonical units with numeric
+        times and this one has the same columns, a uniform time step equal to the
+        record's, no missing or non-numeric value, temperatures inside
+        PLAUSIBLE_DEGC and commands inside their valve limits; anything else goes
+        through :func:`rcatool.io.read_log` (repairs, warnings, exact messages).
+        Returns (LogData, start_s) or None.
+        """
+        src = self._sources
+        if src is None or self._next_s is None:
+            return None
+        try:
+            t = frame[self._time_col].to_numpy()
+            cols = {k: frame[c].to_numpy() for k, c in src.items()}
+        except KeyError:
+            return None
+        if t.dtype.kind not in "fi" or any(v.dtype.kind not in "fi" for v in cols.values()):
+            return None
+        t = t.astype(float) * (1e-3 if self.config.time_unit == "ms" else 1.0)
+        n = t.size
+        if n < 2 or not np.isfinite(t).all():
+            return None
+        d = np.diff(t)
+        if np.abs(d - self.dt).max() > 1e-6 * self.dt + 1e-9 * abs(t[-1]):
+            return None
+        sig = {}
+        for k, v in cols.items():
+            v = v.astype(float)
+            if not np.isfinite(v).all():
+                return None
+            if k in self.pc_limits:
+                lo, hi = self.pc_limits[k]
+                if v.min() < lo or v.max() > hi:
+                    return None
+            elif v.min() < PLAUSIBLE_DEGC[0] or v.max() > PLAUSIBLE_DEGC[1]:
+                return None
+            sig[k] = v
+        start = float(t[0]) - self._first_time
+        log = LogData(path=None, sha256=None, rows=n, time_s=np.arange(n) * self.dt, t0=None,
+                      dt=self.dt, signals=sig, segments=[(0, n)], sources=dict(src))
+        return log, start
+
+    def _remember(self, log: LogData, frame: pd.DataFrame):
+        """After the first chunk: may later chunks take the fast path?"""
+        cfg = self.config
+        if self._sources is not None or log.t0 is not None or cfg.units or cfg.percent_span \
+                or cfg.layout == "long" or cfg.dt_s is not None:
+            return
+        col = self._time_column(frame)
+        if col is None or not set(log.sources.values()) <= set(frame.columns):
+            return
+        self._time_col = col
+        self._sources = {k: v for k, v in log.sources.items() if k in log.signals}
+
+    def _time_column(self, frame):
+        col = self.config.time_column
+        if col in frame.columns:
+            return col
+        return next((c for c in frame.columns if str(c).lower() == col.lower()), None)
+
+    def _chunk_slow(self, path: str, row: int, frame: pd.DataFrame) -> Chunk:
         try:
             log = read_log(frame, self.config, pc_limits=self.pc_limits, tz=self.tz)
         except InputError as exc:
@@ -121,6 +197,7 @@ class RecordReader:
                                  "out of order or overlapping?)", path=path)
             self.gaps.append((self._next_s - self.dt, start))
         self._next_s = start + len(log) * self.dt
+        self._remember(log, frame)
         return Chunk(start_s=start, log=log, new_segment=new, path=path, first_row=row)
 
     def _start_s(self, log: LogData, frame: pd.DataFrame) -> float:
@@ -129,9 +206,7 @@ class RecordReader:
             if self.t0 is None:
                 self.t0 = log.t0
             return float((log.t0 - self.t0).total_seconds())
-        col = self.config.time_column
-        if col not in frame.columns:
-            col = next((c for c in frame.columns if str(c).lower() == col.lower()), None)
+        col = self._time_column(frame)
         first = float(pd.to_numeric(frame[col], errors="coerce").dropna().iloc[0]) if col else 0.0
         if self.config.time_unit == "ms":
             first /= 1000.0
@@ -187,7 +262,10 @@ def _frames(path: str, chunk_rows: int, cfg: LogConfig) -> Iterator[pd.DataFrame
         raise InputError("file not found", path=path)
     try:
         if low.endswith((".parquet", ".pq")):
-            pf = pq.ParquetFile(path)
+            # pre_buffer=False: with it, pyarrow keeps every decoded column chunk of the
+            # file alive while iterating (measured: +20 B/row, 555 MB at the end of a
+            # month of 10 Hz); without it memory stays flat at the same speed
+            pf = pq.ParquetFile(path, pre_buffer=False)
             for batch in pf.iter_batches(batch_size=chunk_rows):
                 yield batch.to_pandas()
             return

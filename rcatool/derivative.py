@@ -534,12 +534,23 @@ def _pad(a, shape):
     return out
 
 
+#: Steady-state solutions by (F, Q, r): a streamed record filters chunk after chunk
+#: with the same model, and the Riccati solve would otherwise be repeated each time.
+_SS_CACHE: dict = {}
+
+
 class _Kernel:
     """Model matrices, steady state and prior padded to the 3-state layout."""
 
     def __init__(self, F, Q, r, x0, P0):
         n = F.shape[0]
-        ss = steady_state(F, Q, r)
+        key = (F.tobytes(), Q.tobytes(), float(r))
+        ss = _SS_CACHE.get(key)
+        if ss is None:
+            ss = steady_state(F, Q, r)
+            if len(_SS_CACHE) > 256:
+                _SS_CACHE.clear()
+            _SS_CACHE[key] = ss
         self.n = n
         self.r = float(r)
         self.F = _pad(F, (3, 3)) + np.diag([0.0] * n + [1.0] * (3 - n))

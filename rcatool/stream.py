@@ -76,13 +76,17 @@ FIT_MARGIN_S = 20.0
 #: Longest look-back of a fit window before the alarm [s] (fast rules / slow rule).
 FIT_MAX_BEFORE_S = 300.0
 SLOW_WINDOW_S = 1200.0
+#: ... and for the size updates of a growing (incipient) episode [s].
+REGROW_WINDOW_S = 300.0
+#: BIC gain a fixed-onset step of some cause must reach for the full fit to run.
+SCREEN_BIC = 2.5
 #: Shares of the false-alarm budget: flow CUSUM, temperature CUSUM, slow block CUSUM.
 FLOW_SHARE, OE_SHARE, SLOW_SHARE = 0.45, 0.45, 0.10
 #: A change that leaves less than this fraction of an episode's deviation ends it.
 REPAIR_FRACTION = 0.25
 #: Rows are processed in blocks of this length [s] (a model switch re-runs the
 #: rest of one block with the new model).
-BLOCK_S = 3600.0
+BLOCK_S = 21600.0
 #: Smallest block-mean shift the slow detector is tuned to [K].
 SLOW_FLOOR_K = 0.005
 #: Fewest baseline blocks that calibrate the slow detector.
@@ -96,7 +100,10 @@ class StreamSettings:
     chunk_rows : rows read per chunk (memory scales with it, not with the record).
     baseline_s : healthy baseline at the record's start [s] (None: 25 % of
         the record when its length is known, between 10 s and 1 h; 1 h otherwise).
-    replay_step_s : integration step of the detection replays [s].
+    replay_step_s : integration step of the replays of the confirmation fits [s].
+    kernel_step_s : integration step of the per-sample detection replays [s] (RK4; at
+        0.1 s the replay error is ~1e-5 of the temperature differences, far below
+        sensor noise, and the kernels run twice as fast as at 0.05 s).
     slow_block_s : block length of the slow-drift detector [s].
     timeline_buckets : about this many buckets in the report's timeline.
     threads : valves processed in parallel (1 or 2).
@@ -105,6 +112,7 @@ class StreamSettings:
     chunk_rows: int = DEFAULT_CHUNK_ROWS
     baseline_s: float | None = None
     replay_step_s: float = 0.05
+    kernel_step_s: float = 0.1
     slow_block_s: float = 30.0
     timeline_buckets: int = 4000
     threads: int = 2
@@ -164,7 +172,7 @@ class _Channel:
         self.speedup = speedup
         self.plant = plant
         self.est = est[self.own]
-        self.nsub = max(1, int(math.ceil(dt / s.replay_step_s - 1e-9)))
+        self.nsub = max(1, int(math.ceil(dt / s.kernel_step_s - 1e-9)))
         self.block_n = max(1, int(round(1.0 / dt)))
         self.nb = max(1, int(round(120.0 / (self.block_n * dt))))
         self.dev = {c: 0.0 for c in CAUSES}
@@ -407,10 +415,10 @@ class StreamEngine:
     def _process_blocks(self, piece: dict, new_segment: bool):
         """Process a piece in blocks of BLOCK_S: a model switch re-runs at most one block."""
         n = len(piece["t"])
+        arrs = self._inputs(piece, new_segment)
         step = max(1, int(round(BLOCK_S / self.dt)))
         for a in range(0, n, step):
-            sub = {k: v[a:a + step] for k, v in piece.items()}
-            self._process(sub, new_segment and a == 0)
+            self._process({k: v[a:a + step] for k, v in arrs.items()}, new_segment and a == 0)
 
     def _baseline_rows(self) -> int:
         from rcatool.pipeline import BASELINE_FRACTION, BASELINE_MAX_S, BASELINE_MIN_S
@@ -544,7 +552,8 @@ class StreamEngine:
         out["Fp_c"], out["Fu_c"] = rec.Fp, rec.Fu
         return out
 
-    def _process(self, piece: dict, new_segment: bool):
+    def _inputs(self, piece: dict, new_segment: bool) -> dict:
+        """Front end of a piece (independent of the valve models) and the kernels' arrays."""
         n = len(piece["t"])
         proc = self.plant.process
         front = self._front(piece, new_segment)
@@ -561,6 +570,11 @@ class StreamEngine:
             for key in ("e:", "eT:", "eTr:", "Fh:"):
                 arrs[key + ch.name] = np.empty(n)
             arrs["X:" + ch.name] = np.empty((n, 2))
+        return arrs
+
+    def _process(self, arrs: dict, new_segment: bool):
+        n = len(arrs["t"])
+        piece = arrs
         h = self.hist
         fitted = bool(self.channels) and bool(self.channels[0].cus)
         h.append(arrs, self.keep if fitted else max(self.keep, self.baseline_end_g + 1))
@@ -736,7 +750,9 @@ class StreamEngine:
         back = kd - int(round(FIT_BEFORE_S / self.dt))
         if p.onset is not None:
             back = min(back, p.onset - g0 - int(round(FIT_MARGIN_S / self.dt)))
-        longest = SLOW_WINDOW_S if p.rule == "slow_drift" else FIT_MAX_BEFORE_S
+        growing = any(e.kind == "incipient" for e in ch.active.values())
+        longest = REGROW_WINDOW_S if growing else \
+            SLOW_WINDOW_S if p.rule == "slow_drift" else FIT_MAX_BEFORE_S
         back = max(back, kd - int(round(longest / self.dt)))
         a = max(0, back, self.seg_start - g0, ch.begin - self.warm_n - g0)
         b = c + 1
@@ -749,9 +765,12 @@ class StreamEngine:
         phi = ch.oe_model.phi if ch.oe_model is not None else np.zeros(0)
         model = ch.model
         t = h.a["t"]
-        if p.rule == "slow_drift" or any(e.kind == "incipient" for e in ch.active.values()):
+        if p.rule == "slow_drift" or growing:
             # a drift, or any alarm while an incipient fault grows: quasi-static fits
             self._confirm_slow(ch, p, ctx, pc, x0, phi, a, b, kd, c, hi)
+            return
+        if not self._screen(model, pc, ctx, x0, phi, b - a, (p.onset or p.index) - g0 - a):
+            ch.rejected += 1
             return
         iso = isolate(model, pc, ctx, self.dt, x0, (0, b - a), kd - a, phi)
         top = iso.best
@@ -797,6 +816,23 @@ class StreamEngine:
             ch.active[cause] = ep
             ch.dev[cause] = delta
         self._switch(ch, c, hi)
+
+    @staticmethod
+    def _screen(model, pc, ctx, x0, phi, n: int, onset: int) -> bool:
+        """Cheap pre-check before the full fit: does any cause, as a step at the detector's
+        onset estimate, beat the current model by SCREEN_BIC? (A fixed-onset fit can
+        only do worse than the full search, so this skips only alarms the full fit
+        would almost surely reject: measured false alarms of the fast rules.)"""
+        from rcatool.isolation import _Problem, _bic
+        prob = _Problem(model, pc, ctx, x0, phi, 0, n)
+        w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
+        null = _bic(float(w0 @ w0), int(ok0.sum()), 0)
+        k = int(min(max(onset, 1), n - 2))
+        for ci in range(4):
+            _, ssr, cnt, _ = prob.fit_delta(ci, k, 0.0)
+            if null - _bic(ssr, cnt, 1) >= SCREEN_BIC:
+                return True
+        return False
 
     def _switch(self, ch: _Channel, c: int, hi: int):
         """The valve's model changed: restart its chain at history row c and re-run to hi."""
@@ -1113,7 +1149,7 @@ def diagnose_stream(paths, plant: Plant | str | Path | None = None, settings=Non
     total = reader.total_rows()
     eng = StreamEngine(plant, settings, stream, total)
     t_start = time.monotonic()
-    for chunk in reader:
+    for chunk in _prefetched(reader):
         eng.feed(chunk.start_s, chunk.log, chunk.new_segment)
         if progress is not None:
             progress(reader.rows, total)
@@ -1127,6 +1163,49 @@ def diagnose_stream(paths, plant: Plant | str | Path | None = None, settings=Non
     sd = {**settings.to_dict(), "stream": stream.to_dict(),
           "elapsed_s": round(time.monotonic() - t_start, 3)}
     return eng.finish(info, sd)
+
+
+def _prefetched(reader, depth: int = 1):
+    """Iterate over the reader's chunks, reading the next one in a thread meanwhile.
+
+    Parquet decoding and the kernels release the GIL, so reading overlaps the
+    analysis; at most ``depth`` chunks wait in memory. A reader error is raised
+    in the caller when its chunk is due.
+    """
+    import queue
+    import threading
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    done = object()
+
+    def work():
+        try:
+            for chunk in reader:
+                while not stop.is_set():
+                    try:
+                        q.put(("ok", chunk), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put(("ok", done))
+        except BaseException as exc:   # handed to the consumer
+            q.put(("err", exc))
+
+    th = threading.Thread(target=work, name="rcatool-reader", daemon=True)
+    th.start()
+    try:
+        while True:
+            kind, item = q.get()
+            if kind == "err":
+                raise item
+            if item is done:
+                return
+            yield item
+    finally:
+        stop.set()
+        th.join(timeout=5)
 
 
 def _combined_sha(shas: dict, paths) -> str:
