@@ -1,0 +1,238 @@
+"""Streaming diagnosis: chunk-size equivalence, episodes against the simulator's truth,
+agreement with the in-memory path, the chunked reader and the command line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rcatool.simulate import FaultSpec, Scenario, simulate, simulate_chunks
+from rcatool.stream import StreamSettings, diagnose_stream
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+
+def _write(frame: pd.DataFrame, path) -> str:
+    frame.to_parquet(path, index=False)
+    return str(path)
+
+
+def _record(tmp_path, name, *, duration, faults, seed, noise=0.02, excitation="steps"):
+    scen = Scenario(duration=duration, rate=10.0, noise=noise, excitation=excitation,
+                    faults=tuple(faults), seed=seed, substep_s=0.01)
+    parts = [log for log, _ in simulate_chunks(scen, chunk_rows=200_000)]
+    return _write(pd.concat(parts, ignore_index=True), tmp_path / f"{name}.parquet")
+
+
+def _comparable(d) -> str:
+    rep = d.to_report()
+    rep["settings"].pop("elapsed_s", None)
+    rep["settings"].pop("stream", None)
+    return json.dumps(rep, sort_keys=True)
+
+
+# ----------------------------------------------------------------------------- equivalence
+
+@pytest.fixture(scope="module")
+def two_hour(tmp_path_factory):
+    """2 h: a pressure drop repaired after 2000 s, then a pneumatic leak that stays."""
+    tmp = tmp_path_factory.mktemp("stream")
+    faults = [FaultSpec("process", "pressure_drop", 3000.0, -20e3),
+              FaultSpec("process", "pressure_drop", 5000.0, 20e3),
+              FaultSpec("utility", "pneumatic_leak", 4000.0, -60e3)]
+    return _record(tmp, "two_hour", duration=7200.0, faults=faults, seed=5)
+
+
+def test_same_report_for_any_chunk_size(two_hour):
+    """One chunk holding the whole record (the in-memory run) = any chunking."""
+    whole = diagnose_stream(two_hour, stream=StreamSettings(chunk_rows=10**9))
+    ref = _comparable(whole)
+    for rows in (7777, 30_001):
+        assert _comparable(diagnose_stream(two_hour,
+                                           stream=StreamSettings(chunk_rows=rows))) == ref
+    # single-threaded valves give the same numbers as the two threads
+    assert _comparable(diagnose_stream(two_hour, stream=StreamSettings(threads=1))) == ref
+
+
+def test_repair_ends_the_episode_and_rearms(two_hour):
+    d = diagnose_stream(two_hour)
+    eps = {(e.valve, e.cause): e for e in d.episodes}
+    dp = eps[("process", "pressure_drop")]
+    assert abs(dp.onset_s - 3000.0) <= 1.0
+    assert dp.end_s is not None and abs(dp.end_s - 5000.0) <= 1.0
+    assert dp.estimated_change == pytest.approx(-20e3, rel=0.05)
+    leak = eps[("utility", "pneumatic_leak")]
+    assert leak.end_s is None and abs(leak.onset_s - 4000.0) <= 2.0
+    assert leak.estimated_change == pytest.approx(-60e3, rel=0.1)
+    assert len(d.episodes) == 2
+    status = {v.valve: v.status for v in d.valves}
+    assert status == {"process": "healthy", "utility": "faulty"}   # latest state
+    assert d.valve("utility").root_cause.cause == "pneumatic_leak"
+
+
+def test_report_validates_with_episodes(two_hour):
+    import jsonschema
+
+    from rcatool.report.json import load_schema
+    rep = diagnose_stream(two_hour).to_report()
+    jsonschema.validate(rep, load_schema())
+    ended = [e for e in rep["episodes"] if e["status"] == "ended"]
+    assert len(ended) == 1 and ended[0]["end_s"] == pytest.approx(5000.0, abs=1.0)
+
+
+# ----------------------------------------------------------------------------- episodes
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_three_episodes_repaired_incipient_active(tmp_path, seed):
+    """A 4-h record with one repaired, one incipient and one still-active fault."""
+    faults = [FaultSpec("process", "pressure_drop", 5000.0, -20e3),
+              FaultSpec("process", "pressure_drop", 7000.0, 20e3),
+              FaultSpec("utility", "pneumatic_leak", 8000.0, -150e3, 2400.0),
+              FaultSpec("process", "spring_stiffness", 12000.0, -1800.0)]
+    path = _record(tmp_path, f"three{seed}", duration=14400.0, faults=faults, seed=seed)
+    d = diagnose_stream(path)
+    got = sorted((e.valve, e.cause) for e in d.episodes)
+    assert got == [("process", "pressure_drop"), ("process", "spring_stiffness"),
+                   ("utility", "pneumatic_leak")]
+    ep = {e.cause: e for e in d.episodes}
+    assert ep["pressure_drop"].end_s == pytest.approx(7000.0, abs=2.0)
+    leak = ep["pneumatic_leak"]
+    assert leak.kind == "incipient" and leak.end_s is None
+    assert 8000.0 - 60 <= leak.onset_s <= 8000.0 + 1200.0
+    assert leak.estimated_change == pytest.approx(-150e3, rel=0.05)
+    sizes = [p.estimated_change for p in leak.trend]
+    assert len(sizes) >= 3 and abs(sizes[-1]) > abs(sizes[0])      # trended while growing
+    spring = ep["spring_stiffness"]
+    assert spring.end_s is None and abs(spring.onset_s - 12000.0) <= 1.0
+    assert spring.estimated_change == pytest.approx(-1800.0, rel=0.05)
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_healthy_long_record_has_no_episode(tmp_path, seed):
+    path = _record(tmp_path, f"healthy{seed}", duration=4 * 3600.0, faults=[], seed=seed)
+    d = diagnose_stream(path)
+    assert d.episodes == ()
+    assert all(v.status == "healthy" for v in d.valves)
+
+
+def test_agrees_with_the_in_memory_path(tmp_path):
+    """On a short log both engines find the same fault (times and sizes close)."""
+    from rcatool.pipeline import diagnose
+    scen = Scenario(duration=1200.0, noise=0.02, excitation="steps", seed=3, substep_s=0.01,
+                    faults=(FaultSpec("utility", "spring_stiffness", 700.0, -300.0),))
+    path = _write(simulate(scen).log, tmp_path / "short.parquet")
+    mem, st = diagnose(path), diagnose_stream(path)
+    for a, b in zip(mem.valves, st.valves):
+        assert a.status == b.status
+    rm, rs = mem.valve("utility").root_cause, st.valve("utility").root_cause
+    assert rm.cause == rs.cause == "spring_stiffness"
+    assert abs(rm.onset_s - rs.onset_s) <= 1.0
+    assert rs.estimated_change == pytest.approx(rm.estimated_change, rel=0.05)
+    assert [e.cause for e in mem.episodes] == [e.cause for e in st.episodes]
+
+
+# ----------------------------------------------------------------------------- reader
+
+def test_csv_and_concatenated_files_equal_one_parquet(tmp_path, two_hour):
+    frame = pd.read_parquet(two_hour)
+    ref = _comparable(diagnose_stream(two_hour))
+    csv = tmp_path / "rec.csv"
+    frame.to_csv(csv, index=False)
+    got = diagnose_stream(str(csv), stream=StreamSettings(chunk_rows=20_000))
+    assert [(e.cause, e.onset_s, e.end_s) for e in got.episodes] == \
+        [(e.cause, e.onset_s, e.end_s) for e in diagnose_stream(two_hour).episodes]
+    parts = [_write(frame.iloc[a:a + 25_000], tmp_path / f"part{k}.parquet")
+             for k, a in enumerate(range(0, len(frame), 25_000))]
+    joined = diagnose_stream(parts)
+    assert json.loads(_comparable(joined))["episodes"] == json.loads(ref)["episodes"]
+
+
+def test_gap_between_files_starts_a_new_segment(tmp_path):
+    scen = Scenario(duration=1800.0, noise=0.02, excitation="steps", seed=4, substep_s=0.01)
+    frame = simulate(scen).log
+    a = _write(frame.iloc[:9000], tmp_path / "a.parquet")
+    later = frame.iloc[9000:].copy()
+    later["time"] += 600.0                       # 10 min missing between the files
+    b = _write(later, tmp_path / "b.parquet")
+    d = diagnose_stream([a, b])
+    assert len(d.log.gaps) == 1 and d.log.gaps[0][1] - d.log.gaps[0][0] == pytest.approx(600.1)
+    assert d.episodes == ()
+
+
+def test_bad_row_in_a_later_chunk_names_file_and_row(tmp_path, two_hour):
+    from rcatool.errors import InputError
+    frame = pd.read_parquet(two_hour)
+    frame["Tp"] = frame["Tp"].astype(object)
+    frame.loc[50_000:, "Tp"] = "n/a"
+    bad = tmp_path / "bad.csv"
+    frame.to_csv(bad, index=False)
+    with pytest.raises(InputError) as err:
+        diagnose_stream(str(bad), stream=StreamSettings(chunk_rows=20_000))
+    msg = str(err.value)
+    assert "bad.csv" in msg and "Tp" in msg
+
+
+def test_time_going_back_between_files_is_an_error(tmp_path, two_hour):
+    from rcatool.errors import InputError
+    frame = pd.read_parquet(two_hour)
+    a = _write(frame.iloc[30_000:40_000], tmp_path / "a.parquet")
+    b = _write(frame.iloc[:10_000], tmp_path / "b.parquet")
+    with pytest.raises(InputError, match="goes back"):
+        diagnose_stream([a, b])
+
+
+# ----------------------------------------------------------------------------- command line
+
+def test_cli_stream_writes_reports_and_json(tmp_path, two_hour):
+    import jsonschema
+    from click.testing import CliRunner
+
+    from rcatool.cli import cli
+    from rcatool.report.json import load_schema
+    out = tmp_path / "out"
+    res = CliRunner().invoke(cli, ["diagnose", two_hour, "--stream", "--json", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    rep = json.loads(res.stdout)
+    jsonschema.validate(rep, load_schema())
+    assert len(rep["episodes"]) == 2
+    assert (out / "report.html").exists() and (out / "figures" / "fig-timeline.svg").exists()
+    html = (out / "report.html").read_text()
+    assert "Episodes" in html
+
+
+def test_cli_concat_directory_and_refusals(tmp_path, two_hour):
+    from click.testing import CliRunner
+
+    from rcatool.cli import cli
+    frame = pd.read_parquet(two_hour)
+    folder = tmp_path / "days"
+    folder.mkdir()
+    for k, a in enumerate(range(0, len(frame), 36_001)):
+        _write(frame.iloc[a:a + 36_001], folder / f"day{k:02d}.parquet")
+    r = CliRunner()
+    res = r.invoke(cli, ["diagnose", str(folder), "--concat", "--json"])
+    assert res.exit_code == 0, res.output
+    assert len(json.loads(res.stdout)["episodes"]) == 2
+    assert r.invoke(cli, ["diagnose", str(folder)]).exit_code == 2          # a directory
+    assert r.invoke(cli, ["diagnose", two_hour, "--stream", "--self-calibrate"]).exit_code == 2
+
+
+def test_progress_bar_counts_rows():
+    import io
+
+    from rcatool.progress import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+    s = Tty()
+    p = Progress(25_920_001, label="rows", stream=s)
+    p.set(12_000_000)
+    assert "12.0M/25.9M rows" in p.line()
+    assert "ETA" in p.line()
+    assert Progress(0, label="rows", stream=Tty()).line().startswith("0 rows")
+    quiet = Progress(10, label="rows", stream=Tty(), quiet=True)
+    assert not quiet.enabled
