@@ -92,13 +92,13 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "valve", "status", "cause", "parameter", "estimated_change", "unit_of_change",
     "relative_change", "detection_time_s", "detection_at", "onset_s", "onset_at",
     "confidence", "ambiguous_with", "warnings_count", "warnings", "error", "error_kind",
-    "input_sha256", "report", "tool_version", "elapsed_s")
+    "input_sha256", "report", "tool_version", "elapsed_s", "episodes", "episodes_ended")
 #: Columns that depend on the run's timing (excluded when comparing runs).
 TIMING_COLUMNS: tuple[str, ...] = ("elapsed_s",)
 
 _FLOAT_COLS = {"window_start_s", "window_end_s", "estimated_change", "relative_change",
                "detection_time_s", "onset_s", "confidence", "elapsed_s"}
-_INT_COLS = {"window", "warnings_count"}
+_INT_COLS = {"window", "warnings_count", "episodes", "episodes_ended"}
 
 _MARGIN_S = 60.0  # extra overlap beyond baseline + warm-up + fit window [s]
 
@@ -305,7 +305,10 @@ def _rows_from_report(spec: dict, d, report: dict, report_rel: str) -> list[dict
             confidence=rc.get("confidence"),
             ambiguous_with=";".join(rc.get("ambiguous_with") or []),
             warnings_count=len(warnings), warnings=" | ".join(warnings),
-            input_sha256=report["source"].get("sha256") or spec["sha256"], report=report_rel)
+            input_sha256=report["source"].get("sha256") or spec["sha256"], report=report_rel,
+            episodes=sum(e["valve"] == v["valve"] for e in report.get("episodes", [])),
+            episodes_ended=sum(e["valve"] == v["valve"] and e["status"] == "ended"
+                               for e in report.get("episodes", [])))
         rows.append(row)
     return rows
 
@@ -348,15 +351,23 @@ def run_unit(spec: dict) -> dict:
         pass
     reports: dict[str, str] = {}
     try:
-        log = _load(spec)
         settings = spec["settings"]
-        w = spec.get("window")
-        if w is not None:
-            log = window_log(log, w["a"], w["b"])
-            settings = dataclasses.replace(
-                settings, baseline_until_s=float(log.time_s[0]) + w["baseline_s"])
-        from rcatool.pipeline import diagnose
-        d = diagnose(log, spec["plant"], settings)
+        if spec.get("stream"):
+            # the whole file in one streaming pass, in bounded memory, every episode
+            from rcatool.stream import StreamSettings, diagnose_stream
+            d = diagnose_stream(spec["input"], spec["plant"],
+                                dataclasses.replace(settings, baseline_until_s=None),
+                                StreamSettings(baseline_s=settings.baseline_until_s),
+                                mapping=spec["mapping"] or None, tz=spec["tz"])
+        else:
+            log = _load(spec)
+            w = spec.get("window")
+            if w is not None:
+                log = window_log(log, w["a"], w["b"])
+                settings = dataclasses.replace(
+                    settings, baseline_until_s=float(log.time_s[0]) + w["baseline_s"])
+            from rcatool.pipeline import diagnose
+            d = diagnose(log, spec["plant"], settings)
         report = d.to_report()
     except Exception as exc:
         shutil.rmtree(rep_dir, ignore_errors=True)
@@ -656,7 +667,7 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
               window_s: float | None = None, overlap_s: float | None = None,
               baseline_s: float | None = None, jobs: int | None = None,
               executor: str = "local", scheduler: str | None = None, resume: bool = False,
-              quiet: bool = False, progress_stream=None) -> BatchResult:
+              quiet: bool = False, progress_stream=None, stream: bool = False) -> BatchResult:
     """Diagnose every log named by ``inputs`` into ``output``; see the module docstring.
 
     Parameters
@@ -688,6 +699,10 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
         Skip units completed by an earlier run with the same fingerprint.
     quiet : bool
         No progress bar.
+    stream : bool
+        Diagnose each file whole with the streaming engine (:mod:`rcatool.stream`:
+        bounded memory, every fault episode, the summary's ``episodes`` columns)
+        instead of in memory; not with windows.
 
     Returns
     -------
@@ -712,6 +727,9 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     if jobs is not None and jobs < 1:
         raise ConfigError(f"jobs = {jobs}: must be >= 1")
     win = None
+    if stream and window_s is not None:
+        raise ConfigError("streaming analyses each file whole, with every episode: give "
+                          "either --stream or --window")
     if window_s is not None:
         if settings.baseline_until_s is not None:
             raise ConfigError("with windows give the baseline length per window (baseline_s), "
@@ -751,7 +769,7 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     crash_on = os.environ.get("RCATOOL_TEST_CRASH_ON") or None
     common = {"tool_version": __version__, "plant_sha256": plant.config_sha256,
               "settings": _settings_dict(settings), "mapping": mapping, "tz": tz,
-              "formats": list(formats)}
+              "formats": list(formats), "stream": bool(stream)}
 
     def spec_of(f: InputFile, window=None, sha=None) -> dict:
         sha = sha if sha is not None else hashes[f.path]
@@ -762,7 +780,8 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
         return {"id": uid, "name": f.name, "input": f.abspath, "display": f.path,
                 "partitions": dict(f.partitions), "sha256": sha, "window": window,
                 "output": str(out), "plant": plant, "settings": settings, "mapping": mapping,
-                "tz": tz, "formats": list(formats), "fingerprint": fp, "crash_on": crash_on}
+                "tz": tz, "formats": list(formats), "fingerprint": fp, "crash_on": crash_on,
+                "stream": bool(stream)}
 
     n_jobs = jobs or _cpu_count()
     ex = None

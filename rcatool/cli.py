@@ -411,10 +411,13 @@ def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until,
 @click.option("--resume", is_flag=True,
               help="Skip units an earlier run into DIR completed with the same input, "
                    "version and settings.")
+@click.option("--stream", is_flag=True,
+              help="Diagnose each file whole with the streaming engine (bounded memory, "
+                   "every fault episode; for long histories); not with --window.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar and no final line.")
 @handle_errors
 def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseline_until,
-          false_alarm_rate, jobs, executor, scheduler, resume, quiet):
+          false_alarm_rate, jobs, executor, scheduler, resume, stream, quiet):
     """Diagnose many logs, in parallel, into one output directory.
 
     INPUT is a log file, a glob, a directory (searched recursively for *.parquet,
@@ -452,7 +455,8 @@ def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseli
                        mapping=_mapping(maps), tz=tz, formats=formats or None,
                        window_s=window_s, overlap_s=overlap_s,
                        baseline_s=baseline_until if window_s else None, jobs=jobs,
-                       executor=executor, scheduler=scheduler, resume=resume, quiet=quiet)
+                       executor=executor, scheduler=scheduler, resume=resume, quiet=quiet,
+                       stream=stream)
     if not quiet:
         c = result.counts
         resumed = f", {result.skipped} from an earlier run" if result.skipped else ""

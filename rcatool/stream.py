@@ -101,9 +101,11 @@ class StreamSettings:
     baseline_s : healthy baseline at the record's start [s] (None: 25 % of
         the record when its length is known, between 10 s and 1 h; 1 h otherwise).
     replay_step_s : integration step of the replays of the confirmation fits [s].
-    kernel_step_s : integration step of the per-sample detection replays [s] (RK4; at
-        0.1 s the replay error is ~1e-5 of the temperature differences, far below
-        sensor noise, and the kernels run twice as fast as at 0.05 s).
+    kernel_step_s : integration step of the per-sample detection replays [s].
+        Both RK4 with exact valve sub-steps; at 0.1 s the local error is ~1e-5 of
+        the temperature differences, far below sensor noise (measured on the
+        month benchmark: the same episodes, onsets and sizes to the printed
+        digits as with 0.05 s), and the replays run twice as fast.
     slow_block_s : block length of the slow-drift detector [s].
     timeline_buckets : about this many buckets in the report's timeline.
     threads : valves processed in parallel (1 or 2).
@@ -111,7 +113,7 @@ class StreamSettings:
 
     chunk_rows: int = DEFAULT_CHUNK_ROWS
     baseline_s: float | None = None
-    replay_step_s: float = 0.05
+    replay_step_s: float = 0.1
     kernel_step_s: float = 0.1
     slow_block_s: float = 30.0
     timeline_buckets: int = 4000

@@ -236,3 +236,17 @@ def test_progress_bar_counts_rows():
     assert Progress(0, label="rows", stream=Tty()).line().startswith("0 rows")
     quiet = Progress(10, label="rows", stream=Tty(), quiet=True)
     assert not quiet.enabled
+
+
+def test_batch_stream_counts_episodes(tmp_path, two_hour):
+    from rcatool.batch import run_batch
+    res = run_batch([two_hour], tmp_path / "out", stream=True, jobs=1, quiet=True)
+    summary = pd.read_parquet(tmp_path / "out" / "summary.parquet").set_index("valve")
+    assert summary.loc["process", "episodes"] == 1 and summary.loc["process", "episodes_ended"] == 1
+    assert summary.loc["process", "status"] == "healthy"
+    assert summary.loc["utility", "status"] == "faulty"
+    assert summary.loc["utility", "cause"] == "pneumatic_leak"
+    assert res.units == 1
+    from rcatool.errors import ConfigError
+    with pytest.raises(ConfigError, match="either --stream or --window"):
+        run_batch([two_hour], tmp_path / "o2", stream=True, window_s=3600.0, quiet=True)

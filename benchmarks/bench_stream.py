@@ -1,0 +1,129 @@
+"""Streaming throughput and memory on a month of 10 Hz history.
+
+    python benchmarks/bench_stream.py --log /tmp/month/month.parquet   # an existing record
+    python benchmarks/bench_stream.py --days 30                        # generate it first
+
+The record (``benchmarks/make_month.py``: three injected episodes, one
+repaired, one incipient, one still active) is diagnosed by ``rcatool diagnose
+--stream`` in a child process, whose wall time and peak RSS are measured from
+the outside; the same record is also read whole by pyarrow and by pandas, for
+the ratio "diagnosis time / time to read the file". The episodes found are
+matched against the truth file (valve, cause, onset, end, size). Prints one
+table; ``--format json`` for a machine-readable record.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _read_times(path: Path) -> dict:
+    import pandas as pd
+    import pyarrow.parquet as pq
+    t = time.perf_counter()
+    n = pq.read_table(path).num_rows
+    arrow_s = time.perf_counter() - t
+    t = time.perf_counter()
+    pd.read_parquet(path)
+    pandas_s = time.perf_counter() - t
+    return {"rows": n, "pyarrow_read_s": arrow_s, "pandas_read_s": pandas_s}
+
+
+def _diagnose(path: Path, out: Path, chunk_rows: int | None) -> dict:
+    """Run the CLI in a child; wall time and the child's peak RSS [MiB]."""
+    cmd = [sys.executable, "-m", "rcatool", "diagnose", str(path), "--stream", "-q", "--json"]
+    if chunk_rows:
+        cmd += ["--chunk-rows", str(chunk_rows)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t = time.perf_counter()
+    with open(out, "w") as f:
+        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - t
+    if proc.returncode not in (0, 1):
+        raise SystemExit(f"diagnose failed ({proc.returncode}): {proc.stderr}")
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {"wall_s": wall, "peak_rss_mib": max(peak, before) / 1024.0,
+            "report": json.loads(out.read_text())}
+
+
+def _match(found: list[dict], truth: list[dict]) -> list[dict]:
+    rows = []
+    for t in truth:
+        hit = [e for e in found if e["valve"] == t["valve"] and e["cause"] == t["cause"]]
+        e = min(hit, key=lambda e: abs(e["onset_s"] - t["onset_s"])) if hit else None
+        rows.append({
+            "valve": t["valve"], "cause": t["cause"], "kind": t["kind"],
+            "true_onset_s": t["onset_s"], "onset_s": e and e["onset_s"],
+            "true_end_s": t["end_s"], "end_s": e and e["end_s"],
+            "true_change": t["change"], "change": e and e["estimated_change"],
+            "trend_points": e and len(e["trend"]),
+            "ok": bool(e) and ((e["end_s"] is None) == (t["end_s"] is None))
+            and abs(e["estimated_change"] - t["change"]) <= 0.05 * abs(t["change"])})
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--log", type=Path, help="an existing record from make_month.py")
+    ap.add_argument("--days", type=float, default=30.0, help="generate a record this long")
+    ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "rcatool-bench")
+    ap.add_argument("--chunk-rows", type=int, default=None)
+    ap.add_argument("--format", choices=["table", "json"], default="table")
+    args = ap.parse_args(argv)
+    args.workdir.mkdir(parents=True, exist_ok=True)
+    log = args.log
+    if log is None:
+        log = args.workdir / f"month_{args.days:g}d.parquet"
+        if not log.exists():
+            subprocess.run([sys.executable, str(Path(__file__).with_name("make_month.py")),
+                            "--days", str(args.days), "-o", str(log)], check=True)
+    truth = json.loads(log.with_name(log.name.replace(".parquet", ".truth.json")).read_text())
+    # the child first: a child's peak RSS counts the parent's memory at the fork
+    run = _diagnose(log, args.workdir / "bench_stream_report.json", args.chunk_rows)
+    reads = _read_times(log)
+    rep = run.pop("report")
+    rows = reads["rows"]
+    result = {
+        "log": str(log), "rows": rows, "days": rows / truth["rate_hz"] / 86400.0,
+        "wall_s": run["wall_s"], "rows_per_s": rows / run["wall_s"],
+        "peak_rss_mib": run["peak_rss_mib"], **reads,
+        "ratio_to_pyarrow_read": run["wall_s"] / reads["pyarrow_read_s"],
+        "ratio_to_pandas_read": run["wall_s"] / reads["pandas_read_s"],
+        "engine_elapsed_s": rep["settings"].get("elapsed_s"),
+        "cpu_count": os.cpu_count(), "load_avg_1min": os.getloadavg()[0],
+        "episodes": _match(rep["episodes"], truth["episodes"]),
+        "extra_episodes": len(rep["episodes"]) - len(truth["episodes"]),
+    }
+    if args.format == "json":
+        print(json.dumps(result, indent=1))
+        return 0
+    print(f"record: {log} ({rows:,} rows, {result['days']:.2f} d at {truth['rate_hz']:g} Hz)")
+    print(f"diagnose --stream: {run['wall_s']:.1f} s wall = {result['rows_per_s'] / 1e6:.2f} M "
+          f"rows/s, peak RSS {run['peak_rss_mib']:.0f} MiB (engine {result['engine_elapsed_s']} s)")
+    print(f"read only: pyarrow {reads['pyarrow_read_s']:.2f} s, pandas {reads['pandas_read_s']:.2f} s "
+          f"-> diagnosis = {result['ratio_to_pyarrow_read']:.0f}x pyarrow, "
+          f"{result['ratio_to_pandas_read']:.0f}x pandas")
+    print(f"machine: {os.cpu_count()} cores, load {result['load_avg_1min']:.2f}")
+    print("episode                          onset (true)          end (true)            "
+          "size (true)             trend  ok")
+    for e in result["episodes"]:
+        def f(x):
+            return "-" if x is None else f"{x:.1f}"
+        print(f"{e['valve']:8s} {e['cause']:17s} {e['kind']:9s} {f(e['onset_s']):>10s} "
+              f"({e['true_onset_s']:.0f})  {f(e['end_s']):>10s} ({f(e['true_end_s'])})  "
+              f"{f(e['change']):>11s} ({e['true_change']:g})  {e['trend_points'] or 0:5d}  "
+              f"{'yes' if e['ok'] else 'NO'}")
+    print(f"episodes not in the truth: {result['extra_episodes']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
