@@ -37,7 +37,10 @@ def summary_text(report: dict, *, colour: bool = False) -> str:
                                                            v["status"], colour)
         rc, det = v.get("root_cause"), v.get("detection")
         if v["status"] == "healthy":
-            lines.append(head + "no fault detected")
+            ended = [e for e in report.get("episodes", [])
+                     if e["valve"] == v["valve"] and e["status"] == "ended"]
+            lines.append(head + (f"no active fault ({len(ended)} earlier episode(s) ended)"
+                                 if ended else "no fault detected"))
             continue
         if v["status"] == "undetermined":
             lines.append(head + "the data cannot say: " + "; ".join(v.get("notes") or ["see report"]))
