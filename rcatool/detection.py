@@ -45,7 +45,7 @@ from rcatool._jit import njit
 
 __all__ = ["DetectionSettings", "ScaleThreshold", "Baseline", "Alarm", "fit_baseline",
            "detect", "filtered", "CusumModel", "cusum", "fit_cusum", "siegmund_h",
-           "remove_slow_drift"]
+           "remove_slow_drift", "cusum_chunk"]
 
 #: A scale is calibrated only when the baseline holds this many of its windows.
 MIN_WINDOWS = 20
@@ -343,23 +343,37 @@ def siegmund_h(kappa: float, arl0: float) -> float:
     return float(scipy.optimize.brentq(f, 0.01, 500.0))
 
 
-@njit(cache=True)
-def _cusum_kernel(e, center, phi, sigma, kappa, clip, h, begin):
-    """Two-sided clipped CUSUM; returns (alarm index, last-zero index) or (-1, -1)."""
+@njit(cache=True, nogil=True)
+def cusum_chunk(e, center, phi, sigma, kappa, clip, h, st, hist):
+    """Two-sided clipped CUSUM over a chunk, resumable (see the module doc).
+
+    ``st`` = [g+, g-, last zero of g+ and of g- (indices relative to this chunk's
+    start, negative for an earlier chunk), count of valid history values];
+    ``hist`` the last len(phi) centred residuals, newest first. A sample is
+    tested once the len(phi) samples before it are finite. Returns (alarm index,
+    onset index = first sample after the last zero), relative to the chunk, or
+    (-1, 0); the state is left at the alarm, or ready for the next chunk.
+    """
     p = phi.shape[0]
-    gp = 0.0
-    gm = 0.0
-    zp = begin
-    zm = begin
-    for i in range(max(begin, p), e.shape[0]):
-        v = e[i] - center
-        ok = np.isfinite(v)
-        for k in range(p):
-            r = e[i - 1 - k] - center
-            if not np.isfinite(r):
-                ok = False
-                break
-            v -= phi[k] * r
+    gp, gm = st[0], st[1]
+    zp, zm = int(st[2]), int(st[3])
+    cnt = int(st[4])
+    n = e.shape[0]
+    for i in range(n):
+        x = e[i] - center
+        if not (x == x):
+            cnt = 0
+            continue
+        ok = cnt >= p
+        v = x
+        if ok:
+            for k in range(p):
+                v -= phi[k] * hist[k]
+        for k in range(p - 1, 0, -1):
+            hist[k] = hist[k - 1]
+        if p > 0:
+            hist[0] = x
+        cnt = min(cnt + 1, p)
         if not ok:
             continue
         u = v / sigma
@@ -373,18 +387,22 @@ def _cusum_kernel(e, center, phi, sigma, kappa, clip, h, begin):
             zp = i
         if gm == 0.0:
             zm = i
-        if gp > h:
-            return i, zp + 1
-        if gm > h:
-            return i, zm + 1
-    return -1, -1
+        if gp > h or gm > h:
+            z = zp if gp > h else zm
+            st[0], st[1], st[2], st[3], st[4] = gp, gm, zp - n, zm - n, cnt
+            return i, z + 1
+    st[0], st[1], st[2], st[3], st[4] = gp, gm, zp - n, zm - n, cnt
+    return -1, 0
 
 
 def cusum(e: np.ndarray, model: CusumModel, begin: int) -> tuple[int, int] | None:
     """Run the CUSUM rule from sample ``begin``: (alarm index, onset index) or None."""
-    i, z = _cusum_kernel(np.ascontiguousarray(e, dtype=float), model.center, model.phi,
-                         model.sigma_w, model.kappa, CUSUM_CLIP, model.h, int(begin))
-    return None if i < 0 else (int(i), int(z))
+    p = len(model.phi)
+    start = max(begin - p, 0)           # the p samples before ``begin`` prime the whitening
+    st = np.array([0.0, 0.0, begin - start, begin - start, 0.0])   # "last zero" = begin
+    i, z = cusum_chunk(np.ascontiguousarray(e[start:], dtype=float), model.center, model.phi,
+                       model.sigma_w, model.kappa, CUSUM_CLIP, model.h, st, np.zeros(max(p, 1)))
+    return None if i < 0 else (int(i) + start, int(z) + start)
 
 
 def _first_run(mask: np.ndarray, persist: int, begin: int) -> int | None:

@@ -52,7 +52,7 @@ from rcatool import _stream_kernels as K
 from rcatool import derivative
 from rcatool.actuator import flow_gain, steady_travel
 from rcatool.chunks import DEFAULT_CHUNK_ROWS, RecordReader
-from rcatool.detection import CUSUM_CLIP, fit_cusum, siegmund_h
+from rcatool.detection import CUSUM_CLIP, cusum_chunk, fit_cusum, siegmund_h
 from rcatool.errors import InputError
 from rcatool.faults import CAUSES
 from rcatool.io import LogData
@@ -654,7 +654,7 @@ class StreamEngine:
             if model is None:
                 continue
             st, hist = ch.cus[key]
-            i, z = K.cusum_chunk(A[arr + ch.name][lo:hi], model.center, model.phi,
+            i, z = cusum_chunk(A[arr + ch.name][lo:hi], model.center, model.phi,
                                  model.sigma_w, model.kappa, CUSUM_CLIP, model.h, st, hist)
             if i >= 0:
                 rule = "cusum" if key == "flow" else "output_error"
@@ -708,7 +708,7 @@ class StreamEngine:
         acc[:] = [float(rest[fin].sum()), int(fin.sum()), hi - i]
         if not means:
             return None
-        k, z = K.cusum_chunk(np.asarray(means, dtype=float), m["center"], np.zeros(0),
+        k, z = cusum_chunk(np.asarray(means, dtype=float), m["center"], np.zeros(0),
                              m["sigma"], m["kappa"], CUSUM_CLIP, m["h"], st, hist)
         if k < 0:
             return None
