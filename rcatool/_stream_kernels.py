@@ -96,21 +96,35 @@ def drift_chunk(x, out, blk, ring, srt, meta, block_n, nb):
         else:
             med = 0.5 * (blk[block_n + m // 2 - 1] + blk[block_n + m // 2])
         if fill == nb:
+            # replace the oldest value in the sorted window: find it by bisection,
+            # then shift the values between it and the new one's place by one
             old = ring[pos]
-            j = 0
-            while j < fill - 1 and srt[j] != old:
-                j += 1
-            for q in range(j, fill - 1):
-                srt[q] = srt[q + 1]
-            fill -= 1
+            lo_, hi_ = 0, fill - 1
+            while lo_ < hi_:
+                mid = (lo_ + hi_) // 2
+                if srt[mid] < old:
+                    lo_ = mid + 1
+                else:
+                    hi_ = mid
+            j = lo_
+            if med >= old:
+                while j < fill - 1 and srt[j + 1] < med:
+                    srt[j] = srt[j + 1]
+                    j += 1
+            else:
+                while j > 0 and srt[j - 1] > med:
+                    srt[j] = srt[j - 1]
+                    j -= 1
+            srt[j] = med
+        else:
+            j = fill
+            while j > 0 and srt[j - 1] > med:
+                srt[j] = srt[j - 1]
+                j -= 1
+            srt[j] = med
+            fill += 1
         ring[pos] = med
         pos = (pos + 1) % nb
-        j = fill
-        while j > 0 and srt[j - 1] > med:
-            srt[j] = srt[j - 1]
-            j -= 1
-        srt[j] = med
-        fill += 1
         if fill % 2 == 1:
             level = srt[fill // 2]
         else:

@@ -250,3 +250,34 @@ def test_batch_stream_counts_episodes(tmp_path, two_hour):
     from rcatool.errors import ConfigError
     with pytest.raises(ConfigError, match="either --stream or --window"):
         run_batch([two_hour], tmp_path / "o2", stream=True, window_s=3600.0, quiet=True)
+
+
+def _drift_reference(x, bn, nb):
+    """Straightforward definition: x minus the median of the last nb block medians."""
+    out, meds, level = np.empty_like(x), [], np.nan
+    for i in range(len(x)):
+        out[i] = x[i] - level
+        if (i + 1) % bn == 0:
+            b = x[i + 1 - bn:i + 1]
+            b = b[np.isfinite(b)]
+            if b.size:
+                meds.append(np.median(b))
+                level = np.median(meds[-nb:])
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_drift_tracker_is_the_running_median_of_block_medians(seed):
+    from rcatool import _stream_kernels as K
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal(12_000)
+    x[rng.integers(0, x.size, 200)] = np.nan
+    x[4000:] += 1.0
+    out = np.empty_like(x)
+    blk, ring, srt = np.zeros(20), np.zeros(120), np.zeros(120)
+    meta = np.array([0.0, 0.0, 0.0, np.nan])
+    for a in range(0, x.size, 3001):          # chunked
+        K.drift_chunk(x[a:a + 3001], out[a:a + 3001], blk, ring, srt, meta, 10, 120)
+    ref = _drift_reference(x, 10, 120)
+    assert np.array_equal(np.isnan(out), np.isnan(ref))
+    assert np.nanmax(np.abs(out - ref)) == 0.0
