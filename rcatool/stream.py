@@ -278,25 +278,66 @@ class _Channel:
         return 0 if m is None else len(m.phi)
 
 
+class _Cat:
+    """Read access to ``tail`` followed by ``block`` as one array (no copy of the block).
+
+    A slice inside the block is a (writable) view of it; a slice across both is
+    a new array; integer and (row, column) indexing work as on an ndarray.
+    """
+
+    __slots__ = ("tail", "block", "nt")
+
+    def __init__(self, tail: np.ndarray, block: np.ndarray):
+        self.tail, self.block, self.nt = tail, block, len(tail)
+
+    def __len__(self) -> int:
+        return self.nt + len(self.block)
+
+    def __getitem__(self, key):
+        row, rest = (key[0], key[1:]) if isinstance(key, tuple) else (key, ())
+        nt = self.nt
+        if isinstance(row, slice):
+            a, b, _ = row.indices(len(self))
+            if a >= nt:
+                return self.block[(slice(a - nt, max(a, b) - nt),) + rest]
+            if b <= nt:
+                return self.tail[(slice(a, b),) + rest]
+            return np.concatenate([self.tail[(slice(a, nt),) + rest],
+                                   self.block[(slice(0, b - nt),) + rest]])
+        i = int(row)
+        if i < 0:
+            i += len(self)
+        return self.block[(i - nt,) + rest] if i >= nt else self.tail[(i,) + rest]
+
+
 class _History:
-    """The last HISTORY_S of every per-sample array, plus the chunk being processed."""
+    """The last rows of every per-sample array (at least ``keep``), plus the current block.
+
+    ``a[key]`` reads as one array over [0, n): the rows kept from earlier blocks
+    followed by the current block, which the kernels write in place. Only the
+    kept rows are ever copied (when blocks are shorter than ``keep``).
+    """
 
     def __init__(self):
-        self.a: dict[str, np.ndarray] = {}
+        self.a: dict[str, _Cat] = {}
         self.g0 = 0          # global index of row 0
         self.n = 0
+        self._tail: dict | None = None
+        self._block: dict | None = None
 
     def append(self, new: dict[str, np.ndarray], keep: int):
-        if not self.a:
-            self.a = {k: np.ascontiguousarray(v) for k, v in new.items()}
-            self.n = len(next(iter(new.values())))
-            return
-        drop = max(0, self.n - keep)
-        for k, v in new.items():
-            old = self.a[k][drop:]
-            self.a[k] = np.concatenate([old, v])
-        self.g0 += drop
-        self.n = self.n - drop + len(next(iter(new.values())))
+        if self._block is None:
+            tail = {k: v[:0] for k, v in new.items()}
+        else:
+            drop = max(0, self.n - keep)
+            tail = {}
+            for k in new:
+                t, b = self._tail[k], self._block[k]
+                tail[k] = b[drop - len(t):] if drop >= len(t) else np.concatenate([t[drop:], b])
+            self.g0 += drop
+        self._tail, self._block = tail, new
+        self.a = {k: _Cat(tail[k], new[k]) for k in new}
+        self.n = len(tail["t"]) + len(new["t"])
 
 
 class _Envelope:
@@ -308,7 +349,11 @@ class _Envelope:
         self.idx: list[np.ndarray] = []
         self.stats = {k: [] for k in self.names}
 
-    def add(self, t: np.ndarray, series: dict):
+    def add(self, t: np.ndarray, series: dict, stride: int = 1):
+        """Add samples; with ``stride`` > 1 every stride-th one (a figure's envelope)."""
+        if stride > 1:
+            t = t[::stride]
+            series = {k: v[::stride] for k, v in series.items()}
         b = np.floor(t / self.step).astype(np.int64)
         if b.size == 0:
             return
@@ -475,6 +520,8 @@ class StreamEngine:
         self.channels = [_Channel(j, v, self.plant, self.dt, self.est, self.s,
                                   self.ds.observer_speedup) for j, v in enumerate(self.plant.valves)]
         self.keep = int(round(HISTORY_S / self.dt))
+        # the timeline is drawn from 1-s samples (its buckets are >= 1 s)
+        self.env_stride = max(1, int(round(1.0 / self.dt)))
         self.warm_n = warm
         for piece, new in pieces:
             self._process_blocks(piece, new)
@@ -591,19 +638,26 @@ class StreamEngine:
             lo_scan = max(0, self.warm_n - h.g0)
         else:
             lo_scan = lo
-        for ch in self.channels:
-            if ch.cus:
+        chans = [ch for ch in self.channels if ch.cus]
+        if self.pool is not None and len(chans) > 1:     # valves are independent
+            list(self.pool.map(lambda ch: self._scan(ch, lo_scan, hi), chans))
+        else:
+            for ch in chans:
                 self._scan(ch, lo_scan, hi)
         self.env.add(piece["t"], {"Tp": piece["Tp"], "Tu": piece["Tu"], "pc1": piece["pc1"],
                                   "pc2": piece["pc2"],
                                   "e_T:process": h.a["eTr:process"][lo:hi],
-                                  "e_T:utility": h.a["eTr:utility"][lo:hi]})
+                                  "e_T:utility": h.a["eTr:utility"][lo:hi]},
+                     stride=self.env_stride)
         self.rows += n
         self.g = h.g0 + hi
         self.t_last = float(piece["t"][-1])
 
     def _run_channels(self, lo, hi, only=None):
-        chans = [c for c in self.channels if only is None or c is only]
+        if only is not None:             # (also called from a pool thread: run it here)
+            only.run(self.hist, lo, hi)
+            return
+        chans = self.channels
         if self.pool is not None and len(chans) > 1:
             list(self.pool.map(lambda c: c.run(self.hist, lo, hi), chans))
         else:
@@ -812,7 +866,7 @@ class StreamEngine:
                      isolation_s=None if iso.isolation_index is None
                      else float(t[min(a + iso.isolation_index, h.n - 1)]),
                      moved=moved, window=window, threshold=float(p.threshold), unit=p.unit,
-                     peak=self._last_peak)
+                     peak=ch.last_peak)
             ep.trend.append(TrendPoint(det_s, delta, std))
             ch.episodes.append(ep)
             ch.active[cause] = ep
@@ -930,7 +984,7 @@ class StreamEngine:
                      kind="incipient", ramp_s=0.0, deviation=best[1], std=best[2],
                      confidence=float(wts.max()), ambiguous=rivals, candidates=cands,
                      isolation_s=None, moved=moved, window=window,
-                     threshold=float(p.threshold), unit=p.unit, peak=self._last_peak)
+                     threshold=float(p.threshold), unit=p.unit, peak=ch.last_peak)
             ep.trend.append(TrendPoint(det_s, best[1], best[2]))
             ch.episodes.append(ep)
             ch.active[best[0]] = ep
@@ -997,7 +1051,7 @@ class StreamEngine:
         x = self.hist.a[key + ch.name][kd:b]
         center = model.center if model is not None else (ch.slow or {}).get("center", 0.0)
         x = x[np.isfinite(x)]
-        self._last_peak = float(np.max(np.abs(x - center))) if x.size else float("nan")
+        ch.last_peak = float(np.max(np.abs(x - center))) if x.size else float("nan")
         return p.threshold
 
     def _episode_window(self, ch, iso, fit, ctx, pc, x0, a, b) -> EpisodeWindow:
