@@ -231,3 +231,22 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     S[S_OX1], S[S_OX2], S[S_OT], S[S_OS] = ox1, ox2, oT, oS
     S[S_PREV_PC], S[S_PREV_TO], S[S_PREV_TIN], S[S_PREV_X1], S[S_PREV_X2] = ppc, pTo, pTin, px1, px2
     S[S_HAVE] = 1.0 if have else 0.0
+
+
+@njit(cache=True, nogil=True)
+def reconstruct_chunk(Tp, Tu, dTp, dTu, Tpi, Tui, Vp, Vu, a, b, min_drive, fp_max, fu_max,
+                      Fp, Fu):
+    """:func:`rcatool.process.reconstruct_flows` in one pass (same flags), into Fp, Fu.
+
+    ``Fp~ = Vp (dTp - a (Tu - Tp)) / (Tpi - Tp)``, ``Fu~ = Vu (dTu - b (Tp - Tu)) /
+    (Tui - Tu)`` (eq. 11 inverted, model.md sec. 5) [m^3/s]; NaN where the drive
+    |T_in - T| is below ``min_drive`` [K], the flow is not finite, above its
+    bound or below -5 % of it.
+    """
+    for i in range(Tp.shape[0]):
+        dp = Tpi[i] - Tp[i]
+        du = Tui[i] - Tu[i]
+        f = Vp * (dTp[i] - a * (Tu[i] - Tp[i])) / dp if abs(dp) >= min_drive else np.nan
+        Fp[i] = f if (f == f and f <= fp_max and f >= -0.05 * fp_max) else np.nan
+        g = Vu * (dTu[i] - b * (Tp[i] - Tu[i])) / du if abs(du) >= min_drive else np.nan
+        Fu[i] = g if (g == g and g <= fu_max and g >= -0.05 * fu_max) else np.nan

@@ -60,7 +60,7 @@ from rcatool.isolation import FluidContext, isolate
 from rcatool.logconfig import LogConfig, parse_log_table
 from rcatool.observers import design_observer
 from rcatool.plant import Plant, default_plant, load_plant
-from rcatool.process import reconstruct_flows, sensor_inverse
+from rcatool.process import sensor_inverse
 from rcatool.result import Candidate, Detection, Diagnosis, Episode, EpisodeWindow, RecordInfo, \
     RootCause, Timeline, TrendPoint, ValveDiagnosis
 
@@ -595,10 +595,14 @@ class StreamEngine:
             out[name + "_c"], out["d" + name + "_c"] = T, dT
             out[name + "_kf0"], out[name + "_kf1"], out[name + "_kf2"] = xf[:, 0], xf[:, 1], acc
         fmax = tuple(20.0 * v.flow_nominal for v in self.plant.valves)
-        rec = reconstruct_flows(out["Tp_c"], out["Tu_c"], out["dTp_c"], out["dTu_c"], proc,
-                                piece.get("Tpi"), piece.get("Tui"), min_drive=self.ds.min_drive_K,
-                                max_flow=fmax)
-        out["Fp_c"], out["Fu_c"] = rec.Fp, rec.Fu
+        n = len(piece["t"])
+        tin = [piece[k] if k in piece else np.full(n, c) for k, c in (("Tpi", proc.Tpi),
+                                                                      ("Tui", proc.Tui))]
+        out["Fp_c"], out["Fu_c"] = np.empty(n), np.empty(n)
+        K.reconstruct_chunk(out["Tp_c"], out["Tu_c"], out["dTp_c"], out["dTu_c"], tin[0], tin[1],
+                            proc.Vp, proc.Vu, proc.a, proc.b, self.ds.min_drive_K, fmax[0],
+                            fmax[1], out["Fp_c"], out["Fu_c"])
+        out["Tin:process"], out["Tin:utility"] = tin
         return out
 
     def _inputs(self, piece: dict, new_segment: bool) -> dict:
@@ -611,9 +615,6 @@ class StreamEngine:
             arrs[k] = piece[k]
         arrs.update(front)
         for ch in self.channels:
-            inlet = "Tpi" if ch.j == 0 else "Tui"
-            arrs["Tin:" + ch.name] = piece[inlet] if inlet in piece else \
-                np.full(n, proc.Tpi if ch.j == 0 else proc.Tui)
             raw = piece[ch.other]
             arrs["To:" + ch.name] = np.where(np.isfinite(raw), raw, front[ch.other + "_c"])
             for key in ("e:", "eT:", "eTr:", "Fh:"):

@@ -281,3 +281,21 @@ def test_drift_tracker_is_the_running_median_of_block_medians(seed):
     ref = _drift_reference(x, 10, 120)
     assert np.array_equal(np.isnan(out), np.isnan(ref))
     assert np.nanmax(np.abs(out - ref)) == 0.0
+
+
+def test_reconstruct_kernel_equals_reconstruct_flows():
+    from rcatool import _stream_kernels as K
+    from rcatool.plant import default_plant
+    from rcatool.process import reconstruct_flows
+    p = default_plant().process
+    rng = np.random.default_rng(4)
+    n = 50_000
+    Tp, Tu = 40 + 5 * rng.standard_normal(n), 25 + 5 * rng.standard_normal(n)
+    dTp, dTu = rng.standard_normal(n), rng.standard_normal(n)
+    Tp[::97] = p.Tpi + 0.01                        # ill-conditioned samples
+    ref = reconstruct_flows(Tp, Tu, dTp, dTu, p, min_drive=0.5, max_flow=(1e-4, 1e-3))
+    Fp, Fu = np.empty(n), np.empty(n)
+    K.reconstruct_chunk(Tp, Tu, dTp, dTu, np.full(n, p.Tpi), np.full(n, p.Tui), p.Vp, p.Vu,
+                        p.a, p.b, 0.5, 1e-4, 1e-3, Fp, Fu)
+    np.testing.assert_array_equal(Fp, ref.Fp)
+    np.testing.assert_array_equal(Fu, ref.Fu)
