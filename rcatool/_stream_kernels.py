@@ -17,7 +17,7 @@ over the whole record (the equivalence :mod:`rcatool.stream` relies on).
 * output-error replay: the valve model run open loop from the commands and the
   same heat balance; residual ``e_T = T_measured - T_replay`` [K];
 * (``drift_chunk``) slow-drift tracking of both residuals: minus the running
-  median of the last ``nb`` 1-s block medians (blocks completed before the sample).
+  median of the last ``nb`` 1-s block means (blocks completed before the sample).
 
 The other fluid's temperature is linearly interpolated within a period (its
 readings at both ends), so a sample's outputs need no later sample.
@@ -59,13 +59,16 @@ D_COUNT, D_POS, D_FILL, D_LEVEL = 0, 1, 2, 3
 
 @njit(cache=True, nogil=True)
 def drift_chunk(x, out, blk, ring, srt, meta, block_n, nb):
-    """``out[i] = x[i] - level``: the running median of the last ``nb`` block medians.
+    """``out[i] = x[i] - level``: the running median of the last ``nb`` block means.
 
-    Blocks of ``block_n`` samples; the level known at sample i is that of the
-    blocks completed before it (NaN until one is). ``blk`` holds the open
-    block's values and sort scratch (2 block_n), ``ring`` the last block
-    medians in arrival order, ``srt`` the same sorted, ``meta`` = [samples in
-    block, ring position, values in ring, level]; all updated in place.
+    Blocks of ``block_n`` samples (NaN samples ignored); the level known at
+    sample i is that of the blocks completed before it (NaN until one is). The
+    median over the blocks keeps the level robust to a spike (it moves one block
+    mean); block means instead of block medians halve the cost (measured: 24 to
+    ~50 M samples/s). ``blk`` holds the open block's values (length >= block_n),
+    ``ring`` the last block means in arrival order, ``srt`` the same sorted,
+    ``meta`` = [samples in block, ring position, values in ring, level]; all
+    updated in place.
     """
     level = meta[D_LEVEL]
     c = int(meta[D_COUNT])
@@ -80,21 +83,15 @@ def drift_chunk(x, out, blk, ring, srt, meta, block_n, nb):
             continue
         c = 0
         m = 0
+        tot = 0.0
         for q in range(block_n):
             w = blk[q]
             if w == w:
-                j = m
-                while j > 0 and blk[block_n + j - 1] > w:
-                    blk[block_n + j] = blk[block_n + j - 1]
-                    j -= 1
-                blk[block_n + j] = w
+                tot += w
                 m += 1
         if m == 0:
             continue
-        if m % 2 == 1:
-            med = blk[block_n + m // 2]
-        else:
-            med = 0.5 * (blk[block_n + m // 2 - 1] + blk[block_n + m // 2])
+        med = tot / m
         if fill == nb:
             # replace the oldest value in the sorted window: find it by bisection,
             # then shift the values between it and the new one's place by one

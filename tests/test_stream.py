@@ -253,7 +253,7 @@ def test_batch_stream_counts_episodes(tmp_path, two_hour):
 
 
 def _drift_reference(x, bn, nb):
-    """Straightforward definition: x minus the median of the last nb block medians."""
+    """Straightforward definition: x minus the median of the last nb block means."""
     out, meds, level = np.empty_like(x), [], np.nan
     for i in range(len(x)):
         out[i] = x[i] - level
@@ -261,13 +261,13 @@ def _drift_reference(x, bn, nb):
             b = x[i + 1 - bn:i + 1]
             b = b[np.isfinite(b)]
             if b.size:
-                meds.append(np.median(b))
+                meds.append(np.mean(b))
                 level = np.median(meds[-nb:])
     return out
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_drift_tracker_is_the_running_median_of_block_medians(seed):
+def test_drift_tracker_is_the_running_median_of_block_means(seed):
     from rcatool import _stream_kernels as K
     rng = np.random.default_rng(seed)
     x = rng.standard_normal(12_000)
@@ -280,7 +280,7 @@ def test_drift_tracker_is_the_running_median_of_block_medians(seed):
         K.drift_chunk(x[a:a + 3001], out[a:a + 3001], blk, ring, srt, meta, 10, 120)
     ref = _drift_reference(x, 10, 120)
     assert np.array_equal(np.isnan(out), np.isnan(ref))
-    assert np.nanmax(np.abs(out - ref)) == 0.0
+    assert np.nanmax(np.abs(out - ref)) < 1e-12
 
 
 def test_reconstruct_kernel_equals_reconstruct_flows():
