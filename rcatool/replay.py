@@ -73,7 +73,7 @@ def _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h):
     return Tn, (Sn if tau > 0.0 else Tn)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, delta, k_on,
                        ramp_n, T0, Tm0, T_other, dT_other, T_in, V, a_hx, tau):
     """Replay valve + one fluid temperature; returns (F, T, Tm, X') at the samples.
