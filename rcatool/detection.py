@@ -37,9 +37,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.ndimage
 import scipy.optimize
-import scipy.stats
+
+# scipy.stats and scipy.ndimage are imported where used: together they are
+# about 0.6 s of every command's start-up, and the streaming path needs neither
+# per sample.
 
 from rcatool._jit import njit
 
@@ -163,6 +165,7 @@ def filtered(e: np.ndarray, window_n: int) -> np.ndarray:
         return e.copy()
     nan = ~np.isfinite(e)
     if not nan.any() and window_n % 2 == 1:
+        import scipy.ndimage
         med = scipy.ndimage.median_filter(e, size=window_n, mode="nearest",
                                           origin=(window_n - 1) // 2)
         med[: window_n - 1] = np.nan
@@ -261,6 +264,7 @@ def fit_baseline(e: np.ndarray, start: int, stop: int, dt: float, floor: float,
     tau = _corr_time(base, dt)
     dur = (stop - start) * dt
     rate = share * settings.false_alarm_rate_per_h / (2.0 if settings.cusum else 1.0)
+    import scipy.stats
     scales = []
     for w_s in settings.scales_s:
         wn = max(1, int(round(w_s / dt)))
@@ -315,6 +319,7 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> C
     w = w[ok]
     if w.size < 30:
         return None
+    import scipy.stats
     sigma = max(1.4826 * float(np.median(np.abs(w - np.median(w)))), 0.5 * float(np.std(w)))
     n_eff = float(w.size)
     sigma *= math.sqrt((n_eff - 1) / scipy.stats.chi2.ppf(0.01, n_eff - 1))
