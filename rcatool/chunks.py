@@ -172,7 +172,7 @@ class RecordReader:
         try:
             log = read_log(frame, self.config, pc_limits=self.pc_limits, tz=self.tz)
         except InputError as exc:
-            where = f"in rows {row + 1}-{row + len(frame)}: " if exc.row is None else ""
+            where = f"in rows {row + 1}-{row + len(frame)}: " if exc.row is None and row else ""
             raise InputError(where + exc.reason, path=path, column=exc.column,
                              row=None if exc.row is None else exc.row + row) from None
         self.rows += log.rows
@@ -239,6 +239,8 @@ def count_rows(paths) -> int | None:
     """Total data rows of Parquet files from their metadata (None if any is not Parquet)."""
     total = 0
     for p in paths:
+        if not os.path.exists(p):
+            raise InputError("file not found", path=str(p))
         if not str(p).lower().endswith((".parquet", ".pq")):
             return None
         try:
