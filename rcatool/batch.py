@@ -352,13 +352,20 @@ def run_unit(spec: dict) -> dict:
     reports: dict[str, str] = {}
     try:
         settings = spec["settings"]
-        if spec.get("stream"):
+        w = spec.get("window")
+        if spec.get("stream") and w is None:
             # the whole file in one streaming pass, in bounded memory, every episode
             from rcatool.stream import StreamSettings, diagnose_stream
             d = diagnose_stream(spec["input"], spec["plant"],
                                 dataclasses.replace(settings, baseline_until_s=None),
                                 StreamSettings(baseline_s=settings.baseline_until_s),
                                 mapping=spec["mapping"] or None, tz=spec["tz"])
+        elif spec.get("stream"):
+            # a window, through the same streaming kernels (its own baseline first)
+            from rcatool.stream import StreamSettings, diagnose_log_streamed
+            d = diagnose_log_streamed(window_log(_load(spec), w["a"], w["b"]), spec["plant"],
+                                      dataclasses.replace(settings, baseline_until_s=None),
+                                      StreamSettings(baseline_s=w["baseline_s"]))
         else:
             log = _load(spec)
             w = spec.get("window")
@@ -700,9 +707,9 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     quiet : bool
         No progress bar.
     stream : bool
-        Diagnose each file whole with the streaming engine (:mod:`rcatool.stream`:
-        bounded memory, every fault episode, the summary's ``episodes`` columns)
-        instead of in memory; not with windows.
+        Diagnose with the streaming engine (:mod:`rcatool.stream`: every fault
+        episode, the summary's ``episodes`` columns): each file whole in one pass
+        in bounded memory, or, with windows, each window through the same kernels.
 
     Returns
     -------
@@ -727,9 +734,6 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     if jobs is not None and jobs < 1:
         raise ConfigError(f"jobs = {jobs}: must be >= 1")
     win = None
-    if stream and window_s is not None:
-        raise ConfigError("streaming analyses each file whole, with every episode: give "
-                          "either --stream or --window")
     if window_s is not None:
         if settings.baseline_until_s is not None:
             raise ConfigError("with windows give the baseline length per window (baseline_s), "

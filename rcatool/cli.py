@@ -412,8 +412,9 @@ def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until,
               help="Skip units an earlier run into DIR completed with the same input, "
                    "version and settings.")
 @click.option("--stream", is_flag=True,
-              help="Diagnose each file whole with the streaming engine (bounded memory, "
-                   "every fault episode; for long histories); not with --window.")
+              help="Use the streaming engine: each file whole in one pass in bounded memory "
+                   "with every fault episode (long histories), or with --window each window "
+                   "through the same kernels.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar and no final line.")
 @handle_errors
 def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseline_until,

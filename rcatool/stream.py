@@ -64,7 +64,7 @@ from rcatool.process import sensor_inverse
 from rcatool.result import Candidate, Detection, Diagnosis, Episode, EpisodeWindow, RecordInfo, \
     RootCause, Timeline, TrendPoint, ValveDiagnosis
 
-__all__ = ["StreamSettings", "diagnose_stream"]
+__all__ = ["StreamSettings", "diagnose_stream", "diagnose_log_streamed"]
 
 #: History kept for the fits around an alarm [s].
 HISTORY_S = 1800.0
@@ -1263,6 +1263,32 @@ def _prefetched(reader, depth: int = 1):
     finally:
         stop.set()
         th.join(timeout=5)
+
+
+def diagnose_log_streamed(log: LogData, plant: Plant | str | Path | None = None, settings=None,
+                          stream: StreamSettings | None = None) -> Diagnosis:
+    """The streaming engine on a record already in memory (e.g. a batch window).
+
+    Same result as :func:`diagnose_stream` on the file holding these rows (the
+    engine's result does not depend on how the rows arrive). Times stay those of
+    ``log`` (a batch window keeps its log's seconds).
+    """
+    from rcatool.pipeline import DiagnoseSettings
+    if not isinstance(plant, Plant):
+        plant = load_plant(plant) if plant is not None else default_plant()
+    settings = settings or DiagnoseSettings()
+    stream = stream or StreamSettings()
+    if len(log) == 0:
+        raise InputError("the record holds no data rows", path=log.path)
+    t_start = time.monotonic()
+    eng = StreamEngine(plant, settings, stream, len(log))
+    eng.feed(0.0, log, True)
+    info = RecordInfo(path=log.path or "<frame>", sha256=log.sha256, rows=log.rows,
+                      time_s=np.array([float(log.time_s[0]), float(log.time_s[-1])]),
+                      dt=log.dt, t0=log.t0, gaps=tuple(log.gaps), warnings=tuple(log.warnings))
+    sd = {**settings.to_dict(), "stream": stream.to_dict(),
+          "elapsed_s": round(time.monotonic() - t_start, 3)}
+    return eng.finish(info, sd)
 
 
 def _combined_sha(shas: dict, paths) -> str:

@@ -247,9 +247,13 @@ def test_batch_stream_counts_episodes(tmp_path, two_hour):
     assert summary.loc["utility", "status"] == "faulty"
     assert summary.loc["utility", "cause"] == "pneumatic_leak"
     assert res.units == 1
-    from rcatool.errors import ConfigError
-    with pytest.raises(ConfigError, match="either --stream or --window"):
-        run_batch([two_hour], tmp_path / "o2", stream=True, window_s=3600.0, quiet=True)
+    # windows through the same kernels: the window holding the repair sees it end
+    run_batch([two_hour], tmp_path / "o2", stream=True, window_s=3600.0, jobs=1, quiet=True)
+    win = pd.read_parquet(tmp_path / "o2" / "summary.parquet")
+    proc = win[win.valve == "process"].sort_values("window")
+    assert proc.episodes.sum() >= 1
+    first = proc[proc.episodes > 0].iloc[0]
+    assert first.window_start_s <= 3000.0 <= first.window_end_s
 
 
 def _drift_reference(x, bn, nb):
@@ -299,3 +303,12 @@ def test_reconstruct_kernel_equals_reconstruct_flows():
                         p.a, p.b, 0.5, 1e-4, 1e-3, Fp, Fu)
     np.testing.assert_array_equal(Fp, ref.Fp)
     np.testing.assert_array_equal(Fu, ref.Fu)
+
+
+def test_in_memory_log_through_the_stream_engine_matches_the_file(two_hour):
+    from rcatool.pipeline import load_log
+    from rcatool.plant import default_plant
+    from rcatool.stream import diagnose_log_streamed
+    a = json.loads(_comparable(diagnose_stream(two_hour)))
+    b = json.loads(_comparable(diagnose_log_streamed(load_log(two_hour, default_plant()))))
+    assert a["episodes"] == b["episodes"] and a["valves"] == b["valves"]
