@@ -32,8 +32,8 @@ from rcatool.logconfig import LogConfig
 
 __all__ = ["Chunk", "RecordReader", "count_rows"]
 
-#: Default rows per chunk (about 7 h at 10 Hz; ~70 MB of working arrays).
-DEFAULT_CHUNK_ROWS = 250_000
+#: Default rows per chunk (about 14 h at 10 Hz; ~150 MB of working arrays).
+DEFAULT_CHUNK_ROWS = 500_000
 
 
 @dataclass

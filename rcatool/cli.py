@@ -225,7 +225,7 @@ def _mapping(maps) -> dict[str, str]:
               help="Treat the LOG files (or the log files under LOG directories, in name "
                    "order) as one continuous record; implies --stream.")
 @click.option("--chunk-rows", type=click.IntRange(min=1000), default=None, metavar="N",
-              help="Rows per chunk when streaming (default 250000; memory grows with it).")
+              help="Rows per chunk when streaming (default 500000; memory grows with it).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar on stderr.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the JSON report on stdout (and nothing else there).")

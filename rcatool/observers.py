@@ -147,9 +147,10 @@ def design_observer(valve: ValveParams, dt: float, *, speedup: float = DEFAULT_S
     P = scipy.linalg.solve_continuous_lyapunov(Hc.T, -Q)
     # DC residual of a constant output bias b: e = b (1 - C (I - H)^-1 L)
     dc = float(1.0 - (C @ np.linalg.solve(np.eye(2) - H, L)).item())
-    return ObserverDesign(dt=dt, Ad=Ad, Bd=Bd, c0=c0, L=L, poles=poles,
-                          poles_ct=np.log(poles.astype(complex)).real / dt, P=P, Q=Q,
-                          residual_dc_fraction=dc, valve=valve)
+    with np.errstate(divide="ignore"):   # a deadbeat (zero) pole is -inf 1/s in continuous time
+        poles_ct = np.log(poles.astype(complex)).real / dt
+    return ObserverDesign(dt=dt, Ad=Ad, Bd=Bd, c0=c0, L=L, poles=poles, poles_ct=poles_ct,
+                          P=P, Q=Q, residual_dc_fraction=dc, valve=valve)
 
 
 @njit(cache=True)

@@ -78,6 +78,9 @@ FIT_MAX_BEFORE_S = 300.0
 SLOW_WINDOW_S = 1200.0
 #: ... and for the size updates of a growing (incipient) episode [s].
 REGROW_WINDOW_S = 300.0
+#: A growing episode's size updates rank every cause again for its first updates
+#: and then every this many (the others refit only its own cause).
+REIDENTIFY_EVERY = 5
 #: BIC gain a fixed-onset step of some cause must reach for the full fit to run.
 SCREEN_BIC = 2.5
 #: Shares of the false-alarm budget: flow CUSUM, temperature CUSUM, slow block CUSUM.
@@ -86,7 +89,7 @@ FLOW_SHARE, OE_SHARE, SLOW_SHARE = 0.45, 0.45, 0.10
 REPAIR_FRACTION = 0.25
 #: Rows are processed in blocks of this length [s] (a model switch re-runs the
 #: rest of one block with the new model).
-BLOCK_S = 21600.0
+BLOCK_S = 3600.0
 #: Smallest block-mean shift the slow detector is tuned to [K].
 SLOW_FLOOR_K = 0.005
 #: Fewest baseline blocks that calibrate the slow detector.
@@ -1015,7 +1018,12 @@ class StreamEngine:
         w, ok = prob.wres(ids.index(ep.cause), ep.deviation, 0, 0.0)
         current = _bic(float(w @ w), int(ok.sum()), 1)
         fits = {}
+        # every cause again while the evidence is young, then every REIDENTIFY_EVERY-th
+        # update (a grown fault's cause is settled; its own refit gives the size)
+        rank = len(ep.trend) < REIDENTIFY_EVERY or len(ep.trend) % REIDENTIFY_EVERY == 0
         for ci, cid in enumerate(ids):
+            if not rank and cid != ep.cause:
+                continue
             d, ssr, cnt, jj = prob.fit_delta(ci, 0, 0.0,
                                              start=ep.deviation if cid == ep.cause else None)
             std = math.sqrt(ssr / max(cnt, 1) / jj) if jj > 0 and ssr > 0 else float("nan")
