@@ -194,6 +194,8 @@ class _Channel:
         self.active: dict[str, _Ep] = {}
         self.rejected = 0
         self.notes: list[str] = []
+        self.hist = _History()      # this valve's rows: inputs (shared views) and its outputs
+        self.seg_start = 0          # global index of the current segment's first row
 
     # model ---------------------------------------------------------------------------
     @property
@@ -415,7 +417,6 @@ class StreamEngine:
         self.total_rows = total_rows
         self.dt = None
         self.channels: list[_Channel] = []
-        self.hist = _History()
         self.env = None
         self.warnings: list[str] = []
         self.baseline_rows: list = []     # buffered pieces until the baseline is complete
@@ -424,8 +425,6 @@ class StreamEngine:
         self.est = None
         self.fluid_kf = {}
         self.rows = 0
-        self.g = 0                        # global sample counter (rows fed)
-        self.seg_start = 0
         self.t_last = 0.0
         self.pool = ThreadPoolExecutor(max_workers=2) if s.threads > 1 else None
         self.has_inlet = {}
@@ -463,12 +462,32 @@ class StreamEngine:
         self._process_blocks(piece, new_segment)
 
     def _process_blocks(self, piece: dict, new_segment: bool):
-        """Process a piece in blocks of BLOCK_S: a model switch re-runs at most one block."""
+        """Process a piece: each valve on its own thread, block by block (BLOCK_S).
+
+        The valves are independent once the front end is computed, so each runs
+        all blocks of the piece without waiting for the other; a model switch
+        re-runs at most the rest of one block.
+        """
         n = len(piece["t"])
         arrs = self._inputs(piece, new_segment)
         step = max(1, int(round(BLOCK_S / self.dt)))
-        for a in range(0, n, step):
-            self._process({k: v[a:a + step] for k, v in arrs.items()}, new_segment and a == 0)
+        blocks = [({k: v[a:a + step] for k, v in arrs.items()}, new_segment and a == 0)
+                  for a in range(0, n, step)]
+
+        def run(ch):
+            for blk, new in blocks:
+                self._valve_block(ch, blk, new)
+
+        if self.pool is not None and len(self.channels) > 1:
+            list(self.pool.map(run, self.channels))
+        else:
+            for ch in self.channels:
+                run(ch)
+        self.env.add(arrs["t"], {"Tp": arrs["Tp"], "Tu": arrs["Tu"], "pc1": arrs["pc1"],
+                                 "pc2": arrs["pc2"], "e_T:process": arrs["eTr:process"],
+                                 "e_T:utility": arrs["eTr:utility"]}, stride=self.env_stride)
+        self.rows += n
+        self.t_last = float(arrs["t"][-1])
 
     def _baseline_rows(self) -> int:
         from rcatool.pipeline import BASELINE_FRACTION, BASELINE_MAX_S, BASELINE_MIN_S
@@ -529,28 +548,27 @@ class StreamEngine:
         for piece, new in pieces:
             self._process_blocks(piece, new)
 
-    def _fit_thresholds(self):
-        """Detector thresholds from the baseline rows (still in the history)."""
+    def _fit_channel(self, ch: _Channel):
+        """A valve's detector thresholds from the baseline rows (still in its history)."""
         from rcatool.pipeline import OE_FLOOR_K, OE_FLOOR_SPREAD
         rate = self.ds.detection.false_alarm_rate_per_h
-        h = self.hist
+        h = ch.hist
         lo = self.warm_n - h.g0
         hi = self.baseline_end_g - h.g0
-        for ch in self.channels:
-            e = h.a["e:" + ch.name][lo:hi]
-            eT = h.a["eT:" + ch.name][lo:hi]
-            raw = h.a["eTr:" + ch.name][lo:hi]
-            floor = self.ds.detection.floor_fraction * ch.nominal.flow_nominal
-            ch.flow_model = fit_cusum(e, self.dt, floor, FLOW_SHARE * rate)
-            fin = eT[np.isfinite(eT)]
-            spread = 1.4826 * float(np.median(np.abs(fin - np.median(fin)))) if fin.size else 0.0
-            ch.oe_model = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread),
-                                    OE_SHARE * rate)
-            ch.slow = self._fit_slow(raw, SLOW_SHARE * rate)
-            if ch.flow_model is None and ch.oe_model is None:
-                ch.notes.append("baseline too short to set thresholds; not diagnosed")
-            ch.reset_detectors()
-            ch.begin = self.warm_n
+        e = h.a["e:" + ch.name][lo:hi]
+        eT = h.a["eT:" + ch.name][lo:hi]
+        raw = h.a["eTr:" + ch.name][lo:hi]
+        floor = self.ds.detection.floor_fraction * ch.nominal.flow_nominal
+        ch.flow_model = fit_cusum(e, self.dt, floor, FLOW_SHARE * rate)
+        fin = eT[np.isfinite(eT)]
+        spread = 1.4826 * float(np.median(np.abs(fin - np.median(fin)))) if fin.size else 0.0
+        ch.oe_model = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread),
+                                OE_SHARE * rate)
+        ch.slow = self._fit_slow(raw, SLOW_SHARE * rate)
+        if ch.flow_model is None and ch.oe_model is None:
+            ch.notes.append("baseline too short to set thresholds; not diagnosed")
+        ch.reset_detectors()
+        ch.begin = self.warm_n
 
     def _fit_slow(self, raw: np.ndarray, rate: float):
         bn = max(1, int(round(self.s.slow_block_s / self.dt)))
@@ -625,66 +643,41 @@ class StreamEngine:
             arrs["X:" + ch.name] = np.empty((n, 2))
         return arrs
 
-    def _process(self, arrs: dict, new_segment: bool):
+    def _valve_block(self, ch: _Channel, arrs: dict, new_segment: bool):
+        """One valve over one block: history, chain, thresholds once, detectors."""
+        h = ch.hist
         n = len(arrs["t"])
-        piece = arrs
-        h = self.hist
-        fitted = bool(self.channels) and bool(self.channels[0].cus)
-        h.append(arrs, self.keep if fitted else max(self.keep, self.baseline_end_g + 1))
+        mine = {k: v for k, v in arrs.items() if ":" not in k or k.endswith(":" + ch.name)}
+        h.append(mine, self.keep if ch.cus else max(self.keep, self.baseline_end_g + 1))
         lo, hi = h.n - n, h.n
         if new_segment:
-            self.seg_start = h.g0 + lo
-            for ch in self.channels:
-                self._restart(ch, lo, segment=True)
-        self._run_channels(lo, hi)
-        if self.channels and self.channels[0].cus == {} and h.g0 + hi >= self.baseline_end_g:
-            self._fit_thresholds()
+            ch.seg_start = h.g0 + lo
+            self._restart(ch, lo, segment=True)
+        ch.run(h, lo, hi)
+        lo_scan = lo
+        if not ch.cus and h.g0 + hi >= self.baseline_end_g:
+            self._fit_channel(ch)
             lo_scan = max(0, self.warm_n - h.g0)
-        else:
-            lo_scan = lo
-        chans = [ch for ch in self.channels if ch.cus]
-        if self.pool is not None and len(chans) > 1:     # valves are independent
-            list(self.pool.map(lambda ch: self._scan(ch, lo_scan, hi), chans))
-        else:
-            for ch in chans:
-                self._scan(ch, lo_scan, hi)
-        self.env.add(piece["t"], {"Tp": piece["Tp"], "Tu": piece["Tu"], "pc1": piece["pc1"],
-                                  "pc2": piece["pc2"],
-                                  "e_T:process": h.a["eTr:process"][lo:hi],
-                                  "e_T:utility": h.a["eTr:utility"][lo:hi]},
-                     stride=self.env_stride)
-        self.rows += n
-        self.g = h.g0 + hi
-        self.t_last = float(piece["t"][-1])
-
-    def _run_channels(self, lo, hi, only=None):
-        if only is not None:             # (also called from a pool thread: run it here)
-            only.run(self.hist, lo, hi)
-            return
-        chans = self.channels
-        if self.pool is not None and len(chans) > 1:
-            list(self.pool.map(lambda c: c.run(self.hist, lo, hi), chans))
-        else:
-            for c in chans:
-                c.run(self.hist, lo, hi)
+        if ch.cus:
+            self._scan(ch, lo_scan, hi)
 
     def _restart(self, ch: _Channel, i: int, *, segment: bool):
         """Re-initialise a channel's chain at history row i (segment start or model switch)."""
-        A = self.hist.a
+        A = ch.hist.a
         kf = np.array([A[ch.own + "_kf0"][i], A[ch.own + "_kf1"][i], A[ch.own + "_kf2"][i]])
         T = float(A[ch.own + "_c"][i])
         if segment:
             from rcatool.pipeline import _initial_state
             x = _initial_state(ch.model, A[ch.cmd][i:i + 20] + ch.pcoff,
                                A["F" + ch.own[1] + "_c"][i:i + 20], self.dt)
-            ch.begin = max(ch.begin, self.hist.g0 + i + self.warm_n)
+            ch.begin = max(ch.begin, ch.hist.g0 + i + self.warm_n)
         else:
             x = (float(A["X:" + ch.name][i, 0]), float(A["X:" + ch.name][i, 1]))
         ch.init_state(x, T, kf)
 
     # detection and episodes ----------------------------------------------------------
     def _scan(self, ch: _Channel, lo: int, hi: int):
-        h = self.hist
+        h = ch.hist
         pos = max(lo, ch.begin - h.g0)
         while True:
             if ch.pending is not None:
@@ -704,8 +697,8 @@ class StreamEngine:
             pos = hi
 
     def _detect(self, ch: _Channel, lo: int, hi: int) -> _Pending | None:
-        A = self.hist.a
-        g0 = self.hist.g0
+        A = ch.hist.a
+        g0 = ch.hist.g0
         found = []
         for key, model, arr, unit in (("flow", ch.flow_model, "e:", "m^3/s"),
                                       ("oe", ch.oe_model, "eT:", "K")):
@@ -732,7 +725,7 @@ class StreamEngine:
         m = ch.slow
         if m is None:
             return None
-        raw = self.hist.a["eTr:" + ch.name]
+        raw = ch.hist.a["eTr:" + ch.name]
         acc = ch.cus["block"]          # [sum, finite count, samples] of the open block
         bn = m["block_n"]
         st, hist = ch.cus["slow"]
@@ -771,14 +764,14 @@ class StreamEngine:
         if k < 0:
             return None
         end = int(ends[k])
-        g = self.hist.g0 + end - 1
-        onset = self.hist.g0 + end - bn * (k - z + 1)    # first block after the last zero
+        g = ch.hist.g0 + end - 1
+        onset = ch.hist.g0 + end - bn * (k - z + 1)    # first block after the last zero
         return _Pending(index=g, onset=onset, rule="slow_drift", threshold=m["min_shift"],
                         unit="K", confirm=0)
 
     def _window_context(self, ch: _Channel, a: int, b: int) -> tuple[FluidContext, np.ndarray]:
         """Output-error context of the fit window [a, b) (history rows), window-local."""
-        A = self.hist.a
+        A = ch.hist.a
         proc = self.plant.process
         e = self.est[ch.own]
         y = A[ch.own][a:b]
@@ -804,7 +797,7 @@ class StreamEngine:
         from rcatool.pipeline import CONFIRM_BIC, CONFIRM_SIGMA
         p = ch.pending
         ch.pending = None
-        h = self.hist
+        h = ch.hist
         g0 = h.g0
         kd = p.index - g0
         back = kd - int(round(FIT_BEFORE_S / self.dt))
@@ -814,7 +807,7 @@ class StreamEngine:
         longest = REGROW_WINDOW_S if growing else \
             SLOW_WINDOW_S if p.rule == "slow_drift" else FIT_MAX_BEFORE_S
         back = max(back, kd - int(round(longest / self.dt)))
-        a = max(0, back, self.seg_start - g0, ch.begin - self.warm_n - g0)
+        a = max(0, back, ch.seg_start - g0, ch.begin - self.warm_n - g0)
         b = c + 1
         ch.begin = p.index + 1 + (c - kd)      # detectors resume after the fit window
         if b - a < 50 or kd <= a:
@@ -898,8 +891,8 @@ class StreamEngine:
         """The valve's model changed: restart its chain at history row c and re-run to hi."""
         ch._set_model()
         self._restart(ch, c, segment=False)
-        self._run_channels(c, hi, only=ch)
-        ch.begin = self.hist.g0 + c + self.warm_n
+        ch.run(ch.hist, c, hi)
+        ch.begin = ch.hist.g0 + c + self.warm_n
 
     @staticmethod
     def _grow(ch: _Channel, ep: _Ep, delta: float, std: float, det_s: float, onset_s: float,
@@ -932,7 +925,7 @@ class StreamEngine:
         from rcatool.faults import CAUSE_IDS
         from rcatool.isolation import AMBIGUITY_BIC, _Problem, _bic
         from rcatool.pipeline import CONFIRM_BIC, CONFIRM_SIGMA
-        t = self.hist.a["t"]
+        t = ch.hist.a["t"]
         growing = [e for e in sorted(ch.active.values(), key=lambda e: -e.detection_s)
                    if e.kind == "incipient"]
         if growing:
@@ -978,12 +971,12 @@ class StreamEngine:
             ci = list(CAUSE_IDS).index(best[0])
             _, _, Tm0 = ctx.replay(model, pc, x0, 0, b - a)
             _, _, Tm1 = ctx.replay(model, pc, x0, 0, b - a, ci, best[1], 0, 0.0)
-            A = self.hist.a
+            A = ch.hist.a
             window = EpisodeWindow(time_s=t[a:b].copy(), fluid=ch.own, T_meas=ctx.T_meas.copy(),
                                    T_model=Tm0, T_fit=Tm1, pc=A[ch.cmd][a:b].copy(),
                                    F_tilde=A["F" + ch.own[1] + "_c"][a:b].copy(),
                                    F_hat=A["Fh:" + ch.name][a:b].copy())
-            onset = float(t[max(a, (p.onset or 0) - self.hist.g0)])
+            onset = float(t[max(a, (p.onset or 0) - ch.hist.g0)])
             ep = _Ep(cause=best[0], onset_s=onset, detection_s=det_s, rule=p.rule,
                      kind="incipient", ramp_s=0.0, deviation=best[1], std=best[2],
                      confidence=float(wts.max()), ambiguous=rivals, candidates=cands,
@@ -1009,10 +1002,10 @@ class StreamEngine:
         from rcatool.faults import CAUSE_IDS
         from rcatool.isolation import AMBIGUITY_BIC, _Problem, _bic
         from rcatool.pipeline import CONFIRM_BIC
-        t = self.hist.a["t"]
+        t = ch.hist.a["t"]
         dev0 = dict(ch.dev)
         dev0[ep.cause] = 0.0
-        pc0 = np.ascontiguousarray(self.hist.a[ch.cmd][a:b] + dev0["pneumatic_leak"])
+        pc0 = np.ascontiguousarray(ch.hist.a[ch.cmd][a:b] + dev0["pneumatic_leak"])
         prob = _Problem(ch.model_for(dev0), pc0, ctx, x0, phi, 0, b - a)
         ids = list(CAUSE_IDS)
         w, ok = prob.wres(ids.index(ep.cause), ep.deviation, 0, 0.0)
@@ -1057,14 +1050,14 @@ class StreamEngine:
         """Largest deviation of the firing rule's residual from its centre after the alarm."""
         key, model = {"cusum": ("e:", ch.flow_model), "output_error": ("eT:", ch.oe_model)}.get(
             p.rule, ("eTr:", None))
-        x = self.hist.a[key + ch.name][kd:b]
+        x = ch.hist.a[key + ch.name][kd:b]
         center = model.center if model is not None else (ch.slow or {}).get("center", 0.0)
         x = x[np.isfinite(x)]
         ch.last_peak = float(np.max(np.abs(x - center))) if x.size else float("nan")
         return p.threshold
 
     def _episode_window(self, ch, iso, fit, ctx, pc, x0, a, b) -> EpisodeWindow:
-        A = self.hist.a
+        A = ch.hist.a
         model = ch.model
         _, _, Tm0 = ctx.replay(model, pc, x0, 0, b - a)
         from rcatool.faults import CAUSE_IDS
