@@ -68,11 +68,9 @@ __all__ = ["StreamSettings", "diagnose_stream", "diagnose_log_streamed"]
 
 #: History kept for the fits around an alarm [s].
 HISTORY_S = 1800.0
-#: An alarm is fitted with this much data after it [s] ...
-FIT_AFTER_S = 120.0
-#: ... and this much before it (or from the detector's onset estimate minus the margin) [s].
-FIT_BEFORE_S = 60.0
-FIT_MARGIN_S = 20.0
+# An alarm is fitted with FIT_AFTER_S of data after it and FIT_BEFORE_S before it
+# (or from the detector's onset estimate minus FIT_MARGIN_S), as in memory.
+from rcatool.pipeline import FIT_AFTER_S, FIT_BEFORE_S, FIT_MARGIN_S  # noqa: E402
 #: Longest look-back of a fit window before the alarm [s] (fast rules / slow rule).
 FIT_MAX_BEFORE_S = 300.0
 SLOW_WINDOW_S = 1200.0
