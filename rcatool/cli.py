@@ -220,7 +220,7 @@ def _mapping(maps) -> dict[str, str]:
 @log_options
 @click.option("--stream/--no-stream", "stream", default=None,
               help="Read the log in chunks in bounded memory and list every fault episode "
-                   "(default: on for records of more than 2 million rows or several files).")
+                   "(default: on for records of more than 200 000 rows or several files).")
 @click.option("--concat", is_flag=True,
               help="Treat the LOG files (or the log files under LOG directories, in name "
                    "order) as one continuous record; implies --stream.")
@@ -317,10 +317,11 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
         sys.exit(EXIT_FAULT)
 
 
-#: Records with more rows than this are streamed by default ...
-STREAM_AUTO_ROWS = 2_000_000
-#: ... and text logs larger than this [bytes] (about 2 M rows of 6 columns).
-STREAM_AUTO_BYTES = 120_000_000
+#: Records with more rows than this are streamed by default (5.5 h at 10 Hz: the
+#: in-memory path reports one fault per valve, a long record can hold several) ...
+STREAM_AUTO_ROWS = 200_000
+#: ... and text logs larger than this [bytes] (about 200 000 rows of 6 columns).
+STREAM_AUTO_BYTES = 12_000_000
 
 
 def _record_paths(logs, concat: bool) -> list[str]:

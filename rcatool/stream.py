@@ -1105,7 +1105,8 @@ class StreamEngine:
                        nominal=nominal, onset_s=ep.onset_s, detection_s=ep.detection_s,
                        rule=ep.rule, estimated_change=ep.deviation, change_std=ep.std,
                        confidence=ep.confidence, ambiguous_with=ep.ambiguous, kind=ep.kind,
-                       ramp_s=ep.ramp_s, end_s=ep.end_s, trend=tuple(ep.trend), window=ep.window)
+                       ramp_s=_growth_s(ep), end_s=ep.end_s, trend=tuple(ep.trend),
+                       window=ep.window)
 
     def _valve(self, ch: _Channel) -> ValveDiagnosis:
         notes = list(ch.notes)
@@ -1133,10 +1134,18 @@ class StreamEngine:
         root = RootCause(cause=ep.cause, parameter=cause.parameter, unit=cause.unit,
                          nominal=nominal, estimated_change=ep.deviation, change_std=ep.std,
                          isolation_time_s=ep.isolation_s, confidence=ep.confidence,
-                         ambiguous_with=ep.ambiguous, onset_s=ep.onset_s, ramp_s=ep.ramp_s,
+                         ambiguous_with=ep.ambiguous, onset_s=ep.onset_s, ramp_s=_growth_s(ep),
                          commands_moved=ep.moved)
         return ValveDiagnosis(valve=ch.name, status="faulty", detection=det, root_cause=root,
                               candidates=ep.candidates, notes=tuple(notes))
+
+
+def _growth_s(ep: _Ep) -> float:
+    """Ramp of an episode [s]: the fitted one, or for an incipient fault the time it was
+    seen growing (onset to its latest size estimate)."""
+    if ep.kind == "incipient" and ep.trend:
+        return max(ep.ramp_s, float(ep.trend[-1].time_s) - ep.onset_s)
+    return ep.ramp_s
 
 
 class _SettingsView:

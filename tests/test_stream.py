@@ -312,3 +312,13 @@ def test_in_memory_log_through_the_stream_engine_matches_the_file(two_hour):
     a = json.loads(_comparable(diagnose_stream(two_hour)))
     b = json.loads(_comparable(diagnose_log_streamed(load_log(two_hour, default_plant()))))
     assert a["episodes"] == b["episodes"] and a["valves"] == b["valves"]
+
+
+def test_long_records_are_streamed_by_default(tmp_path):
+    from rcatool.cli import STREAM_AUTO_ROWS, _long_record
+    n = STREAM_AUTO_ROWS + 1
+    long = _write(pd.DataFrame({"time": np.arange(n) * 0.1, "Tp": 30.0, "Tu": 20.0,
+                                "pc1": 1.2e6, "pc2": 1.0e6}), tmp_path / "long.parquet")
+    short = _write(pd.DataFrame({"time": np.arange(100) * 0.1, "Tp": 30.0, "Tu": 20.0,
+                                 "pc1": 1.2e6, "pc2": 1.0e6}), tmp_path / "short.parquet")
+    assert _long_record([long]) and not _long_record([short])
