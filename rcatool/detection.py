@@ -39,9 +39,25 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize
 
-# scipy.stats and scipy.ndimage are imported where used: together they are
-# about 0.6 s of every command's start-up, and the streaming path needs neither
-# per sample.
+# scipy.ndimage is imported where used, and scipy.stats not at all (its import
+# alone is ~0.6 s of every command's start-up): the two quantiles needed come
+# from scipy.special below.
+
+
+def chi2_ppf(q: float, df: float) -> float:
+    """Quantile of the chi-square law: ``P(X <= x) = q`` for ``df`` degrees of freedom.
+
+    ``x = 2 P^-1(df/2, q)`` with P the regularised lower incomplete gamma function
+    (Abramowitz & Stegun 26.4.19); equals ``scipy.stats.chi2.ppf``.
+    """
+    import scipy.special
+    return 2.0 * float(scipy.special.gammaincinv(0.5 * df, q))
+
+
+def norm_isf(p: float) -> float:
+    """Upper quantile of the standard normal law: ``P(Z > z) = p`` (= -Phi^-1(p))."""
+    import scipy.special
+    return -float(scipy.special.ndtri(p))
 
 from rcatool._jit import njit
 
@@ -264,7 +280,6 @@ def fit_baseline(e: np.ndarray, start: int, stop: int, dt: float, floor: float,
     tau = _corr_time(base, dt)
     dur = (stop - start) * dt
     rate = share * settings.false_alarm_rate_per_h / (2.0 if settings.cusum else 1.0)
-    import scipy.stats
     scales = []
     for w_s in settings.scales_s:
         wn = max(1, int(round(w_s / dt)))
@@ -281,9 +296,9 @@ def fit_baseline(e: np.ndarray, start: int, stop: int, dt: float, floor: float,
         spacing = max(wn * dt, tau)
         tests_per_h = 3600.0 / spacing
         alpha = rate / (tests_per_h * len(settings.scales_s))
-        z = float(scipy.stats.norm.isf(alpha / 2))
+        z = norm_isf(alpha / 2)
         n_eff = max(2.0, dur / spacing)
-        k_tol = math.sqrt((n_eff - 1) / scipy.stats.chi2.ppf(0.01, n_eff - 1))
+        k_tol = math.sqrt((n_eff - 1) / chi2_ppf(0.01, n_eff - 1))
         peak = float(np.max(np.abs(f - center)))
         thr = max(z * k_tol * sigma, 1.25 * peak, floor)
         scales.append(ScaleThreshold(window_s=wn * dt, window_n=wn, center=center, sigma=sigma,
@@ -319,10 +334,9 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> C
     w = w[ok]
     if w.size < 30:
         return None
-    import scipy.stats
     sigma = max(1.4826 * float(np.median(np.abs(w - np.median(w)))), 0.5 * float(np.std(w)))
     n_eff = float(w.size)
-    sigma *= math.sqrt((n_eff - 1) / scipy.stats.chi2.ppf(0.01, n_eff - 1))
+    sigma *= math.sqrt((n_eff - 1) / chi2_ppf(0.01, n_eff - 1))
     gain = 1.0 - float(phi.sum())
     # decision interval for ARL0 = samples per hour / (rate per side)
     kappa = CUSUM_KAPPA

@@ -52,7 +52,7 @@ from rcatool import _stream_kernels as K
 from rcatool import derivative
 from rcatool.actuator import flow_gain, steady_travel
 from rcatool.chunks import DEFAULT_CHUNK_ROWS, RecordReader
-from rcatool.detection import CUSUM_CLIP, cusum_chunk, fit_cusum, siegmund_h
+from rcatool.detection import CUSUM_CLIP, chi2_ppf, cusum_chunk, fit_cusum, siegmund_h
 from rcatool.errors import InputError
 from rcatool.faults import CAUSES
 from rcatool.io import LogData
@@ -578,11 +578,10 @@ class StreamEngine:
         blocks = blocks[np.isfinite(blocks)]
         if blocks.size < SLOW_MIN_BLOCKS:
             return None
-        import scipy.stats
         center = float(np.median(blocks))
         sigma = max(1.4826 * float(np.median(np.abs(blocks - center))), 0.5 * float(np.std(blocks)))
         n = blocks.size
-        sigma *= math.sqrt((n - 1) / scipy.stats.chi2.ppf(0.01, n - 1))
+        sigma *= math.sqrt((n - 1) / chi2_ppf(0.01, n - 1))
         kappa = 0.5
         if 2 * kappa * sigma < SLOW_FLOOR_K:
             sigma = SLOW_FLOOR_K / (2 * kappa)

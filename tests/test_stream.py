@@ -322,3 +322,14 @@ def test_long_records_are_streamed_by_default(tmp_path):
     short = _write(pd.DataFrame({"time": np.arange(100) * 0.1, "Tp": 30.0, "Tu": 20.0,
                                  "pc1": 1.2e6, "pc2": 1.0e6}), tmp_path / "short.parquet")
     assert _long_record([long]) and not _long_record([short])
+
+
+def test_quantiles_equal_scipy_stats():
+    import scipy.stats
+
+    from rcatool.detection import chi2_ppf, norm_isf
+    for q in (0.01, 0.5, 0.99):
+        for df in (1, 2.5, 10, 1e3, 1e6):
+            assert chi2_ppf(q, df) == pytest.approx(scipy.stats.chi2.ppf(q, df), rel=1e-12)
+    for p in (1e-12, 1e-6, 1e-3, 0.1, 0.5):
+        assert norm_isf(p) == pytest.approx(scipy.stats.norm.isf(p), rel=1e-12, abs=1e-15)
