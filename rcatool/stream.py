@@ -426,6 +426,7 @@ class StreamEngine:
         self.t_last = 0.0
         self.pool = ThreadPoolExecutor(max_workers=2) if s.threads > 1 else None
         self.has_inlet = {}
+        self._running = None            # (futures, arrays) of the piece the valves work on
         self._seg_t0 = None
         self._seg_row = 0
 
@@ -476,16 +477,36 @@ class StreamEngine:
             for blk, new in blocks:
                 self._valve_block(ch, blk, new)
 
+        # the front end of this piece (above) overlapped the valves' work on the
+        # previous one, which must be done before this piece's starts
+        self.drain()
         if self.pool is not None and len(self.channels) > 1:
-            list(self.pool.map(run, self.channels))
+            self._running = ([self.pool.submit(run, ch) for ch in self.channels], arrs)
         else:
             for ch in self.channels:
                 run(ch)
+            self._running = ([], arrs)
+
+    def drain(self):
+        """Wait for the valves' work on the last piece, then add it to the timeline."""
+        if self._running is None:
+            return
+        futures, arrs = self._running
+        self._running = None
+        for f in futures:
+            f.result()
         self.env.add(arrs["t"], {"Tp": arrs["Tp"], "Tu": arrs["Tu"], "pc1": arrs["pc1"],
                                  "pc2": arrs["pc2"], "e_T:process": arrs["eTr:process"],
                                  "e_T:utility": arrs["eTr:utility"]}, stride=self.env_stride)
-        self.rows += n
+        self.rows += len(arrs["t"])
         self.t_last = float(arrs["t"][-1])
+
+    def flush(self):
+        """End of the record: start on a record shorter than its baseline, finish the work."""
+        if self.est is None and self.baseline_rows:
+            self.baseline_n = sum(len(p["t"]) for p, _ in self.baseline_rows)
+            self._start()
+        self.drain()
 
     def _baseline_rows(self) -> int:
         from rcatool.pipeline import BASELINE_FRACTION, BASELINE_MAX_S, BASELINE_MIN_S
@@ -1068,9 +1089,7 @@ class StreamEngine:
 
     # result --------------------------------------------------------------------------
     def finish(self, info: RecordInfo, settings_dict: dict) -> Diagnosis:
-        if self.est is None and self.baseline_rows:
-            self.baseline_n = sum(len(p["t"]) for p, _ in self.baseline_rows)
-            self._start()
+        self.flush()
         if self.pool is not None:
             self.pool.shutdown()
         if self.est is None:
@@ -1219,6 +1238,7 @@ def diagnose_stream(paths, plant: Plant | str | Path | None = None, settings=Non
             progress(reader.rows, total)
     if reader.dt is None:
         raise InputError("the record holds no data rows", path=paths[0])
+    eng.flush()         # the record's end time is known once the last piece is done
     sha = reader.sha256[paths[0]] if len(paths) == 1 else _combined_sha(reader.sha256, paths)
     info = RecordInfo(path=paths[0] if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} files)",
                       sha256=sha, rows=reader.rows, time_s=np.array([0.0, eng.t_last]),
@@ -1290,6 +1310,7 @@ def diagnose_log_streamed(log: LogData, plant: Plant | str | Path | None = None,
     t_start = time.monotonic()
     eng = StreamEngine(plant, settings, stream, len(log))
     eng.feed(0.0, log, True)
+    eng.flush()
     info = RecordInfo(path=log.path or "<frame>", sha256=log.sha256, rows=log.rows,
                       time_s=np.array([float(log.time_s[0]), float(log.time_s[-1])]),
                       dt=log.dt, t0=log.t0, gaps=tuple(log.gaps), warnings=tuple(log.warnings))
