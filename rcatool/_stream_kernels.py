@@ -42,8 +42,7 @@ P_V, P_AHX, P_TAU, P_DT, P_NSUB = 14, 15, 16, 17, 18
 P_KF_ORDER = 19   # 2 or 3
 P_KF_F = 20       # 9 entries, row-major 3x3
 P_KF_K = 29       # 3 entries
-P_BLOCK, P_NB = 32, 33
-P_SIZE = 34
+P_SIZE = 32
 
 # layout of the state vector S
 S_X1, S_X2 = 0, 1                 # observer

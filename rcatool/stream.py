@@ -223,7 +223,6 @@ class _Channel:
         P[K.P_V] = proc.Vp if self.j == 0 else proc.Vu
         P[K.P_AHX] = proc.a if self.j == 0 else proc.b
         P[K.P_TAU], P[K.P_DT], P[K.P_NSUB] = proc.sensor_tau, self.dt, self.nsub
-        P[K.P_BLOCK], P[K.P_NB] = self.block_n, self.nb
 
     def _set_filter(self):
         e = self.est
@@ -239,7 +238,7 @@ class _Channel:
         self.P[K.P_KF_K:K.P_KF_K + 3] = K3
 
     def reset_drift(self):
-        self.DB = np.zeros((2, 2 * self.block_n))   # block values + sort scratch
+        self.DB = np.zeros((2, self.block_n))       # the open block's values
         self.DR = np.zeros((2, self.nb))
         self.DS = np.zeros((2, self.nb))
         self.DM = np.zeros((2, 4))
@@ -425,7 +424,6 @@ class StreamEngine:
         self.rows = 0
         self.t_last = 0.0
         self.pool = ThreadPoolExecutor(max_workers=2) if s.threads > 1 else None
-        self.has_inlet = {}
         self._running = None            # (futures, arrays) of the piece the valves work on
         self._seg_t0 = None
         self._seg_row = 0
@@ -537,7 +535,6 @@ class StreamEngine:
         sig = {k: v[:nb] for k, v in first.items() if k != "t"}
         lb = LogData(path=None, sha256=None, rows=nb, time_s=first["t"][:nb] - first["t"][0],
                      t0=None, dt=self.dt, signals=sig, segments=[(0, nb)])
-        self.has_inlet = {k: k in sig for k in ("Tpi", "Tui")}
         warm = min(int(round(self.ds.detection.warmup_s / self.dt)), nb)
         front = PL._front_end(lb, self.plant, self.ds, [(0, nb)])
         res = PL._baseline_residuals(lb, self.plant, front, (warm, nb), (0, nb))
@@ -851,7 +848,6 @@ class StreamEngine:
             ch.rejected += 1
             return
         onset_s = float(t[a + top.onset_index]) if a + top.onset_index < h.n else float(t[kd])
-        p.threshold = self._peak(ch, p, kd, b) if p.unit else p.threshold
         det_s = float(t[kd])
         fit = top
         # the change of an active episode's cause (or one it cannot be told from) continues it
@@ -881,7 +877,7 @@ class StreamEngine:
                      isolation_s=None if iso.isolation_index is None
                      else float(t[min(a + iso.isolation_index, h.n - 1)]),
                      moved=moved, window=window, threshold=float(p.threshold), unit=p.unit,
-                     peak=ch.last_peak)
+                     peak=self._peak(ch, p, kd, b))
             ep.trend.append(TrendPoint(det_s, delta, std))
             ch.episodes.append(ep)
             ch.active[cause] = ep
@@ -974,7 +970,6 @@ class StreamEngine:
             ch.rejected += 1
             return
         rivals = tuple(f[0] for f in fits[1:] if f[3] - best[3] < AMBIGUITY_BIC)
-        p.threshold = self._peak(ch, p, kd, b)
         if same:
             f = same[0]
             self._grow(ch, ch.active[f[0]], f[1], f[2], det_s, float(t[a]), p, 0.0)
@@ -999,7 +994,8 @@ class StreamEngine:
                      kind="incipient", ramp_s=0.0, deviation=best[1], std=best[2],
                      confidence=float(wts.max()), ambiguous=rivals, candidates=cands,
                      isolation_s=None, moved=moved, window=window,
-                     threshold=float(p.threshold), unit=p.unit, peak=ch.last_peak)
+                     threshold=float(p.threshold), unit=p.unit,
+                     peak=self._peak(ch, p, kd, b))
             ep.trend.append(TrendPoint(det_s, best[1], best[2]))
             ch.episodes.append(ep)
             ch.active[best[0]] = ep
@@ -1071,8 +1067,7 @@ class StreamEngine:
         x = ch.hist.a[key + ch.name][kd:b]
         center = model.center if model is not None else (ch.slow or {}).get("center", 0.0)
         x = x[np.isfinite(x)]
-        ch.last_peak = float(np.max(np.abs(x - center))) if x.size else float("nan")
-        return p.threshold
+        return float(np.max(np.abs(x - center))) if x.size else float("nan")
 
     def _episode_window(self, ch, iso, fit, ctx, pc, x0, a, b) -> EpisodeWindow:
         A = ch.hist.a
