@@ -31,7 +31,7 @@ import numpy as np
 
 from rcatool._jit import njit
 from rcatool.actuator import zoh_closed_form
-from rcatool.replay import _rk4_fluid
+from rcatool.replay import advance_period
 
 # layout of the parameter vector P of valve_chunk
 P_M, P_MU, P_K, P_AA, P_C0, P_PCOFF = 0, 1, 2, 3, 4, 5
@@ -131,27 +131,6 @@ def drift_chunk(x, out, blk, ring, srt, meta, block_n, nb):
     meta[D_FILL] = fill
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _advance_fluid(T, S, x1, x2, u, c0, A, Ah, To0, To1, Tin, V, a_hx, tau, h, nsub):
-    """Integrate valve (exact ZOH) + fluid (RK4) over one period; returns T, S, x1, x2."""
-    for s in range(nsub):
-        f0 = c0 * x1
-        fmid = c0 * (Ah[0] * x1 + Ah[1] * x2 + Ah[4] * u)
-        nx1 = A[0] * x1 + A[1] * x2 + A[4] * u
-        nx2 = A[2] * x1 + A[3] * x2 + A[5] * u
-        f1 = c0 * nx1
-        w0 = s / nsub
-        wm = (s + 0.5) / nsub
-        w1 = (s + 1.0) / nsub
-        o0 = To0 + w0 * (To1 - To0)
-        om = To0 + wm * (To1 - To0)
-        o1 = To0 + w1 * (To1 - To0)
-        T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
-        x1 = nx1
-        x2 = nx2
-    return T, S, x1, x2
-
-
 @njit(cache=True, nogil=True)
 def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_Fh):
     """One valve's detection chain over a chunk (see module doc); state updated in place.
@@ -183,10 +162,10 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     for i in range(n):
         to_i = To[i]
         if have:
-            mT, mS, _a, _b = _advance_fluid(mT, mS, px1, px2, ppc, c0, A, Ah, pTo, to_i, pTin,
-                                            V, a_hx, tau, h, nsub)
-            oT, oS, ox1, ox2 = _advance_fluid(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah, pTo,
-                                              to_i, pTin, V, a_hx, tau, h, nsub)
+            mT, mS, _a, _b = advance_period(mT, mS, px1, px2, ppc, c0, A, Ah, pTo, 0.0, to_i,
+                                            0.0, pTin, V, a_hx, tau, dt, nsub, True)
+            oT, oS, ox1, ox2 = advance_period(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah, pTo,
+                                              0.0, to_i, 0.0, pTin, V, a_hx, tau, dt, nsub, True)
             # matched Kalman filter: predict, update with the steady-state gain
             if order == 3:
                 p0 = Fk[0] * k0 + Fk[1] * k1 + Fk[2] * k2

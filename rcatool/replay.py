@@ -154,6 +154,43 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, del
     return F, Tf, Tm, Vs
 
 
+@njit(cache=True, nogil=True, inline="always")
+def advance_period(T, S, x1, x2, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx, tau, dt, nsub,
+                   linear):
+    """One sample period of valve + fluid, without fault; returns (T, S, x1, x2) at its end.
+
+    The valve state (x1, x2) follows the constant command ``u`` [Pa] by exact ZOH
+    sub-steps (``A``, ``Ah``: :func:`rcatool.actuator.zoh_closed_form` for the
+    sub-step and its half), the flow is ``c0 x1`` [m^3/s]; the fluid temperature
+    T and sensor S [degC] by RK4 (:func:`_rk4_fluid`, eq. 11 of Zhang et al. 2017,
+    one row). The other fluid's temperature within the period is the cubic
+    Hermite interpolant of its values To0, To1 [degC] and rates Do0, Do1 [K/s] at
+    both ends, or with ``linear`` the straight line between the values (rates
+    unused; the streaming kernels' choice: it needs no later sample and costs a
+    third less there). ``nsub`` sub-steps of dt/nsub.
+    """
+    h = dt / nsub
+    for s in range(nsub):
+        f0 = c0 * x1
+        fmid = c0 * (Ah[0] * x1 + Ah[1] * x2 + Ah[4] * u)
+        nx1 = A[0] * x1 + A[1] * x2 + A[4] * u
+        nx2 = A[2] * x1 + A[3] * x2 + A[5] * u
+        f1 = c0 * nx1
+        w0, wm, w1 = s / nsub, (s + 0.5) / nsub, (s + 1.0) / nsub
+        if linear:
+            o0 = To0 + w0 * (To1 - To0)
+            om = To0 + wm * (To1 - To0)
+            o1 = To0 + w1 * (To1 - To0)
+        else:
+            o0 = _hermite(To0, Do0, To1, Do1, dt, w0)
+            om = _hermite(To0, Do0, To1, Do1, dt, wm)
+            o1 = _hermite(To0, Do0, To1, Do1, dt, w1)
+        T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
+        x1 = nx1
+        x2 = nx2
+    return T, S, x1, x2
+
+
 @njit(cache=True)
 def smooth_given_flow(m, mu0, k0, Aa, c0, dt, nsub, pc, X, T0, Tm0, T_other, dT_other, T_in, V,
                       a_hx, tau):
@@ -175,26 +212,9 @@ def smooth_given_flow(m, mu0, k0, Aa, c0, dt, nsub, pc, X, T0, Tm0, T_other, dT_
         Tm[i] = S
         if i == n - 1:
             break
-        x1 = X[i, 0]
-        x2 = X[i, 1]
-        To0 = T_other[i]
-        To1 = T_other[i + 1]
-        Do0 = dT_other[i]
-        Do1 = dT_other[i + 1]
-        Tin = T_in[i]
-        u = pc[i]
-        for s in range(nsub):
-            f0 = c0 * x1
-            fmid = c0 * (Ah[0] * x1 + Ah[1] * x2 + Ah[4] * u)
-            nx1 = A[0] * x1 + A[1] * x2 + A[4] * u
-            nx2 = A[2] * x1 + A[3] * x2 + A[5] * u
-            f1 = c0 * nx1
-            o0 = _hermite(To0, Do0, To1, Do1, dt, s / nsub)
-            om = _hermite(To0, Do0, To1, Do1, dt, (s + 0.5) / nsub)
-            o1 = _hermite(To0, Do0, To1, Do1, dt, (s + 1.0) / nsub)
-            T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
-            x1 = nx1
-            x2 = nx2
+        T, S, _, _ = advance_period(T, S, X[i, 0], X[i, 1], pc[i], c0, A, Ah, T_other[i],
+                                    dT_other[i], T_other[i + 1], dT_other[i + 1], T_in[i], V,
+                                    a_hx, tau, dt, nsub, False)
     return Tm
 
 
