@@ -296,15 +296,22 @@ def fig_temperatures(d) -> ReportFigure:
     return ReportFigure("fig-temperatures", "Temperatures", cap, _svg_text(fig, "fig-temperatures"))
 
 
-@_styled
-def fig_flow(d, valve: str) -> ReportFigure:
-    """Reconstructed flow vs the nominal-model (detection observer) flow of one valve."""
+def _valve_figure(d, valve: str):
+    """What a per-valve trace figure starts from: the valve's verdict and traces, the
+    time axis, onset and detection times, the panels (whole record, zoom) and a
+    figure with one axis per panel."""
     vd, tr = d.valve(valve), d.traces[valve]
-    t = d.log.time_s
     onset, det, _ = _times(vd)
     panels = _panels(d, vd)
     fig = _new_figure(10.0, 3.3)
     axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
+    return vd, tr, d.log.time_s, onset, det, panels, fig, axes
+
+
+@_styled
+def fig_flow(d, valve: str) -> ReportFigure:
+    """Reconstructed flow vs the nominal-model (detection observer) flow of one valve."""
+    vd, tr, t, onset, det, panels, fig, axes = _valve_figure(d, valve)
     nominal = d.plant.valve(valve).flow_nominal * FLOW_FACTOR
     for ax, (title, win) in zip(axes, panels):
         nb = PIXELS // len(panels)
@@ -330,12 +337,7 @@ def fig_flow(d, valve: str) -> ReportFigure:
 @_styled
 def fig_residual(d, valve: str) -> ReportFigure:
     """Detection residual with its thresholds (per time scale) and the detection mark."""
-    vd, tr = d.valve(valve), d.traces[valve]
-    t = d.log.time_s
-    onset, det, _ = _times(vd)
-    panels = _panels(d, vd)
-    fig = _new_figure(10.0, 3.3)
-    axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
+    vd, tr, t, onset, det, panels, fig, axes = _valve_figure(d, valve)
     e = np.asarray(tr.residual, dtype=float) * FLOW_FACTOR
     base = tr.threshold
     scales = list(getattr(base, "scales", ()) or ()) if base is not None else []
