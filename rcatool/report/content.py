@@ -48,6 +48,18 @@ class ValveView:
         return f"{self.valve.capitalize()} valve"
 
 
+def group_figures(figures) -> tuple[dict, dict]:
+    """Figures by valve (key None: record-wide) and by episode number, in their order."""
+    by_valve: dict = {}
+    by_episode: dict = {}
+    for f in figures:
+        if getattr(f, "episode", None) is not None:
+            by_episode.setdefault(f.episode, []).append(f)
+        else:
+            by_valve.setdefault(f.valve, []).append(f)
+    return by_valve, by_episode
+
+
 def cause_nominal(plant, valve: str, parameter: str) -> float | None:
     """Nominal value of a valve parameter (``mu``, ``dP``, ``pc``, ``k``) in SI units."""
     v = plant.valve(valve)

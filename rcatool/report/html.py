@@ -16,8 +16,8 @@ from __future__ import annotations
 
 from html import escape
 
-from rcatool.report.content import (EPISODE_HEAD, TREND_HEAD, episode_views, header_facts,
-                                    reproducibility, valve_views)
+from rcatool.report.content import (EPISODE_HEAD, TREND_HEAD, episode_views, group_figures,
+                                    header_facts, reproducibility, valve_views)
 
 __all__ = ["render_html", "CSS"]
 
@@ -293,13 +293,7 @@ def render_html(d, report: dict, figures) -> str:
     views = valve_views(d, report)
     episodes = episode_views(d, report)
     rep = reproducibility(d, report)
-    by_valve: dict = {}
-    by_episode: dict = {}
-    for f in figures:
-        if getattr(f, "episode", None) is not None:
-            by_episode.setdefault(f.episode, []).append(f)
-        else:
-            by_valve.setdefault(f.valve, []).append(f)
+    by_valve, by_episode = group_figures(figures)
     src = report["source"]
     title = f"rcatool diagnosis: {src['path']}"
     toc = ['<a href="#verdicts">Verdicts</a>']

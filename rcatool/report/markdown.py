@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import re
 
-from rcatool.report.content import (EPISODE_HEAD, TREND_HEAD, episode_views, header_facts,
-                                    reproducibility, valve_views)
+from rcatool.report.content import (EPISODE_HEAD, TREND_HEAD, episode_views, group_figures,
+                                    header_facts, reproducibility, valve_views)
 
 __all__ = ["render_markdown", "FIGURE_DIR"]
 
@@ -74,13 +74,7 @@ def render_markdown(d, report: dict, figures, fig_dir: str = FIGURE_DIR) -> str:
     views = valve_views(d, report)
     episodes = episode_views(d, report)
     rep = reproducibility(d, report)
-    by_valve: dict = {}
-    by_episode: dict = {}
-    for f in figures:
-        if getattr(f, "episode", None) is not None:
-            by_episode.setdefault(f.episode, []).append(f)
-        else:
-            by_valve.setdefault(f.valve, []).append(f)
+    by_valve, by_episode = group_figures(figures)
     L = ["# rcatool diagnosis report", ""]
     L += _facts(header_facts(d, report))
     L += ["## Verdicts", ""]
