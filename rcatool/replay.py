@@ -73,6 +73,22 @@ def _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h):
     return Tn, (Sn if tau > 0.0 else Tn)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _substep(T, S, x1, x2, u, c, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h):
+    """One sub-step h [s]: valve state (x1, x2) by its exact ZOH response to the command
+    u [Pa] (``A``, ``Ah``: :func:`rcatool.actuator.zoh_closed_form` for h and h/2),
+    flow ``c x1`` [m^3/s] at the start, middle and end, fluid T and sensor S [degC]
+    by RK4 (:func:`_rk4_fluid`) with the other fluid at o0, om, o1 [degC].
+    Returns (T, S, x1, x2) at the end of the step."""
+    f0 = c * x1
+    fmid = c * (Ah[0] * x1 + Ah[1] * x2 + Ah[4] * u)
+    nx1 = A[0] * x1 + A[1] * x2 + A[4] * u
+    nx2 = A[2] * x1 + A[3] * x2 + A[5] * u
+    f1 = c * nx1
+    T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
+    return T, S, nx1, nx2
+
+
 @njit(cache=True, nogil=True)
 def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, delta, k_on,
                        ramp_n, T0, Tm0, T_other, dT_other, T_in, V, a_hx, tau):
@@ -137,20 +153,10 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, del
                 kk = nk
                 A = zoh_closed_form(m, mu, kk, Aa, h)
                 Ah = zoh_closed_form(m, mu, kk, Aa, 0.5 * h)
-            f0 = cg * x1
-            fmid = cg * (Ah[0] * x1 + Ah[1] * x2 + Ah[4] * u)
-            nx1 = A[0] * x1 + A[1] * x2 + A[4] * u
-            nx2 = A[2] * x1 + A[3] * x2 + A[5] * u
-            f1 = cg * nx1
-            w0 = s / nsub
-            wm = (s + 0.5) / nsub
-            w1 = (s + 1.0) / nsub
-            o0 = _hermite(To0, Do0, To1, Do1, dt, w0)
-            om = _hermite(To0, Do0, To1, Do1, dt, wm)
-            o1 = _hermite(To0, Do0, To1, Do1, dt, w1)
-            T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
-            x1 = nx1
-            x2 = nx2
+            o0 = _hermite(To0, Do0, To1, Do1, dt, s / nsub)
+            om = _hermite(To0, Do0, To1, Do1, dt, (s + 0.5) / nsub)
+            o1 = _hermite(To0, Do0, To1, Do1, dt, (s + 1.0) / nsub)
+            T, S, x1, x2 = _substep(T, S, x1, x2, u, cg, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h)
     return F, Tf, Tm, Vs
 
 
@@ -171,11 +177,6 @@ def advance_period(T, S, x1, x2, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx,
     """
     h = dt / nsub
     for s in range(nsub):
-        f0 = c0 * x1
-        fmid = c0 * (Ah[0] * x1 + Ah[1] * x2 + Ah[4] * u)
-        nx1 = A[0] * x1 + A[1] * x2 + A[4] * u
-        nx2 = A[2] * x1 + A[3] * x2 + A[5] * u
-        f1 = c0 * nx1
         w0, wm, w1 = s / nsub, (s + 0.5) / nsub, (s + 1.0) / nsub
         if linear:
             o0 = To0 + w0 * (To1 - To0)
@@ -185,9 +186,7 @@ def advance_period(T, S, x1, x2, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx,
             o0 = _hermite(To0, Do0, To1, Do1, dt, w0)
             om = _hermite(To0, Do0, To1, Do1, dt, wm)
             o1 = _hermite(To0, Do0, To1, Do1, dt, w1)
-        T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
-        x1 = nx1
-        x2 = nx2
+        T, S, x1, x2 = _substep(T, S, x1, x2, u, c0, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h)
     return T, S, x1, x2
 
 
