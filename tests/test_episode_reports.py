@@ -150,16 +150,29 @@ def case_b():
 # --------------------------------------------------------------------------- schema
 
 def test_shipped_schema_is_the_documented_one():
+    """The package's contract file is a byte copy of the documented schema."""
     if not SHARED_SCHEMA.is_file():
         pytest.skip("no shared docs beside the project")
     assert SHARED_SCHEMA.read_bytes() == (ROOT / "rcatool" / "schema" /
                                           "report.schema.json").read_bytes()
 
 
+def test_extended_schema_only_adds_fields():
+    base, ext = load_schema(extended=False), load_schema()
+    assert set(ext["properties"]) - set(base["properties"]) == {"episodes"}
+    for key in base["properties"]:
+        assert ext["properties"][key] == base["properties"][key]
+    assert {k: v for k, v in ext.items() if k != "properties"} == \
+        {k: v for k, v in base.items() if k != "properties"}
+    assert base.get("additionalProperties", True) is not False     # so the extension is compatible
+    jsonschema.Draft202012Validator.check_schema(ext)
+
+
 def test_streamed_report_validates(streamed, streamed_dir):
     d, _ = streamed
     rep = d.to_report()
     jsonschema.validate(rep, load_schema())
+    jsonschema.validate(rep, load_schema(extended=False))     # the documented contract alone
     assert (streamed_dir / "report.json").read_text("utf-8") == report_json(rep)
     eps = rep["episodes"]
     assert [e["valve"] for e in eps] == ["process", "utility", "process"]
