@@ -20,7 +20,9 @@ sizes), ``constant`` (constant commands, friction excluded), ``incipient``
 (linear ramps; detected before the ramp ends counts as detected), and on
 mismatched plants (hA, Cv -5..+5 %, inlets -0.5..+0.5 degC wandering up to
 0.3 degC, sensor lag 0.3-1.5 s, 0.01 degC resolution): ``mismatch-healthy``
-(10-60 min healthy logs, constant/steps/PRBS), ``mismatch-self`` (the
+(10-60 min healthy logs, constant/steps/PRBS, diagnosed with the nominal
+plant; ``-self`` and ``-cal`` the same logs self-calibrated and with a
+calibrated plant, as below), ``mismatch-self`` (the
 ``moving`` faults, diagnosed with ``--self-calibrate`` on the log's own baseline)
 and ``mismatch-cal`` (the same faults, diagnosed with a plant calibrated by
 ``rcatool.calibrate`` on a separate healthy 15-minute log of the same plant).
@@ -66,12 +68,13 @@ def cases(stratum: str, seeds: int, quick: bool):
     """Yield (stratum, label, scenario[, options]) items."""
     for seed in range(seeds):
         rng = np.random.default_rng(1000 + seed)
-        if stratum == "mismatch-healthy":
+        if stratum.startswith("mismatch-healthy"):
             for ex in ("constant", "steps", "prbs"):
                 dur = float(rng.choice([600.0, 1800.0, 3600.0])) if not quick else 600.0
                 yield stratum, f"{stratum}/{ex}/{seed}", Scenario(
                     name="mismatch", duration=dur, noise=float(rng.uniform(0.02, 0.05)),
-                    excitation=ex, resolution=0.01, seed=seed), {"mismatch": 7000 + seed}
+                    excitation=ex, resolution=0.01, seed=seed), \
+                    {"mismatch": 7000 + seed, "calibrate_first": stratum.endswith("-cal")}
         elif stratum in ("mismatch-self", "mismatch-cal"):
             for valve in ("process", "utility"):
                 for cause in CAUSE_IDS:
@@ -143,6 +146,11 @@ def _mismatched(scen, seed):
     return plant, inlet
 
 
+#: Diagnosis options of every run (set from the command line; worker processes
+#: get them with each item).
+OPTIONS = {"self_calibrate": True, "drift_model": "auto"}
+
+
 def score_one(item):
     stratum, label, scen = item[:3]
     opts = item[3] if len(item) > 3 else {}
@@ -158,7 +166,9 @@ def score_one(item):
     else:
         sim = simulate(scen)
     t0 = time.perf_counter()
-    d = diagnose(sim.log, plant_used, calibrate=stratum == "mismatch-self")
+    cal = stratum.endswith("-self") or (OPTIONS["self_calibrate"] and not stratum.endswith("-cal")
+                                        and stratum != "mismatch-healthy")
+    d = diagnose(sim.log, plant_used, calibrate=cal, drift_model=OPTIONS["drift_model"])
     cpu = time.perf_counter() - t0
     rows = []
     faults = {f.valve: f for f in scen.faults}
@@ -193,10 +203,17 @@ def score_one(item):
     return rows
 
 
+def _score_with(opts_item):
+    opts, item = opts_item
+    OPTIONS.update(opts)
+    return score_one(item)
+
+
 def summarise(rows):
     out = []
     order = ["case-a", "case-b", "healthy", "moving", "constant", "incipient",
-             "mismatch-healthy", "mismatch-self", "mismatch-cal"]
+             "mismatch-healthy", "mismatch-healthy-self", "mismatch-healthy-cal",
+             "mismatch-self", "mismatch-cal"]
     strata = sorted({r["stratum"] for r in rows},
                     key=lambda s: order.index(s) if s in order else 99)
     for s in strata:
@@ -236,15 +253,21 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="5-minute healthy logs instead of 30")
     ap.add_argument("--strata", default="case-a,case-b,healthy,moving,constant,incipient")
     ap.add_argument("--failures", action="store_true", help="list the runs that missed")
+    ap.add_argument("--no-self-calibrate", dest="self_calibrate", action="store_false",
+                    help="diagnose the exact-plant strata without the default baseline "
+                         "self-calibration")
+    ap.add_argument("--drift-model", default="auto", choices=("auto", "trend", "level"))
     args = ap.parse_args(argv)
-    items = [it for s in args.strata.split(",") for it in cases(s, args.seeds, args.quick)]
+    opts = {"self_calibrate": args.self_calibrate, "drift_model": args.drift_model}
+    items = [(opts, it) for s in args.strata.split(",") for it in cases(s, args.seeds, args.quick)]
     t0 = time.time()
     rows = []
     with ProcessPoolExecutor(args.jobs) as ex:
-        for r in ex.map(score_one, items, chunksize=1):
+        for r in ex.map(_score_with, items, chunksize=1):
             rows.extend(r)
     wall = time.time() - t0
     print(f"# rcatool scorecard: {len(items)} logs, seeds={args.seeds}, quick={args.quick}, "
+          f"self_calibrate={args.self_calibrate}, drift_model={args.drift_model}, "
           f"{wall:.0f} s wall, {sum(r['cpu_s'] for r in rows) / 2:.0f} s diagnosis CPU")
     print_table(summarise(rows))
     if args.failures:

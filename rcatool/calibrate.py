@@ -149,8 +149,10 @@ MIN_WINDOW_S = 20.0
 INIT_FIT_S = 2.0
 
 _TAU_MAX = 10.0
-#: Sensor lags below this [s] are replayed as an ideal sensor (the RK4 sub-step of the
-#: replay must stay well below the sensor's time constant; 50 ms is invisible at 10 Hz).
+#: Sensor lags below this [s] are not replayed: the fit interpolates between the ideal
+#: sensor and this lag (``_Problem.readings``), and a plant file gets an ideal sensor (the
+#: RK4 sub-step of a replay must stay well below the sensor's time constant; 50 ms is
+#: invisible at 10 Hz).
 TAU_MIN_S = 0.05
 _SCHEMA = "rcatool.calibration/1"
 
@@ -405,10 +407,26 @@ class _Problem:
         return dataclasses.replace(p, process=proc, valves=valves)
 
     def readings(self, theta, w: _Window) -> np.ndarray:
-        """Replayed sensor readings (n, 2) of window w at theta [degC]."""
+        """Replayed sensor readings (n, 2) of window w at theta [degC].
+
+        A lag below ``TAU_MIN_S`` is not replayed (the RK4 sub-step would have
+        to shrink with it); there the readings are interpolated linearly in
+        tau between the ideal sensor and ``TAU_MIN_S``. That is the lag's
+        first-order effect, ``y = T - tau dT/dt + O(tau^2)``, so the cost is
+        continuous and smooth down to tau = 0 and an ideal sensor is fitted
+        as one (a lower bound at ``TAU_MIN_S`` biased hA and Cv by ~2 %,
+        compensating for a lag that was not there).
+        """
+        tau = float(theta[5])
+        if 0.0 < tau < TAU_MIN_S:
+            y0 = self._readings(theta, w, 0.0)
+            y1 = self._readings(theta, w, TAU_MIN_S)
+            return y0 + (tau / TAU_MIN_S) * (y1 - y0)
+        return self._readings(theta, w, max(tau, 0.0))
+
+    def _readings(self, theta, w: _Window, tau: float) -> np.ndarray:
         from rcatool.replay import replay_plant
         proc = self.plant.process
-        tau = _tau_eff(theta[5])
         tin = w.tin.copy()
         for j in range(2):
             if not w.logged[j]:
@@ -450,12 +468,8 @@ class _Problem:
         for c, i in enumerate(idx):
             h = _STEP[i]
             t = theta.copy()
-            if i == 5:
-                if t[5] + h > _TAU_MAX:
-                    h = -h
-                elif t[5] < TAU_MIN_S:   # ideal sensor: secant to the smallest replayed lag
-                    h = TAU_MIN_S + h - _tau_eff(t[5])
-                    t[5] = _tau_eff(t[5])
+            if i == 5 and t[5] + h > _TAU_MAX:
+                h = -h
             t[i] += h
             J[:, c] = (self.residuals(t) - r0) / h
         return J
@@ -540,6 +554,50 @@ def _covariance(J: np.ndarray, s2: float = 1.0):
     return cov, std, corr
 
 
+#: Block length of the batch-means (cluster-robust) covariance [s].
+ROBUST_BLOCK_S = 10.0
+
+
+def _robust_inflation(cov: np.ndarray, J: np.ndarray, r: np.ndarray,
+                      windows: list[_Window]) -> np.ndarray:
+    """``cov`` with each variance raised to its batch-means (sandwich) estimate, if larger.
+
+    The classical ``s2 (J^T J)^-1`` assumes the whitened residual is white. A
+    slow input the model holds constant -- an unlogged inlet temperature that
+    wanders during the window -- leaves low-frequency residual the AR model
+    does not whiten, and the classical std is then too small (measured: a
+    150-s baseline put Tui 0.33 K off with a std of 0.09 K). The sandwich
+    ``A^-1 (sum_b g_b g_b^T) A^-1``, ``A = J^T J``, ``g_b = J_b^T r_b`` over
+    blocks of ROBUST_BLOCK_S (both fluids' samples of a block together; White
+    1980, batch means) counts that correlation. Each parameter's variance is
+    scaled up to it when larger (never down), keeping the correlation
+    structure: ``cov' = D cov D``, ``D = diag(sqrt(max(1, sand_ii / cov_ii)))``.
+    """
+    ids = []
+    off = 0
+    for w in windows:
+        n = w.y.shape[0]
+        L = max(1, int(round(ROBUST_BLOCK_S / w.dt)))
+        blk = off + np.arange(n) // L
+        ids += [blk, blk]                   # fluid 0 then fluid 1 (layout of residuals())
+        off = int(blk[-1]) + 1 if n else off
+    ids = np.concatenate(ids) if ids else np.zeros(0, dtype=int)
+    if ids.size != r.size or off < 4:
+        return cov
+    G = np.zeros((off, J.shape[1]))
+    np.add.at(G, ids, J * r[:, None])
+    A = J.T @ J
+    try:
+        Ai = np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        return cov
+    sand = Ai @ (G.T @ G) @ Ai * (off / max(off - J.shape[1], 1))
+    var = np.diag(cov)
+    f = np.where(var > 0, np.diag(sand) / np.where(var > 0, var, 1.0), 1.0)
+    d = np.sqrt(np.maximum(1.0, f))
+    return cov * np.outer(d, d)
+
+
 def _scales(prior_sd: np.ndarray, max_rel_std: float) -> np.ndarray:
     """Largest acceptable 1-sigma of each theta component: max_rel_std x the prior uncertainty."""
     return max_rel_std * prior_sd
@@ -591,7 +649,7 @@ def _std_text(i: int, v: float) -> str:
 # =========================================================================
 # Fitting
 # =========================================================================
-_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, TAU_MIN_S])
+_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, 0.0])
 _HI = np.array([5.0, 5.0, 5.0, np.inf, np.inf, _TAU_MAX])
 _XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3])
 
@@ -615,7 +673,6 @@ def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
             lo[c], hi[c] = prob.theta0[i] - 20.0, prob.theta0[i] + 20.0
     x0 = np.clip(theta[idx], lo + 1e-9, hi - 1e-9)
     mu0 = prob.theta0[idx].copy()
-    mu0[np.array(idx) == 5] = max(mu0[np.array(idx) == 5].max(initial=0.0), TAU_MIN_S)
     psd = _PRIOR_SD[idx]
 
     def full(x):
@@ -676,6 +733,7 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
         if Jk is None:
             Jk = prob.jacobian(theta, kept, r)
         cov_given, _, _ = _covariance(Jk, s2)
+        cov_given = _robust_inflation(cov_given, Jk, r, prob.windows)
         cov = cov_given
         held = sorted(dropped)
         if held:

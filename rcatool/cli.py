@@ -111,6 +111,15 @@ def plant_check(plant_path, as_json):
 
 # --------------------------------------------------------------------------- simulate
 
+#: Slow-drift tracking choice of diagnose and batch (rcatool.drift).
+drift_option = click.option(
+    "--drift-model", type=click.Choice(["auto", "trend", "level"]), default="auto",
+    show_default=True,
+    help="Slow-drift tracking of the residuals: 'trend' follows a wandering unlogged inlet "
+         "temperature (and slow ramps with it: an incipient fault is then seen at its onset "
+         "and end), 'level' only offsets (ramps stay visible; a wander alarms); 'auto' = "
+         "level when the log has both Tpi and Tui, else trend.")
+
 @cli.command()
 @click.option("--scenario", type=click.Choice(["healthy", "case-a", "case-b", "custom"]),
               default="custom", show_default=True,
@@ -242,14 +251,18 @@ def _mapping(maps) -> dict[str, str]:
 @click.option("--format", "formats", multiple=True, metavar="json,md,html",
               help="With --output: which reports to write (comma list or repeatable; "
                    "default all three).")
-@click.option("--self-calibrate", is_flag=True,
-              help="Calibrate the plant on the log's own healthy baseline first (applies only "
-                   "what the baseline identifies; experimental: short baselines give biased "
-                   "values; prefer `rcatool calibrate` on a longer healthy log + --plant).")
+@click.option("--self-calibrate/--no-calibrate", "self_calibrate", default=True,
+              show_default=True,
+              help="Calibrate the plant on the log's own healthy baseline first (hA, flow "
+                   "gains, unlogged inlet temperatures, sensor lag: only what the baseline "
+                   "identifies, and only values more than 3 sigma off nominal). Skipped when "
+                   "--plant carries a stored calibration (`rcatool calibrate` on a longer "
+                   "healthy log is more accurate).")
+@drift_option
 @handle_errors
 def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_json,
              baseline_until, false_alarm_rate, fail_on_fault, output_dir, formats,
-             self_calibrate):
+             self_calibrate, drift_model):
     """Diagnose both valves of one log: which valve, why, since when, how badly.
 
     LOG is a .csv, .csv.gz or .parquet file with the columns time, Tp, Tu, pc1,
@@ -270,7 +283,8 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
         raise click.BadParameter(str(exc), param_hint="--format") from None
     if formats and output_dir is None:
         raise click.BadParameter("needs --output DIR", param_hint="--format")
-    settings = DiagnoseSettings(baseline_until_s=baseline_until, calibrate=self_calibrate)
+    settings = DiagnoseSettings(baseline_until_s=baseline_until, calibrate=self_calibrate,
+                                drift_model=drift_model)
     if false_alarm_rate is not None:
         if not false_alarm_rate > 0:
             raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")
@@ -283,7 +297,9 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
         raise click.BadParameter("several logs are one record only when streamed: drop "
                                  "--no-stream", param_hint="LOG")
     if stream:
-        if self_calibrate:
+        explicit = click.get_current_context().get_parameter_source("self_calibrate") \
+            is not click.core.ParameterSource.DEFAULT
+        if self_calibrate and explicit:
             raise click.BadParameter("not available when streaming; calibrate with "
                                      "`rcatool calibrate` and pass --plant",
                                      param_hint="--self-calibrate")
@@ -417,9 +433,10 @@ def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until,
                    "with every fault episode (long histories), or with --window each window "
                    "through the same kernels.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar and no final line.")
+@drift_option
 @handle_errors
 def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseline_until,
-          false_alarm_rate, jobs, executor, scheduler, resume, stream, quiet):
+          false_alarm_rate, jobs, executor, scheduler, resume, stream, quiet, drift_model):
     """Diagnose many logs, in parallel, into one output directory.
 
     INPUT is a log file, a glob, a directory (searched recursively for *.parquet,
@@ -447,7 +464,8 @@ def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseli
         raise click.BadParameter(str(exc), param_hint="--window/--overlap") from None
     if overlap_s is not None and window_s is None:
         raise click.BadParameter("needs --window", param_hint="--overlap")
-    settings = DiagnoseSettings(baseline_until_s=None if window_s else baseline_until)
+    settings = DiagnoseSettings(baseline_until_s=None if window_s else baseline_until,
+                                drift_model=drift_model)
     if false_alarm_rate is not None:
         if not false_alarm_rate > 0:
             raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")

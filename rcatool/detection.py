@@ -199,46 +199,19 @@ def filtered(e: np.ndarray, window_n: int) -> np.ndarray:
     return med
 
 
-def remove_slow_drift(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
-    """``e`` minus its trailing running median over ``window_s`` [s] (causal; NaN-aware).
+def remove_slow_drift(e: np.ndarray, dt: float, window_s: float,
+                      model: str = "trend") -> np.ndarray:
+    """``e`` minus the causal estimate of its slow drift (:func:`rcatool.drift.remove_drift`).
 
     Slow wander that is not a valve fault -- inlet temperatures drifting over
-    tens of minutes, slow fouling -- moves the residuals of an otherwise
-    calibrated model. Subtracting the median of the preceding ``window_s``
-    keeps changes faster than the window (every abrupt fault, ramps shorter
-    than the window) and removes slower ones; a drift slower than the window is
-    by design not a detection (it is reported by calibration instead). The
-    median is taken over 1 s block medians, so the cost does not grow with the
-    window. ``window_s <= 0`` returns ``e`` unchanged.
+    minutes, slow fouling -- moves the residuals of an otherwise calibrated
+    model. ``trend``: a local-linear-trend predictor with a memory of about
+    ``window_s`` [s] takes out wander and ramps and keeps changes that take
+    seconds; ``level``: a trailing running median over ``window_s`` takes out
+    offsets only and keeps ramps. ``window_s <= 0`` returns ``e`` unchanged.
     """
-    e = np.asarray(e, dtype=float)
-    if window_s <= 0 or e.size == 0:
-        return e.copy()
-    blk = max(1, int(round(1.0 / dt)))
-    nb = e.size // blk
-    import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        meds = np.nanmedian(e[: nb * blk].reshape(nb, blk), axis=1) if nb else np.zeros(0)
-        wb = max(1, int(round(window_s / (blk * dt))))
-        from numpy.lib.stride_tricks import sliding_window_view
-        pad = np.concatenate([np.full(wb - 1, np.nan), meds])
-        level = np.nanmedian(sliding_window_view(pad, wb), axis=1) if nb else meds
-        # until a full window exists, the level is the median of the first window
-        # (a median of one or two blocks would jump at every block boundary)
-        head = min(wb, nb)
-        if head:
-            level[:head] = np.nanmedian(meds[:head])
-    # the level known at sample i is that of the blocks completed before it
-    idx = np.arange(e.size) // blk - 1
-    lev = np.where(idx >= 0, level[np.clip(idx, 0, max(nb - 1, 0))] if nb else 0.0, np.nan)
-    lev = np.where(np.isfinite(lev), lev, np.nan)
-    first = np.flatnonzero(np.isfinite(lev))
-    if first.size:
-        lev[: first[0]] = lev[first[0]]
-    else:
-        lev[:] = 0.0
-    return e - lev
+    from rcatool.drift import remove_drift
+    return remove_drift(e, dt, window_s, model)
 
 
 def _corr_time(x: np.ndarray, dt: float) -> float:

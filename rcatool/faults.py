@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from rcatool.errors import ConfigError
 
-__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause"]
+__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction"]
 
 
 @dataclass(frozen=True)
@@ -112,3 +112,30 @@ def get_cause(cause_id: str) -> Cause:
         extra = f" (did you mean {hint[0]!r}?)" if hint else ""
         raise ConfigError(f"unknown cause {cause_id!r}{extra}; expected one of "
                           f"{', '.join(CAUSE_IDS)}") from None
+
+
+def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
+    """Relative change of the steady-state flow a cause's parameter change makes [-].
+
+    At steady state the valve model ``m X'' + mu X' + k X = Aa pc`` gives
+    ``X = Aa pc / k`` and ``F = Cv sqrt(dP/sg) X`` (model notes §1, §3), so at
+    the nominal command ``pc0`` a change ``delta`` of
+
+    * ``dP``: ``F'/F = sqrt(1 + delta/dP)``;
+    * ``pc`` (a leak offsets the diaphragm pressure): ``F'/F = 1 + delta/pc0``;
+    * ``k``: ``F'/F = k / (k + delta)``;
+    * ``mu``: no steady-state effect (0).
+
+    Returns ``|F'/F - 1|`` (inf when the change drives the flow to a
+    non-physical value). ``valve`` is a :class:`rcatool.plant.ValveParams`.
+    """
+    cause = get_cause(cause_id)
+    if cause.parameter == "mu":
+        return 0.0
+    if cause.parameter == "dP":
+        r = 1.0 + delta / valve.dP
+        return abs(r ** 0.5 - 1.0) if r >= 0 else float("inf")
+    if cause.parameter == "pc":
+        return abs(delta / valve.pc_nominal)
+    r = valve.k + delta
+    return abs(valve.k / r - 1.0) if r > 0 else float("inf")

@@ -27,7 +27,8 @@ from rcatool import derivative
 from rcatool.detection import Alarm, DetectionSettings, cusum, detect, fit_baseline, fit_cusum, \
     remove_slow_drift
 from rcatool.errors import ConfigError, InputError
-from rcatool.faults import CAUSES
+from rcatool.drift import resolve_drift_model
+from rcatool.faults import CAUSES, steady_flow_fraction
 from rcatool.io import LogData, read_log
 from rcatool.isolation import FluidContext, fit_ar, isolate, whitened
 from rcatool.movetest import move_test
@@ -53,11 +54,28 @@ FIT_BEFORE_S = 60.0
 FIT_AFTER_S = 120.0
 #: ... and at least this long before the detecting rule's own onset estimate [s].
 FIT_MARGIN_S = 20.0
+#: After a move-test alarm the fit window ends this soon [s]: that rule accumulates
+#: small per-move evidence over minutes, and a long window after it would let a
+#: later, unrelated change (another fault) "confirm" an alarm it did not raise.
+MOVE_FIT_AFTER_S = 10.0
 #: An alarm is confirmed when the best cause's fit beats the healthy model by at
 #: least this BIC difference ...
 CONFIRM_BIC = 10.0
-#: ... and its fitted change is this many standard deviations away from zero.
+#: ... and its fitted change is this many standard deviations away from zero ...
 CONFIRM_SIGMA = 3.0
+#: ... and it matters: its steady-state flow effect is at least the detection's
+#: model-accuracy floor (``DetectionSettings.floor_fraction`` of the nominal
+#: flow), or for stem friction (no steady-state effect) at least this fraction
+#: of the nominal friction. A calibrated model is right to a fraction of a
+#: percent, not better: a "spring change" of 0.3 % that a wandering inlet or a
+#: 0.5 % valve-coefficient error fits significantly is model error, not a fault.
+MIN_FRICTION_FRACTION = 0.10
+#: A fitted change whose onset is later than the alarm by more than this [s] did not
+#: raise it (the fit window extends FIT_AFTER_S past the alarm).
+ONSET_SLACK_S = 2.0
+#: Alarms examined per valve: after this many unconfirmed ones the rest of the
+#: log is not (a model this far off needs calibrating, not more fits).
+MAX_ALARMS = 4
 #: A valve whose reconstruction is ill-conditioned on more than this fraction of
 #: samples is reported ``undetermined``.
 MAX_ILL_FRACTION = 0.5
@@ -87,13 +105,20 @@ class DiagnoseSettings:
     drift_window_s : float
         Slow-drift tracking of the detection residuals [s]: changes slower than
         this (inlet wander, fouling) are not alarms (0 = off).
+    drift_model : str
+        ``trend`` (follows the wander of unlogged inlet temperatures, and ramps
+        with it: an incipient fault is then seen at its onset and end, not
+        while it grows), ``level`` (offsets only: ramps stay visible, a wander
+        alarms), or ``auto`` (``level`` when the log records both inlet
+        temperatures, else ``trend``); see :mod:`rcatool.drift`.
     calibrate : bool
         Self-calibrate the plant on the healthy baseline before the observer
         banks run (skipped when the plant file carries a stored calibration).
-        Off by default: on baselines of a minute or two the fitted values are
-        biased beyond their reported uncertainty and hurt the diagnosis of an
-        exact plant (measured: see the calibration issue's note); calibrate on
-        a longer healthy log with ``rcatool calibrate`` instead.
+        Only parameters the baseline identifies and that differ from nominal
+        by more than SELF_CAL_SIGMA standard deviations are applied, so an
+        exact plant is diagnosed with its nominal model (measured on the
+        scorecard: identical results with and without on the exact plant;
+        false alarms on mismatched plants 5 -> 0-1 per hour).
     estimator_min_bandwidth : float
         Lowest bandwidth of the derivative estimator [rad/s]: the temperatures
         answer a valve fault within about a second (process poles -2.56 and
@@ -110,8 +135,9 @@ class DiagnoseSettings:
     gamma: float = DEFAULT_GAMMA
     min_drive_K: float = DEFAULT_MIN_DRIVE_K
     estimator_min_bandwidth: float = 2.0
-    calibrate: bool = False
+    calibrate: bool = True
     drift_window_s: float = 120.0
+    drift_model: str = "auto"
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -260,9 +286,11 @@ def _noise_from_baseline(front: _Front, residuals: dict) -> dict:
 
 #: Critical value of the baseline self-check (Kolmogorov: P(sup|B| > 1.95) = 0.1 %) ...
 CHANGE_POINT_CRIT = 1.95
-#: ... and the smallest mean change it reports, as a fraction of the residual's spread
-#: (slow noise from the smoothed other-fluid temperature can pass the test alone).
+#: ... and the smallest change it reports, as a fraction of the residual's spread
+#: (slow noise from the smoothed other-fluid temperature can pass the test alone),
+#: measured between the medians of this long [s] just before and just after it.
 CHANGE_POINT_SIZE = 1.0
+CHANGE_POINT_LOCAL_S = 5.0
 
 
 def _baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None:
@@ -273,9 +301,12 @@ def _baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None
     survives whitening as a step) and tested for one change of mean with the normalised
     CUSUM ``max_k |S_k - k S_N / N| / (sigma sqrt(N))``, whose null law is the
     supremum of a Brownian bridge (Kolmogorov; Basseville & Nikiforov 1993,
-    §2.6), and the change must exceed CHANGE_POINT_SIZE times the residual's
-    spread. A fault that starts inside the baseline would otherwise be taken for
-    normal behaviour.
+    §2.6), and the change must be a step: the residual's levels over the
+    CHANGE_POINT_LOCAL_S before and after it differ by more than
+    CHANGE_POINT_SIZE times its spread (a slow drift of the residual, e.g. a
+    wandering unlogged inlet, moves the mean but makes no step; an incipient
+    fault inside the baseline is therefore not flagged either). A fault that
+    starts inside the baseline would otherwise be taken for normal behaviour.
     """
     found = []
     for name, (start, res) in residuals.items():
@@ -291,7 +322,12 @@ def _baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None
         stat = np.abs(S) / (sd * np.sqrt(w.size))
         k = int(np.argmax(stat))
         kk = len(phi) + k
-        shift = abs(float(np.mean(res[kk:])) - float(np.mean(res[:kk]))) if 0 < kk < res.size else 0.0
+        # the change must be abrupt: the levels just before and just after it differ
+        # (a wandering inlet drifts the residual across the baseline, which the
+        # bridge statistic alone takes for a change of mean)
+        wn = max(2, int(round(CHANGE_POINT_LOCAL_S / dt)))
+        shift = abs(float(np.median(res[kk:kk + wn])) - float(np.median(res[max(0, kk - wn):kk]))) \
+            if 0 < kk < res.size else 0.0
         spread = 1.4826 * float(np.median(np.abs(res - np.median(res))))
         if stat[k] > CHANGE_POINT_CRIT and shift > max(4 * OE_FLOOR_K, CHANGE_POINT_SIZE * spread):
             found.append((start + kk, name))
@@ -390,6 +426,9 @@ def diagnose(source, plant: Plant | str | Path | None = None,
         raise InputError("no segment of the log is long enough to analyse "
                          f"(need {derivative.MIN_SAMPLES} samples)", path=log.path)
     first = usable[0]
+    # the drift tracker actually used (reported in the settings)
+    settings = dataclasses.replace(settings, drift_model=resolve_drift_model(
+        settings.drift_model, "Tpi" in log.signals and "Tui" in log.signals))
     bstop = _baseline_stop(log, first, settings)
     warm = int(round(settings.detection.warmup_s / dt))
     bstart = min(first[0] + warm, bstop)
@@ -473,7 +512,8 @@ def _self_calibrate(log: LogData, plant: Plant, base, warnings: list):
         warnings.append(f"self-calibration on the baseline skipped: {exc}")
         return plant, None
     used = [p for p in cal.parameters if p.get("status") == "fitted" and p.get("std")
-            and abs(p["value"] - p["nominal"]) > SELF_CAL_SIGMA * p["std"]]
+            and abs(p["value"] - p["nominal"]) > max(SELF_CAL_SIGMA * p["std"],
+                                                     _self_cal_floor(p))]
     if not used:
         return plant, None
     warnings.extend(f"calibration: {w}" for w in cal.drift_warnings)
@@ -482,8 +522,25 @@ def _self_calibrate(log: LogData, plant: Plant, base, warnings: list):
 
 #: Self-calibration applies a fitted parameter only when the data identify it and
 #: it differs from nominal by more than this many standard deviations (effective,
-#: non-identifiable values from a short baseline would bias the diagnosis).
+#: non-identifiable values from a short baseline would bias the diagnosis) ...
 SELF_CAL_SIGMA = 3.0
+#: ... and by more than the model's stated accuracy: hA and the valve coefficients
+#: to this fraction, the inlet temperatures to SELF_CAL_FLOOR_K [K], the sensor lag
+#: to SELF_CAL_FLOOR_TAU_S [s]. On a noise-free or very quiet log the standard
+#: deviations shrink to the replay's numerical error, and "correcting" hA by 0.2 %
+#: from 25 s of data only moves the model away from a plant that matches it.
+SELF_CAL_FLOOR_REL = 0.01
+SELF_CAL_FLOOR_K = 0.1
+SELF_CAL_FLOOR_TAU_S = 0.05
+
+
+def _self_cal_floor(p: dict) -> float:
+    """Smallest deviation from nominal self-calibration applies for parameter ``p``."""
+    if p["name"] in ("Tpi", "Tui"):
+        return SELF_CAL_FLOOR_K
+    if p["name"] == "sensor_tau":
+        return SELF_CAL_FLOOR_TAU_S
+    return SELF_CAL_FLOOR_REL * abs(p["nominal"])
 
 
 def _apply_parameters(plant: Plant, params: list[dict]) -> Plant:
@@ -600,10 +657,17 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
         _, _, Tm = ctx.replay(valve, pc, Xh[a], a, b)
         e_T[a:b] = ctx.T_meas[a:b] - Tm
     e_T_raw = e_T.copy()
-    # slow wander (inlet temperatures, fouling) is not a valve fault: track it out
+    # slow wander (inlet temperatures, fouling) is not a valve fault: track it out,
+    # from the end of each segment's warm-up (the replay's start-up transient
+    # would otherwise seed the tracker with a slope that is not there)
+    warm = int(round(s.detection.warmup_s / dt))
+    drift = resolve_drift_model(s.drift_model, "Tpi" in log.signals and "Tui" in log.signals)
     for a, b in segs:
-        e[a:b] = remove_slow_drift(e[a:b], dt, s.drift_window_s)
-        e_T[a:b] = remove_slow_drift(e_T[a:b], dt, s.drift_window_s)
+        w = min(b, a + warm)
+        e[a:w] = np.nan
+        e_T[a:w] = np.nan
+        e[w:b] = remove_slow_drift(e[w:b], dt, s.drift_window_s, drift)
+        e_T[w:b] = remove_slow_drift(e_T[w:b], dt, s.drift_window_s, drift)
     bstart, bstop = base
     notes = []
     traces = ValveTraces(F_tilde=Ft, F_hat=Fh, residual=e, ok=ok, threshold=None, rca=None,
@@ -626,62 +690,64 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     if not baseline.scales:
         return ValveDiagnosis(valve=valve.name, status="undetermined", detection=None,
                               root_cause=None, candidates=(), notes=tuple(notes)), traces
-    # detection: never inside a segment's warm-up
-    warm = int(round(s.detection.warmup_s / dt))
-    e_det = e.copy()
-    for a, b in segs:
-        e_det[a:min(b, a + warm)] = np.nan
-        e_T[a:min(b, a + warm)] = np.nan
-    alarm = detect(e_det, baseline, dt, begin=bstart, settings=s.detection)
-    alarm = _earliest(alarm, _oe_alarm(e_T, oe, bstart, dt))
-    if oe is not None:
-        mt = move_test(valve, pc, ctx, Xh, e_T_raw, oe.phi, oe.sigma_w, bstart, n, dt,
-                       MOVE_SHARE * s.detection.false_alarm_rate_per_h, baseline_stop=bstop)
-        traces = dataclasses.replace(traces, move_test=mt)
-        if mt.alarm_index is not None:
-            i = mt.alarm_index
-            alarm = _earliest(alarm, Alarm(index=i, time_s=i * dt, threshold=mt.h,
-                                           peak=float(np.nanmax(np.abs(mt.z))), rule="move_test",
-                                           window_s=0.0, alarm_index=i, unit="-",
-                                           onset_index=mt.onset_index))
+    # detection: never inside a segment's warm-up (NaN in e and e_T). An alarm
+    # the offline fit does not confirm re-arms the rules after it, so a spurious
+    # alarm (model error) cannot hide a later fault.
     traces = dataclasses.replace(traces, threshold=baseline)
+    phi = oe.phi if oe is not None else fit_ar(e_T[bstart:bstop])   # whitening model
+    start = bstart
+    for _ in range(MAX_ALARMS):
+        alarm, mt = _first_alarm(e, e_T, e_T_raw, baseline, oe, valve, pc, ctx, Xh, start,
+                                 bstop, n, dt, s)
+        if start == bstart:
+            traces = dataclasses.replace(traces, move_test=mt)
+        if alarm is None:
+            break
+        kd = alarm.index
+        seg = next(sg for sg in segs if sg[0] <= kd < sg[1])
+        back = kd - int(round(FIT_BEFORE_S / dt))
+        if alarm.onset_index is not None:
+            back = min(back, alarm.onset_index - int(round(FIT_MARGIN_S / dt)))
+        a = max(seg[0] + warm, back)
+        after = MOVE_FIT_AFTER_S if alarm.rule == "move_test" else FIT_AFTER_S
+        b = min(seg[1], max(kd, alarm.alarm_index) + int(round(after / dt)) + 1)
+        iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi)
+        detection = Detection(index=kd, time_s=float(log.time_s[kd]), threshold=alarm.threshold,
+                              peak_residual=alarm.peak, scale_s=alarm.window_s, rule=alarm.rule,
+                              alarm_time_s=float(log.time_s[alarm.alarm_index]), unit=alarm.unit)
+        top = iso.best
+        cause = CAUSES[top.cause]
+        why = unconfirmed(valve, top.cause, top.delta, top.delta_std, iso.null_bic - top.bic,
+                          s.detection.floor_fraction)
+        if not why and top.onset_index > alarm.alarm_index + int(round(ONSET_SLACK_S / dt)):
+            # the fit window reaches past the alarm: a change it finds there did not
+            # raise this alarm (a later fault is found by the rules re-armed after it)
+            why = (f"the fitted change starts at {log.time_s[top.onset_index]:.1f} s, after "
+                   "the alarm")
+        if not why:
+            break
+        notes.append(f"an alarm at {detection.time_s:.1f} s ({detection.rule} rule) was not "
+                     f"confirmed by the offline fit (best: {top.cause} "
+                     f"{top.delta:+.4g} {cause.unit} +- {top.delta_std:.2g}, BIC gain over the "
+                     f"healthy model {iso.null_bic - top.bic:.1f}: {why}); treated as healthy")
+        start = max(start + 1, alarm.alarm_index + 1)
+        alarm = None
+    else:
+        notes.append(f"{MAX_ALARMS} unconfirmed alarms: the rest of the log was not examined "
+                     "(the model fits this valve poorly; calibrate the plant)")
     if alarm is None:
         return ValveDiagnosis(valve=valve.name, status="healthy", detection=None, root_cause=None,
                               candidates=(), notes=tuple(notes), baseline=baseline), traces
-    kd = alarm.index
-    seg = next(sg for sg in segs if sg[0] <= kd < sg[1])
-    back = kd - int(round(FIT_BEFORE_S / dt))
-    if alarm.onset_index is not None:
-        back = min(back, alarm.onset_index - int(round(FIT_MARGIN_S / dt)))
-    a = max(seg[0] + warm, back)
-    b = min(seg[1], kd + int(round(FIT_AFTER_S / dt)) + 1)
-    # whitening model: the baseline's nominal output-error residual
-    phi = oe.phi if oe is not None else fit_ar(e_T[bstart:bstop])
-    iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi)
     bank = run_rca_bank(design, pc[:b], Ft[:b], kd, Xh[kd], gamma=s.gamma)
     pad = np.full((bank.F_hat.shape[0], n - b), np.nan)   # whole-record arrays, NaN after b
     bank = dataclasses.replace(bank, F_hat=np.hstack([bank.F_hat, pad]),
                                v_hat=np.hstack([bank.v_hat, pad]))
     traces = dataclasses.replace(traces, rca=bank, fit_window=(a, b))
     notes.extend(iso.notes)
-    detection = Detection(index=kd, time_s=float(log.time_s[kd]), threshold=alarm.threshold,
-                          peak_residual=alarm.peak, scale_s=alarm.window_s, rule=alarm.rule,
-                          alarm_time_s=float(log.time_s[alarm.alarm_index]), unit=alarm.unit)
     cands = tuple(Candidate(cause=c.cause, estimated_change=c.delta, residual_rms=c.residual_rms,
                             score=c.score, bic=c.bic, onset_s=float(log.time_s[c.onset_index]),
                             ramp_s=c.ramp_s, change_std=c.delta_std) for c in iso.candidates)
-    top = iso.best
-    cause = CAUSES[top.cause]
     nominal = {"mu": valve.mu, "dP": valve.dP, "pc": valve.pc_nominal, "k": valve.k}[cause.parameter]
-    significant = not (np.isfinite(top.delta_std) and top.delta_std > 0) or \
-        abs(top.delta) > CONFIRM_SIGMA * top.delta_std
-    if iso.null_bic - top.bic < CONFIRM_BIC or not significant:
-        notes.append(f"an alarm at {detection.time_s:.1f} s ({detection.rule} rule) was not "
-                     f"confirmed by the offline fit (best: {top.cause} "
-                     f"{top.delta:+.4g} {cause.unit} +- {top.delta_std:.2g}, BIC gain over the "
-                     f"healthy model {iso.null_bic - top.bic:.1f}); treated as healthy")
-        return ValveDiagnosis(valve=valve.name, status="healthy", detection=None, root_cause=None,
-                              candidates=(), notes=tuple(notes), baseline=baseline), traces
     root = RootCause(cause=top.cause, parameter=cause.parameter, unit=cause.unit, nominal=nominal,
                      estimated_change=top.delta, change_std=top.delta_std,
                      isolation_time_s=None if iso.isolation_index is None
@@ -705,6 +771,47 @@ OE_FLOOR_K = 0.005
 #: model is right to about the noise level, not to the whitened noise's
 #: resolution, so smaller persistent shifts are model error, not faults.
 OE_FLOOR_SPREAD = 1.0
+
+
+def _first_alarm(e, e_T, e_T_raw, baseline, oe, valve, pc, ctx, Xh, start: int, bstop: int,
+                 n: int, dt: float, s: DiagnoseSettings):
+    """Earliest alarm of the valve's rules from sample ``start`` on, and the move test run."""
+    alarm = detect(e, baseline, dt, begin=start, settings=s.detection)
+    alarm = _earliest(alarm, _oe_alarm(e_T, oe, start, dt))
+    mt = None
+    if oe is not None:
+        mt = move_test(valve, pc, ctx, Xh, e_T_raw, oe.phi, oe.sigma_w, start, n, dt,
+                       MOVE_SHARE * s.detection.false_alarm_rate_per_h, baseline_stop=bstop)
+        if mt.alarm_index is not None:
+            i = mt.alarm_index
+            alarm = _earliest(alarm, Alarm(index=i, time_s=i * dt, threshold=mt.h,
+                                           peak=float(np.nanmax(np.abs(mt.z))), rule="move_test",
+                                           window_s=0.0, alarm_index=i, unit="-",
+                                           onset_index=mt.onset_index))
+    return alarm, mt
+
+
+def unconfirmed(valve, cause: str, delta: float, delta_std: float, bic_gain: float,
+                floor_fraction: float) -> str:
+    """Why a fitted change does not confirm an alarm ('' when it does).
+
+    Three tests (see CONFIRM_BIC, CONFIRM_SIGMA, MIN_FRICTION_FRACTION): the
+    fit beats the healthy model, the change is away from zero, and it is large
+    enough to be a fault rather than model error
+    (:func:`rcatool.faults.steady_flow_fraction` against ``floor_fraction``).
+    """
+    if bic_gain < CONFIRM_BIC:
+        return f"BIC gain below {CONFIRM_BIC:g}"
+    if np.isfinite(delta_std) and delta_std > 0 and abs(delta) <= CONFIRM_SIGMA * delta_std:
+        return f"change within {CONFIRM_SIGMA:g} sigma of zero"
+    if CAUSES[cause].parameter == "mu":
+        if abs(delta) < MIN_FRICTION_FRACTION * valve.mu:
+            return (f"friction change below {MIN_FRICTION_FRACTION:.0%} of nominal, "
+                    "within model accuracy")
+    elif steady_flow_fraction(valve, cause, delta) < floor_fraction:
+        return (f"steady-state flow effect below {floor_fraction:.1%}, within the model's "
+                "accuracy")
+    return ""
 
 
 def _oe_alarm(e_T, model, begin: int, dt: float):

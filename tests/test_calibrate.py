@@ -150,6 +150,29 @@ def test_calibration_recovers_mismatched_plant(case):
         assert name in text
 
 
+@pytest.mark.parametrize("seed,noise", [(21, 0.0), (22, 0.03), (23, 0.03)])
+def test_ideal_sensor_is_fitted_as_one(seed, noise):
+    """A plant whose sensors have no lag: tau may reach 0, so hA and Cv are not biased.
+
+    (With tau bounded below at the smallest replayed lag, 0.05 s, the fit put
+    hA and Cv ~2 % off -- 10 sigma -- to mimic a lag that was not there.)
+    """
+    true, _, sim = _sim(seed, excitation="steps", noise=noise, plant_kw={"tau": None})
+    assert true.process.sensor_tau == 0.0
+    cal = calibrate(sim.log, NOM)
+    truth = _truth(true, sim)
+    tau = cal.parameter("sensor_tau")
+    assert tau["value"] < 0.02 + 3 * tau["std"], tau
+    for name in RELATIVE:
+        p = cal.parameter(name)
+        err = p["value"] / truth[name] - 1
+        if noise == 0.0:
+            assert abs(err) < 1e-4, p               # noise-free: the model is the simulator's
+        else:
+            assert abs(p["value"] - truth[name]) <= 3 * p["std"] and abs(err) < 0.01, p
+    assert cal.plant.process.sensor_tau == 0.0      # below 0.05 s a plant file has an ideal sensor
+
+
 def test_constant_commands_report_collinear_parameters_not_identifiable():
     true, _, sim = _sim(21, excitation="constant", noise=0.03, duration=600.0)
     cal = calibrate(sim.log, NOM)

@@ -1,0 +1,116 @@
+"""Slow-drift tracker (rcatool.drift): hand-derived responses, resumability, NaN handling.
+
+Brown's double exponential smoothing forecasts one block ahead; its forecast
+error on block means has the transfer function
+
+    E(z) / M(z) = (1 - z^-1)^2 / (1 - b z^-1)^2,     b = 1 - a = exp(-1 block / tau),
+
+(substitute s1, s2 into the forecast ``2 s1 - s2 + a/(1-a) (s1 - s2)``), so a
+constant and a ramp leave no error in steady state, a step of size S leaves S
+on the first block after it, and a sinusoid of angular frequency w leaves
+``|H(e^{i w})|`` times its block-mean amplitude.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rcatool.detection import remove_slow_drift
+from rcatool.drift import new_trend_state, remove_trend, trend_chunk
+
+DT = 0.1
+WINDOW = 120.0          # tau = 20 s
+TAU = 20.0
+
+
+def _block_means(x):
+    return x[: x.size // 10 * 10].reshape(-1, 10).mean(axis=1)
+
+
+def test_constant_and_ramp_leave_no_error():
+    t = np.arange(40_000) * DT
+    for x in (np.full(t.size, 3.7), 0.5 - 2e-3 * t):
+        out = remove_trend(x, DT, WINDOW)
+        assert np.all(np.isfinite(out))
+        # block means: no error; within a block a ramp leaves +-slope * 0.45 s
+        assert np.max(np.abs(_block_means(out)[int(30 * TAU):])) < 1e-9
+        assert np.max(np.abs(out[t > 30 * TAU])) < 2e-3 * 0.45 + 1e-9
+
+
+def test_step_is_seen_whole_then_absorbed():
+    n = 30_000
+    x = np.zeros(n)
+    k = 12_000                      # a block boundary
+    x[k:] = 0.25
+    out = remove_trend(x, DT, WINDOW)
+    assert np.all(out[:k] == 0.0)
+    assert np.allclose(out[k:k + 10], 0.25)           # the forecast made before the step
+    b = np.exp(-1.0 / TAU)
+    # block error sequence: impulse response of (1 - z^-1)^2 / (1 - b z^-1)^2 on a step
+    # = (1 - z^-1) / (1 - b z^-1)^2 applied to an impulse: h[j] = b^j (1 + j) - b^(j-1) j
+    blocks = _block_means(out[k:])[:200]
+    j = np.arange(200)
+    expected = 0.25 * (b ** j * (1 + j) - np.where(j > 0, b ** (j - 1.0) * j, 0.0))
+    assert np.allclose(blocks, expected, atol=1e-12)
+    assert abs(blocks[int(8 * TAU):]).max() < 0.05 * 0.25
+
+
+@pytest.mark.parametrize("period", [240.0, 600.0, 900.0])
+def test_sinusoid_error_is_the_transfer_function(period):
+    t = np.arange(60_000) * DT
+    w = 2 * np.pi / period
+    x = 0.3 * np.sin(w * t)
+    out = remove_trend(x, DT, WINDOW)
+    blocks = _block_means(out)[int(10 * TAU):]
+    amp = np.sqrt(2.0) * blocks.std()
+    b = np.exp(-1.0 / TAU)
+    z = np.exp(-1j * w * 1.0)
+    H = abs((1 - z) ** 2 / (1 - b * z) ** 2)
+    mean_amp = 0.3 * abs(np.sinc(w / (2 * np.pi)))     # amplitude of 1-s block means
+    assert amp == pytest.approx(H * mean_amp, rel=0.03)
+    # and far below what a 120-s running median of the same wander leaves
+    med = np.sqrt(2.0) * _block_means(x - _running_median_level(x))[int(10 * TAU):].std()
+    assert amp < 0.6 * med
+
+
+def _running_median_level(x, window=120):
+    """Level of a trailing 120-s median of 1-s block means (the tracker it replaced)."""
+    m = _block_means(x)
+    lev = np.array([np.median(m[max(0, k - window):k]) if k else m[0] for k in range(m.size)])
+    return np.repeat(lev, 10)[: x.size]
+
+
+def test_any_chunking_gives_the_same_output():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=9_000) + np.sin(np.arange(9_000) / 400.0)
+    x[500:530] = np.nan
+    x[2000:2100] = np.nan                               # whole blocks missing
+    st = new_trend_state(1.0, TAU)
+    ref = np.empty_like(x)
+    trend_chunk(x, ref, 10, st)
+    for cuts in ([3, 4567], [1, 2, 3, 999, 8999], list(range(0, 9_000, 777))):
+        st = new_trend_state(1.0, TAU)
+        out = np.empty_like(x)
+        edges = [0, *sorted(set(cuts) - {0}), x.size]
+        for a, b in zip(edges[:-1], edges[1:]):
+            trend_chunk(x[a:b], out[a:b], 10, st)
+        assert np.array_equal(out, ref, equal_nan=True)
+
+
+def test_nan_samples_and_head_of_record():
+    x = np.full(1_000, 2.0)
+    x[:25] = np.nan                                     # first two blocks empty or partial
+    x[400:420] = np.nan
+    out = remove_trend(x, DT, WINDOW)
+    assert np.all(np.isnan(out[:25]))
+    assert np.allclose(out[25:400], 0.0) and np.allclose(out[420:], 0.0)
+    y = np.arange(50, dtype=float)                     # before the first forecast: its level
+    out = remove_trend(y, DT, WINDOW)
+    assert np.allclose(out[:10], y[:10] - 4.5)
+
+
+def test_window_zero_is_identity_and_public_alias():
+    x = np.linspace(0, 1, 300)
+    assert np.array_equal(remove_slow_drift(x, DT, 0.0), x)
+    assert np.array_equal(remove_slow_drift(x, DT, WINDOW), remove_trend(x, DT, WINDOW))

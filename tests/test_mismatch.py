@@ -1,0 +1,99 @@
+"""Diagnosis of plants off their nominal model: calibrate, then no false alarms.
+
+The true plants are drawn by :func:`rcatool.simulate.mismatched_plant` in the
+calibration issue's ranges (hA and each Cv -5..+5 %, inlets -0.5..+0.5 degC,
+sensor lag 0.3-1.5 s), with the inlet temperatures wandering (up to 0.3 degC,
+slowest period 900 s, unlogged) and 0.01 degC resolution. The plant is
+calibrated on a separate 15-minute healthy log, as a user would
+(``rcatool calibrate healthy.parquet -o plant.toml``), then later logs are
+diagnosed with it (``--plant plant.toml``). Seeds are not the scorecard's.
+"""
+
+from __future__ import annotations
+
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+
+from rcatool.calibrate import calibrate
+from rcatool.pipeline import diagnose
+from rcatool.report.json import load_schema
+from rcatool.simulate import FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet
+
+SCHEMA = load_schema()
+
+
+def _log(true, scen, wander_seed):
+    n = int(round(scen.duration * scen.rate)) + 1
+    rng = np.random.default_rng(wander_seed)
+    inlet = wandering_inlet(n, 1.0 / scen.rate, true.process.Tpi, true.process.Tui,
+                            float(rng.uniform(0.1, 0.3)), 900.0, rng)
+    return simulate(scen, true, inlet=inlet)
+
+
+def _calibrated(seed):
+    true, _ = mismatched_plant(None, 500 + seed)
+    healthy = Scenario(name="healthy", duration=900.0, noise=0.03, excitation="prbs",
+                       resolution=0.01, seed=900 + seed)
+    return true, calibrate(_log(true, healthy, 40 + seed).log).plant
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("excitation", ["constant", "steps", "prbs"])
+def test_healthy_mismatched_plant_raises_no_alarm(seed, excitation):
+    true, plant = _calibrated(seed)
+    scen = Scenario(name="later", duration=600.0, noise=0.02 + 0.01 * seed,
+                    excitation=excitation, resolution=0.01, seed=seed)
+    d = diagnose(_log(true, scen, 70 + seed).log, plant)
+    jsonschema.validate(json.loads(json.dumps(d.to_report())), SCHEMA)
+    for v in d.valves:
+        assert v.status == "healthy", (v.valve, v.detection, v.root_cause, v.notes)
+    assert not any("baseline" in w and "faulty" in w for w in d.warnings), d.warnings
+    assert d.settings.drift_model == "trend"        # inlets not logged: wander is tracked
+
+
+@pytest.mark.parametrize("seed,valve,cause,rel", [
+    (1, "process", "pressure_drop", -0.3),
+    (2, "utility", "spring_stiffness", 0.3),
+    (3, "utility", "pneumatic_leak", -0.08),
+    (4, "process", "pneumatic_leak", 0.08),
+])
+def test_fault_on_mismatched_plant_is_found(seed, valve, cause, rel):
+    true, plant = _calibrated(seed)
+    v = true.valve(valve)
+    nominal = {"pressure_drop": v.dP, "spring_stiffness": v.k, "pneumatic_leak": v.pc_nominal}
+    fault = FaultSpec(valve, cause, 300.0, rel * nominal[cause])
+    scen = Scenario(name="later", duration=600.0, noise=0.03, excitation="steps",
+                    resolution=0.01, seed=seed, faults=(fault,))
+    d = diagnose(_log(true, scen, 80 + seed).log, plant)
+    got = d.valve(valve)
+    assert got.status == "faulty", got.notes
+    assert 299.0 <= got.detection.time_s <= 310.0, got.detection
+    rc = got.root_cause
+    assert rc.cause == cause or cause in rc.ambiguous_with, rc
+    if rc.cause == cause:
+        assert rc.estimated_change == pytest.approx(fault.change, rel=0.25)
+    other = d.valve("utility" if valve == "process" else "process")
+    assert other.status == "healthy", (other.detection, other.root_cause, other.notes)
+
+
+def test_confirmation_floor_small_fits_are_model_error():
+    """The confirmation's floor: a significant but tiny change is not a fault."""
+    from rcatool.faults import steady_flow_fraction
+    from rcatool.pipeline import MIN_FRICTION_FRACTION, unconfirmed
+    true, _ = mismatched_plant(None, 3)
+    v = true.valve("process")
+    # hand values: k -> k + d gives F'/F = k / (k + d); dP -> dP + d gives sqrt(1 + d/dP)
+    assert steady_flow_fraction(v, "spring_stiffness", -0.003 * v.k) == \
+        pytest.approx(1 / 0.997 - 1)
+    assert steady_flow_fraction(v, "pressure_drop", 0.21 * v.dP) == pytest.approx(0.1)
+    assert steady_flow_fraction(v, "pneumatic_leak", -0.05 * v.pc_nominal) == pytest.approx(0.05)
+    assert steady_flow_fraction(v, "stem_friction", 1e4) == 0.0
+    assert "accuracy" in unconfirmed(v, "spring_stiffness", -0.003 * v.k, 0.1, 1000.0, 0.005)
+    assert unconfirmed(v, "spring_stiffness", -0.02 * v.k, 0.1, 1000.0, 0.005) == ""
+    assert "BIC" in unconfirmed(v, "pressure_drop", 0.2 * v.dP, 1.0, 5.0, 0.005)
+    assert "sigma" in unconfirmed(v, "pressure_drop", 0.2 * v.dP, 0.1 * v.dP, 100.0, 0.005)
+    small_mu = 0.5 * MIN_FRICTION_FRACTION * v.mu
+    assert "friction" in unconfirmed(v, "stem_friction", small_mu, 1.0, 100.0, 0.005)
