@@ -2,12 +2,15 @@
 
     python benchmarks/bench_stream.py --log /tmp/month/month.parquet   # an existing record
     python benchmarks/bench_stream.py --days 30                        # generate it first
+    python benchmarks/bench_stream.py --log /tmp/month/month.parquet --repeat 5   # median of 5
 
 The record (``benchmarks/make_month.py``: three injected episodes, one
 repaired, one incipient, one still active) is diagnosed by ``rcatool diagnose
---stream`` in a child process, whose wall time and peak RSS are measured from
-the outside; the same record is also read whole by pyarrow and by pandas, for
-the ratio "diagnosis time / time to read the file". The episodes found are
+--stream`` in a child process, whose wall time, CPU time (user + sys) and peak
+RSS are measured from the outside (``--repeat``: several runs, the median one
+reported; on a shared machine compare CPU times as well as wall times); the
+same record is also read whole by pyarrow and by pandas, for the ratio
+"diagnosis time / time to read the file". The episodes found are
 matched against the truth file (valve, cause, onset, end, size). Prints one
 table; ``--format json`` for a machine-readable record.
 """
@@ -17,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -38,20 +40,26 @@ def _read_times(path: Path) -> dict:
 
 
 def _diagnose(path: Path, out: Path, chunk_rows: int | None) -> dict:
-    """Run the CLI in a child; wall time and the child's peak RSS [MiB]."""
+    """Run the CLI in a child; its wall time, CPU time (user + sys) and peak RSS [MiB].
+
+    The CPU time is the child's own (``wait4``): on a shared machine it varies far
+    less than the wall time, so variants are compared on both.
+    """
     cmd = [sys.executable, "-m", "rcatool", "diagnose", str(path), "--stream", "-q", "--json"]
     if chunk_rows:
         cmd += ["--chunk-rows", str(chunk_rows)]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     t = time.perf_counter()
-    with open(out, "w") as f:
-        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.PIPE, text=True)
-    wall = time.perf_counter() - t
-    if proc.returncode not in (0, 1):
-        raise SystemExit(f"diagnose failed ({proc.returncode}): {proc.stderr}")
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return {"wall_s": wall, "peak_rss_mib": max(peak, before) / 1024.0,
-            "report": json.loads(out.read_text())}
+    with open(out, "w") as f, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(cmd, stdout=f, stderr=err, text=True)
+        _, status, ru = os.wait4(proc.pid, 0)       # reaps the child: its own rusage
+        wall = time.perf_counter() - t
+        rc = proc.returncode = os.waitstatus_to_exitcode(status)    # (Popen must not wait)
+        err.seek(0)
+        stderr = err.read()
+    if rc not in (0, 1):
+        raise SystemExit(f"diagnose failed ({rc}): {stderr}")
+    return {"wall_s": wall, "cpu_s": ru.ru_utime + ru.ru_stime,
+            "peak_rss_mib": ru.ru_maxrss / 1024.0, "report": json.loads(out.read_text())}
 
 
 def _match(found: list[dict], truth: list[dict]) -> list[dict]:
@@ -76,6 +84,8 @@ def main(argv=None) -> int:
     ap.add_argument("--days", type=float, default=30.0, help="generate a record this long")
     ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "rcatool-bench")
     ap.add_argument("--chunk-rows", type=int, default=None)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="diagnose the record this many times; report the median run")
     ap.add_argument("--format", choices=["table", "json"], default="table")
     args = ap.parse_args(argv)
     args.workdir.mkdir(parents=True, exist_ok=True)
@@ -87,14 +97,21 @@ def main(argv=None) -> int:
                             "--days", str(args.days), "-o", str(log)], check=True)
     truth = json.loads(log.with_name(log.name.replace(".parquet", ".truth.json")).read_text())
     # the child first: a child's peak RSS counts the parent's memory at the fork
-    run = _diagnose(log, args.workdir / "bench_stream_report.json", args.chunk_rows)
+    runs = []
+    for k in range(max(1, args.repeat)):
+        runs.append(_diagnose(log, args.workdir / "bench_stream_report.json", args.chunk_rows))
+        if args.repeat > 1 and args.format == "table":
+            print(f"run {k + 1}: {runs[-1]['wall_s']:.2f} s wall, {runs[-1]['cpu_s']:.2f} s CPU, "
+                  f"peak RSS {runs[-1]['peak_rss_mib']:.0f} MiB", flush=True)
+    run = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]      # the median run
     reads = _read_times(log)
     rep = run.pop("report")
     rows = reads["rows"]
     result = {
         "log": str(log), "rows": rows, "days": rows / truth["rate_hz"] / 86400.0,
-        "wall_s": run["wall_s"], "rows_per_s": rows / run["wall_s"],
+        "wall_s": run["wall_s"], "rows_per_s": rows / run["wall_s"], "cpu_s": run["cpu_s"],
         "peak_rss_mib": run["peak_rss_mib"], **reads,
+        "runs": [{k: r[k] for k in ("wall_s", "cpu_s", "peak_rss_mib")} for r in runs],
         "ratio_to_pyarrow_read": run["wall_s"] / reads["pyarrow_read_s"],
         "ratio_to_pandas_read": run["wall_s"] / reads["pandas_read_s"],
         "engine_elapsed_s": rep["settings"].get("elapsed_s"),
@@ -106,8 +123,9 @@ def main(argv=None) -> int:
         print(json.dumps(result, indent=1))
         return 0
     print(f"record: {log} ({rows:,} rows, {result['days']:.2f} d at {truth['rate_hz']:g} Hz)")
-    print(f"diagnose --stream: {run['wall_s']:.1f} s wall = {result['rows_per_s'] / 1e6:.2f} M "
-          f"rows/s, peak RSS {run['peak_rss_mib']:.0f} MiB (engine {result['engine_elapsed_s']} s)")
+    print(f"diagnose --stream{' (median run)' if len(runs) > 1 else ''}: {run['wall_s']:.1f} s "
+          f"wall = {result['rows_per_s'] / 1e6:.2f} M rows/s, {run['cpu_s']:.1f} s CPU, peak RSS "
+          f"{run['peak_rss_mib']:.0f} MiB (engine {result['engine_elapsed_s']} s)")
     print(f"read only: pyarrow {reads['pyarrow_read_s']:.2f} s, pandas {reads['pandas_read_s']:.2f} s "
           f"-> diagnosis = {result['ratio_to_pyarrow_read']:.0f}x pyarrow, "
           f"{result['ratio_to_pandas_read']:.0f}x pandas")

@@ -162,10 +162,22 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     for i in range(n):
         to_i = To[i]
         if have:
-            mT, mS, _a, _b = advance_period(mT, mS, px1, px2, ppc, c0, A, Ah, pTo, 0.0, to_i,
-                                            0.0, pTin, V, a_hx, tau, dt, nsub, True)
-            oT, oS, ox1, ox2 = advance_period(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah, pTo,
-                                              0.0, to_i, 0.0, pTin, V, a_hx, tau, dt, nsub, True)
+            # the matched and the open-loop replay over the last period; one sub-step
+            # (the default kernel step at 10 Hz) is passed as a literal, so that the
+            # sub-step fractions and length are compile-time constants: the same
+            # numbers (x/1, 0.5/1 are exact), ~20 % less time for the whole kernel
+            if nsub == 1:
+                mT, mS, _a, _b = advance_period(mT, mS, px1, px2, ppc, c0, A, Ah, pTo, 0.0,
+                                                to_i, 0.0, pTin, V, a_hx, tau, dt, 1, True)
+                oT, oS, ox1, ox2 = advance_period(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah,
+                                                  pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
+                                                  1, True)
+            else:
+                mT, mS, _a, _b = advance_period(mT, mS, px1, px2, ppc, c0, A, Ah, pTo, 0.0,
+                                                to_i, 0.0, pTin, V, a_hx, tau, dt, nsub, True)
+                oT, oS, ox1, ox2 = advance_period(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah,
+                                                  pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
+                                                  nsub, True)
             # matched Kalman filter: predict, update with the steady-state gain
             if order == 3:
                 p0 = Fk[0] * k0 + Fk[1] * k1 + Fk[2] * k2
@@ -225,3 +237,40 @@ def reconstruct_chunk(Tp, Tu, dTp, dTu, Tpi, Tui, Vp, Vu, a, b, min_drive, fp_ma
         Fp[i] = f if (f == f and f <= fp_max and f >= -0.05 * fp_max) else np.nan
         g = Vu * (dTu[i] - b * (Tp[i] - Tu[i])) / du if abs(du) >= min_drive else np.nan
         Fu[i] = g if (g == g and g <= fu_max and g >= -0.05 * fu_max) else np.nan
+
+
+@njit(cache=True, nogil=True)
+def copy_checked(v, out, lo, hi):
+    """Copy ``v`` into ``out`` (as float); True if every value is finite and in [lo, hi].
+
+    The value checks of a clean chunk (:meth:`rcatool.chunks.RecordReader._fast`)
+    in one pass instead of four (finite, min, max, copy); stops at the first
+    value that fails (``out`` is then incomplete).
+    """
+    for i in range(v.shape[0]):
+        x = float(v[i])
+        if not (math.isfinite(x) and x >= lo and x <= hi):
+            return False
+        out[i] = x
+    return True
+
+
+@njit(cache=True, nogil=True)
+def step_deviation(t, scale, dt):
+    """Largest deviation ``|(t[i+1] - t[i]) - dt|`` of the times ``t * scale`` from the
+    period ``dt``, as NumPy's ``abs(diff(t * scale) - dt).max()``; inf if a time is not
+    finite (a chunk with such a time is not clean)."""
+    n = t.shape[0]
+    prev = float(t[0]) * scale
+    if not math.isfinite(prev):
+        return math.inf
+    dev = 0.0
+    for i in range(1, n):
+        cur = float(t[i]) * scale
+        if not math.isfinite(cur):
+            return math.inf
+        d = abs((cur - prev) - dt)
+        if d > dev:
+            dev = d
+        prev = cur
+    return dev

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -26,6 +27,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from rcatool import _stream_kernels as K
 from rcatool.errors import InputError
 from rcatool.io import PLAUSIBLE_DEGC, LogData, read_log
 from rcatool.logconfig import LogConfig
@@ -85,28 +87,34 @@ class RecordReader:
         return count_rows(self.paths)
 
     def __iter__(self) -> Iterator[Chunk]:
-        for path in self.paths:
-            self.sha256[path] = _file_sha256(path)
-            row = 0
-            for frame in _merge_small(_frames(path, self.chunk_rows, self.config)):
-                if len(frame) == 0:
-                    continue
-                yield self._chunk(path, row, frame)
-                row += len(frame)
+        # the files are hashed in a thread while their chunks are read and analysed
+        # (hashlib releases the GIL): the hash is not on the way to the first chunk
+        hashes = _Hasher(self.paths)
+        try:
+            for path in self.paths:
+                row = 0
+                for table in _merge_small(_frames(path, self.chunk_rows, self.config)):
+                    if table.num_rows == 0:
+                        continue
+                    yield self._chunk(path, row, table)
+                    row += table.num_rows
+            self.sha256.update(hashes.result())
+        finally:
+            hashes.cancel()
 
-    def _chunk(self, path: str, row: int, frame: pd.DataFrame) -> Chunk:
-        fast = self._fast(frame)
+    def _chunk(self, path: str, row: int, table: pa.Table) -> Chunk:
+        fast = self._fast(table)
         if fast is not None:
             log, start = fast
-            self.rows += log.rows
-            new = abs(start - self._next_s) > 0.5 * self.dt
-            if new:
-                return self._chunk_slow(path, row, frame)
-            self._next_s = start + len(log) * self.dt
-            return Chunk(start_s=start, log=log, new_segment=False, path=path, first_row=row)
-        return self._chunk_slow(path, row, frame)
+            if abs(start - self._next_s) <= 0.5 * self.dt:
+                self.rows += log.rows
+                self._next_s = start + len(log) * self.dt
+                return Chunk(start_s=start, log=log, new_segment=False, path=path,
+                             first_row=row)
+        # a gap, or anything but a clean chunk: the full reader (on a DataFrame)
+        return self._chunk_slow(path, row, table.to_pandas())
 
-    def _fast(self, frame: pd.DataFrame):
+    def _fast(self, table: pa.Table):
         """A clean chunk continuing the record, converted without the full reader.
 
         Taken only when the first chunk was read in canonical units with numeric
@@ -114,38 +122,38 @@ class RecordReader:
         record's, no missing or non-numeric value, temperatures inside
         PLAUSIBLE_DEGC and commands inside their valve limits; anything else goes
         through :func:`rcatool.io.read_log` (repairs, warnings, exact messages).
-        Returns (LogData, start_s) or None.
+        Read from the Arrow table directly (numeric columns without a copy; a
+        DataFrame is built only for the full reader). Returns (LogData, start_s)
+        or None.
         """
         src = self._sources
         if src is None or self._next_s is None:
             return None
         try:
-            t = frame[self._time_col].to_numpy()
-            cols = {k: frame[c].to_numpy() for k, c in src.items()}
+            t = _column(table, self._time_col)
+            cols = {k: _column(table, c) for k, c in src.items()}
         except KeyError:
             return None
         if t.dtype.kind not in "fi" or any(v.dtype.kind not in "fi" for v in cols.values()):
             return None
-        t = t.astype(float) * (1e-3 if self.config.time_unit == "ms" else 1.0)
         n = t.size
-        if n < 2 or not np.isfinite(t).all():
+        if n < 2:
             return None
-        d = np.diff(t)
-        if np.abs(d - self.dt).max() > 1e-6 * self.dt + 1e-9 * abs(t[-1]):
+        # one pass per column (rcatool._stream_kernels): the same checks as
+        # isfinite(t).all() and abs(diff(t) - dt).max() <= tolerance on the times,
+        # isfinite, min and max on the values
+        scale = 1e-3 if self.config.time_unit == "ms" else 1.0
+        t0, t1 = float(t[0]) * scale, float(t[-1]) * scale
+        if not K.step_deviation(t, scale, self.dt) <= 1e-6 * self.dt + 1e-9 * abs(t1):
             return None
         sig = {}
         for k, v in cols.items():
-            v = v.astype(float)
-            if not np.isfinite(v).all():
+            lo, hi = self.pc_limits.get(k, PLAUSIBLE_DEGC)
+            out = np.empty(n)
+            if not K.copy_checked(v, out, float(lo), float(hi)):
                 return None
-            if k in self.pc_limits:
-                lo, hi = self.pc_limits[k]
-                if v.min() < lo or v.max() > hi:
-                    return None
-            elif v.min() < PLAUSIBLE_DEGC[0] or v.max() > PLAUSIBLE_DEGC[1]:
-                return None
-            sig[k] = v
-        start = float(t[0]) - self._first_time
+            sig[k] = out
+        start = t0 - self._first_time
         log = LogData(path=None, sha256=None, rows=n, time_s=np.arange(n) * self.dt, t0=None,
                       dt=self.dt, signals=sig, segments=[(0, n)], sources=dict(src))
         return log, start
@@ -220,14 +228,23 @@ class RecordReader:
 MIN_CHUNK_ROWS = 1000
 
 
-def _merge_small(frames):
-    """Join batches shorter than MIN_CHUNK_ROWS to their predecessor."""
+def _column(table: pa.Table, name: str) -> np.ndarray:
+    """Column ``name`` of an Arrow table as a NumPy array (nulls as NaN); KeyError if
+    the table has no column of that name (or more than one)."""
+    i = table.schema.get_field_index(name)
+    if i < 0:
+        raise KeyError(name)
+    return table.column(i).to_numpy()
+
+
+def _merge_small(tables):
+    """Join Arrow tables shorter than MIN_CHUNK_ROWS to their predecessor."""
     held = None
-    for f in frames:
+    for f in tables:
         if held is None:
             held = f
-        elif len(f) < MIN_CHUNK_ROWS:
-            held = pd.concat([held, f], ignore_index=True)
+        elif f.num_rows < MIN_CHUNK_ROWS:
+            held = pa.concat_tables([held, f])
         else:
             yield held
             held = f
@@ -250,15 +267,53 @@ def count_rows(paths) -> int | None:
     return total
 
 
-def _file_sha256(path: str) -> str:
+def _file_sha256(path: str, stop: threading.Event | None = None) -> str | None:
+    """SHA-256 of a file (hex); None if ``stop`` is set before it is done."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 22), b""):
+            if stop is not None and stop.is_set():
+                return None
             h.update(block)
     return h.hexdigest()
 
 
-def _frames(path: str, chunk_rows: int, cfg: LogConfig) -> Iterator[pd.DataFrame]:
+class _Hasher:
+    """The SHA-256 of files, computed in a background thread (see RecordReader.__iter__)."""
+
+    def __init__(self, paths):
+        self._paths = list(paths)
+        self._out: dict = {}
+        self._exc: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, name="rcatool-sha256", daemon=True)
+        self._thread.start()
+
+    def _work(self):
+        try:
+            for p in self._paths:
+                digest = _file_sha256(p, self._stop)
+                if digest is None:
+                    return
+                self._out[p] = digest
+        except BaseException as exc:    # re-raised by result()
+            self._exc = exc
+
+    def result(self) -> dict:
+        """{path: hex digest} once every file is hashed (raises the thread's error)."""
+        self._thread.join()
+        if self._exc is not None:
+            raise self._exc
+        return dict(self._out)
+
+    def cancel(self):
+        """Stop hashing (iteration abandoned or failed) and wait for the thread."""
+        self._stop.set()
+        self._thread.join()
+
+
+def _frames(path: str, chunk_rows: int, cfg: LogConfig) -> Iterator[pa.Table]:
+    """The file's rows as Arrow tables of about ``chunk_rows`` rows."""
     low = path.lower()
     if not os.path.exists(path):
         raise InputError("file not found", path=path)
@@ -269,7 +324,7 @@ def _frames(path: str, chunk_rows: int, cfg: LogConfig) -> Iterator[pd.DataFrame
             # month of 10 Hz); without it memory stays flat at the same speed
             pf = pq.ParquetFile(path, pre_buffer=False)
             for batch in pf.iter_batches(batch_size=chunk_rows):
-                yield batch.to_pandas()
+                yield pa.Table.from_batches([batch])
             return
         if low.endswith((".csv", ".csv.gz", ".txt")):
             read = pacsv.ReadOptions(block_size=max(1 << 20, chunk_rows * 60),
@@ -284,10 +339,10 @@ def _frames(path: str, chunk_rows: int, cfg: LogConfig) -> Iterator[pd.DataFrame
                     pending.append(batch)
                     size += batch.num_rows
                     if size >= chunk_rows:
-                        yield pa.Table.from_batches(pending).to_pandas()
+                        yield pa.Table.from_batches(pending)
                         pending, size = [], 0
                 if pending:
-                    yield pa.Table.from_batches(pending).to_pandas()
+                    yield pa.Table.from_batches(pending)
             return
     except (pa.ArrowInvalid, OSError) as exc:
         raise InputError(f"cannot read: {str(exc).splitlines()[0]}", path=path) from None

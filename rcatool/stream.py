@@ -476,28 +476,41 @@ class StreamEngine:
                 self._valve_block(ch, blk, new)
 
         # the front end of this piece (above) overlapped the valves' work on the
-        # previous one, which must be done before this piece's starts
-        self.drain()
+        # previous one, which must be done before this piece's starts; that piece's
+        # timeline is added once the valves are busy again (it only reads its arrays)
+        done = self._wait()
         if self.pool is not None and len(self.channels) > 1:
             self._running = ([self.pool.submit(run, ch) for ch in self.channels], arrs)
         else:
             for ch in self.channels:
                 run(ch)
             self._running = ([], arrs)
+        if done is not None:
+            self._account(done)
 
-    def drain(self):
-        """Wait for the valves' work on the last piece, then add it to the timeline."""
+    def _wait(self) -> dict | None:
+        """Wait for the valves' work on the last piece; its arrays (None if none)."""
         if self._running is None:
-            return
+            return None
         futures, arrs = self._running
         self._running = None
         for f in futures:
             f.result()
+        return arrs
+
+    def _account(self, arrs: dict):
+        """A finished piece: add it to the timeline and the row count."""
         self.env.add(arrs["t"], {"Tp": arrs["Tp"], "Tu": arrs["Tu"], "pc1": arrs["pc1"],
                                  "pc2": arrs["pc2"], "e_T:process": arrs["eTr:process"],
                                  "e_T:utility": arrs["eTr:utility"]}, stride=self.env_stride)
         self.rows += len(arrs["t"])
         self.t_last = float(arrs["t"][-1])
+
+    def drain(self):
+        """Wait for the valves' work on the last piece, then add it to the timeline."""
+        done = self._wait()
+        if done is not None:
+            self._account(done)
 
     def flush(self):
         """End of the record: start on a record shorter than its baseline, finish the work."""

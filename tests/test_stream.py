@@ -287,6 +287,60 @@ def test_drift_tracker_is_the_running_median_of_block_means(seed):
     assert np.nanmax(np.abs(out - ref)) < 1e-12
 
 
+def test_clean_chunk_checks_equal_numpy():
+    """The reader's one-pass checks of a clean chunk equal the NumPy expressions."""
+    from rcatool import _stream_kernels as K
+    rng = np.random.default_rng(7)
+    t = np.arange(5000) * 0.1 + rng.normal(0, 1e-9, 5000)
+    for scale in (1.0, 1e-3):
+        ts = t * scale
+        assert K.step_deviation(t, scale, 0.1 * scale) == np.abs(np.diff(ts) - 0.1 * scale).max()
+    ti = np.arange(0, 500_000, 100, dtype=np.int64)          # integer milliseconds
+    assert K.step_deviation(ti, 1e-3, 0.1) == np.abs(np.diff(ti * 1e-3) - 0.1).max()
+    for bad in (np.nan, np.inf):
+        tb = t.copy()
+        tb[77] = bad
+        assert K.step_deviation(tb, 1.0, 0.1) == np.inf
+    v = rng.uniform(10.0, 90.0, 5000)
+    out = np.empty_like(v)
+    assert K.copy_checked(v, out, 0.0, 100.0) and np.array_equal(out, v)
+    assert K.copy_checked(v.astype(np.float32), out, 0.0, 100.0)
+    assert np.array_equal(out, v.astype(np.float32).astype(float))
+    for bad, lo, hi in ((np.nan, 0.0, 100.0), (np.inf, 0.0, np.inf), (-1.0, 0.0, 100.0),
+                        (101.0, 0.0, 100.0)):
+        vb = v.copy()
+        vb[4321] = bad
+        assert not K.copy_checked(vb, out, lo, hi)
+
+
+def test_reader_fast_path_equals_the_full_reader(two_hour):
+    """Clean chunks (read from Arrow without the full reader) equal read_log on them;
+    the file hash (computed in a thread meanwhile) is the file's."""
+    import hashlib
+
+    import pyarrow.parquet as pq
+
+    from rcatool.chunks import RecordReader
+    from rcatool.io import read_log
+    from rcatool.logconfig import LogConfig
+    cfg = LogConfig()
+    reader = RecordReader(paths=[two_hour], config=cfg, pc_limits={}, chunk_rows=20_000)
+    chunks = list(reader)
+    assert reader._sources is not None         # the later chunks took the fast path
+    frame = pq.read_table(two_hour).to_pandas()
+    assert reader.rows == len(frame) and sum(len(c.log) for c in chunks) == len(frame)
+    assert [c.new_segment for c in chunks] == [True] + [False] * (len(chunks) - 1)
+    for c in chunks[1:]:
+        ref = read_log(frame.iloc[c.first_row:c.first_row + len(c.log)], cfg)
+        assert set(ref.signals) == set(c.log.signals)
+        for k, v in ref.signals.items():
+            assert np.array_equal(v, c.log.signals[k]), k
+        assert c.start_s == pytest.approx(float(frame["time"].iloc[c.first_row]) -
+                                          float(frame["time"].iloc[0]), abs=1e-9)
+    with open(two_hour, "rb") as f:
+        assert reader.sha256[two_hour] == hashlib.sha256(f.read()).hexdigest()
+
+
 def test_reconstruct_kernel_equals_reconstruct_flows():
     from rcatool import _stream_kernels as K
     from rcatool.plant import default_plant
