@@ -297,12 +297,6 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
         raise click.BadParameter("several logs are one record only when streamed: drop "
                                  "--no-stream", param_hint="LOG")
     if stream:
-        explicit = click.get_current_context().get_parameter_source("self_calibrate") \
-            is not click.core.ParameterSource.DEFAULT
-        if self_calibrate and explicit:
-            raise click.BadParameter("not available when streaming; calibrate with "
-                                     "`rcatool calibrate` and pass --plant",
-                                     param_hint="--self-calibrate")
         result = _run_stream(paths, _load_plant(plant_path), settings, _mapping(maps), tz,
                              chunk_rows, baseline_until, quiet)
     else:

@@ -291,6 +291,8 @@ CHANGE_POINT_CRIT = 1.95
 #: measured between the medians of this long [s] just before and just after it.
 CHANGE_POINT_SIZE = 1.0
 CHANGE_POINT_LOCAL_S = 5.0
+#: Samples of each end of the baseline that fit its noise model (at least; or a quarter).
+CHANGE_POINT_AR_N = 600
 
 
 def _baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None:
@@ -312,7 +314,12 @@ def _baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None
     for name, (start, res) in residuals.items():
         if res.size < 60 or not np.isfinite(res).all():
             continue
-        phi = fit_ar(res)
+        # the noise model from the baseline's first or last quarter, whichever is the
+        # less persistent: a step inside the window makes an AR fit over it near-unit-
+        # root (whitening the step away), and a single step cannot be in both quarters
+        q = max(res.size // 4, min(res.size, CHANGE_POINT_AR_N))
+        phis = [fit_ar(part - np.median(part)) for part in (res[:q], res[-q:])]
+        phi = max(phis, key=lambda f: 1.0 - float(np.sum(f)))
         w, ok = whitened(np.ascontiguousarray(res - np.median(res)), phi)
         w = w[ok]
         sd = float(np.std(w))
@@ -435,6 +442,7 @@ def diagnose(source, plant: Plant | str | Path | None = None,
     front = _front_end(log, plant, settings, usable)
     residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
     cp = _baseline_change_point(residuals, dt)
+    faulty_base = False
     if cp is not None:
         k, fluid = cp
         t_cp = float(log.time_s[k])
@@ -446,13 +454,17 @@ def diagnose(source, plant: Plant | str | Path | None = None,
             bstop = shorter
             residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
         else:
+            faulty_base = True
             warnings.append(f"the baseline window looks faulty: the {fluid} model residual "
                             f"changes near {t_cp:.1f} s; thresholds set on it may hide a fault "
                             "that started there (choose a healthy window with --baseline-until)")
     calibration = None
-    if settings.calibrate and not plant.calibration:
-        plant, calibration = _self_calibrate(log, plant, (bstart, bstop), warnings)
-        if calibration is not None:
+    applied = ()
+    if settings.calibrate and not plant.calibration and faulty_base:
+        warnings.append("self-calibration skipped: the baseline looks faulty")
+    elif settings.calibrate and not plant.calibration:
+        plant, calibration, applied = _self_calibrate(log, plant, (bstart, bstop), warnings)
+        if applied:
             front = _front_end(log, plant, settings, usable)
             residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
     elif plant.calibration:
@@ -474,7 +486,8 @@ def diagnose(source, plant: Plant | str | Path | None = None,
         traces[valve.name] = tr
     fe = FrontEnd(Tp_smooth=arr["Tpm"], Tu_smooth=arr["Tum"], Fp=arr["Fp"], Fu=arr["Fu"],
                   estimator=front.estimator)
-    extra = {"calibration": _calibration_summary(plant, calibration)}
+    extra = {"calibration": _calibration_summary(plant, calibration,
+                                                 applied if calibration is not None else ())}
     return Diagnosis(log=log, plant=plant, settings=settings, valves=tuple(valves),
                      traces=traces, front=fe, warnings=tuple(warnings),
                      baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])),
@@ -501,23 +514,26 @@ def episodes_of(valves) -> tuple[Episode, ...]:
 def _self_calibrate(log: LogData, plant: Plant, base, warnings: list):
     """Fit what the healthy baseline identifies (hA, flow gains, inlets, sensor lag).
 
-    Returns the plant to diagnose with and the :class:`rcatool.calibrate.Calibration`
-    (None when nothing could be fitted). Large drifts from nominal are findings
+    Returns the plant to diagnose with, the :class:`rcatool.calibrate.Calibration`
+    (None when nothing could be fitted) and the names of the parameters applied
+    (empty: the nominal model is kept). Large drifts from nominal are findings
     in themselves (fouling, a mis-sized valve) and go into the warnings.
     """
     from rcatool.calibrate import self_calibrate
+    a, b = base
+    a = max(a, b - int(round(SELF_CAL_MAX_S / log.dt)))   # the baseline's last SELF_CAL_MAX_S
     try:
-        cal = self_calibrate(log, plant, base)
+        cal = self_calibrate(log, plant, (a, b))
     except (ConfigError, InputError, ValueError, np.linalg.LinAlgError) as exc:
         warnings.append(f"self-calibration on the baseline skipped: {exc}")
-        return plant, None
+        return plant, None, ()
     used = [p for p in cal.parameters if p.get("status") == "fitted" and p.get("std")
             and abs(p["value"] - p["nominal"]) > max(SELF_CAL_SIGMA * p["std"],
                                                      _self_cal_floor(p))]
     if not used:
-        return plant, None
+        return plant, cal, ()
     warnings.extend(f"calibration: {w}" for w in cal.drift_warnings)
-    return _apply_parameters(plant, used), cal
+    return _apply_parameters(plant, used), cal, tuple(p["name"] for p in used)
 
 
 #: Self-calibration applies a fitted parameter only when the data identify it and
@@ -532,6 +548,9 @@ SELF_CAL_SIGMA = 3.0
 SELF_CAL_FLOOR_REL = 0.01
 SELF_CAL_FLOOR_K = 0.1
 SELF_CAL_FLOOR_TAU_S = 0.05
+#: Longest stretch of the baseline self-calibration fits [s] (its cost grows with
+#: the window; ten minutes identify what a baseline can).
+SELF_CAL_MAX_S = 600.0
 
 
 def _self_cal_floor(p: dict) -> float:
@@ -557,14 +576,20 @@ def _apply_parameters(plant: Plant, params: list[dict]) -> Plant:
     return dc.replace(plant, process=proc, valves=tuple(valves[v.name] for v in plant.valves))
 
 
-def _calibration_summary(plant: Plant, cal) -> dict:
-    """What was calibrated, for the report: source, and per parameter value/std/drift."""
+def _calibration_summary(plant: Plant, cal, applied=()) -> dict:
+    """What was calibrated, for the report: source, and per parameter value/std/drift.
+
+    For a self-calibration every fitted parameter is listed with ``applied``
+    (True when the diagnosis used its value: more than SELF_CAL_SIGMA and the
+    accuracy floor away from nominal; else the nominal value was kept).
+    """
     if cal is not None:
         keep = ("name", "unit", "nominal", "value", "std", "status", "identifiable", "drift_pct",
                 "reason")
-        return {"source": "baseline self-calibration",
-                "parameters": [{k: p.get(k) for k in keep} for p in cal.parameters],
-                "drift_warnings": list(cal.drift_warnings)}
+        params = [{**{k: p.get(k) for k in keep}, "applied": p["name"] in applied}
+                  for p in cal.parameters]
+        return {"source": "baseline self-calibration", "applied": list(applied),
+                "parameters": params, "drift_warnings": list(cal.drift_warnings)}
     if plant.calibration:
         return {"source": "plant file", "table": dict(plant.calibration)}
     return {"source": "none (nominal plant)"}

@@ -53,6 +53,7 @@ from rcatool import derivative
 from rcatool.actuator import flow_gain, steady_travel
 from rcatool.chunks import DEFAULT_CHUNK_ROWS, RecordReader
 from rcatool.detection import CUSUM_CLIP, chi2_ppf, cusum_chunk, fit_cusum, siegmund_h
+from rcatool.drift import TAU_PER_WINDOW, new_trend_state, resolve_drift_model, trend_chunk
 from rcatool.errors import InputError
 from rcatool.faults import CAUSES
 from rcatool.io import LogData
@@ -165,8 +166,12 @@ class _Channel:
     """One valve: its model, kernel state, detectors and episodes."""
 
     def __init__(self, j: int, valve, plant: Plant, dt: float, est: dict, s: StreamSettings,
-                 speedup: float):
+                 speedup: float, drift_model: str = "level", warm_n: int = 0,
+                 drift_window_s: float = 120.0):
         self.j = j
+        self.drift_model = drift_model      # "trend" or "level" (rcatool.drift)
+        self.drift_tau_s = drift_window_s / TAU_PER_WINDOW
+        self.warm_n = warm_n
         self.nominal = valve
         self.name = valve.name
         self.own, self.other = ("Tp", "Tu") if j == 0 else ("Tu", "Tp")
@@ -177,7 +182,7 @@ class _Channel:
         self.est = est[self.own]
         self.nsub = max(1, int(math.ceil(dt / s.kernel_step_s - 1e-9)))
         self.block_n = max(1, int(round(1.0 / dt)))
-        self.nb = max(1, int(round(120.0 / (self.block_n * dt))))
+        self.nb = max(1, int(round(drift_window_s / (self.block_n * dt))))
         self.dev = {c: 0.0 for c in CAUSES}
         self.P = np.zeros(K.P_SIZE)
         self.S = np.zeros(K.S_SIZE)
@@ -238,6 +243,13 @@ class _Channel:
         self.P[K.P_KF_K:K.P_KF_K + 3] = K3
 
     def reset_drift(self):
+        """Fresh drift trackers of both residuals (after a restart of the chain)."""
+        if self.drift_model == "trend":
+            self.TS = [new_trend_state(self.block_n * self.dt, self.drift_tau_s)
+                       for _ in range(2)]
+            # the replay's start-up transient must not seed the trend (as in pipeline)
+            self.drift_skip = self.warm_n
+            return
         self.DB = np.zeros((2, self.block_n))       # the open block's values
         self.DR = np.zeros((2, self.nb))
         self.DS = np.zeros((2, self.nb))
@@ -264,10 +276,23 @@ class _Channel:
                       A[self.other + "_c"][lo:hi], A["Tin:" + self.name][lo:hi],
                       e, A["eTr:" + self.name][lo:hi], A["X:" + self.name][lo:hi],
                       A["Fh:" + self.name][lo:hi])
+        eTr, eT = A["eTr:" + self.name][lo:hi], A["eT:" + self.name][lo:hi]
+        if self.drift_model == "trend":
+            k = min(self.drift_skip, hi - lo)
+            if k:
+                self.drift_skip -= k
+                e_in, eT_in = e.copy(), eTr.copy()
+                e_in[:k] = np.nan
+                eT_in[:k] = np.nan
+            else:
+                e_in, eT_in = e, eTr
+            trend_chunk(e_in, e, self.block_n, self.TS[0])
+            trend_chunk(eT_in, eT, self.block_n, self.TS[1])
+            return
         K.drift_chunk(e, e, self.DB[0], self.DR[0], self.DS[0], self.DM[0], self.block_n,
                       self.nb)
-        K.drift_chunk(A["eTr:" + self.name][lo:hi], A["eT:" + self.name][lo:hi], self.DB[1],
-                      self.DR[1], self.DS[1], self.DM[1], self.block_n, self.nb)
+        K.drift_chunk(eTr, eT, self.DB[1], self.DR[1], self.DS[1], self.DM[1], self.block_n,
+                      self.nb)
 
     # detectors -----------------------------------------------------------------------
     def reset_detectors(self):
@@ -427,6 +452,8 @@ class StreamEngine:
         self._running = None            # (futures, arrays) of the piece the valves work on
         self._seg_t0 = None
         self._seg_row = 0
+        self.calibration = None         # report block of the baseline self-calibration
+        self.drift_model = "level"      # resolved at the baseline (rcatool.drift)
 
     # input ---------------------------------------------------------------------------
     def feed(self, start_s: float, log: LogData, new_segment: bool):
@@ -552,12 +579,42 @@ class StreamEngine:
         front = PL._front_end(lb, self.plant, self.ds, [(0, nb)])
         res = PL._baseline_residuals(lb, self.plant, front, (warm, nb), (0, nb))
         cp = PL._baseline_change_point(res, self.dt)
+        faulty_base = False
         if cp is not None:
             k, fluid = cp
-            self.warnings.append(
-                f"the baseline window looks faulty: the {fluid} model residual changes near "
-                f"{first['t'][k]:.1f} s; thresholds set on it may hide a fault that started there "
-                "(choose a healthy window with --baseline-until)")
+            shorter = k - int(round(2.0 / self.dt))
+            if self.ds.baseline_until_s is None and shorter * self.dt >= PL.BASELINE_MIN_S:
+                # as in memory: the default baseline ends before the change
+                self.warnings.append(
+                    f"the default baseline looked faulty: the {fluid} model residual changes "
+                    f"near {first['t'][k]:.1f} s; the baseline was shortened to end at "
+                    f"{first['t'][shorter]:.1f} s (give --baseline-until to choose it)")
+                nb = shorter
+                sig = {key: v[:nb] for key, v in first.items() if key != "t"}
+                lb = LogData(path=None, sha256=None, rows=nb,
+                             time_s=first["t"][:nb] - first["t"][0], t0=None, dt=self.dt,
+                             signals=sig, segments=[(0, nb)])
+                warm = min(warm, nb)
+                front = PL._front_end(lb, self.plant, self.ds, [(0, nb)])
+                res = PL._baseline_residuals(lb, self.plant, front, (warm, nb), (0, nb))
+            else:
+                faulty_base = True
+                self.warnings.append(
+                    f"the baseline window looks faulty: the {fluid} model residual changes near "
+                    f"{first['t'][k]:.1f} s; thresholds set on it may hide a fault that started "
+                    "there (choose a healthy window with --baseline-until)")
+        self.drift_model = resolve_drift_model(self.ds.drift_model,
+                                               "Tpi" in sig and "Tui" in sig)
+        if self.ds.calibrate and not self.plant.calibration and faulty_base:
+            self.warnings.append("self-calibration skipped: the baseline looks faulty")
+        elif self.ds.calibrate and not self.plant.calibration:
+            # as in pipeline.diagnose: what the baseline identifies, if it matters
+            plant, cal, applied = PL._self_calibrate(lb, self.plant, (warm, nb), self.warnings)
+            self.calibration = PL._calibration_summary(plant, cal, applied)
+            if applied:
+                self.plant = plant
+                front = PL._front_end(lb, plant, self.ds, [(0, nb)])
+                res = PL._baseline_residuals(lb, plant, front, (warm, nb), (0, nb))
         if self.ds.estimator_r is None:
             r_fix = PL._noise_from_baseline(front, res)
             if r_fix:
@@ -569,7 +626,9 @@ class StreamEngine:
         self.env = _Envelope(_nice_step(total_s, self.s.timeline_buckets),
                              ["Tp", "Tu", "pc1", "pc2", "e_T:process", "e_T:utility"])
         self.channels = [_Channel(j, v, self.plant, self.dt, self.est, self.s,
-                                  self.ds.observer_speedup) for j, v in enumerate(self.plant.valves)]
+                                  self.ds.observer_speedup, self.drift_model, warm,
+                                  self.ds.drift_window_s)
+                         for j, v in enumerate(self.plant.valves)]
         self.keep = int(round(HISTORY_S / self.dt))
         # the timeline is drawn from 1-s samples (its buckets are >= 1 s)
         self.env_stride = max(1, int(round(1.0 / self.dt)))
@@ -822,7 +881,7 @@ class StreamEngine:
 
     def _confirm(self, ch: _Channel, c: int, hi: int):
         """Fit the causes around a pending alarm; update episodes and the model."""
-        from rcatool.pipeline import CONFIRM_BIC, CONFIRM_SIGMA
+        from rcatool.pipeline import ONSET_SLACK_S, unconfirmed
         p = ch.pending
         ch.pending = None
         h = ch.hist
@@ -855,9 +914,9 @@ class StreamEngine:
             return
         iso = isolate(model, pc, ctx, self.dt, x0, (0, b - a), kd - a, phi)
         top = iso.best
-        significant = not (np.isfinite(top.delta_std) and top.delta_std > 0) or \
-            abs(top.delta) > CONFIRM_SIGMA * top.delta_std
-        if iso.null_bic - top.bic < CONFIRM_BIC or not significant:
+        late = top.onset_index > kd - a + int(round(ONSET_SLACK_S / self.dt))
+        if late or unconfirmed(model, top.cause, top.delta, top.delta_std,
+                               iso.null_bic - top.bic, self.ds.detection.floor_fraction):
             ch.rejected += 1
             return
         onset_s = float(t[a + top.onset_index]) if a + top.onset_index < h.n else float(t[kd])
@@ -951,7 +1010,7 @@ class StreamEngine:
         """
         from rcatool.faults import CAUSE_IDS
         from rcatool.isolation import AMBIGUITY_BIC, _Problem, _bic
-        from rcatool.pipeline import CONFIRM_BIC, CONFIRM_SIGMA
+        from rcatool.pipeline import CONFIRM_BIC, CONFIRM_SIGMA, unconfirmed
         t = ch.hist.a["t"]
         growing = [e for e in sorted(ch.active.values(), key=lambda e: -e.detection_s)
                    if e.kind == "incipient"]
@@ -979,7 +1038,10 @@ class StreamEngine:
         same = [f for e in sorted(ch.active.values(), key=lambda e: -e.detection_s)
                 for f in fits if f[0] == e.cause and confirmed(f)]
         best = fits[0]
-        if not same and not confirmed(best):
+        # a new episode must also matter (the confirmation floor of pipeline.unconfirmed)
+        if not same and (not confirmed(best) or unconfirmed(
+                model, best[0], best[1], best[2], null - best[3],
+                self.ds.detection.floor_fraction)):
             ch.rejected += 1
             return
         rivals = tuple(f[0] for f in fits[1:] if f[3] - best[3] < AMBIGUITY_BIC)
@@ -1117,10 +1179,11 @@ class StreamEngine:
             warnings.append(f"an alarm on the {', '.join(pend)} valve less than "
                             f"{FIT_AFTER_S:.0f} s before the end of the record could not be "
                             "confirmed (too little data after it)")
+        settings_dict = {**settings_dict, "drift_model": self.drift_model}
         return Diagnosis(log=info, plant=self.plant, settings=_SettingsView(settings_dict),
                          valves=tuple(valves), traces={}, front=None, warnings=tuple(warnings),
                          baseline=self.baseline_span,
-                         extra={"calibration": _calibration(self.plant)},
+                         extra={"calibration": self.calibration or _calibration(self.plant)},
                          episodes=tuple(episodes), timeline=self.env.timeline())
 
     def _episode(self, ch: _Channel, ep: _Ep) -> Episode:

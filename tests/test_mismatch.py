@@ -97,3 +97,26 @@ def test_confirmation_floor_small_fits_are_model_error():
     assert "sigma" in unconfirmed(v, "pressure_drop", 0.2 * v.dP, 0.1 * v.dP, 100.0, 0.005)
     small_mu = 0.5 * MIN_FRICTION_FRACTION * v.mu
     assert "friction" in unconfirmed(v, "stem_friction", small_mu, 1.0, 100.0, 0.005)
+
+
+def test_self_calibration_is_reported():
+    """Default diagnose on a lagging sensor: the baseline fit applies the lag and says so."""
+    from rcatool.report.content import calibration_text
+    from rcatool.report.text import summary_text
+    true, _ = mismatched_plant(None, 31, hA=None, cv=None, inlet=None, tau=(1.0, 1.2))
+    scen = Scenario(name="lag", duration=400.0, noise=0.02, excitation="prbs", seed=31)
+    d = diagnose(simulate(scen, true).log)
+    rep = json.loads(json.dumps(d.to_report()))
+    jsonschema.validate(rep, SCHEMA)
+    cal = rep["calibration"]
+    assert cal["source"] == "baseline self-calibration"
+    assert "sensor_tau" in cal["applied"]
+    tau = next(p for p in cal["parameters"] if p["name"] == "sensor_tau")
+    assert tau["applied"] and abs(tau["value"] - true.process.sensor_tau) <= 3 * tau["std"] + 0.02
+    assert d.plant.process.sensor_tau == tau["value"]
+    assert "sensor_tau" in calibration_text(cal)
+    assert summary_text(rep).splitlines()[1].startswith("model: baseline self-calibration applied")
+    for v in d.valves:
+        assert v.status == "healthy", (v.valve, v.detection, v.notes)
+    off = diagnose(simulate(scen, true).log, calibrate=False).to_report()["calibration"]
+    assert off["source"] == "none (nominal plant)"

@@ -217,7 +217,9 @@ def test_cli_concat_directory_and_refusals(tmp_path, two_hour):
     assert res.exit_code == 0, res.output
     assert len(json.loads(res.stdout)["episodes"]) == 2
     assert r.invoke(cli, ["diagnose", str(folder)]).exit_code == 2          # a directory
-    assert r.invoke(cli, ["diagnose", two_hour, "--stream", "--self-calibrate"]).exit_code == 2
+    res = r.invoke(cli, ["diagnose", two_hour, "--stream", "--no-calibrate", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["calibration"]["source"] == "none (nominal plant)"
 
 
 def test_progress_bar_counts_rows():

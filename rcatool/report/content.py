@@ -369,10 +369,31 @@ def reproducibility(d, report: dict) -> dict:
              ("Input sha256", src["sha256"]),
              ("Plant", report["plant"]["name"]),
              ("Plant config sha256", report["plant"]["config_sha256"]),
-             ("Baseline window", f"{fmt_time(b.get('from_s'))} to {fmt_time(b.get('to_s'))}")]
+             ("Baseline window", f"{fmt_time(b.get('from_s'))} to {fmt_time(b.get('to_s'))}"),
+             ("Model calibration", calibration_text(report.get("calibration") or {}))]
     return {"facts": facts, "plant_toml": plant_to_toml(d.plant),
             "settings_json": json.dumps(report.get("settings") or {}, indent=2),
             "estimator": est_rows,
             "warnings": [humanize(w) for w in report["data_quality"]["warnings"]],
             "gaps": [f"{fmt_time(g['from_s'])} to {fmt_time(g['to_s'])}"
                      for g in report["data_quality"].get("gaps") or []]}
+
+
+def calibration_text(cal: dict) -> str:
+    """One line on the model the diagnosis used: nominal, a plant file, or self-calibrated."""
+    src = cal.get("source", "none")
+    if src != "baseline self-calibration":
+        return src
+    applied = [p for p in cal.get("parameters", []) if p.get("applied")]
+    if not applied:
+        return ("baseline self-calibration: nominal model kept (every fitted value within "
+                "3 sigma or the model's accuracy of nominal)")
+    parts = []
+    for p in applied:
+        unit = p.get("unit") or ""
+        drift = p["value"] - p["nominal"]
+        pct = f" ({p['drift_pct']:+.1f} %)" if p.get("drift_pct") is not None and \
+            p["name"] not in ("Tpi", "Tui", "sensor_tau") else ""
+        parts.append(f"{p['name']} {fmt_number(p['value'], 4)} {unit}, {drift:+.3g} from "
+                     f"nominal{pct}")
+    return "baseline self-calibration applied: " + "; ".join(parts)

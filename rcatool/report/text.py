@@ -32,6 +32,10 @@ def summary_text(report: dict, *, colour: bool = False) -> str:
     lines = [f"rcatool {report['tool_version']}: {src['path']} ({src['rows']} rows, "
              f"{src['t_start_s']:.1f}-{src['t_end_s']:.1f} s at "
              f"{1.0 / src['sample_period_s']:.3g} Hz)"]
+    cal = report.get("calibration") or {}
+    if cal.get("applied") or cal.get("source") == "plant file":
+        from rcatool.report.content import calibration_text
+        lines.append("model: " + calibration_text(cal))
     for v in report["valves"]:
         head = f"{v['valve'].upper():<8} valve  " + _paint(f"{STATUS_WORDS[v['status']]:<12}",
                                                            v["status"], colour)
