@@ -30,7 +30,7 @@ from rcatool.errors import ConfigError, InputError
 from rcatool.drift import resolve_drift_model
 from rcatool.faults import CAUSES, steady_flow_fraction
 from rcatool.io import LogData, read_log
-from rcatool.isolation import FluidContext, fit_ar, isolate, whitened
+from rcatool.isolation import FluidContext, fit_ar, isolate, ranked_by, whitened
 from rcatool.movetest import move_test
 from rcatool.replay import smooth_given_flow
 from rcatool.observers import DEFAULT_GAMMA, DEFAULT_SPEEDUP, design_observer, \
@@ -736,6 +736,7 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
         a = max(seg[0] + warm, back)
         after = MOVE_FIT_AFTER_S if alarm.rule == "move_test" else FIT_AFTER_S
         b = min(seg[1], max(kd, alarm.alarm_index) + int(round(after / dt)) + 1)
+        # whether there is a change, and how much: the plain fit
         iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi)
         detection = Detection(index=kd, time_s=float(log.time_s[kd]), threshold=alarm.threshold,
                               peak_residual=alarm.peak, scale_s=alarm.window_s, rule=alarm.rule,
@@ -750,6 +751,18 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
             why = (f"the fitted change starts at {log.time_s[top.onset_index]:.1f} s, after "
                    "the alarm")
         if not why:
+            # which cause of an abrupt change: judged beyond a slow drift in the window
+            # (isolation.ranked_by), when that cause's own plain fit confirms it too; a
+            # ramp is too close to the drift's slope for that judgement, so incipient
+            # changes keep the plain ranking
+            if top.ramp_s == 0.0:
+                named = ranked_by(isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi,
+                                          detrend=True), iso)
+                nb_ = named.best
+                if nb_.ramp_s == 0.0 and not unconfirmed(
+                        valve, nb_.cause, nb_.delta, nb_.delta_std, named.null_bic - nb_.bic,
+                        s.detection.floor_fraction):
+                    iso, top, cause = named, nb_, CAUSES[nb_.cause]
             break
         notes.append(f"an alarm at {detection.time_s:.1f} s ({detection.rule} rule) was not "
                      f"confirmed by the offline fit (best: {top.cause} "

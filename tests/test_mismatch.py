@@ -120,3 +120,43 @@ def test_self_calibration_is_reported():
         assert v.status == "healthy", (v.valve, v.detection, v.notes)
     off = diagnose(simulate(scen, true).log, calibrate=False).to_report()["calibration"]
     assert off["source"] == "none (nominal plant)"
+
+
+def test_ranked_by_takes_names_from_one_fit_and_sizes_from_the_other():
+    from rcatool.isolation import CandidateFit, Isolation, ranked_by
+
+    def fit(cause, delta, bic, score=0.0):
+        return CandidateFit(cause=cause, delta=delta, onset_index=10, ramp_s=0.0, ssr=1.0, n=100,
+                            bic=bic, residual_rms=0.1, score=score, delta_std=1.0)
+
+    ranking = Isolation(candidates=(fit("stem_friction", 9.0, -50.0, 0.9),
+                                    fit("pressure_drop", 8.0, -40.0, 0.1)),
+                        null_bic=-10.0, window=(0, 100), ambiguous_with=(), confidence=0.9,
+                        commands_moved=True, isolation_index=42)
+    sizing = Isolation(candidates=(fit("pressure_drop", 123.0, -60.0, 0.7),
+                                   fit("stem_friction", 456.0, -55.0, 0.3)),
+                       null_bic=-20.0, window=(0, 100), ambiguous_with=("stem_friction",),
+                       confidence=0.7, commands_moved=True, isolation_index=7)
+    got = ranked_by(ranking, sizing)
+    assert [c.cause for c in got.candidates] == ["stem_friction", "pressure_drop"]
+    assert [c.delta for c in got.candidates] == [456.0, 123.0]
+    assert [c.score for c in got.candidates] == [0.9, 0.1]
+    assert got.best.bic == -55.0 and got.null_bic == -20.0
+    assert got.confidence == 0.9 and got.ambiguous_with == () and got.isolation_index == 42
+
+
+def test_detrended_residual_has_no_offset_or_slope():
+    from rcatool.isolation import _Problem
+    rng = np.random.default_rng(5)
+    n = 400
+    t = np.linspace(-1.0, 1.0, n)
+    prob = _Problem.__new__(_Problem)                 # only the projection is exercised
+    prob.phi, prob._basis = np.zeros(0), {}
+    noise = rng.normal(size=n)
+    ok = np.ones(n, dtype=bool)
+    out = prob._without_trend(0.7 - 2.0 * t + noise, ok)
+    assert abs(out @ np.ones(n)) < 1e-9 and abs(out @ t) < 1e-9
+    # = the noise minus its own offset-and-slope fit (hand: least squares on [1, t])
+    A = np.column_stack([np.ones(n), t])
+    expected = noise - A @ np.linalg.lstsq(A, noise, rcond=None)[0]
+    assert np.allclose(out, expected)
