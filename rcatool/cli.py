@@ -120,6 +120,7 @@ drift_option = click.option(
          "and end), 'level' only offsets (ramps stay visible; a wander alarms); 'auto' = "
          "level when the log has both Tpi and Tui, else trend.")
 
+
 @cli.command()
 @click.option("--scenario", type=click.Choice(["healthy", "case-a", "case-b", "custom"]),
               default="custom", show_default=True,

@@ -149,9 +149,8 @@ def remove_level(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
     change over much more than ``window_s`` and keeps ramps (a ramp of slope
     s leaves about ``s * window_s / 2``), so incipient faults are seen while
     they grow; a wander of slope s leaves the same, hence :func:`remove_trend`
-    where inlets wander. The
-    median is taken over 1 s block medians, so the cost does not grow with the
-    window. ``window_s <= 0`` returns ``e`` unchanged.
+    where inlets wander. The median is taken over 1 s block medians, so the
+    cost does not grow with the window. ``window_s <= 0`` returns ``e`` unchanged.
     """
     e = np.asarray(e, dtype=float)
     if window_s <= 0 or e.size == 0:
@@ -175,7 +174,6 @@ def remove_level(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
     # the level known at sample i is that of the blocks completed before it
     idx = np.arange(e.size) // blk - 1
     lev = np.where(idx >= 0, level[np.clip(idx, 0, max(nb - 1, 0))] if nb else 0.0, np.nan)
-    lev = np.where(np.isfinite(lev), lev, np.nan)
     first = np.flatnonzero(np.isfinite(lev))
     if first.size:
         lev[: first[0]] = lev[first[0]]
@@ -190,13 +188,13 @@ def remove_level(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
 DRIFT_MODELS = ("auto", "trend", "level")
 
 
-def resolve_drift_model(model: str, inlets_logged: bool) -> str:
-    """The tracker ``model`` stands for on a log (``inlets_logged``: both Tpi and Tui)."""
+def resolve_drift_model(model: str, signals) -> str:
+    """The tracker ``model`` stands for on a log whose columns are ``signals`` (a mapping)."""
     if model not in DRIFT_MODELS:
         from rcatool.errors import ConfigError
         raise ConfigError(f"drift model {model!r}: expected one of {', '.join(DRIFT_MODELS)}")
     if model == "auto":
-        return "level" if inlets_logged else "trend"
+        return "level" if "Tpi" in signals and "Tui" in signals else "trend"
     return model
 
 

@@ -435,39 +435,23 @@ def diagnose(source, plant: Plant | str | Path | None = None,
     first = usable[0]
     # the drift tracker actually used (reported in the settings)
     settings = dataclasses.replace(settings, drift_model=resolve_drift_model(
-        settings.drift_model, "Tpi" in log.signals and "Tui" in log.signals))
+        settings.drift_model, log.signals))
     bstop = _baseline_stop(log, first, settings)
     warm = int(round(settings.detection.warmup_s / dt))
     bstart = min(first[0] + warm, bstop)
     front = _front_end(log, plant, settings, usable)
     residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
-    cp = _baseline_change_point(residuals, dt)
-    faulty_base = False
-    if cp is not None:
-        k, fluid = cp
-        t_cp = float(log.time_s[k])
-        shorter = k - int(round(2.0 / dt))
-        if settings.baseline_until_s is None and (shorter - first[0]) * dt >= BASELINE_MIN_S:
-            warnings.append(f"the default baseline looked faulty: the {fluid} model residual "
-                            f"changes near {t_cp:.1f} s; the baseline was shortened to end at "
-                            f"{log.time_s[shorter]:.1f} s (give --baseline-until to choose it)")
-            bstop = shorter
-            residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
-        else:
-            faulty_base = True
-            warnings.append(f"the baseline window looks faulty: the {fluid} model residual "
-                            f"changes near {t_cp:.1f} s; thresholds set on it may hide a fault "
-                            "that started there (choose a healthy window with --baseline-until)")
-    calibration = None
-    applied = ()
-    if settings.calibrate and not plant.calibration and faulty_base:
-        warnings.append("self-calibration skipped: the baseline looks faulty")
-    elif settings.calibrate and not plant.calibration:
-        plant, calibration, applied = _self_calibrate(log, plant, (bstart, bstop), warnings)
-        if applied:
-            front = _front_end(log, plant, settings, usable)
-            residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
-    elif plant.calibration:
+    stop, faulty_base = _baseline_verdict(_baseline_change_point(residuals, dt), log.time_s,
+                                          first[0], dt, settings, warnings)
+    if stop is not None:
+        bstop = stop
+        residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
+    plant, calibration, applied = _calibrate_on_baseline(log, plant, (bstart, bstop), settings,
+                                                         faulty_base, warnings)
+    if applied:
+        front = _front_end(log, plant, settings, usable)
+        residuals = _baseline_residuals(log, plant, front, (bstart, bstop), first)
+    if plant.calibration:
         warnings.extend(f"stored calibration: {w}" for w in
                         plant.calibration.get("drift_warnings", []) or [])
     if settings.estimator_r is None:
@@ -486,8 +470,7 @@ def diagnose(source, plant: Plant | str | Path | None = None,
         traces[valve.name] = tr
     fe = FrontEnd(Tp_smooth=arr["Tpm"], Tu_smooth=arr["Tum"], Fp=arr["Fp"], Fu=arr["Fu"],
                   estimator=front.estimator)
-    extra = {"calibration": _calibration_summary(plant, calibration,
-                                                 applied if calibration is not None else ())}
+    extra = {"calibration": _calibration_summary(plant, calibration, applied)}
     return Diagnosis(log=log, plant=plant, settings=settings, valves=tuple(valves),
                      traces=traces, front=fe, warnings=tuple(warnings),
                      baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])),
@@ -509,6 +492,50 @@ def episodes_of(valves) -> tuple[Episode, ...]:
                            kind="incipient" if r.ramp_s > 0 else "abrupt", ramp_s=r.ramp_s,
                            trend=(TrendPoint(det.time_s, r.estimated_change, r.change_std),)))
     return tuple(sorted(out, key=lambda e: e.onset_s))
+
+
+def _baseline_verdict(cp, time_s, seg_start: int, dt: float, settings: DiagnoseSettings,
+                      warnings: list) -> tuple[int | None, bool]:
+    """What a change-point ``cp`` in the baseline means: (new baseline stop or None, faulty).
+
+    A default baseline that holds a change ends 2 s before it, when at least
+    BASELINE_MIN_S from the segment start ``seg_start`` remain; a baseline the
+    user chose, or one too short to cut, is kept and called faulty (thresholds
+    set on it may hide a fault, and it must not calibrate the plant). Either
+    way the warning goes into ``warnings``; ``time_s`` gives the times it names.
+    Shared by the in-memory and streaming paths.
+    """
+    if cp is None:
+        return None, False
+    k, fluid = cp
+    shorter = k - int(round(2.0 / dt))
+    if settings.baseline_until_s is None and (shorter - seg_start) * dt >= BASELINE_MIN_S:
+        warnings.append(f"the default baseline looked faulty: the {fluid} model residual "
+                        f"changes near {float(time_s[k]):.1f} s; the baseline was shortened to "
+                        f"end at {float(time_s[shorter]):.1f} s (give --baseline-until to "
+                        "choose it)")
+        return shorter, False
+    warnings.append(f"the baseline window looks faulty: the {fluid} model residual changes "
+                    f"near {float(time_s[k]):.1f} s; thresholds set on it may hide a fault that "
+                    "started there (choose a healthy window with --baseline-until)")
+    return None, True
+
+
+def _calibrate_on_baseline(log: LogData, plant: Plant, base, settings: DiagnoseSettings,
+                           faulty: bool, warnings: list):
+    """The default self-calibration of a diagnosis: (plant, Calibration or None, applied).
+
+    Not run when ``settings.calibrate`` is off or the plant file carries a
+    stored calibration; skipped, with a warning, when the baseline looks
+    ``faulty``; else :func:`_self_calibrate`. Shared by the in-memory and
+    streaming paths.
+    """
+    if not settings.calibrate or plant.calibration:
+        return plant, None, ()
+    if faulty:
+        warnings.append("self-calibration skipped: the baseline looks faulty")
+        return plant, None, ()
+    return _self_calibrate(log, plant, base, warnings)
 
 
 def _self_calibrate(log: LogData, plant: Plant, base, warnings: list):
@@ -686,7 +713,7 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     # from the end of each segment's warm-up (the replay's start-up transient
     # would otherwise seed the tracker with a slope that is not there)
     warm = int(round(s.detection.warmup_s / dt))
-    drift = resolve_drift_model(s.drift_model, "Tpi" in log.signals and "Tui" in log.signals)
+    drift = resolve_drift_model(s.drift_model, log.signals)   # as resolved by diagnose()
     for a, b in segs:
         w = min(b, a + warm)
         e[a:w] = np.nan

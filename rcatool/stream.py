@@ -452,7 +452,7 @@ class StreamEngine:
         self._running = None            # (futures, arrays) of the piece the valves work on
         self._seg_t0 = None
         self._seg_row = 0
-        self.calibration = None         # report block of the baseline self-calibration
+        self._cal, self._applied = None, ()   # baseline self-calibration, what it applied
         self.drift_model = "level"      # resolved at the baseline (rcatool.drift)
 
     # input ---------------------------------------------------------------------------
@@ -572,49 +572,31 @@ class StreamEngine:
         if nb < derivative.MIN_SAMPLES:
             raise InputError(f"the record's first segment has {nb} samples: too short for a "
                              f"baseline (need {derivative.MIN_SAMPLES})")
-        sig = {k: v[:nb] for k, v in first.items() if k != "t"}
-        lb = LogData(path=None, sha256=None, rows=nb, time_s=first["t"][:nb] - first["t"][0],
-                     t0=None, dt=self.dt, signals=sig, segments=[(0, nb)])
+        def baseline(nb):
+            """The first nb rows as a log, and the nominal model's residuals on them."""
+            lb = LogData(path=None, sha256=None, rows=nb, time_s=first["t"][:nb] - first["t"][0],
+                         t0=None, dt=self.dt,
+                         signals={key: v[:nb] for key, v in first.items() if key != "t"},
+                         segments=[(0, nb)])
+            front = PL._front_end(lb, self.plant, self.ds, [(0, nb)])
+            return lb, front, PL._baseline_residuals(lb, self.plant, front, (warm, nb), (0, nb))
+
         warm = min(int(round(self.ds.detection.warmup_s / self.dt)), nb)
-        front = PL._front_end(lb, self.plant, self.ds, [(0, nb)])
-        res = PL._baseline_residuals(lb, self.plant, front, (warm, nb), (0, nb))
-        cp = PL._baseline_change_point(res, self.dt)
-        faulty_base = False
-        if cp is not None:
-            k, fluid = cp
-            shorter = k - int(round(2.0 / self.dt))
-            if self.ds.baseline_until_s is None and shorter * self.dt >= PL.BASELINE_MIN_S:
-                # as in memory: the default baseline ends before the change
-                self.warnings.append(
-                    f"the default baseline looked faulty: the {fluid} model residual changes "
-                    f"near {first['t'][k]:.1f} s; the baseline was shortened to end at "
-                    f"{first['t'][shorter]:.1f} s (give --baseline-until to choose it)")
-                nb = shorter
-                sig = {key: v[:nb] for key, v in first.items() if key != "t"}
-                lb = LogData(path=None, sha256=None, rows=nb,
-                             time_s=first["t"][:nb] - first["t"][0], t0=None, dt=self.dt,
-                             signals=sig, segments=[(0, nb)])
-                warm = min(warm, nb)
-                front = PL._front_end(lb, self.plant, self.ds, [(0, nb)])
-                res = PL._baseline_residuals(lb, self.plant, front, (warm, nb), (0, nb))
-            else:
-                faulty_base = True
-                self.warnings.append(
-                    f"the baseline window looks faulty: the {fluid} model residual changes near "
-                    f"{first['t'][k]:.1f} s; thresholds set on it may hide a fault that started "
-                    "there (choose a healthy window with --baseline-until)")
-        self.drift_model = resolve_drift_model(self.ds.drift_model,
-                                               "Tpi" in sig and "Tui" in sig)
-        if self.ds.calibrate and not self.plant.calibration and faulty_base:
-            self.warnings.append("self-calibration skipped: the baseline looks faulty")
-        elif self.ds.calibrate and not self.plant.calibration:
-            # as in pipeline.diagnose: what the baseline identifies, if it matters
-            plant, cal, applied = PL._self_calibrate(lb, self.plant, (warm, nb), self.warnings)
-            self.calibration = PL._calibration_summary(plant, cal, applied)
-            if applied:
-                self.plant = plant
-                front = PL._front_end(lb, plant, self.ds, [(0, nb)])
-                res = PL._baseline_residuals(lb, plant, front, (warm, nb), (0, nb))
+        lb, front, res = baseline(nb)
+        # as in memory: a default baseline that holds a change ends before it
+        stop, faulty_base = PL._baseline_verdict(PL._baseline_change_point(res, self.dt),
+                                                 first["t"], 0, self.dt, self.ds, self.warnings)
+        if stop is not None:
+            nb = stop
+            warm = min(warm, nb)
+            lb, front, res = baseline(nb)
+        self.drift_model = resolve_drift_model(self.ds.drift_model, lb.signals)
+        plant, self._cal, self._applied = PL._calibrate_on_baseline(
+            lb, self.plant, (warm, nb), self.ds, faulty_base, self.warnings)
+        if self._applied:
+            self.plant = plant
+            front = PL._front_end(lb, plant, self.ds, [(0, nb)])
+            res = PL._baseline_residuals(lb, plant, front, (warm, nb), (0, nb))
         if self.ds.estimator_r is None:
             r_fix = PL._noise_from_baseline(front, res)
             if r_fix:
@@ -1159,6 +1141,7 @@ class StreamEngine:
 
     # result --------------------------------------------------------------------------
     def finish(self, info: RecordInfo, settings_dict: dict) -> Diagnosis:
+        from rcatool.pipeline import _calibration_summary
         self.flush()
         if self.pool is not None:
             self.pool.shutdown()
@@ -1183,7 +1166,8 @@ class StreamEngine:
         return Diagnosis(log=info, plant=self.plant, settings=_SettingsView(settings_dict),
                          valves=tuple(valves), traces={}, front=None, warnings=tuple(warnings),
                          baseline=self.baseline_span,
-                         extra={"calibration": self.calibration or _calibration(self.plant)},
+                         extra={"calibration": _calibration_summary(self.plant, self._cal,
+                                                                    self._applied)},
                          episodes=tuple(episodes), timeline=self.env.timeline())
 
     def _episode(self, ch: _Channel, ep: _Ep) -> Episode:
@@ -1251,12 +1235,6 @@ class _SettingsView:
             return self._d[name]
         except KeyError:
             raise AttributeError(name) from None
-
-
-def _calibration(plant: Plant) -> dict:
-    if plant.calibration:
-        return {"source": "plant file", "table": dict(plant.calibration)}
-    return {"source": "none (nominal plant)"}
 
 
 def diagnose_stream(paths, plant: Plant | str | Path | None = None, settings=None,
