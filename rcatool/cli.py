@@ -113,12 +113,15 @@ def plant_check(plant_path, as_json):
 
 #: Slow-drift tracking choice of diagnose and batch (rcatool.drift).
 drift_option = click.option(
-    "--drift-model", type=click.Choice(["auto", "trend", "level"]), default="auto",
+    "--drift-model", type=click.Choice(["auto", "trend", "level", "inlet"]), default="auto",
     show_default=True,
     help="Slow-drift tracking of the residuals: 'trend' follows a wandering unlogged inlet "
          "temperature (and slow ramps with it: an incipient fault is then seen at its onset "
-         "and end), 'level' only offsets (ramps stay visible; a wander alarms); 'auto' = "
-         "level when the log has both Tpi and Tui, else trend.")
+         "and end), 'inlet' as trend, and takes the temperature residual's drift for an inlet "
+         "offset whose effect follows the flow at every command move (move-test alarms are "
+         "then judged beyond such a drift), 'level' only offsets (ramps stay visible; a "
+         "wander alarms); 'auto' = level when the log has both Tpi and Tui, else inlet "
+         "(trend when streaming).")
 
 
 @cli.command()

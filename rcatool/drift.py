@@ -43,7 +43,7 @@ import numpy as np
 from rcatool._jit import njit
 
 __all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend", "remove_level",
-           "remove_drift", "DRIFT_MODELS", "resolve_drift_model", "TAU_PER_WINDOW"]
+           "remove_drift", "remove_inlet_drift", "DRIFT_MODELS", "resolve_drift_model", "TAU_PER_WINDOW"]
 
 #: The smoothing time constant is the drift window divided by this: a 120-s
 #: window gives tau = 20 s, whose forecast error on the mismatch scorecard's
@@ -184,24 +184,68 @@ def remove_level(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
 
 #: ``trend``: :func:`remove_trend` (follows ramps; robust to wandering inlets);
 #: ``level``: :func:`remove_level` (keeps ramps; for logged or constant inlets);
-#: ``auto``: ``level`` when the log records both inlet temperatures, else ``trend``.
-DRIFT_MODELS = ("auto", "trend", "level")
+#: ``inlet``: as ``trend``, and the output-error residual's drift is taken for an
+#: inlet-temperature offset, whose effect scales with the flow (:func:`remove_inlet_drift`);
+#: ``auto``: ``level`` when the log records both inlet temperatures, else ``inlet``
+#: (``trend`` in the streaming engine, which has no inlet tracker).
+DRIFT_MODELS = ("auto", "trend", "level", "inlet")
 
 
-def resolve_drift_model(model: str, signals) -> str:
-    """The tracker ``model`` stands for on a log whose columns are ``signals`` (a mapping)."""
+def resolve_drift_model(model: str, signals, *, streaming: bool = False) -> str:
+    """The tracker ``model`` stands for on a log whose columns are ``signals`` (a mapping).
+
+    ``streaming``: for the streaming engine, which tracks an unlogged inlet's
+    wander as a trend (``inlet`` resolves to ``trend`` there).
+    """
     if model not in DRIFT_MODELS:
         from rcatool.errors import ConfigError
         raise ConfigError(f"drift model {model!r}: expected one of {', '.join(DRIFT_MODELS)}")
     if model == "auto":
-        return "level" if "Tpi" in signals and "Tui" in signals else "trend"
+        model = "level" if "Tpi" in signals and "Tui" in signals else "inlet"
+    if model == "inlet" and streaming:
+        return "trend"
     return model
 
 
+def remove_inlet_drift(e: np.ndarray, s: np.ndarray, dt: float, window_s: float) -> np.ndarray:
+    """``e`` minus the effect of a slowly wandering inlet-temperature offset [K].
+
+    An inlet temperature off by ``d(t)`` [K] adds ``d(t) s(t)`` to the output-
+    error residual ``e`` (measured minus replayed reading), where ``s`` is the
+    replayed reading's sensitivity to the inlet [K/K] (the own-fluid balance,
+    model.md eq. 11, is linear in the inlet temperature, so ``s`` is exact for a
+    constant offset and quasi-static for a slow one). ``s`` follows the flow:
+    at every command move the offset changes the response by ``d`` times the
+    step of ``s``, which a tracker of ``e`` alone leaves in the residual (a
+    gain misfit that looks like a valve change). Here the offset is tracked as
+
+        d(t) = forecast(e)(t) / forecast(s)(t)
+
+    with the causal trend tracker of :func:`remove_trend` on both (the same
+    blocks, those where ``e`` is finite), and ``e - d s`` is returned. For a
+    constant ``s`` it equals :func:`remove_trend`; where ``forecast(s)`` is near
+    zero (``|s| < 1e-3``: the reading does not see the inlet) ``e`` is returned
+    there unchanged.
+    """
+    e = np.ascontiguousarray(e, dtype=float)
+    if window_s <= 0 or e.size == 0:
+        return e.copy()
+    s = np.where(np.isfinite(e), np.asarray(s, dtype=float), np.nan)
+    fe = e - remove_trend(e, dt, window_s)
+    fs = s - remove_trend(s, dt, window_s)
+    good = np.isfinite(fs) & (np.abs(fs) >= 1e-3)
+    d = np.where(good, fe / np.where(good, fs, 1.0), np.nan)
+    return np.where(good, e - d * s, e)
+
+
 def remove_drift(e: np.ndarray, dt: float, window_s: float, model: str = "trend") -> np.ndarray:
-    """``e`` minus the slow drift tracked by ``model`` (``trend`` or ``level``) [unit of e]."""
+    """``e`` minus the slow drift tracked by ``model`` [unit of e].
+
+    ``level`` or ``trend``; ``inlet`` tracks a residual other than the output-
+    error one (which :func:`remove_inlet_drift` takes) as ``trend``.
+    """
     if model == "level":
         return remove_level(e, dt, window_s)
-    if model == "trend":
+    if model in ("trend", "inlet"):
         return remove_trend(e, dt, window_s)
     raise ValueError(f"drift model {model!r}: expected 'trend' or 'level'")

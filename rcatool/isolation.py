@@ -252,6 +252,22 @@ class Isolation:
         return self.candidates[0]
 
 
+#: Knot spacing of the inlet-offset nuisance [s]: an unlogged inlet wanders over
+#: minutes (the drift tracker's window); a valve fault changes within seconds.
+INLET_KNOT_S = 60.0
+
+
+def _hats(n: int, dt: float) -> list[np.ndarray]:
+    """Hat functions on ``n`` samples, knots evenly spaced at most INLET_KNOT_S apart.
+
+    Their span is the piecewise-linear functions on those knots (two knots:
+    offset and slope).
+    """
+    m = max(2, int(math.ceil(n * dt / INLET_KNOT_S)) + 1)
+    x = np.linspace(0.0, m - 1.0, n)
+    return [np.clip(1.0 - np.abs(x - j), 0.0, None) for j in range(m)]
+
+
 def _bic(ssr: float, n: int, p: int) -> float:
     n = max(n, 1)
     return n * math.log(max(ssr, 1e-300) / n) + p * math.log(n)
@@ -261,10 +277,9 @@ class _Problem:
     """One valve's fit window [a, b): replay, whiten, and the 1-D fit of Delta."""
 
     def __init__(self, valve: ValveParams, pc, ctx: FluidContext, x0, phi, a: int, b: int,
-                 detrend: bool = False):
+                 detrend: bool = False, inlet: bool = False, coupling: bool = False):
         self.valve, self.pc, self.ctx, self.x0, self.phi = valve, pc, ctx, x0, phi
         self.a, self.b = a, b
-        self.detrend = detrend
         self._basis: dict = {}
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
         self.bounds = _cause_bounds(valve)
@@ -273,6 +288,25 @@ class _Problem:
         F, T, S, V = ctx.replay_states(valve, pc, x0, a, b)
         self.c0 = flow_gain(valve)
         self.nom = (F / self.c0 if self.c0 else np.zeros_like(F), V, T, S)
+        # nuisance regressors projected out of every residual (raw, whitened later)
+        t = np.linspace(-1.0, 1.0, b - a)
+        cols = []
+        if detrend:
+            cols += [np.ones(b - a), t]
+        if inlet:
+            # the reading's response to a unit inlet offset [K/K], from the same
+            # start (the balance is linear in the inlet: exact for a constant offset),
+            # times a piecewise-linear offset with a knot every INLET_KNOT_S
+            s_in = dataclasses.replace(ctx, T_in=ctx.T_in + 1.0).replay(valve, pc, x0, a, b)[2] - S
+            cols += [s_in * h for h in _hats(b - a, ctx.dt)]
+        if coupling:
+            # the reading's response to a 1 % error of the heat-exchange rate (hA):
+            # seen once the other fluid's temperature moves far from where the
+            # model was calibrated
+            cols.append(dataclasses.replace(ctx, a_hx=1.01 * ctx.a_hx).replay(
+                valve, pc, x0, a, b)[2] - S)
+        self.nuisance = np.column_stack(cols) if cols else None
+        self.detrend = self.nuisance is not None
 
     def residual(self, ci, delta, onset, ramp_n, stop=None):
         """Measured minus replayed reading [K] over the window (up to ``stop``)."""
@@ -291,19 +325,24 @@ class _Problem:
         return w, ok
 
     def _without_trend(self, w: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """``w`` minus its least-squares fit by the whitened offset and slope (nuisance).
+        """``w`` minus its least-squares fit by the whitened nuisance regressors.
 
         An unlogged inlet that wanders during the window adds a slow, nearly
-        linear term ``c0 + c1 t`` to every candidate's residual; projecting the
-        (whitened) span of {1, t} out of all of them, the null model included,
-        compares the causes on what a valve fault adds beyond such a drift.
+        linear term ``c0 + c1 t`` to every candidate's residual (``detrend``),
+        or, more exactly, ``d(t) s_in(t)`` with ``s_in`` the reading's
+        sensitivity to the inlet, which steps with the flow at every command
+        move, and ``d`` a piecewise-linear inlet offset (knots INLET_KNOT_S
+        apart) (``inlet``), or a heat-exchange rate off its calibrated value,
+        which shows once the other fluid moves (``coupling``); projecting the (whitened) span of these out of all of
+        them, the null model included, compares the causes on what a valve
+        fault adds beyond such a drift.
         """
         n = w.size
         key = (n, int(ok.sum()))
         Q = self._basis.get(key)
         if Q is None:
-            t = np.linspace(-1.0, 1.0, n)
-            B = np.column_stack([whitened(np.ones(n), self.phi)[0], whitened(t, self.phi)[0]])
+            B = np.column_stack([whitened(np.ascontiguousarray(c), self.phi)[0]
+                                 for c in self.nuisance[:n].T])
             Q, _ = np.linalg.qr(np.nan_to_num(B[ok]))
             self._basis[key] = Q
         out = w.copy()
@@ -438,7 +477,8 @@ def _search_cause(prob: _Problem, ci: int, det_rel: int, dt: float, max_ramp_s: 
 
 def isolate(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, dt: float, x_start,
             window: tuple[int, int], detection_index: int, phi: np.ndarray, *,
-            max_ramp_s: float | None = None, detrend: bool = False) -> Isolation:
+            max_ramp_s: float | None = None, detrend: bool = False,
+            inlet: bool = False, coupling: bool = False) -> Isolation:
     """Fit the four causes over ``window`` and rank them (see module doc).
 
     Parameters
@@ -460,9 +500,15 @@ def isolate(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, dt: float, x_
         AR whitening coefficients of the temperature residual (from the baseline).
     max_ramp_s : float, optional
         Longest ramp tried [s]; default the window length.
+    detrend, inlet, coupling : bool
+        Nuisance terms projected out of every fit (see ``_Problem._without_trend``):
+        an offset and slope of the reading (``detrend``), a piecewise-linear
+        inlet-temperature offset (``inlet``), a constant error of the heat-
+        exchange rate (``coupling``).
     """
     a, b = window
-    prob = _Problem(valve, pc, ctx, x_start, phi, a, b, detrend=detrend)
+    prob = _Problem(valve, pc, ctx, x_start, phi, a, b, detrend=detrend, inlet=inlet,
+                    coupling=coupling)
     det_rel = detection_index - a
     if max_ramp_s is None:
         max_ramp_s = max(0.0, (b - a) * dt - ONSET_SEARCH_S)

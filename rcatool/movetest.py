@@ -45,6 +45,29 @@ PRE_N = 10
 MIN_BASELINE_MOVES = 12
 #: A command change larger than this fraction of the nominal command is a move.
 MOVE_FRACTION = 1e-3
+#: Per-move friction estimates within this fraction of the nominal friction are
+#: model accuracy, not evidence (half the pipeline's smallest confirmed change,
+#: ``MIN_FRICTION_FRACTION``).
+DEAD_ZONE_FRACTION = 0.05
+
+
+def _beyond_model_accuracy(z: np.ndarray, norms: np.ndarray, sigma_w: float,
+                           dead: float) -> np.ndarray:
+    """Scores with a dead zone of ``dead`` [N s/m] on the per-move friction estimate.
+
+    ``z_m sigma_w / ||w(s_m)||`` is move m's least-squares friction change
+    [N s/m]; a calibrated model's small misfit at every move (a sensor lag or
+    heat-transfer coefficient known to a percent) gives a steady bias of a few
+    percent of the nominal friction, which the standardised score of a large,
+    clean move makes many sigma. Shrinking each estimate towards zero by
+    ``dead`` (soft threshold) before re-standardising keeps that bias out of
+    the CUSUM, while a fault of the size the pipeline confirms (at least twice
+    ``dead``) still adds at least half its evidence.
+    """
+    scale = np.where(norms > 0, sigma_w / norms, np.nan)      # [N s/m] per unit z
+    est = z * scale
+    shrunk = np.sign(est) * np.maximum(0.0, np.abs(est) - dead)
+    return np.where(np.isfinite(z), shrunk / scale, np.nan)
 
 
 @dataclass(frozen=True)
@@ -114,6 +137,7 @@ def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarr
     p = len(phi)
     moves = command_moves(pc, valve.pc_nominal, max(begin, p + 1), end - W, spacing=W)
     zs = np.full(moves.size, np.nan)
+    norms = np.full(moves.size, np.nan)     # ||w(s_m)|| [K per N s/m]
     dmu = 0.05 * valve.mu
     for j, m in enumerate(moves):
         a, b = m - p, m + W
@@ -133,6 +157,7 @@ def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarr
         if nrm <= 0 or ok.sum() < W // 2:
             continue
         zs[j] = float(we[ok] @ ws[ok]) / (sigma_w * nrm)
+        norms[j] = nrm
     if baseline_stop is not None:
         base = zs[(moves < baseline_stop) & np.isfinite(zs)]
         if base.size >= MIN_BASELINE_MOVES:
@@ -143,6 +168,7 @@ def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarr
             if abs(center) < 2.0 * 1.25 * spread / np.sqrt(base.size):
                 center = 0.0
             zs = (zs - center) / spread
+    zs = _beyond_model_accuracy(zs, norms, sigma_w, DEAD_ZONE_FRACTION * valve.mu)
     duration_h = max((end - begin) * dt / 3600.0, 1e-9)
     moves_per_h = max(moves.size / duration_h, 1.0)
     h = siegmund_h(CUSUM_KAPPA, moves_per_h / (rate_per_h / 2.0))

@@ -27,11 +27,11 @@ from rcatool import derivative
 from rcatool.detection import Alarm, DetectionSettings, cusum, detect, fit_baseline, fit_cusum, \
     remove_slow_drift
 from rcatool.errors import ConfigError, InputError
-from rcatool.drift import resolve_drift_model
+from rcatool.drift import remove_inlet_drift, resolve_drift_model
 from rcatool.faults import CAUSES, steady_flow_fraction
 from rcatool.io import LogData, read_log
 from rcatool.isolation import FluidContext, fit_ar, isolate, ranked_by, whitened
-from rcatool.movetest import move_test
+from rcatool.movetest import command_moves, move_test
 from rcatool.replay import smooth_given_flow
 from rcatool.observers import DEFAULT_GAMMA, DEFAULT_SPEEDUP, design_observer, \
     run_detection_observer, run_rca_bank
@@ -58,6 +58,22 @@ FIT_MARGIN_S = 20.0
 #: small per-move evidence over minutes, and a long window after it would let a
 #: later, unrelated change (another fault) "confirm" an alarm it did not raise.
 MOVE_FIT_AFTER_S = 10.0
+#: A move-test alarm confirmed by a change other than friction must move the
+#: steady flow by this many times the accuracy floor: such a change, had it
+#: been clearly beyond the model's accuracy, would have raised a level rule.
+MOVE_FLOOR_FACTOR = 2.0
+#: Healthy command moves kept in a move-test alarm's fit window before the
+#: rule's onset estimate ...
+PRE_MOVES = 2
+#: The least data [s] a confirmed change must leave before its fitted onset in
+#: the fit window (else it is a misfit of the whole window, not a change).
+PRE_CHANGE_S = 2.0
+#: Times a fit window is doubled back towards the baseline when the fitted change
+#: starts with it.
+WIDEN_TRIES = 3
+#: A change must be confirmed by the data up to this long after the alarm [s]
+#: too (the sizing window runs on FIT_AFTER_S).
+CONFIRM_AFTER_S = 10.0
 #: An alarm is confirmed when the best cause's fit beats the healthy model by at
 #: least this BIC difference ...
 CONFIRM_BIC = 10.0
@@ -108,9 +124,12 @@ class DiagnoseSettings:
     drift_model : str
         ``trend`` (follows the wander of unlogged inlet temperatures, and ramps
         with it: an incipient fault is then seen at its onset and end, not
-        while it grows), ``level`` (offsets only: ramps stay visible, a wander
-        alarms), or ``auto`` (``level`` when the log records both inlet
-        temperatures, else ``trend``); see :mod:`rcatool.drift`.
+        while it grows), ``inlet`` (as ``trend``, the output-error residual's
+        drift taken for an inlet offset whose effect follows the flow, and
+        move-test alarms confirmed beyond such a drift), ``level`` (offsets
+        only: ramps stay visible, a wander alarms), or ``auto`` (``level`` when
+        the log records both inlet temperatures, else ``inlet``); see
+        :mod:`rcatool.drift`.
     calibrate : bool
         Self-calibrate the plant on the healthy baseline before the observer
         banks run (skipped when the plant file carries a stored calibration).
@@ -468,6 +487,17 @@ def diagnose(source, plant: Plant | str | Path | None = None,
                                  settings, log, ctx, front.estimator)
         valves.append(vd)
         traces[valve.name] = tr
+    later = _later_change(valves)
+    if later is not None:
+        # the valve whose change came second is judged again, beyond the coupling
+        j, first = later
+        valve = plant.valves[j]
+        pc = log.signals[valve.command_column]
+        onset = int(np.searchsorted(log.time_s, valves[first].root_cause.onset_s))
+        valves[j], traces[valve.name] = _diagnose_valve(
+            valve, j, pc, arr, front.ok[j], usable, (bstart, bstop), settings, log,
+            _fluid_context(j, log, plant, arr), front.estimator,
+            after_other=(valves[first].valve, onset))
     fe = FrontEnd(Tp_smooth=arr["Tpm"], Tu_smooth=arr["Tum"], Fp=arr["Fp"], Fu=arr["Fu"],
                   estimator=front.estimator)
     extra = {"calibration": _calibration_summary(plant, calibration, applied)}
@@ -475,6 +505,15 @@ def diagnose(source, plant: Plant | str | Path | None = None,
                      traces=traces, front=fe, warnings=tuple(warnings),
                      baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])),
                      extra=extra, episodes=episodes_of(valves))
+
+
+def _later_change(valves) -> tuple[int, int] | None:
+    """(index of the valve whose change started later, index of the other), when both
+    valves are faulty; None otherwise."""
+    if len(valves) != 2 or not all(v.status == "faulty" and v.root_cause for v in valves):
+        return None
+    j = 0 if valves[0].root_cause.onset_s > valves[1].root_cause.onset_s else 1
+    return j, 1 - j
 
 
 def episodes_of(valves) -> tuple[Episode, ...]:
@@ -686,8 +725,14 @@ def _matched_flow(valve, pc, Xh, ctx: FluidContext, seg, info: dict, own: str):
 
 
 def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log: LogData,
-                    ctx: FluidContext, est_info: list):
-    """Detection and isolation for one valve over the usable segments."""
+                    ctx: FluidContext, est_info: list, after_other: tuple | None = None):
+    """Detection and isolation for one valve over the usable segments.
+
+    ``after_other`` = (name, onset sample) of the other valve's confirmed change:
+    a change of this valve fitted from then on must also stand beyond a misfit
+    of the heat-exchange coupling (the other valve's change moved the operating
+    point away from where the model was calibrated).
+    """
     dt = log.dt
     n = len(log)
     own = "Tp" if j == 0 else "Tu"
@@ -705,21 +750,33 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     e = Fc - Fm
     # output-error residual: measured reading minus the nominal open-loop replay
     e_T = np.full(n, np.nan)
+    drift = resolve_drift_model(s.drift_model, log.signals)   # as resolved by diagnose()
+    sens = np.full(n, np.nan) if drift == "inlet" else None
+    ctx_in = dataclasses.replace(ctx, T_in=ctx.T_in + 1.0) if sens is not None else None
     for a, b in segs:
         _, _, Tm = ctx.replay(valve, pc, Xh[a], a, b)
         e_T[a:b] = ctx.T_meas[a:b] - Tm
-    e_T_raw = e_T.copy()
+        if sens is not None:   # the reading's sensitivity to the inlet [K/K]
+            sens[a:b] = ctx_in.replay(valve, pc, Xh[a], a, b)[2] - Tm
     # slow wander (inlet temperatures, fouling) is not a valve fault: track it out,
     # from the end of each segment's warm-up (the replay's start-up transient
-    # would otherwise seed the tracker with a slope that is not there)
+    # would otherwise seed the tracker with a slope that is not there). With an
+    # inlet tracker the output-error residual loses the inlet offset's effect,
+    # which follows the flow at every move (what the move test judges).
     warm = int(round(s.detection.warmup_s / dt))
-    drift = resolve_drift_model(s.drift_model, log.signals)   # as resolved by diagnose()
+    e_T_raw = e_T.copy()
     for a, b in segs:
         w = min(b, a + warm)
         e[a:w] = np.nan
         e_T[a:w] = np.nan
         e[w:b] = remove_slow_drift(e[w:b], dt, s.drift_window_s, drift)
-        e_T[w:b] = remove_slow_drift(e_T[w:b], dt, s.drift_window_s, drift)
+        if sens is not None:
+            # (this is e_T minus its trend where the sensitivity holds still: the
+            # output-error rule and the move test both take it)
+            e_T_raw[w:b] = remove_inlet_drift(e_T_raw[w:b], sens[w:b], dt, s.drift_window_s)
+            e_T[w:b] = e_T_raw[w:b]
+        else:
+            e_T[w:b] = remove_slow_drift(e_T[w:b], dt, s.drift_window_s, drift)
     bstart, bstop = base
     notes = []
     traces = ValveTraces(F_tilde=Ft, F_hat=Fh, residual=e, ok=ok, threshold=None, rca=None,
@@ -760,35 +817,79 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
         back = kd - int(round(FIT_BEFORE_S / dt))
         if alarm.onset_index is not None:
             back = min(back, alarm.onset_index - int(round(FIT_MARGIN_S / dt)))
+        if alarm.rule == "move_test":
+            # the window holds PRE_MOVES healthy moves before the run's first one
+            # (friction shows only at moves: without them a change at the window's
+            # start cannot be told from a model misfit)
+            prior = command_moves(pc, valve.pc_nominal, seg[0] + warm,
+                                  alarm.onset_index if alarm.onset_index is not None else kd)
+            if prior.size:
+                back = min(back, int(prior[-min(PRE_MOVES, prior.size)]) - 1)
         a = max(seg[0] + warm, back)
         after = MOVE_FIT_AFTER_S if alarm.rule == "move_test" else FIT_AFTER_S
         b = min(seg[1], max(kd, alarm.alarm_index) + int(round(after / dt)) + 1)
-        # whether there is a change, and how much: the plain fit
-        iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi)
+        # whether there is a change, and how much: the plain fit; for a move-test
+        # alarm with an unlogged inlet, the fit beyond an inlet drift (the move
+        # test judges the response to each move, which an inlet offset scales
+        # with the flow: a piecewise-linear inlet offset is projected out)
+        beyond_inlet = alarm.rule == "move_test" and drift == "inlet"
+        iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi, inlet=beyond_inlet)
+        # a fit that differs from the model from the window's first sample may be a
+        # change that began before the window (the rules re-armed after an earlier
+        # alarm, or accumulated slowly): reach back towards the healthy baseline
+        # until a change with a healthy stretch before it appears, or the baseline
+        # is reached (then it is a misfit of the model, and stays unconfirmed)
+        lim = max(seg[0] + warm, bstart)
+        for _ in range(WIDEN_TRIES):
+            if iso.best.onset_index - a >= int(round(PRE_CHANGE_S / dt)) or a <= lim:
+                break
+            a = max(lim, kd - 2 * (kd - a))
+            iso = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi, inlet=beyond_inlet)
         detection = Detection(index=kd, time_s=float(log.time_s[kd]), threshold=alarm.threshold,
                               peak_residual=alarm.peak, scale_s=alarm.window_s, rule=alarm.rule,
                               alarm_time_s=float(log.time_s[alarm.alarm_index]), unit=alarm.unit)
         top = iso.best
         cause = CAUSES[top.cause]
-        why = unconfirmed(valve, top.cause, top.delta, top.delta_std, iso.null_bic - top.bic,
-                          s.detection.floor_fraction)
-        if not why and top.onset_index > alarm.alarm_index + int(round(ONSET_SLACK_S / dt)):
-            # the fit window reaches past the alarm: a change it finds there did not
-            # raise this alarm (a later fault is found by the rules re-armed after it)
-            why = (f"the fitted change starts at {log.time_s[top.onset_index]:.1f} s, after "
-                   "the alarm")
+        # the level rules watch steady flow shifts down to the model's accuracy
+        # floor: a change only the move test saw must clear it with a margin
+        confirm_floor = s.detection.floor_fraction * (
+            MOVE_FLOOR_FACTOR if alarm.rule == "move_test" else 1.0)
+        why = _not_a_change(valve, iso, a, alarm.alarm_index, dt, confirm_floor, log.time_s)
+        if not why and b > alarm.alarm_index + int(round(CONFIRM_AFTER_S / dt)) + 1:
+            # the window runs on past the alarm (to size the change well): the change
+            # must be in the data the alarm saw, not only in a later stretch (a later
+            # fault would otherwise "confirm" a spurious alarm before it)
+            b_early = alarm.alarm_index + int(round(CONFIRM_AFTER_S / dt)) + 1
+            early = isolate(valve, pc, ctx, dt, Xh[a], (a, b_early), kd, phi,
+                            inlet=beyond_inlet)
+            w2 = _not_a_change(valve, early, a, alarm.alarm_index, dt, confirm_floor, log.time_s)
+            if w2:
+                why = (f"the data up to {CONFIRM_AFTER_S:g} s after the alarm do not confirm "
+                       f"a change: {w2}")
+        if not why and after_other is not None and top.onset_index >= after_other[1] - int(
+                round(ONSET_SLACK_S / dt)):
+            chk = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi, inlet=drift == "inlet",
+                          coupling=True)
+            cb = chk.best
+            w2 = unconfirmed(valve, cb.cause, cb.delta, cb.delta_std, chk.null_bic - cb.bic,
+                             confirm_floor)
+            if w2:
+                why = (f"it follows the {after_other[0]} valve's change at "
+                       f"{log.time_s[after_other[1]]:.1f} s and is not beyond a misfit of the "
+                       f"heat-exchange coupling hA at the new operating point ({w2})")
         if not why:
             # which cause of an abrupt change: judged beyond a slow drift in the window
             # (isolation.ranked_by), when that cause's own plain fit confirms it too; a
             # ramp is too close to the drift's slope for that judgement, so incipient
-            # changes keep the plain ranking
-            if top.ramp_s == 0.0:
+            # changes keep the plain ranking (and a fit beyond the inlet is already
+            # beyond a drift)
+            if top.ramp_s == 0.0 and not beyond_inlet:
                 named = ranked_by(isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi,
                                           detrend=True), iso)
                 nb_ = named.best
                 if nb_.ramp_s == 0.0 and not unconfirmed(
                         valve, nb_.cause, nb_.delta, nb_.delta_std, named.null_bic - nb_.bic,
-                        s.detection.floor_fraction):
+                        confirm_floor):
                     iso, top, cause = named, nb_, CAUSES[nb_.cause]
             break
         notes.append(f"an alarm at {detection.time_s:.1f} s ({detection.rule} rule) was not "
@@ -854,6 +955,26 @@ def _first_alarm(e, e_T, e_T_raw, baseline, oe, valve, pc, ctx, Xh, start: int, 
                                            window_s=0.0, alarm_index=i, unit="-",
                                            onset_index=mt.onset_index))
     return alarm, mt
+
+
+def _not_a_change(valve, iso, a: int, alarm_index: int, dt: float, floor_fraction: float,
+                  time_s) -> str:
+    """Why the best fit of ``iso`` (window starting at sample ``a``) does not confirm an
+    alarm raised at ``alarm_index`` ('' when it does): :func:`unconfirmed`, or a
+    fitted change starting after the alarm (ONSET_SLACK_S) or with the window
+    (PRE_CHANGE_S: a misfit of the whole window, with no healthy stretch before it).
+    """
+    top = iso.best
+    why = unconfirmed(valve, top.cause, top.delta, top.delta_std, iso.null_bic - top.bic,
+                      floor_fraction)
+    if not why and top.onset_index > alarm_index + int(round(ONSET_SLACK_S / dt)):
+        # the fit window reaches past the alarm: a change it finds there did not
+        # raise this alarm (a later fault is found by the rules re-armed after it)
+        why = f"the fitted change starts at {time_s[top.onset_index]:.1f} s, after the alarm"
+    if not why and top.onset_index - a < int(round(PRE_CHANGE_S / dt)):
+        why = (f"the fitted change starts {(top.onset_index - a) * dt:.1f} s into the fit "
+               "window, with no healthy stretch before it to tell a change from a model misfit")
+    return why
 
 
 def unconfirmed(valve, cause: str, delta: float, delta_std: float, bic_gain: float,

@@ -454,6 +454,7 @@ class StreamEngine:
         self._seg_row = 0
         self._cal, self._applied = None, ()   # baseline self-calibration, what it applied
         self.drift_model = "level"      # resolved at the baseline (rcatool.drift)
+        self.beyond_inlet = False       # move-test alarms judged beyond an inlet drift
 
     # input ---------------------------------------------------------------------------
     def feed(self, start_s: float, log: LogData, new_segment: bool):
@@ -590,7 +591,9 @@ class StreamEngine:
             nb = stop
             warm = min(warm, nb)
             lb, front, res = baseline(nb)
-        self.drift_model = resolve_drift_model(self.ds.drift_model, lb.signals)
+        self.drift_model = resolve_drift_model(self.ds.drift_model, lb.signals, streaming=True)
+        # as in memory: move-test alarms are confirmed beyond an unlogged inlet's drift
+        self.beyond_inlet = resolve_drift_model(self.ds.drift_model, lb.signals) == "inlet"
         plant, self._cal, self._applied = PL._calibrate_on_baseline(
             lb, self.plant, (warm, nb), self.ds, faulty_base, self.warnings)
         if self._applied:
@@ -863,6 +866,7 @@ class StreamEngine:
 
     def _confirm(self, ch: _Channel, c: int, hi: int):
         """Fit the causes around a pending alarm; update episodes and the model."""
+        from rcatool import pipeline as PL
         from rcatool.pipeline import ONSET_SLACK_S, unconfirmed
         p = ch.pending
         ch.pending = None
@@ -894,11 +898,17 @@ class StreamEngine:
         if not self._screen(model, pc, ctx, x0, phi, b - a, (p.onset or p.index) - g0 - a):
             ch.rejected += 1
             return
-        iso = isolate(model, pc, ctx, self.dt, x0, (0, b - a), kd - a, phi)
+        moves = p.rule == "move_test"
+        iso = isolate(model, pc, ctx, self.dt, x0, (0, b - a), kd - a, phi,
+                      inlet=moves and self.beyond_inlet)
         top = iso.best
         late = top.onset_index > kd - a + int(round(ONSET_SLACK_S / self.dt))
-        if late or unconfirmed(model, top.cause, top.delta, top.delta_std,
-                               iso.null_bic - top.bic, self.ds.detection.floor_fraction):
+        # the in-memory rules of a move-test alarm: a margin over the accuracy floor,
+        # and a healthy stretch before the fitted change (pipeline._diagnose_valve)
+        floor = self.ds.detection.floor_fraction * (PL.MOVE_FLOOR_FACTOR if moves else 1.0)
+        early = moves and top.onset_index < int(round(PL.PRE_CHANGE_S / self.dt))
+        if late or early or unconfirmed(model, top.cause, top.delta, top.delta_std,
+                                        iso.null_bic - top.bic, floor):
             ch.rejected += 1
             return
         onset_s = float(t[a + top.onset_index]) if a + top.onset_index < h.n else float(t[kd])

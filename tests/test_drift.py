@@ -114,3 +114,62 @@ def test_window_zero_is_identity_and_public_alias():
     x = np.linspace(0, 1, 300)
     assert np.array_equal(remove_slow_drift(x, DT, 0.0), x)
     assert np.array_equal(remove_slow_drift(x, DT, WINDOW), remove_trend(x, DT, WINDOW))
+
+
+def _flow_like_sensitivity(n, rng):
+    """A sensitivity that steps with a random step command every 20 s [K/K]."""
+    levels = rng.uniform(0.4, 0.8, size=n // 200 + 1)
+    return np.repeat(levels, 200)[:n]
+
+
+def test_inlet_offset_is_removed_exactly_where_a_trend_tracker_leaves_the_steps():
+    from rcatool.drift import remove_inlet_drift
+    rng = np.random.default_rng(3)
+    n = 12000
+    s = _flow_like_sensitivity(n, rng)
+    t = np.arange(n) * DT
+    d = 0.3 + 0.2 * t / t[-1]                  # an inlet offset drifting 0.3 -> 0.5 K
+    e = d * s
+    out = remove_inlet_drift(e, s, DT, WINDOW)
+    # a linear offset is what the type-2 tracker forecasts without error, and
+    # forecast(d s) / forecast(s) is d wherever s holds still: after the
+    # start-up (a few tau), the residual is zero to the ramp's curvature,
+    # step included
+    late = slice(int(5 * TAU / DT), None)
+    assert np.max(np.abs(out[late])) < 2e-3
+    # a trend tracker of e alone leaves d times each step of s in the residual
+    plain = remove_trend(e, DT, WINDOW)
+    assert np.max(np.abs(plain[late])) > 0.3 * 0.1      # steps of s are >= ~0.1 somewhere
+
+
+def test_inlet_tracker_with_constant_sensitivity_is_the_trend_tracker():
+    from rcatool.drift import remove_inlet_drift
+    rng = np.random.default_rng(4)
+    e = np.cumsum(rng.normal(0, 0.01, 3000))
+    out = remove_inlet_drift(e, np.full(e.size, 0.6), DT, WINDOW)
+    ref = remove_trend(e, DT, WINDOW)
+    # e - (f_e / 0.6) 0.6 = e - f_e (the samples before the first forecast differ:
+    # remove_trend fills them with the first forecast, this one leaves e there)
+    k = 10
+    assert np.allclose(out[k:], ref[k:], atol=1e-12)
+
+
+def test_inlet_tracker_leaves_blind_readings_and_nan_alone():
+    from rcatool.drift import remove_inlet_drift
+    e = np.linspace(0.0, 1.0, 600)
+    e[100:120] = np.nan
+    out = remove_inlet_drift(e, np.zeros(600), DT, WINDOW)     # reading blind to the inlet
+    assert np.array_equal(np.isnan(out), np.isnan(e))
+    assert np.allclose(out[np.isfinite(e)], e[np.isfinite(e)])
+
+
+def test_auto_drift_model_per_log_and_engine():
+    from rcatool.drift import resolve_drift_model
+    from rcatool.errors import ConfigError
+    assert resolve_drift_model("auto", {"Tp": 1, "Tu": 1, "Tpi": 1, "Tui": 1}) == "level"
+    assert resolve_drift_model("auto", {"Tp": 1, "Tu": 1, "Tui": 1}) == "inlet"
+    assert resolve_drift_model("auto", {"Tp": 1, "Tu": 1}, streaming=True) == "trend"
+    assert resolve_drift_model("inlet", {}, streaming=True) == "trend"
+    assert resolve_drift_model("level", {}, streaming=True) == "level"
+    with pytest.raises(ConfigError, match="expected one of"):
+        resolve_drift_model("median", {})

@@ -51,7 +51,7 @@ def test_healthy_mismatched_plant_raises_no_alarm(seed, excitation):
     for v in d.valves:
         assert v.status == "healthy", (v.valve, v.detection, v.root_cause, v.notes)
     assert not any("baseline" in w and "faulty" in w for w in d.warnings), d.warnings
-    assert d.settings.drift_model == "trend"        # inlets not logged: wander is tracked
+    assert d.settings.drift_model == "inlet"        # inlets not logged: wander is tracked
 
 
 @pytest.mark.parametrize("seed,valve,cause,rel", [
@@ -152,6 +152,7 @@ def test_detrended_residual_has_no_offset_or_slope():
     t = np.linspace(-1.0, 1.0, n)
     prob = _Problem.__new__(_Problem)                 # only the projection is exercised
     prob.phi, prob._basis = np.zeros(0), {}
+    prob.nuisance = np.column_stack([np.ones(n), t])
     noise = rng.normal(size=n)
     ok = np.ones(n, dtype=bool)
     out = prob._without_trend(0.7 - 2.0 * t + noise, ok)
@@ -160,3 +161,84 @@ def test_detrended_residual_has_no_offset_or_slope():
     A = np.column_stack([np.ones(n), t])
     expected = noise - A @ np.linalg.lstsq(A, noise, rcond=None)[0]
     assert np.allclose(out, expected)
+
+
+def test_move_test_dead_zone_is_a_soft_threshold_on_the_friction_estimate():
+    from rcatool.movetest import _beyond_model_accuracy
+    sigma_w = 0.02                                     # [K]
+    norms = np.array([0.001, 0.001, 0.0002, 0.0002, np.nan])   # [K per N s/m]
+    # estimates z sigma_w / norm [N s/m]: 100, -40, 300, -300, (none)
+    z = np.array([5.0, -2.0, 3.0, -3.0, 1.0])
+    got = _beyond_model_accuracy(z, norms, sigma_w, 75.0)
+    # hand: shrink by 75 N s/m, back to z = est norm / sigma_w
+    assert got[0] == pytest.approx(25.0 * 0.001 / sigma_w)      # 1.25
+    assert got[1] == 0.0                                         # within the dead zone
+    assert got[2] == pytest.approx(225.0 * 0.0002 / sigma_w)     # 2.25
+    assert got[3] == pytest.approx(-2.25)
+    assert np.isnan(got[4])
+
+
+def _inlet_offset_fits(fault=None, seed=11, window=(1000, 2400), det=2300):
+    """Plain and inlet-nuisance fits of the utility valve on a nominal plant whose
+    utility inlet sits 0.4 degC above the plant file's value (unlogged).
+
+    The output-error context is built from the simulator's truth (temperatures
+    and valve state), so only the inlet is wrong.
+    """
+    import dataclasses
+    from rcatool.isolation import FluidContext, isolate
+    from rcatool.plant import default_plant
+    nominal = default_plant()
+    true = dataclasses.replace(nominal, process=dataclasses.replace(
+        nominal.process, Tui=nominal.process.Tui + 0.4))
+    scen = Scenario(name="offset", duration=300.0, noise=0.02, excitation="steps",
+                    seed=seed, faults=() if fault is None else (fault,))
+    sim = simulate(scen, true)
+    tr, dt, proc = sim.truth, 0.1, nominal.process
+    Tp, Tu = tr["Tp_true"].to_numpy(), tr["Tu_true"].to_numpy()
+    ctx = FluidContext(T_meas=sim.log["Tu"].to_numpy(), T0=Tu, Tm0=Tu, T_other=Tp,
+                       dT_other=np.gradient(Tp, dt), T_in=np.full(Tu.size, proc.Tui),
+                       V=proc.Vu, a_hx=proc.b, tau=0.0, nsub=5, dt=dt)
+    x = tr["X2"].to_numpy()
+    a = window[0]
+    x0 = (x[a], (x[a + 1] - x[a - 1]) / (2 * dt))
+    pc = sim.log["pc2"].to_numpy()
+    valve = nominal.valve("utility")
+    return [isolate(valve, pc, ctx, dt, x0, window, det, np.zeros(0), inlet=flag)
+            for flag in (False, True)]
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_inlet_nuisance_absorbs_an_inlet_offset_but_not_a_fault(seed):
+    """isolate(..., inlet=True): an unlogged inlet offset scales the response to
+    every move with the flow; projected out, no change remains -- while a real
+    fault in the same window still stands out."""
+    gain = lambda iso: iso.null_bic - iso.best.bic
+    plain, inlet = _inlet_offset_fits(seed=seed)
+    assert gain(inlet) < 10.0 < gain(plain)
+    from rcatool.plant import default_plant
+    fault = FaultSpec("utility", "pressure_drop", 180.0, -0.2 * default_plant().valve("utility").dP)
+    _, faulty = _inlet_offset_fits(fault, seed=seed)
+    assert gain(faulty) > 100.0
+    assert faulty.best.cause in ("pressure_drop", "spring_stiffness", "pneumatic_leak")
+    assert abs(faulty.best.onset_index - 1800) <= 10
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_two_faults_are_both_found_beyond_the_coupling(seed):
+    """The valve whose change comes second is judged again beyond an hA misfit
+    (pipeline._later_change): a real second fault still stands out."""
+    from rcatool.plant import default_plant
+    p = default_plant()
+    f1 = FaultSpec("process", "pressure_drop", 150.0, -0.3 * p.valve("process").dP)
+    f2 = FaultSpec("utility", "pneumatic_leak", 320.0, -0.08 * p.valve("utility").pc_nominal)
+    scen = Scenario(name="double", duration=480.0, noise=0.03, excitation="steps",
+                    seed=seed, faults=(f1, f2))
+    d = diagnose(simulate(scen).log)
+    jsonschema.validate(json.loads(json.dumps(d.to_report())), SCHEMA)
+    for f in (f1, f2):
+        got = d.valve(f.valve)
+        assert got.status == "faulty", (f, got.notes)
+        assert f.t0 - 1.0 <= got.detection.time_s <= f.t0 + 10.0, got.detection
+        rc = got.root_cause
+        assert rc.cause == f.cause or f.cause in rc.ambiguous_with, rc
