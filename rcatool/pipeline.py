@@ -489,15 +489,18 @@ def diagnose(source, plant: Plant | str | Path | None = None,
         traces[valve.name] = tr
     later = _later_change(valves)
     if later is not None:
-        # the valve whose change came second is judged again, beyond the coupling
+        # the valve whose change came second is judged again, beyond the coupling;
+        # when its confirmed change does not stand, the valve is diagnosed again with
+        # that rule, so the detectors re-arm after the alarm
         j, first = later
         valve = plant.valves[j]
         pc = log.signals[valve.command_column]
+        ctx = _fluid_context(j, log, plant, arr)
         onset = int(np.searchsorted(log.time_s, valves[first].root_cause.onset_s))
-        valves[j], traces[valve.name] = _diagnose_valve(
-            valve, j, pc, arr, front.ok[j], usable, (bstart, bstop), settings, log,
-            _fluid_context(j, log, plant, arr), front.estimator,
-            after_other=(valves[first].valve, onset))
+        if not _beyond_coupling(valve, pc, ctx, dt, traces[valve.name], onset):
+            valves[j], traces[valve.name] = _diagnose_valve(
+                valve, j, pc, arr, front.ok[j], usable, (bstart, bstop), settings, log, ctx,
+                front.estimator, after_other=(valves[first].valve, onset))
     fe = FrontEnd(Tp_smooth=arr["Tpm"], Tu_smooth=arr["Tum"], Fp=arr["Fp"], Fu=arr["Fu"],
                   estimator=front.estimator)
     extra = {"calibration": _calibration_summary(plant, calibration, applied)}
@@ -505,6 +508,19 @@ def diagnose(source, plant: Plant | str | Path | None = None,
                      traces=traces, front=fe, warnings=tuple(warnings),
                      baseline=(float(log.time_s[bstart]), float(log.time_s[bstop - 1])),
                      extra=extra, episodes=episodes_of(valves))
+
+
+def _beyond_coupling(valve, pc, ctx: FluidContext, dt: float, tr: ValveTraces,
+                     other_onset: int) -> bool:
+    """Whether a valve's confirmed change stands beyond an hA error (see _diagnose_valve):
+    True when it started before the other valve's change, or its fit with the
+    coupling (and, for an unlogged inlet, the inlet) nuisance still confirms it."""
+    x0, kd, phi, floor, inlet, onset = tr.confirmed_fit
+    if onset < other_onset - int(round(ONSET_SLACK_S / dt)):
+        return True
+    chk = isolate(valve, pc, ctx, dt, x0, tr.fit_window, kd, phi, inlet=inlet, coupling=True)
+    cb = chk.best
+    return not unconfirmed(valve, cb.cause, cb.delta, cb.delta_std, chk.null_bic - cb.bic, floor)
 
 
 def _later_change(valves) -> tuple[int, int] | None:
@@ -899,8 +915,11 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
         start = max(start + 1, alarm.alarm_index + 1)
         alarm = None
     else:
-        notes.append(f"{MAX_ALARMS} unconfirmed alarms: the rest of the log was not examined "
-                     "(the model fits this valve poorly; calibrate the plant)")
+        rest = (n - start) * dt
+        notes.append(f"{MAX_ALARMS} unconfirmed alarms: the log after "
+                     f"{log.time_s[min(start, n - 1)]:.1f} s ({rest:.1f} s, "
+                     f"{rest / max(n * dt, dt):.0%} of it) was not examined (the model fits "
+                     "this valve poorly there; calibrate the plant)")
     if alarm is None:
         return ValveDiagnosis(valve=valve.name, status="healthy", detection=None, root_cause=None,
                               candidates=(), notes=tuple(notes), baseline=baseline), traces
@@ -908,7 +927,9 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     pad = np.full((bank.F_hat.shape[0], n - b), np.nan)   # whole-record arrays, NaN after b
     bank = dataclasses.replace(bank, F_hat=np.hstack([bank.F_hat, pad]),
                                v_hat=np.hstack([bank.v_hat, pad]))
-    traces = dataclasses.replace(traces, rca=bank, fit_window=(a, b))
+    traces = dataclasses.replace(traces, rca=bank, fit_window=(a, b), confirmed_fit=(
+        (float(Xh[a, 0]), float(Xh[a, 1])), kd, phi, confirm_floor, drift == "inlet",
+        top.onset_index))
     notes.extend(iso.notes)
     cands = tuple(Candidate(cause=c.cause, estimated_change=c.delta, residual_rms=c.residual_rms,
                             score=c.score, bic=c.bic, onset_s=float(log.time_s[c.onset_index]),

@@ -119,6 +119,8 @@ class ValveTraces:
     T_residual: np.ndarray | None = None
     move_test: Any = None
     fit_window: tuple[int, int] | None = None
+    #: inputs of the confirmed fit (pipeline-internal: its re-check beyond the coupling)
+    confirmed_fit: Any = None
 
 
 @dataclass(frozen=True)
