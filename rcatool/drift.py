@@ -43,7 +43,8 @@ import numpy as np
 from rcatool._jit import njit
 
 __all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend", "remove_level",
-           "remove_drift", "remove_inlet_drift", "DRIFT_MODELS", "resolve_drift_model", "TAU_PER_WINDOW"]
+           "remove_drift", "remove_inlet_drift", "DRIFT_MODELS", "resolve_drift_model",
+           "TAU_PER_WINDOW"]
 
 #: The smoothing time constant is the drift window divided by this: a 120-s
 #: window gives tau = 20 s, whose forecast error on the mismatch scorecard's

@@ -171,24 +171,30 @@ class FluidContext:
     T_other_c: np.ndarray | None = None
 
     def replay(self, valve: ValveParams, pc, x0, a: int, b: int, cause_idx: int = 0,
-               delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None):
+               delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None,
+               inlet_offset: float = 0.0, hx_scale: float = 1.0):
         """Replay over samples [a, b): returns (F, T, Tm) (see :mod:`rcatool.replay`).
 
-        ``fluid0`` = (T, Tm) at sample a overrides the smoothed temperatures.
+        ``fluid0`` = (T, Tm) at sample a overrides the smoothed temperatures;
+        ``inlet_offset`` [K] is added to the inlet temperature and ``hx_scale``
+        multiplies the heat-exchange rate (the model perturbed, for sensitivities).
         """
         return self.replay_states(valve, pc, x0, a, b, cause_idx, delta, onset, ramp_n,
-                                  fluid0=fluid0)[:3]
+                                  fluid0=fluid0, inlet_offset=inlet_offset,
+                                  hx_scale=hx_scale)[:3]
 
     def replay_states(self, valve: ValveParams, pc, x0, a: int, b: int, cause_idx: int = 0,
-                      delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None):
+                      delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None,
+                      inlet_offset: float = 0.0, hx_scale: float = 1.0):
         """As :meth:`replay`, also returning the valve velocity X' per sample."""
         T0, S0 = (self.T0[a], self.Tm0[a]) if fluid0 is None else fluid0
+        T_in = self.T_in[a:b] + inlet_offset if inlet_offset else self.T_in[a:b]
         return replay_temperature(
             cause_idx, valve.m, valve.mu, valve.k, valve.Aa, flow_gain(valve), valve.dP,
             self.dt, self.nsub, np.ascontiguousarray(pc[a:b]), float(x0[0]), float(x0[1]),
             float(delta), int(onset), float(ramp_n), float(T0), float(S0),
             np.ascontiguousarray(self.T_other[a:b]), np.ascontiguousarray(self.dT_other[a:b]),
-            np.ascontiguousarray(self.T_in[a:b]), self.V, self.a_hx, self.tau)
+            np.ascontiguousarray(T_in), self.V, self.a_hx * hx_scale, self.tau)
 
 
 
@@ -297,16 +303,14 @@ class _Problem:
             # the reading's response to a unit inlet offset [K/K], from the same
             # start (the balance is linear in the inlet: exact for a constant offset),
             # times a piecewise-linear offset with a knot every INLET_KNOT_S
-            s_in = dataclasses.replace(ctx, T_in=ctx.T_in + 1.0).replay(valve, pc, x0, a, b)[2] - S
+            s_in = ctx.replay(valve, pc, x0, a, b, inlet_offset=1.0)[2] - S
             cols += [s_in * h for h in _hats(b - a, ctx.dt)]
         if coupling:
             # the reading's response to a 1 % error of the heat-exchange rate (hA):
             # seen once the other fluid's temperature moves far from where the
             # model was calibrated
-            cols.append(dataclasses.replace(ctx, a_hx=1.01 * ctx.a_hx).replay(
-                valve, pc, x0, a, b)[2] - S)
+            cols.append(ctx.replay(valve, pc, x0, a, b, hx_scale=1.01)[2] - S)
         self.nuisance = np.column_stack(cols) if cols else None
-        self.detrend = self.nuisance is not None
 
     def residual(self, ci, delta, onset, ramp_n, stop=None):
         """Measured minus replayed reading [K] over the window (up to ``stop``)."""
@@ -320,11 +324,11 @@ class _Problem:
 
     def wres(self, ci, delta, onset, ramp_n, stop=None):
         w, ok = whitened(self.residual(ci, delta, onset, ramp_n, stop), self.phi)
-        if self.detrend:
-            w = self._without_trend(w, ok)
+        if self.nuisance is not None:
+            w = self._without_nuisance(w, ok)
         return w, ok
 
-    def _without_trend(self, w: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    def _without_nuisance(self, w: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """``w`` minus its least-squares fit by the whitened nuisance regressors.
 
         An unlogged inlet that wanders during the window adds a slow, nearly
@@ -332,10 +336,10 @@ class _Problem:
         or, more exactly, ``d(t) s_in(t)`` with ``s_in`` the reading's
         sensitivity to the inlet, which steps with the flow at every command
         move, and ``d`` a piecewise-linear inlet offset (knots INLET_KNOT_S
-        apart) (``inlet``), or a heat-exchange rate off its calibrated value,
-        which shows once the other fluid moves (``coupling``); projecting the (whitened) span of these out of all of
-        them, the null model included, compares the causes on what a valve
-        fault adds beyond such a drift.
+        apart) (``inlet``); a heat-exchange rate off its calibrated value shows
+        once the other fluid moves (``coupling``). Projecting the (whitened)
+        span of these out of all of them, the null model included, compares
+        the causes on what a valve fault adds beyond such a drift.
         """
         n = w.size
         key = (n, int(ok.sum()))
@@ -501,7 +505,7 @@ def isolate(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, dt: float, x_
     max_ramp_s : float, optional
         Longest ramp tried [s]; default the window length.
     detrend, inlet, coupling : bool
-        Nuisance terms projected out of every fit (see ``_Problem._without_trend``):
+        Nuisance terms projected out of every fit (see ``_Problem._without_nuisance``):
         an offset and slope of the reading (``detrend``), a piecewise-linear
         inlet-temperature offset (``inlet``), a constant error of the heat-
         exchange rate (``coupling``).

@@ -492,15 +492,15 @@ def diagnose(source, plant: Plant | str | Path | None = None,
         # the valve whose change came second is judged again, beyond the coupling;
         # when its confirmed change does not stand, the valve is diagnosed again with
         # that rule, so the detectors re-arm after the alarm
-        j, first = later
+        j, other = later
         valve = plant.valves[j]
         pc = log.signals[valve.command_column]
         ctx = _fluid_context(j, log, plant, arr)
-        onset = int(np.searchsorted(log.time_s, valves[first].root_cause.onset_s))
+        onset = int(np.searchsorted(log.time_s, valves[other].root_cause.onset_s))
         if not _beyond_coupling(valve, pc, ctx, dt, traces[valve.name], onset):
             valves[j], traces[valve.name] = _diagnose_valve(
                 valve, j, pc, arr, front.ok[j], usable, (bstart, bstop), settings, log, ctx,
-                front.estimator, after_other=(valves[first].valve, onset))
+                front.estimator, after_other=(valves[other].valve, onset))
     fe = FrontEnd(Tp_smooth=arr["Tpm"], Tu_smooth=arr["Tum"], Fp=arr["Fp"], Fu=arr["Fu"],
                   estimator=front.estimator)
     extra = {"calibration": _calibration_summary(plant, calibration, applied)}
@@ -518,9 +518,15 @@ def _beyond_coupling(valve, pc, ctx: FluidContext, dt: float, tr: ValveTraces,
     x0, kd, phi, floor, inlet, onset = tr.confirmed_fit
     if onset < other_onset - int(round(ONSET_SLACK_S / dt)):
         return True
-    chk = isolate(valve, pc, ctx, dt, x0, tr.fit_window, kd, phi, inlet=inlet, coupling=True)
-    cb = chk.best
-    return not unconfirmed(valve, cb.cause, cb.delta, cb.delta_std, chk.null_bic - cb.bic, floor)
+    return not _coupling_misfit(valve, pc, ctx, dt, x0, tr.fit_window, kd, phi, inlet, floor)
+
+
+def _coupling_misfit(valve, pc, ctx: FluidContext, dt: float, x0, window, kd: int, phi,
+                     inlet: bool, floor_fraction: float) -> str:
+    """Why a change fitted over ``window`` is not beyond a constant hA error (and, with
+    ``inlet``, an unlogged inlet's drift): :func:`best_unconfirmed` of that fit."""
+    chk = isolate(valve, pc, ctx, dt, x0, window, kd, phi, inlet=inlet, coupling=True)
+    return best_unconfirmed(valve, chk, floor_fraction)
 
 
 def _later_change(valves) -> tuple[int, int] | None:
@@ -768,12 +774,11 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
     e_T = np.full(n, np.nan)
     drift = resolve_drift_model(s.drift_model, log.signals)   # as resolved by diagnose()
     sens = np.full(n, np.nan) if drift == "inlet" else None
-    ctx_in = dataclasses.replace(ctx, T_in=ctx.T_in + 1.0) if sens is not None else None
     for a, b in segs:
         _, _, Tm = ctx.replay(valve, pc, Xh[a], a, b)
         e_T[a:b] = ctx.T_meas[a:b] - Tm
         if sens is not None:   # the reading's sensitivity to the inlet [K/K]
-            sens[a:b] = ctx_in.replay(valve, pc, Xh[a], a, b)[2] - Tm
+            sens[a:b] = ctx.replay(valve, pc, Xh[a], a, b, inlet_offset=1.0)[2] - Tm
     # slow wander (inlet temperatures, fouling) is not a valve fault: track it out,
     # from the end of each segment's warm-up (the replay's start-up transient
     # would otherwise seed the tracker with a slope that is not there). With an
@@ -868,8 +873,7 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
         cause = CAUSES[top.cause]
         # the level rules watch steady flow shifts down to the model's accuracy
         # floor: a change only the move test saw must clear it with a margin
-        confirm_floor = s.detection.floor_fraction * (
-            MOVE_FLOOR_FACTOR if alarm.rule == "move_test" else 1.0)
+        confirm_floor = _confirm_floor(alarm.rule, s.detection.floor_fraction)
         why = _not_a_change(valve, iso, a, alarm.alarm_index, dt, confirm_floor, log.time_s)
         if not why and b > alarm.alarm_index + int(round(CONFIRM_AFTER_S / dt)) + 1:
             # the window runs on past the alarm (to size the change well): the change
@@ -884,11 +888,8 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
                        f"a change: {w2}")
         if not why and after_other is not None and top.onset_index >= after_other[1] - int(
                 round(ONSET_SLACK_S / dt)):
-            chk = isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi, inlet=drift == "inlet",
-                          coupling=True)
-            cb = chk.best
-            w2 = unconfirmed(valve, cb.cause, cb.delta, cb.delta_std, chk.null_bic - cb.bic,
-                             confirm_floor)
+            w2 = _coupling_misfit(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi,
+                                  drift == "inlet", confirm_floor)
             if w2:
                 why = (f"it follows the {after_other[0]} valve's change at "
                        f"{log.time_s[after_other[1]]:.1f} s and is not beyond a misfit of the "
@@ -903,9 +904,7 @@ def _diagnose_valve(valve, j, pc, arr, ok, segs, base, s: DiagnoseSettings, log:
                 named = ranked_by(isolate(valve, pc, ctx, dt, Xh[a], (a, b), kd, phi,
                                           detrend=True), iso)
                 nb_ = named.best
-                if nb_.ramp_s == 0.0 and not unconfirmed(
-                        valve, nb_.cause, nb_.delta, nb_.delta_std, named.null_bic - nb_.bic,
-                        confirm_floor):
+                if nb_.ramp_s == 0.0 and not best_unconfirmed(valve, named, confirm_floor):
                     iso, top, cause = named, nb_, CAUSES[nb_.cause]
             break
         notes.append(f"an alarm at {detection.time_s:.1f} s ({detection.rule} rule) was not "
@@ -979,23 +978,36 @@ def _first_alarm(e, e_T, e_T_raw, baseline, oe, valve, pc, ctx, Xh, start: int, 
 
 
 def _not_a_change(valve, iso, a: int, alarm_index: int, dt: float, floor_fraction: float,
-                  time_s) -> str:
+                  time_s, *, pre_change: bool = True) -> str:
     """Why the best fit of ``iso`` (window starting at sample ``a``) does not confirm an
-    alarm raised at ``alarm_index`` ('' when it does): :func:`unconfirmed`, or a
-    fitted change starting after the alarm (ONSET_SLACK_S) or with the window
-    (PRE_CHANGE_S: a misfit of the whole window, with no healthy stretch before it).
+    alarm raised at ``alarm_index`` ('' when it does): :func:`best_unconfirmed`, or
+    a fitted change starting after the alarm (ONSET_SLACK_S) or, with
+    ``pre_change``, with the window (PRE_CHANGE_S: a misfit of the whole window,
+    with no healthy stretch before it). ``time_s`` gives the times it names.
     """
     top = iso.best
-    why = unconfirmed(valve, top.cause, top.delta, top.delta_std, iso.null_bic - top.bic,
-                      floor_fraction)
+    why = best_unconfirmed(valve, iso, floor_fraction)
     if not why and top.onset_index > alarm_index + int(round(ONSET_SLACK_S / dt)):
         # the fit window reaches past the alarm: a change it finds there did not
         # raise this alarm (a later fault is found by the rules re-armed after it)
         why = f"the fitted change starts at {time_s[top.onset_index]:.1f} s, after the alarm"
-    if not why and top.onset_index - a < int(round(PRE_CHANGE_S / dt)):
+    if not why and pre_change and top.onset_index - a < int(round(PRE_CHANGE_S / dt)):
         why = (f"the fitted change starts {(top.onset_index - a) * dt:.1f} s into the fit "
                "window, with no healthy stretch before it to tell a change from a model misfit")
     return why
+
+
+def _confirm_floor(rule: str, floor_fraction: float) -> float:
+    """The accuracy floor a change confirming an alarm of ``rule`` must clear [-]
+    (MOVE_FLOOR_FACTOR times ``floor_fraction`` for the move test)."""
+    return floor_fraction * (MOVE_FLOOR_FACTOR if rule == "move_test" else 1.0)
+
+
+def best_unconfirmed(valve, iso, floor_fraction: float) -> str:
+    """:func:`unconfirmed` for the best fit of an :class:`rcatool.isolation.Isolation`."""
+    b = iso.best
+    return unconfirmed(valve, b.cause, b.delta, b.delta_std, iso.null_bic - b.bic,
+                       floor_fraction)
 
 
 def unconfirmed(valve, cause: str, delta: float, delta_std: float, bic_gain: float,

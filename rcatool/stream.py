@@ -867,7 +867,6 @@ class StreamEngine:
     def _confirm(self, ch: _Channel, c: int, hi: int):
         """Fit the causes around a pending alarm; update episodes and the model."""
         from rcatool import pipeline as PL
-        from rcatool.pipeline import ONSET_SLACK_S, unconfirmed
         p = ch.pending
         ch.pending = None
         h = ch.hist
@@ -902,13 +901,11 @@ class StreamEngine:
         iso = isolate(model, pc, ctx, self.dt, x0, (0, b - a), kd - a, phi,
                       inlet=moves and self.beyond_inlet)
         top = iso.best
-        late = top.onset_index > kd - a + int(round(ONSET_SLACK_S / self.dt))
-        # the in-memory rules of a move-test alarm: a margin over the accuracy floor,
-        # and a healthy stretch before the fitted change (pipeline._diagnose_valve)
-        floor = self.ds.detection.floor_fraction * (PL.MOVE_FLOOR_FACTOR if moves else 1.0)
-        early = moves and top.onset_index < int(round(PL.PRE_CHANGE_S / self.dt))
-        if late or early or unconfirmed(model, top.cause, top.delta, top.delta_std,
-                                        iso.null_bic - top.bic, floor):
+        # the in-memory rules (a move-test alarm needs a margin over the accuracy
+        # floor and a healthy stretch before the fitted change)
+        if PL._not_a_change(model, iso, 0, kd - a, self.dt,
+                            PL._confirm_floor(p.rule, self.ds.detection.floor_fraction), t[a:],
+                            pre_change=moves):
             ch.rejected += 1
             return
         onset_s = float(t[a + top.onset_index]) if a + top.onset_index < h.n else float(t[kd])

@@ -155,7 +155,7 @@ def test_detrended_residual_has_no_offset_or_slope():
     prob.nuisance = np.column_stack([np.ones(n), t])
     noise = rng.normal(size=n)
     ok = np.ones(n, dtype=bool)
-    out = prob._without_trend(0.7 - 2.0 * t + noise, ok)
+    out = prob._without_nuisance(0.7 - 2.0 * t + noise, ok)
     assert abs(out @ np.ones(n)) < 1e-9 and abs(out @ t) < 1e-9
     # = the noise minus its own offset-and-slope fit (hand: least squares on [1, t])
     A = np.column_stack([np.ones(n), t])
