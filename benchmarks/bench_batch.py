@@ -27,7 +27,7 @@ from pathlib import Path
 
 
 def make_logs(root: Path, n: int, duration: float) -> list[Path]:
-    from rcatool.simulate import FaultSpec, Scenario, simulate, write_simulation
+    from rcatool.model.simulate import FaultSpec, Scenario, simulate, write_simulation
     causes = [("process", "pressure_drop", 40e3), ("utility", "pneumatic_leak", 3e4),
               ("process", "spring_stiffness", 1500.0)]
     root.mkdir(parents=True, exist_ok=True)
@@ -52,7 +52,7 @@ def make_logs(root: Path, n: int, duration: float) -> list[Path]:
 def run(label: str, logs: Path, out: Path, n: int, formats, **kw) -> dict:
     import pandas as pd
 
-    from rcatool.batch import run_batch
+    from rcatool.engine.batch import run_batch
     shutil.rmtree(out, ignore_errors=True)
     t = time.perf_counter()
     res = run_batch([str(logs)], out, formats=formats, quiet=True, **kw)

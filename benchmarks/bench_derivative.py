@@ -1,4 +1,4 @@
-"""Benchmark of rcatool.derivative against filterpy.
+"""Benchmark of rcatool.signal.derivative against filterpy.
 
 Run:  python benchmarks/bench_derivative.py [--n 864000] [--slice 20000]
 
@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from rcatool.derivative import (default_initial_state, estimate,  # noqa: E402
+from rcatool.signal.derivative import (default_initial_state, estimate,  # noqa: E402
                                 kalman_smooth, kinematic_model)
 
 DT = 0.1

@@ -3,19 +3,19 @@
 Run:  python benchmarks/bench_frontend.py [--hours 24] [--slice 20000] [--keep DIR]
 
 1. Simulates 24 h of the nominal plant at 10 Hz (864,000 rows; step
-   excitation every 10 min, white noise 0.05 degC) with :mod:`rcatool.simulate`
+   excitation every 10 min, white noise 0.05 degC) with :mod:`rcatool.model.simulate`
    and writes it to a temporary directory as Parquet and as CSV (ISO
    timestamps with a zone, as a historian would).
 2. For each file, in a *fresh child process* (so that the process high-water
    mark ``ru_maxrss`` belongs to this run only), times the stages the
-   diagnosis runs (:func:`rcatool.pipeline.diagnose`'s front end):
+   diagnosis runs (:func:`rcatool.engine.pipeline.diagnose`'s front end):
 
-   * ``read``: :func:`rcatool.io.read_log` (the plant's command limits);
-   * ``derivative``: :func:`rcatool.derivative.estimate` of Tp and Tu (noise
+   * ``read``: :func:`rcatool.io.reader.read_log` (the plant's command limits);
+   * ``derivative``: :func:`rcatool.signal.derivative.estimate` of Tp and Tu (noise
      variance, q search by likelihood for cv and ca, model choice, RTS
      smoothing) with the pipeline's estimator settings, plus the causal
      forward filter the detection uses (:func:`kalman_filter`);
-   * ``reconstruction``: :func:`rcatool.process.reconstruct_flows` on the
+   * ``reconstruction``: :func:`rcatool.model.process.reconstruct_flows` on the
      smoothed and on the causal estimates.
 
    Each stage is timed twice without tracing (best of two is printed), then
@@ -27,7 +27,7 @@ Run:  python benchmarks/bench_frontend.py [--hours 24] [--slice 20000] [--keep D
    ``exec``.
 3. The reference: filterpy's ``KalmanFilter`` predict/update loop +
    ``rts_smoother`` on a slice, same model, q, r, x0, P0, against
-   :func:`rcatool.derivative.kalman_smooth` on the same slice; prints both
+   :func:`rcatool.signal.derivative.kalman_smooth` on the same slice; prints both
    rows/s, the ratio, the peak memory of each and the largest difference.
 
 All figures depend on the machine and its load; the script prints the
@@ -71,7 +71,7 @@ def _traced(f):
 # --------------------------------------------------------------------------- data
 
 def make_files(folder: Path, hours: float) -> tuple[Path, Path, int]:
-    from rcatool.simulate import Scenario, simulate
+    from rcatool.model.simulate import Scenario, simulate
     rate = 10.0
     n = int(round(hours * 3600 * rate))
     scen = Scenario(duration=(n - 1) / rate, rate=rate, noise=0.05, excitation="steps",
@@ -102,11 +102,11 @@ def make_files(folder: Path, hours: float) -> tuple[Path, Path, int]:
 def run_stages(path: str) -> dict:
     import pyarrow as pa
 
-    from rcatool import derivative
-    from rcatool.io import read_log
-    from rcatool.pipeline import DiagnoseSettings
-    from rcatool.plant import default_plant
-    from rcatool.process import reconstruct_flows
+    from rcatool.signal import derivative
+    from rcatool.io.reader import read_log
+    from rcatool.engine.pipeline import DiagnoseSettings
+    from rcatool.model.plant import default_plant
+    from rcatool.model.process import reconstruct_flows
 
     plant = default_plant()
     s = DiagnoseSettings()
@@ -190,8 +190,8 @@ def filterpy_smooth(y, dt, model, q, r, x0, P0):
 def reference(pq_path: Path, n_slice: int, est: dict) -> dict:
     import warnings
 
-    from rcatool.derivative import default_initial_state, kalman_smooth
-    from rcatool.io import read_log
+    from rcatool.signal.derivative import default_initial_state, kalman_smooth
+    from rcatool.io.reader import read_log
     log = read_log(pq_path)
     y = log.signals["Tp"][:n_slice]
     model, q, r = est["Tp"]["model"], est["Tp"]["q"], est["Tp"]["r"]

@@ -18,10 +18,10 @@ import tracemalloc
 
 import numpy as np
 
-from rcatool.actuator import simulate_valve
-from rcatool.observers import design_observer, run_detection_observer, run_rca_bank
-from rcatool.plant import default_plant
-from rcatool.simulate import make_command
+from rcatool.model.actuator import simulate_valve
+from rcatool.diagnosis.observers import design_observer, run_detection_observer, run_rca_bank
+from rcatool.model.plant import default_plant
+from rcatool.model.simulate import make_command
 
 
 def main(argv=None):

@@ -3,7 +3,7 @@
     python benchmarks/make_month.py --days 30 --rate 10 -o /tmp/month/month.parquet
     python benchmarks/make_month.py --days 1 -o /tmp/month/day.parquet     # same structure, short
 
-The record is simulated chunk by chunk (:func:`rcatool.simulate.simulate_chunks`)
+The record is simulated chunk by chunk (:func:`rcatool.model.simulate.simulate_chunks`)
 and written incrementally with ``pyarrow.parquet.ParquetWriter``, one row group
 per chunk (``--chunk-rows``, default 1 M rows), so memory stays bounded by the
 chunk size; the file is written under a temporary name in the target directory
@@ -41,8 +41,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rcatool.atomic import atomic_path, atomic_write_text
-from rcatool.faults import CAUSES
-from rcatool.simulate import FaultSpec, Scenario, simulate_chunks, truth_paths
+from rcatool.model.faults import CAUSES
+from rcatool.model.simulate import FaultSpec, Scenario, simulate_chunks, truth_paths
 
 COLUMNS = ("time", "Tp", "Tu", "pc1", "pc2")
 SCHEMA = pa.schema([(c, pa.float64()) for c in COLUMNS])

@@ -25,7 +25,7 @@ plant; ``-self`` and ``-cal`` the same logs self-calibrated and with a
 calibrated plant, as below), ``mismatch-self`` (the
 ``moving`` faults, diagnosed with ``--self-calibrate`` on the log's own baseline)
 and ``mismatch-cal`` (the same faults, diagnosed with a plant calibrated by
-``rcatool.calibrate`` on a separate healthy 15-minute log of the same plant).
+``rcatool.engine.calibrate`` on a separate healthy 15-minute log of the same plant).
 """
 
 from __future__ import annotations
@@ -40,9 +40,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from rcatool.faults import CAUSE_IDS
-from rcatool.pipeline import diagnose
-from rcatool.simulate import FaultSpec, Scenario, scenario_preset, simulate
+from rcatool.model.faults import CAUSE_IDS
+from rcatool.engine.pipeline import diagnose
+from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
 
 NOISE_KINDS = ("white", "ar2")
 EXCITATIONS = ("constant", "steps", "prbs", "sine")
@@ -50,7 +50,7 @@ EXCITATIONS = ("constant", "steps", "prbs", "sine")
 
 def draw_fault(rng, valve: str, cause: str, t0: float, plant=None) -> FaultSpec:
     """A moderate fault of the diagnosis matrix: dP, k +-20-40 %, leak +-5-10 % pc, mu x2-x3."""
-    from rcatool.plant import default_plant
+    from rcatool.model.plant import default_plant
     v = (plant or default_plant()).valve(valve)
     sign = rng.choice([-1.0, 1.0])
     if cause == "pressure_drop":
@@ -137,7 +137,7 @@ def first_move_after(pc: np.ndarray, t: np.ndarray, t0: float) -> float:
 
 def _mismatched(scen, seed):
     """True plant and wandering inlet of a mismatched-plant case."""
-    from rcatool.simulate import mismatched_plant, wandering_inlet
+    from rcatool.model.simulate import mismatched_plant, wandering_inlet
     plant, _ = mismatched_plant(None, seed)
     rng = np.random.default_rng(seed)
     n = int(round(scen.duration * scen.rate)) + 1
@@ -159,7 +159,7 @@ def score_one(item):
         true_plant, inlet = _mismatched(scen, opts["mismatch"])
         sim = simulate(scen, true_plant, inlet=inlet)
         if opts.get("calibrate_first"):
-            from rcatool.calibrate import calibrate
+            from rcatool.engine.calibrate import calibrate
             healthy = dataclasses.replace(scen, faults=(), duration=900.0, seed=scen.seed + 50)
             h_plant, h_inlet = _mismatched(healthy, opts["mismatch"])
             plant_used = calibrate(simulate(healthy, true_plant, inlet=h_inlet).log).plant

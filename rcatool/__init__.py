@@ -16,7 +16,7 @@ import os as _os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 
-__version__ = "0.1.0"
+from rcatool.version import __version__  # noqa: E402
 
 __all__ = ["__version__", "diagnose", "DiagnoseSettings"]
 
@@ -24,6 +24,6 @@ __all__ = ["__version__", "diagnose", "DiagnoseSettings"]
 def __getattr__(name):
     # the engine imports numba kernels: load it only when asked for
     if name in ("diagnose", "DiagnoseSettings"):
-        from rcatool import pipeline
+        from rcatool.engine import pipeline
         return getattr(pipeline, name)
     raise AttributeError(f"module 'rcatool' has no attribute {name!r}")

@@ -15,7 +15,7 @@ import sys
 
 import click
 
-from rcatool import __version__
+from rcatool.version import __version__
 from rcatool.errors import RcaError
 
 EXIT_OK, EXIT_FAULT, EXIT_USAGE, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3, 4
@@ -58,7 +58,7 @@ def plant_option(func):
 
 
 def _load_plant(plant_path):
-    from rcatool.plant import load_plant
+    from rcatool.model.plant import load_plant
     return load_plant(plant_path)
 
 
@@ -85,7 +85,7 @@ def plant():
 @handle_errors
 def plant_show(plant_path):
     """Print the effective plant configuration as TOML (accepted back by --plant)."""
-    from rcatool.plant import plant_to_toml
+    from rcatool.model.plant import plant_to_toml
     click.echo(plant_to_toml(_load_plant(plant_path)), nl=False)
 
 
@@ -100,7 +100,7 @@ def plant_check(plant_path, as_json):
     point, left-invertibility of both subsystems, time scales, and which fault
     causes are distinguishable under constant vs. moving commands.
     """
-    from rcatool.analysis import check_plant, format_check
+    from rcatool.model.check import check_plant, format_check
     chk = check_plant(_load_plant(plant_path))
     if as_json:
         import json
@@ -111,7 +111,7 @@ def plant_check(plant_path, as_json):
 
 # --------------------------------------------------------------------------- simulate
 
-#: Slow-drift tracking choice of diagnose and batch (rcatool.drift).
+#: Slow-drift tracking choice of diagnose and batch (rcatool.signal.drift).
 drift_option = click.option(
     "--drift-model", type=click.Choice(["auto", "trend", "level", "inlet"]), default="auto",
     show_default=True,
@@ -174,7 +174,7 @@ def simulate(scenario, faults, duration, rate, noise, noise_kind, excitation, ex
     """
     import dataclasses
 
-    from rcatool import simulate as sim_mod
+    from rcatool.model import simulate as sim_mod
     plant_cfg = _load_plant(plant_path)
     base = sim_mod.Scenario() if scenario == "custom" else sim_mod.scenario_preset(scenario)
     over = {k: v for k, v in dict(duration=duration, rate=rate, noise=noise, noise_kind=noise_kind,
@@ -223,7 +223,7 @@ def log_options(func):
 
 
 def _mapping(maps) -> dict[str, str]:
-    from rcatool.logconfig import parse_map_option
+    from rcatool.io.logconfig import parse_map_option
     return dict(parse_map_option(m) for m in maps)
 
 
@@ -276,8 +276,8 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
     """
     import dataclasses
 
-    from rcatool.detection import DetectionSettings
-    from rcatool.pipeline import DiagnoseSettings, diagnose as run
+    from rcatool.diagnosis.detection import DetectionSettings
+    from rcatool.engine.pipeline import DiagnoseSettings, diagnose as run
     from rcatool.report.json import report_json
     from rcatool.report.text import summary_text, use_colour
     from rcatool.report.writer import parse_formats, write_reports
@@ -348,7 +348,7 @@ def _record_paths(logs, concat: bool) -> list[str]:
             raise click.BadParameter(f"{logs[0]} is a directory: give --concat to read its "
                                      "files as one record", param_hint="LOG")
         return [logs[0]]
-    from rcatool.inputs import discover
+    from rcatool.io.inputs import discover
     found = discover(logs)
     missing = [f.path for f in found if not f.exists]
     if missing:
@@ -361,7 +361,7 @@ def _record_paths(logs, concat: bool) -> list[str]:
 
 def _long_record(paths) -> bool:
     """True when the record is long enough to stream by default."""
-    from rcatool.chunks import count_rows
+    from rcatool.io.chunks import count_rows
     try:
         n = count_rows(paths)
     except Exception:   # unreadable: let the reader report it
@@ -373,8 +373,8 @@ def _long_record(paths) -> bool:
 
 def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until, quiet):
     """Streamed diagnosis with a progress bar (rows done, rate, ETA) on stderr."""
-    from rcatool.progress import Progress
-    from rcatool.stream import StreamSettings, diagnose_stream
+    from rcatool.engine.progress import Progress
+    from rcatool.engine.stream import StreamSettings, diagnose_stream
     ss = StreamSettings(baseline_s=baseline_until,
                         **({"chunk_rows": chunk_rows} if chunk_rows else {}))
     bar = None
@@ -447,10 +447,10 @@ def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseli
     """
     import dataclasses
 
-    from rcatool.batch import parse_duration, run_batch
-    from rcatool.detection import DetectionSettings
+    from rcatool.engine.batch import parse_duration, run_batch
+    from rcatool.diagnosis.detection import DetectionSettings
     from rcatool.errors import ConfigError
-    from rcatool.pipeline import DiagnoseSettings
+    from rcatool.engine.pipeline import DiagnoseSettings
     if scheduler and executor != "dask":
         raise click.BadParameter("needs --executor dask", param_hint="--scheduler")
     try:
@@ -517,8 +517,8 @@ def calibrate(logs, output, windows, plant_path, maps, tz):
     uncertainties, reports what could not be identified (held at nominal), and
     writes a plant TOML with the calibration's provenance.
     """
-    from rcatool.calibrate import calibrate as run
-    from rcatool.pipeline import load_log
+    from rcatool.engine.calibrate import calibrate as run
+    from rcatool.engine.pipeline import load_log
     plant_cfg = _load_plant(plant_path)
     mapping = _mapping(maps)
     sources = [load_log(p, plant_cfg, mapping=mapping, tz=tz) for p in logs]

@@ -28,7 +28,7 @@ from reference import reference_solution  # noqa: E402
 @pytest.fixture(scope="session")
 def case_a():
     """(Simulation, ReferenceSolution) of case (a): 120 s at 10 Hz, two abrupt faults."""
-    from rcatool.simulate import scenario_preset, simulate
+    from rcatool.model.simulate import scenario_preset, simulate
     sim = simulate(scenario_preset("case-a"))
     # Radau: on this constant-command case it is converged to ~1e-10 degC (LSODA
     # at the same tolerances to ~3e-9, Radau at rtol 1e-12 differs by 6e-11)

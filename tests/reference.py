@@ -3,12 +3,12 @@
 Nothing here imports the simulator's kernels: the equations of the model notes
 (``/work/shared/docs/model.md`` §1-3) are written out again and integrated with
 :func:`scipy.integrate.solve_ivp` at tight tolerances, so that a test comparing
-:func:`rcatool.simulate.simulate` against :func:`reference_solution` checks the
+:func:`rcatool.model.simulate.simulate` against :func:`reference_solution` checks the
 simulator's discretisation (ZOH valve steps, RK4 process steps, fault timing)
 against a converged solution of the same continuous-time equations.
 
 The only things taken from the package are the plain parameter containers
-(:class:`rcatool.plant.Plant`, :class:`rcatool.simulate.FaultSpec`), read
+(:class:`rcatool.model.plant.Plant`, :class:`rcatool.model.simulate.FaultSpec`), read
 attribute by attribute.
 
 Conventions (the simulator's documented ones, model notes / ``simulate`` docs):
@@ -100,7 +100,7 @@ def reference_solution(plant, faults, commands, dt: float, *, rtol: float = 1e-1
 
     Parameters
     ----------
-    plant : rcatool.plant.Plant
+    plant : rcatool.model.plant.Plant
         Its ``process`` constants and two ``valves`` (ideal sensors assumed:
         ``sensor_tau`` must be 0; inlet temperatures are the plant constants).
     faults : sequence of FaultSpec-like

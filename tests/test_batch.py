@@ -17,12 +17,12 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from rcatool.batch import (SUMMARY_COLUMNS, TIMING_COLUMNS, default_overlap, parse_duration,
+from rcatool.engine.batch import (SUMMARY_COLUMNS, TIMING_COLUMNS, default_overlap, parse_duration,
                            plan_windows)
 from rcatool.cli import cli
 from rcatool.errors import ConfigError
-from rcatool.inputs import discover, partitions_of, safe_name
-from rcatool.simulate import FaultSpec, Scenario, simulate, write_simulation
+from rcatool.io.inputs import discover, partitions_of, safe_name
+from rcatool.model.simulate import FaultSpec, Scenario, simulate, write_simulation
 
 DURATION = 90.0
 #: (file, fault or None): short logs, half of them faulty

@@ -32,9 +32,9 @@ def _chromium(args, profile, timeout=90):
 
 @pytest.fixture(scope="module")
 def html_report(tmp_path_factory):
-    from rcatool.pipeline import diagnose
+    from rcatool.engine.pipeline import diagnose
     from rcatool.report.writer import write_reports
-    from rcatool.simulate import scenario_preset, simulate
+    from rcatool.model.simulate import scenario_preset, simulate
     d = diagnose(simulate(scenario_preset("case-a")).log)
     out = tmp_path_factory.mktemp("browser")
     write_reports(d, out, ["html"])

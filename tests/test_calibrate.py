@@ -1,13 +1,13 @@
-"""Plant calibration (rcatool.calibrate) on simulated mismatched plants.
+"""Plant calibration (rcatool.engine.calibrate) on simulated mismatched plants.
 
-Every true plant is drawn by :func:`rcatool.simulate.mismatched_plant` in the
+Every true plant is drawn by :func:`rcatool.model.simulate.mismatched_plant` in the
 ranges of the calibration issue (hA and each Cv -5..+5 %, inlets -0.5..+0.5
 degC, sensor lag 0.3-1.5 s); logs are 10-15 min at 10 Hz with noise 0.02-0.05
 degC, PRBS or step excitation, white or AR(2) noise, some quantised to 0.01
 degC, some with wandering inlets.
 
 Tolerances (justified by the reported 1-sigma, see the module doc of
-rcatool.calibrate): on such logs the reported std of hA is 0.1-2.5 %, of the
+rcatool.engine.calibrate): on such logs the reported std of hA is 0.1-2.5 %, of the
 flow gains 0.2-3 %, of Tui 0.01-0.3 K, of sensor_tau 0.002-0.04 s; over 20
 seeds (PRBS/steps, white/AR(2), 0.02-0.05 degC, with and without wander) every
 error was within 1.5 sigma. The tests ask for |error| <= 3 sigma AND an
@@ -29,10 +29,10 @@ from datetime import datetime
 import numpy as np
 import pytest
 
-from rcatool.calibrate import Calibration, calibrate, self_calibrate
+from rcatool.engine.calibrate import Calibration, calibrate, self_calibrate
 from rcatool.errors import ConfigError
-from rcatool.plant import default_plant, load_plant
-from rcatool.simulate import (FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet,
+from rcatool.model.plant import default_plant, load_plant
+from rcatool.model.simulate import (FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet,
                               write_simulation)
 
 NOM = default_plant()
@@ -243,7 +243,7 @@ def test_toml_round_trip_and_provenance(file_calibration):
     assert table["windows"] == [{"source": 0, "start_s": 0.0, "stop_s": 440.0}]
     stamp = datetime.fromisoformat(table["date"])
     assert stamp.utcoffset().total_seconds() == 0
-    from rcatool import __version__
+    from rcatool.version import __version__
     assert table["tool_version"] == __version__
     for p in cal.parameters:
         row = table["parameters"][p["name"]]
@@ -295,7 +295,7 @@ def test_logged_inlets_are_inputs_and_drift_is_warned():
 # ----------------------------------------------------------------------------- self-calibration
 
 def test_self_calibrate_on_a_baseline_window():
-    from rcatool.pipeline import load_log
+    from rcatool.engine.pipeline import load_log
     true, _, sim = _sim(11, excitation="steps", noise=0.03, resolution=0.01, duration=300.0)
     log = load_log(sim.log, NOM)
     cal = self_calibrate(log, NOM, (0, 750))

@@ -16,7 +16,7 @@ from click.testing import CliRunner
 from numpy.testing import assert_allclose
 
 from rcatool.cli import cli
-from rcatool.plant import default_plant, plant_to_toml
+from rcatool.model.plant import default_plant, plant_to_toml
 
 from reference import max_temperature_error, reference_solution
 
@@ -129,7 +129,7 @@ def test_simulate_case_a_matches_independent_solution(runner, tmp_path):
     assert (tmp_path / "a.truth.parquet").exists()
 
     # the reference is built from the scenario as documented, not from the truth file
-    from rcatool.simulate import FaultSpec
+    from rcatool.model.simulate import FaultSpec
     faults = (FaultSpec("process", "pressure_drop", 80.0, 50e3),
               FaultSpec("utility", "spring_stiffness", 60.0, 1000.0))
     ref = reference_solution(default_plant(), faults, log[["pc1", "pc2"]].to_numpy(), 0.1)
@@ -238,7 +238,7 @@ def test_python_dash_m_help():
 
 
 def test_version(runner):
-    from rcatool import __version__
+    from rcatool.version import __version__
     assert __version__ in invoke(runner, ["--version"]).output
 
 

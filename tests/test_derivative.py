@@ -1,4 +1,4 @@
-"""Tests of rcatool.derivative (Kalman/RTS derivative estimator)."""
+"""Tests of rcatool.signal.derivative (Kalman/RTS derivative estimator)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter, rts_smoother
 
-import rcatool.derivative as deriv
-from rcatool.derivative import (estimate, estimate_noise_variance, kalman_filter,
+import rcatool.signal.derivative as deriv
+from rcatool.signal.derivative import (estimate, estimate_noise_variance, kalman_filter,
                                 kalman_loglik, kalman_smooth, kinematic_model)
 from rcatool.errors import ConfigError, InputError
 

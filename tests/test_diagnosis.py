@@ -12,9 +12,9 @@ import jsonschema
 import pytest
 
 import rcatool
-from rcatool.faults import CAUSE_IDS
+from rcatool.model.faults import CAUSE_IDS
 from rcatool.report.json import load_schema
-from rcatool.simulate import FaultSpec, Scenario, scenario_preset, simulate
+from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
 
 SCHEMA = load_schema()
 
@@ -73,7 +73,7 @@ SIZES = {"pressure_drop": ("dP", 0.3), "spring_stiffness": ("k", -0.3),
 
 
 def moderate_fault(valve_name, cause, t0, sign=1.0):
-    from rcatool.plant import default_plant
+    from rcatool.model.plant import default_plant
     v = default_plant().valve(valve_name)
     attr, frac = SIZES[cause]
     frac = frac if cause == "stem_friction" else sign * frac

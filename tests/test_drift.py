@@ -1,4 +1,4 @@
-"""Slow-drift tracker (rcatool.drift): hand-derived responses, resumability, NaN handling.
+"""Slow-drift tracker (rcatool.signal.drift): hand-derived responses, resumability, NaN handling.
 
 Brown's double exponential smoothing forecasts one block ahead; its forecast
 error on block means has the transfer function
@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rcatool.detection import remove_slow_drift
-from rcatool.drift import new_trend_state, remove_trend, trend_chunk
+from rcatool.diagnosis.detection import remove_slow_drift
+from rcatool.signal.drift import new_trend_state, remove_trend, trend_chunk
 
 DT = 0.1
 WINDOW = 120.0          # tau = 20 s
@@ -123,7 +123,7 @@ def _flow_like_sensitivity(n, rng):
 
 
 def test_inlet_offset_is_removed_exactly_where_a_trend_tracker_leaves_the_steps():
-    from rcatool.drift import remove_inlet_drift
+    from rcatool.signal.drift import remove_inlet_drift
     rng = np.random.default_rng(3)
     n = 12000
     s = _flow_like_sensitivity(n, rng)
@@ -143,7 +143,7 @@ def test_inlet_offset_is_removed_exactly_where_a_trend_tracker_leaves_the_steps(
 
 
 def test_inlet_tracker_with_constant_sensitivity_is_the_trend_tracker():
-    from rcatool.drift import remove_inlet_drift
+    from rcatool.signal.drift import remove_inlet_drift
     rng = np.random.default_rng(4)
     e = np.cumsum(rng.normal(0, 0.01, 3000))
     out = remove_inlet_drift(e, np.full(e.size, 0.6), DT, WINDOW)
@@ -155,7 +155,7 @@ def test_inlet_tracker_with_constant_sensitivity_is_the_trend_tracker():
 
 
 def test_inlet_tracker_leaves_blind_readings_and_nan_alone():
-    from rcatool.drift import remove_inlet_drift
+    from rcatool.signal.drift import remove_inlet_drift
     e = np.linspace(0.0, 1.0, 600)
     e[100:120] = np.nan
     out = remove_inlet_drift(e, np.zeros(600), DT, WINDOW)     # reading blind to the inlet
@@ -164,7 +164,7 @@ def test_inlet_tracker_leaves_blind_readings_and_nan_alone():
 
 
 def test_auto_drift_model_per_log_and_engine():
-    from rcatool.drift import resolve_drift_model
+    from rcatool.signal.drift import resolve_drift_model
     from rcatool.errors import ConfigError
     assert resolve_drift_model("auto", {"Tp": 1, "Tu": 1, "Tpi": 1, "Tui": 1}) == "level"
     assert resolve_drift_model("auto", {"Tp": 1, "Tu": 1, "Tui": 1}) == "inlet"

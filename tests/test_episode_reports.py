@@ -21,7 +21,7 @@ import pytest
 
 from rcatool.report import figures as figmod
 from rcatool.report.json import load_schema, report_json
-from rcatool.result import (Candidate, Detection, Diagnosis, Episode, EpisodeWindow, RecordInfo,
+from rcatool.diagnosis.result import (Candidate, Detection, Diagnosis, Episode, EpisodeWindow, RecordInfo,
                             RootCause, Timeline, TrendPoint, ValveDiagnosis)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,8 +71,8 @@ def _rc(cause, parameter, unit, nominal, change, std, onset, ramp=0.0, amb=()):
 
 
 def streamed_diagnosis() -> Diagnosis:
-    from rcatool.pipeline import DiagnoseSettings
-    from rcatool.plant import default_plant
+    from rcatool.engine.pipeline import DiagnoseSettings
+    from rcatool.model.plant import default_plant
     rng = np.random.default_rng(7)
     plant = default_plant()
     log = RecordInfo(path="plant_long.parquet", sha256="ab" * 32, rows=3_000_001,
@@ -143,7 +143,7 @@ def streamed_dir(streamed, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def case_b():
-    from rcatool.pipeline import diagnose
+    from rcatool.engine.pipeline import diagnose
     return diagnose(str(ROOT / "sample_data" / "case_b.parquet"))
 
 
@@ -378,7 +378,7 @@ def test_text_summary_of_streamed_report(streamed):
 
 
 def test_thresholds_from_the_valve_baseline_without_traces(streamed):
-    from rcatool.detection import Baseline, ScaleThreshold
+    from rcatool.diagnosis.detection import Baseline, ScaleThreshold
     from rcatool.report.content import valve_views
     d, _ = streamed
     base = Baseline(start=0, stop=36_000, scales=(ScaleThreshold(
@@ -424,7 +424,7 @@ def test_short_log_report_validates_and_shows_its_episodes(case_b):
 
 def test_real_streamed_record_renders(tmp_path):
     """The streaming engine's own Diagnosis (short record, no episode) passes every writer."""
-    stream = pytest.importorskip("rcatool.stream")
+    stream = pytest.importorskip("rcatool.engine.stream")
     from rcatool.report.writer import write_reports
     d = stream.diagnose_stream(str(ROOT / "sample_data" / "case_b.parquet"))
     assert d.timeline is not None and d.front is None and not d.traces

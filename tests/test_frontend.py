@@ -1,13 +1,13 @@
 """Signal front end against the simulator's truth: smoothed Tp/Tu -> Fp~, Fu~.
 
 The healthy, guard and logged-inlet tests go through
-:func:`rcatool.pipeline.diagnose` (the library path the CLI uses: reader ->
+:func:`rcatool.engine.pipeline.diagnose` (the library path the CLI uses: reader ->
 Kalman estimate -> noise re-estimation from the baseline -> reconstruction)
 and read ``d.front.Fp`` / ``d.front.Fu``, the smoothed reconstructed flows,
-against the true flows of :func:`rcatool.simulate.simulate`. Logs with a
+against the true flows of :func:`rcatool.model.simulate.simulate`. Logs with a
 fault would make diagnose run the (slow) isolation too, so the step tests use
-:func:`front_flows`, the same chain (:func:`rcatool.derivative.estimate` ->
-:func:`rcatool.process.reconstruct_flows`) called directly;
+:func:`front_flows`, the same chain (:func:`rcatool.signal.derivative.estimate` ->
+:func:`rcatool.model.process.reconstruct_flows`) called directly;
 ``test_front_flows_is_the_diagnose_front_end`` pins it to diagnose's output.
 
 Conditions of the accuracy claims (the issue's acceptance criteria): 10 Hz,
@@ -25,11 +25,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from rcatool.derivative import estimate
-from rcatool.pipeline import DiagnoseSettings, diagnose
-from rcatool.plant import default_plant, load_plant
-from rcatool.process import DEFAULT_MIN_DRIVE_K, reconstruct_flows
-from rcatool.simulate import FaultSpec, Scenario, scenario_preset, simulate
+from rcatool.signal.derivative import estimate
+from rcatool.engine.pipeline import DiagnoseSettings, diagnose
+from rcatool.model.plant import default_plant, load_plant
+from rcatool.model.process import DEFAULT_MIN_DRIVE_K, reconstruct_flows
+from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
 
 PLANT = default_plant()
 NOMINAL = {"Fp": PLANT.valves[0].flow_nominal, "Fu": PLANT.valves[1].flow_nominal}
@@ -50,7 +50,7 @@ def front_flows(log, plant=PLANT, Tpi=None, Tui=None) -> _Front:
     """diagnose's front end on a canonical, gap-free frame: estimate -> reconstruct_flows.
 
     Same estimator settings (:class:`DiagnoseSettings` defaults), conditioning
-    guard and plausibility bounds as :func:`rcatool.pipeline.diagnose` (without
+    guard and plausibility bounds as :func:`rcatool.engine.pipeline.diagnose` (without
     its optional noise re-estimation from the baseline residual, which white
     noise does not trigger: checked by the test below).
     """

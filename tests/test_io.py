@@ -1,4 +1,4 @@
-"""Tests of the log reader (rcatool.io, rcatool.logconfig, rcatool.units)."""
+"""Tests of the log reader (rcatool.io.reader, rcatool.io.logconfig, rcatool.io.units)."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from rcatool.errors import ConfigError, InputError
-from rcatool.io import LogData, read_log
-from rcatool.logconfig import LogConfig, parse_log_table, parse_map_option
-from rcatool.units import PSI_PA, suggest_unit, to_degc, to_pa
+from rcatool.io.reader import LogData, read_log
+from rcatool.io.logconfig import LogConfig, parse_log_table, parse_map_option
+from rcatool.io.units import PSI_PA, suggest_unit, to_degc, to_pa
 
 LIMITS = {"pc1": (0.0, 2.4e6), "pc2": (0.0, 2.0e6)}
 

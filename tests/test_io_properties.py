@@ -9,8 +9,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rcatool.errors import InputError
-from rcatool.io import LogData, read_log
-from rcatool.logconfig import LogConfig
+from rcatool.io.reader import LogData, read_log
+from rcatool.io.logconfig import LogConfig
 
 SETTINGS = settings(max_examples=60, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture,

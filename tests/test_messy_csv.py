@@ -31,7 +31,7 @@ import pytest
 from click.testing import CliRunner
 
 from rcatool.cli import cli
-from rcatool.simulate import scenario_preset, simulate
+from rcatool.model.simulate import scenario_preset, simulate
 
 TAGS = {"Tp": "TI-101.PV", "Tu": "TI-102.PV", "pc1": "PV-101.OUT", "pc2": "PV-102.OUT"}
 SPAN2 = (20e3, 2.02e6)                    # pc2: Pa at 0 % and at 100 %

@@ -1,6 +1,6 @@
 """Diagnosis of plants off their nominal model: calibrate, then no false alarms.
 
-The true plants are drawn by :func:`rcatool.simulate.mismatched_plant` in the
+The true plants are drawn by :func:`rcatool.model.simulate.mismatched_plant` in the
 calibration issue's ranges (hA and each Cv -5..+5 %, inlets -0.5..+0.5 degC,
 sensor lag 0.3-1.5 s), with the inlet temperatures wandering (up to 0.3 degC,
 slowest period 900 s, unlogged) and 0.01 degC resolution. The plant is
@@ -17,10 +17,10 @@ import jsonschema
 import numpy as np
 import pytest
 
-from rcatool.calibrate import calibrate
-from rcatool.pipeline import diagnose
+from rcatool.engine.calibrate import calibrate
+from rcatool.engine.pipeline import diagnose
 from rcatool.report.json import load_schema
-from rcatool.simulate import FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet
+from rcatool.model.simulate import FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet
 
 SCHEMA = load_schema()
 
@@ -81,8 +81,8 @@ def test_fault_on_mismatched_plant_is_found(seed, valve, cause, rel):
 
 def test_confirmation_floor_small_fits_are_model_error():
     """The confirmation's floor: a significant but tiny change is not a fault."""
-    from rcatool.faults import steady_flow_fraction
-    from rcatool.pipeline import MIN_FRICTION_FRACTION, unconfirmed
+    from rcatool.model.faults import steady_flow_fraction
+    from rcatool.engine.pipeline import MIN_FRICTION_FRACTION, unconfirmed
     true, _ = mismatched_plant(None, 3)
     v = true.valve("process")
     # hand values: k -> k + d gives F'/F = k / (k + d); dP -> dP + d gives sqrt(1 + d/dP)
@@ -123,7 +123,7 @@ def test_self_calibration_is_reported():
 
 
 def test_ranked_by_takes_names_from_one_fit_and_sizes_from_the_other():
-    from rcatool.isolation import CandidateFit, Isolation, ranked_by
+    from rcatool.diagnosis.fits import CandidateFit, Isolation, ranked_by
 
     def fit(cause, delta, bic, score=0.0):
         return CandidateFit(cause=cause, delta=delta, onset_index=10, ramp_s=0.0, ssr=1.0, n=100,
@@ -146,7 +146,7 @@ def test_ranked_by_takes_names_from_one_fit_and_sizes_from_the_other():
 
 
 def test_detrended_residual_has_no_offset_or_slope():
-    from rcatool.isolation import _Problem
+    from rcatool.diagnosis.fits import _Problem
     rng = np.random.default_rng(5)
     n = 400
     t = np.linspace(-1.0, 1.0, n)
@@ -164,7 +164,7 @@ def test_detrended_residual_has_no_offset_or_slope():
 
 
 def test_move_test_dead_zone_is_a_soft_threshold_on_the_friction_estimate():
-    from rcatool.movetest import _beyond_model_accuracy
+    from rcatool.diagnosis.movetest import _beyond_model_accuracy
     sigma_w = 0.02                                     # [K]
     norms = np.array([0.001, 0.001, 0.0002, 0.0002, np.nan])   # [K per N s/m]
     # estimates z sigma_w / norm [N s/m]: 100, -40, 300, -300, (none)
@@ -186,8 +186,8 @@ def _inlet_offset_fits(fault=None, seed=11, window=(1000, 2400), det=2300):
     and valve state), so only the inlet is wrong.
     """
     import dataclasses
-    from rcatool.isolation import FluidContext, isolate
-    from rcatool.plant import default_plant
+    from rcatool.diagnosis.fits import FluidContext, isolate
+    from rcatool.model.plant import default_plant
     nominal = default_plant()
     true = dataclasses.replace(nominal, process=dataclasses.replace(
         nominal.process, Tui=nominal.process.Tui + 0.4))
@@ -216,7 +216,7 @@ def test_inlet_nuisance_absorbs_an_inlet_offset_but_not_a_fault(seed):
     gain = lambda iso: iso.null_bic - iso.best.bic
     plain, inlet = _inlet_offset_fits(seed=seed)
     assert gain(inlet) < 10.0 < gain(plain)
-    from rcatool.plant import default_plant
+    from rcatool.model.plant import default_plant
     fault = FaultSpec("utility", "pressure_drop", 180.0, -0.2 * default_plant().valve("utility").dP)
     _, faulty = _inlet_offset_fits(fault, seed=seed)
     assert gain(faulty) > 100.0
@@ -228,7 +228,7 @@ def test_inlet_nuisance_absorbs_an_inlet_offset_but_not_a_fault(seed):
 def test_two_faults_are_both_found_beyond_the_coupling(seed):
     """The valve whose change comes second is judged again beyond an hA misfit
     (pipeline._later_change): a real second fault still stands out."""
-    from rcatool.plant import default_plant
+    from rcatool.model.plant import default_plant
     p = default_plant()
     f1 = FaultSpec("process", "pressure_drop", 150.0, -0.3 * p.valve("process").dP)
     f2 = FaultSpec("utility", "pneumatic_leak", 320.0, -0.08 * p.valve("utility").pc_nominal)

@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from rcatool.actuator import (flow_gain, simulate_valve, steady_travel, valve_flow,
+from rcatool.model.actuator import (flow_gain, simulate_valve, steady_travel, valve_flow,
                               valve_poles, valve_state_space, zoh_closed_form, zoh_expm)
 from rcatool.errors import ConfigError
-from rcatool.faults import CAUSE_IDS, CAUSES, get_cause
-from rcatool.plant import default_plant
-from rcatool.process import (DEFAULT_MIN_DRIVE_K, decoupling_matrix, process_jacobian,
+from rcatool.model.faults import CAUSE_IDS, CAUSES, get_cause
+from rcatool.model.plant import default_plant
+from rcatool.model.process import (DEFAULT_MIN_DRIVE_K, decoupling_matrix, process_jacobian,
                              process_rhs, reconstruct_flows, sensor_inverse, steady_state)
-from rcatool.simulate import FaultSpec, Scenario, simulate
+from rcatool.model.simulate import FaultSpec, Scenario, simulate
 
 PLANT = default_plant()
 PROC = PLANT.process

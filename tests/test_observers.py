@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rcatool.actuator import simulate_valve
-from rcatool.detection import DetectionSettings, detect, filtered, fit_baseline, fit_cusum, \
+from rcatool.model.actuator import simulate_valve
+from rcatool.diagnosis.detection import DetectionSettings, detect, filtered, fit_baseline, fit_cusum, \
     cusum, siegmund_h
-from rcatool.faults import CAUSE_IDS
-from rcatool.isolation import fit_ar, whitened
-from rcatool.observers import design_observer, run_detection_observer, run_rca_bank
-from rcatool.plant import default_plant
-from rcatool.simulate import make_command
+from rcatool.model.faults import CAUSE_IDS
+from rcatool.signal.noise import fit_ar, whitened
+from rcatool.diagnosis.observers import design_observer, run_detection_observer, run_rca_bank
+from rcatool.model.plant import default_plant
+from rcatool.model.simulate import make_command
 
 PLANT = default_plant()
 DT = 0.1

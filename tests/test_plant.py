@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from rcatool.errors import ConfigError
-from rcatool.plant import (PROCESS_KEYS, VALVE_KEYS, VALVE_NAMES, Plant, default_plant,
+from rcatool.model.plant import (PROCESS_KEYS, VALVE_KEYS, VALVE_NAMES, Plant, default_plant,
                            load_plant, plant_from_table, plant_to_table, plant_to_toml)
-from rcatool.process import steady_state
+from rcatool.model.process import steady_state
 
 
 def sig(x: float, digits: int = 5) -> float:

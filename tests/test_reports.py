@@ -31,8 +31,8 @@ FIG_REF = re.compile(r"!\[[^\]]*\]\(([^)\s]+)\)")
 # --------------------------------------------------------------------------- fixtures
 
 def _diagnosed(tmp_path_factory, preset, name, **over):
-    from rcatool.pipeline import diagnose
-    from rcatool.simulate import scenario_preset, simulate, write_simulation
+    from rcatool.engine.pipeline import diagnose
+    from rcatool.model.simulate import scenario_preset, simulate, write_simulation
     sim = simulate(scenario_preset(preset, **over))
     path = tmp_path_factory.mktemp(name) / f"{name}.parquet"
     write_simulation(sim, path, timestamps="datetime")
@@ -84,7 +84,7 @@ def _files(out: Path) -> set[str]:
 def _use_cached(monkeypatch, run):
     """Make the CLI's diagnose return the cached diagnosis and figures."""
     _, d, figs = run
-    monkeypatch.setattr("rcatool.pipeline.diagnose", lambda *a, **k: d)
+    monkeypatch.setattr("rcatool.engine.pipeline.diagnose", lambda *a, **k: d)
     monkeypatch.setattr(figmod, "make_figures", lambda _d: figs)
 
 
@@ -113,7 +113,7 @@ def test_case_a_reports_are_complete(case_a_run, case_a_dir):
     assert "+1000 N/m (+16 % of 6089 N/m)" in html
     assert "2026-03-01T00:01:20" in html and "2026-03-01T00:01:00" in html
     assert "Confidence" in html and "Recommended action" in html
-    from rcatool.faults import CAUSES
+    from rcatool.model.faults import CAUSES
     assert CAUSES["pressure_drop"].action in html
     # reproducibility block
     rep = d.to_report()
@@ -316,7 +316,7 @@ def test_cli_bad_format_exit_2(case_a_run, tmp_path, monkeypatch, args):
 @pytest.mark.parametrize("existing", [False, True])
 def test_cli_failed_figure_leaves_nothing(case_a_run, tmp_path, monkeypatch, existing):
     _, d, _ = case_a_run
-    monkeypatch.setattr("rcatool.pipeline.diagnose", lambda *a, **k: d)
+    monkeypatch.setattr("rcatool.engine.pipeline.diagnose", lambda *a, **k: d)
 
     def boom(*a, **k):
         raise RuntimeError("figure backend exploded")

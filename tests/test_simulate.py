@@ -19,8 +19,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 from rcatool.errors import ConfigError
-from rcatool.plant import default_plant
-from rcatool.simulate import (AR2_COEFFS, DEFAULT_START, EXCITATIONS, SCENARIOS, FaultSpec,
+from rcatool.model.plant import default_plant
+from rcatool.model.simulate import (AR2_COEFFS, DEFAULT_START, EXCITATIONS, SCENARIOS, FaultSpec,
                               Scenario, command_chunk, make_command, make_noise, parse_fault,
                               scenario_preset, simulate, simulate_chunks, truth_paths,
                               write_simulation)

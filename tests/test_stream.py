@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rcatool.simulate import FaultSpec, Scenario, simulate, simulate_chunks
-from rcatool.stream import StreamSettings, diagnose_stream
+from rcatool.model.simulate import FaultSpec, Scenario, simulate, simulate_chunks
+from rcatool.engine.stream import StreamSettings, diagnose_stream
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
@@ -120,7 +120,7 @@ def test_healthy_long_record_has_no_episode(tmp_path, seed):
 
 def test_agrees_with_the_in_memory_path(tmp_path):
     """On a short log both engines find the same fault (times and sizes close)."""
-    from rcatool.pipeline import diagnose
+    from rcatool.engine.pipeline import diagnose
     scen = Scenario(duration=1200.0, noise=0.02, excitation="steps", seed=3, substep_s=0.01,
                     faults=(FaultSpec("utility", "spring_stiffness", 700.0, -300.0),))
     path = _write(simulate(scen).log, tmp_path / "short.parquet")
@@ -225,7 +225,7 @@ def test_cli_concat_directory_and_refusals(tmp_path, two_hour):
 def test_progress_bar_counts_rows():
     import io
 
-    from rcatool.progress import Progress
+    from rcatool.engine.progress import Progress
 
     class Tty(io.StringIO):
         def isatty(self):
@@ -241,7 +241,7 @@ def test_progress_bar_counts_rows():
 
 
 def test_batch_stream_counts_episodes(tmp_path, two_hour):
-    from rcatool.batch import run_batch
+    from rcatool.engine.batch import run_batch
     res = run_batch([two_hour], tmp_path / "out", stream=True, jobs=1, quiet=True)
     summary = pd.read_parquet(tmp_path / "out" / "summary.parquet").set_index("valve")
     assert summary.loc["process", "episodes"] == 1 and summary.loc["process", "episodes_ended"] == 1
@@ -274,7 +274,7 @@ def _drift_reference(x, bn, nb):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_drift_tracker_is_the_running_median_of_block_means(seed):
-    from rcatool import _stream_kernels as K
+    from rcatool.diagnosis import kernels as K
     rng = np.random.default_rng(seed)
     x = rng.standard_normal(12_000)
     x[rng.integers(0, x.size, 200)] = np.nan
@@ -291,28 +291,28 @@ def test_drift_tracker_is_the_running_median_of_block_means(seed):
 
 def test_clean_chunk_checks_equal_numpy():
     """The reader's one-pass checks of a clean chunk equal the NumPy expressions."""
-    from rcatool import _stream_kernels as K
+    from rcatool.io import chunks
     rng = np.random.default_rng(7)
     t = np.arange(5000) * 0.1 + rng.normal(0, 1e-9, 5000)
     for scale in (1.0, 1e-3):
         ts = t * scale
-        assert K.step_deviation(t, scale, 0.1 * scale) == np.abs(np.diff(ts) - 0.1 * scale).max()
+        assert chunks.step_deviation(t, scale, 0.1 * scale) == np.abs(np.diff(ts) - 0.1 * scale).max()
     ti = np.arange(0, 500_000, 100, dtype=np.int64)          # integer milliseconds
-    assert K.step_deviation(ti, 1e-3, 0.1) == np.abs(np.diff(ti * 1e-3) - 0.1).max()
+    assert chunks.step_deviation(ti, 1e-3, 0.1) == np.abs(np.diff(ti * 1e-3) - 0.1).max()
     for bad in (np.nan, np.inf):
         tb = t.copy()
         tb[77] = bad
-        assert K.step_deviation(tb, 1.0, 0.1) == np.inf
+        assert chunks.step_deviation(tb, 1.0, 0.1) == np.inf
     v = rng.uniform(10.0, 90.0, 5000)
     out = np.empty_like(v)
-    assert K.copy_checked(v, out, 0.0, 100.0) and np.array_equal(out, v)
-    assert K.copy_checked(v.astype(np.float32), out, 0.0, 100.0)
+    assert chunks.copy_checked(v, out, 0.0, 100.0) and np.array_equal(out, v)
+    assert chunks.copy_checked(v.astype(np.float32), out, 0.0, 100.0)
     assert np.array_equal(out, v.astype(np.float32).astype(float))
     for bad, lo, hi in ((np.nan, 0.0, 100.0), (np.inf, 0.0, np.inf), (-1.0, 0.0, 100.0),
                         (101.0, 0.0, 100.0)):
         vb = v.copy()
         vb[4321] = bad
-        assert not K.copy_checked(vb, out, lo, hi)
+        assert not chunks.copy_checked(vb, out, lo, hi)
 
 
 def test_reader_fast_path_equals_the_full_reader(two_hour):
@@ -322,9 +322,9 @@ def test_reader_fast_path_equals_the_full_reader(two_hour):
 
     import pyarrow.parquet as pq
 
-    from rcatool.chunks import RecordReader
-    from rcatool.io import read_log
-    from rcatool.logconfig import LogConfig
+    from rcatool.io.chunks import RecordReader
+    from rcatool.io.reader import read_log
+    from rcatool.io.logconfig import LogConfig
     cfg = LogConfig()
     reader = RecordReader(paths=[two_hour], config=cfg, pc_limits={}, chunk_rows=20_000)
     chunks = list(reader)
@@ -344,9 +344,9 @@ def test_reader_fast_path_equals_the_full_reader(two_hour):
 
 
 def test_reconstruct_kernel_equals_reconstruct_flows():
-    from rcatool import _stream_kernels as K
-    from rcatool.plant import default_plant
-    from rcatool.process import reconstruct_flows
+    from rcatool.diagnosis import kernels as K
+    from rcatool.model.plant import default_plant
+    from rcatool.model.process import reconstruct_flows
     p = default_plant().process
     rng = np.random.default_rng(4)
     n = 50_000
@@ -362,9 +362,9 @@ def test_reconstruct_kernel_equals_reconstruct_flows():
 
 
 def test_in_memory_log_through_the_stream_engine_matches_the_file(two_hour):
-    from rcatool.pipeline import load_log
-    from rcatool.plant import default_plant
-    from rcatool.stream import diagnose_log_streamed
+    from rcatool.engine.pipeline import load_log
+    from rcatool.model.plant import default_plant
+    from rcatool.engine.stream import diagnose_log_streamed
     a = json.loads(_comparable(diagnose_stream(two_hour)))
     b = json.loads(_comparable(diagnose_log_streamed(load_log(two_hour, default_plant()))))
     assert a["episodes"] == b["episodes"] and a["valves"] == b["valves"]
@@ -383,7 +383,7 @@ def test_long_records_are_streamed_by_default(tmp_path):
 def test_quantiles_equal_scipy_stats():
     import scipy.stats
 
-    from rcatool.detection import chi2_ppf, norm_isf
+    from rcatool.diagnosis.detection import chi2_ppf, norm_isf
     for q in (0.01, 0.5, 0.99):
         for df in (1, 2.5, 10, 1e3, 1e6):
             assert chi2_ppf(q, df) == pytest.approx(scipy.stats.chi2.ppf(q, df), rel=1e-12)

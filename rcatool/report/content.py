@@ -1,6 +1,6 @@
 """What the human-readable reports say, as plain strings; Markdown and HTML only lay it out.
 
-Everything is derived from the :class:`rcatool.result.Diagnosis` and its JSON
+Everything is derived from the :class:`rcatool.diagnosis.result.Diagnosis` and its JSON
 report dict, and every number goes through :mod:`rcatool.report.format`, so
 the Markdown, the HTML and the terminal summary write units one way.
 """
@@ -12,7 +12,7 @@ import math
 import re
 from dataclasses import dataclass, field
 
-from rcatool.faults import CAUSES
+from rcatool.model.faults import CAUSES
 from rcatool.report.format import (STATUS_WORDS, fmt_change, fmt_change_std, fmt_duration,
                                    fmt_flow, fmt_in_unit, fmt_number, fmt_pct, fmt_quantity,
                                    fmt_time)
@@ -351,7 +351,7 @@ def header_facts(d, report: dict) -> list[tuple[str, str]]:
 
 def reproducibility(d, report: dict) -> dict:
     """Everything needed to reproduce the run: versions, input, plant, settings."""
-    from rcatool.plant import plant_to_toml
+    from rcatool.model.plant import plant_to_toml
     src = report["source"]
     est_rows = []
     for i, seg in enumerate(report.get("estimator") or []):

@@ -41,7 +41,7 @@ from matplotlib.backends.backend_svg import FigureCanvasSVG  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import LogLocator, NullLocator  # noqa: E402
 
-from rcatool.faults import CAUSE_IDS, CAUSES  # noqa: E402
+from rcatool.model.faults import CAUSE_IDS, CAUSES  # noqa: E402
 from rcatool.report.format import FLOW_FACTOR, FLOW_UNIT, display_unit  # noqa: E402
 
 __all__ = ["ReportFigure", "make_figures", "envelope", "zoom_window", "fig_temperatures",

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import os
 
-from rcatool.faults import CAUSES
+from rcatool.model.faults import CAUSES
 from rcatool.report.format import STATUS_WORDS, fmt_change, fmt_change_std, fmt_pct, fmt_time
 
 __all__ = ["summary_text", "use_colour"]

@@ -1,0 +1,1 @@
+"""Running diagnoses: the one chunked engine, calibration, batches and their executors."""

@@ -1,0 +1,141 @@
+"""The fault catalog: the four root causes of a control-valve fault.
+
+Each root cause is an additive change of one actuator parameter of the valve
+model ``m X'' + mu X' + k X = Aa pc``, ``F = Cv sqrt(dP/sg) X`` (Zhang et al.
+2017, §5.1.2, V = [k, mu, pc, dP]; model notes §3). Causes are named by the
+parameter they change, not by the paper's f1..f4 labels, which its own text
+mixes up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rcatool.errors import ConfigError
+
+__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction"]
+
+
+@dataclass(frozen=True)
+class Cause:
+    """One root cause of a valve fault.
+
+    Attributes
+    ----------
+    id : str
+        Identifier used in reports (``stem_friction``, ...).
+    parameter : str
+        The valve parameter it changes (``mu``, ``dP``, ``pc``, ``k``).
+    unit : str
+        SI unit of that parameter and of the estimated change.
+    paper_label : str
+        The paper's label (f1..f4).
+    title : str
+        Short plain-language name.
+    description : str
+        What physically happens, in a maintenance technician's words.
+    damadics : str
+        Equivalent faults of the DAMADICS benchmark (Bartys et al. 2006).
+    effect : str
+        How it shows in the flow.
+    action : str
+        Recommended maintenance action.
+    needs_moving_command : bool
+        True when the fault is invisible while the command is constant.
+    """
+
+    id: str
+    parameter: str
+    unit: str
+    paper_label: str
+    title: str
+    description: str
+    damadics: str
+    effect: str
+    action: str
+    needs_moving_command: bool = False
+
+
+CAUSES: dict[str, Cause] = {c.id: c for c in (
+    Cause(
+        id="stem_friction", parameter="mu", unit="N s/m", paper_label="f1",
+        title="stem friction (clogging / stiction)",
+        description="The valve stem moves against more friction than normal: packing too "
+                    "tight, deposits on the stem or bushing, a twisted rod.",
+        damadics="f4 bushing friction, f8 twisted servomotor rod",
+        effect="slower valve response to command changes; no effect while the command is "
+               "constant",
+        action="Stroke-test the valve; inspect and clean the stem and bushing, adjust or "
+               "replace the packing.",
+        needs_moving_command=True),
+    Cause(
+        id="pressure_drop", parameter="dP", unit="Pa", paper_label="f2",
+        title="change of pressure drop across the valve",
+        description="The pressure difference across the valve has changed: a pump, "
+                    "upstream or downstream restriction, or a blocked strainer.",
+        damadics="f17 unexpected pressure-drop change across the valve",
+        effect="flow gain changes at once by sqrt(dP'/dP), with no valve dynamics",
+        action="Check upstream and downstream pressures, the supply pump and strainers; "
+               "the valve itself may be sound."),
+    Cause(
+        id="pneumatic_leak", parameter="pc", unit="Pa", paper_label="f3",
+        title="pneumatic leak (bellow seal / diaphragm / supply)",
+        description="The actuator does not receive the commanded air pressure: a leaking "
+                    "bellow seal, perforated diaphragm, housing leak or supply-pressure drop.",
+        damadics="f9 servomotor housing leak, f10 diaphragm perforation, "
+                 "f16 positioner supply-pressure drop",
+        effect="a constant offset of the effective command, seen through the valve's "
+               "second-order dynamics",
+        action="Leak-test the actuator housing and diaphragm, check the positioner air "
+               "supply and its regulator."),
+    Cause(
+        id="spring_stiffness", parameter="k", unit="N/m", paper_label="f4",
+        title="spring or diaphragm fault",
+        description="The actuator spring (or diaphragm stiffness) has changed: a fatigued, "
+                    "broken or wrongly fitted spring.",
+        damadics="f11 servomotor spring fault",
+        effect="changes both the gain (travel per unit pressure) and the speed of the valve",
+        action="Bench-test the actuator spring range; replace the spring or diaphragm."),
+)}
+
+#: Cause ids in catalog order.
+CAUSE_IDS: tuple[str, ...] = tuple(CAUSES)
+
+
+def get_cause(cause_id: str) -> Cause:
+    """The :class:`Cause` called ``cause_id``; ConfigError naming the allowed ids otherwise."""
+    try:
+        return CAUSES[cause_id]
+    except KeyError:
+        import difflib
+        hint = difflib.get_close_matches(cause_id, CAUSE_IDS, n=1)
+        extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+        raise ConfigError(f"unknown cause {cause_id!r}{extra}; expected one of "
+                          f"{', '.join(CAUSE_IDS)}") from None
+
+
+def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
+    """Relative change of the steady-state flow a cause's parameter change makes [-].
+
+    At steady state the valve model ``m X'' + mu X' + k X = Aa pc`` gives
+    ``X = Aa pc / k`` and ``F = Cv sqrt(dP/sg) X`` (model notes §1, §3), so at
+    the nominal command ``pc0`` a change ``delta`` of
+
+    * ``dP``: ``F'/F = sqrt(1 + delta/dP)``;
+    * ``pc`` (a leak offsets the diaphragm pressure): ``F'/F = 1 + delta/pc0``;
+    * ``k``: ``F'/F = k / (k + delta)``;
+    * ``mu``: no steady-state effect (0).
+
+    Returns ``|F'/F - 1|`` (inf when the change drives the flow to a
+    non-physical value). ``valve`` is a :class:`rcatool.model.plant.ValveParams`.
+    """
+    cause = get_cause(cause_id)
+    if cause.parameter == "mu":
+        return 0.0
+    if cause.parameter == "dP":
+        r = 1.0 + delta / valve.dP
+        return abs(r ** 0.5 - 1.0) if r >= 0 else float("inf")
+    if cause.parameter == "pc":
+        return abs(delta / valve.pc_nominal)
+    r = valve.k + delta
+    return abs(valve.k / r - 1.0) if r > 0 else float("inf")

@@ -1,0 +1,252 @@
+"""Slow-drift tracking of the detection residuals: a causal local-linear-trend predictor.
+
+An unlogged inlet temperature that wanders by a few tenths of a degree over
+minutes, slow fouling, a sensor that ages: none is a valve fault, yet each
+moves the residuals of an otherwise calibrated model. Because the process is
+fast (time constants 0.4 s and 3 s, model.md sec. 1) the residual follows such
+an input quasi-statically, ``e_drift(t) ~ g * dT_in(t)``: a smooth curve with
+periods of minutes, whereas an abrupt valve fault moves the residual within
+seconds.
+
+The tracker predicts the residual's smooth part from its past and the
+detectors judge ``e - prediction``. It runs on 1-s block means (a single
+spike moves one block mean by a tenth of itself) with Brown's linear
+(double) exponential smoothing (Brown 1963, *Smoothing, forecasting and
+prediction*, ch. 7; Montgomery, Jennings & Kulahci 2015, sec. 4.3):
+
+    s1 <- a m + (1 - a) s1,      s2 <- a s1 + (1 - a) s2,
+    level = 2 s1 - s2,           slope = a / (1 - a) (s1 - s2)   [per block],
+
+with ``a = 1 - exp(-1 block / tau)``. The level used for the samples of block k
+is the one-block-ahead forecast ``level + slope`` from the blocks completed
+before it (blocks with no finite sample extrapolate further). Being a
+type-2 predictor it follows a ramp without lag: a wander
+``A sin(w t)`` leaves an error of order ``A (w tau)^2``, against ``A w T``
+for a level (median) tracker of window T -- for the inlet wander of model
+mismatch (amplitude 0.3 degC, periods down to ~4 min) three to four times
+smaller at the same memory (measured on the mismatched-plant scorecard logs:
+largest 10-s mean of the utility output-error residual 0.045-0.080 K with a
+120-s running median, 0.009-0.023 K with this tracker at ``tau`` = 20 s).
+The price: a step is absorbed within a few ``tau`` (the detectors must fire
+before), and a ramp fault is followed too, so only its onset transient
+(about ``slope * tau``) stays in the residual; drifts slower than that are by
+design not detections here (the streaming engine's slow-drift detector and
+calibration report them).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rcatool.jit import njit
+
+__all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend", "remove_level",
+           "remove_drift", "remove_inlet_drift", "DRIFT_MODELS", "resolve_drift_model",
+           "TAU_PER_WINDOW"]
+
+#: The smoothing time constant is the drift window divided by this: a 120-s
+#: window gives tau = 20 s, whose forecast error on the mismatch scorecard's
+#: inlet wander is that of a 60-s trailing linear fit.
+TAU_PER_WINDOW = 6.0
+
+# state layout: samples in the open block, their sum, finite samples, s1, s2,
+# started (0/1), blocks since the last update (>= 1), smoothing weight a
+T_CNT, T_SUM, T_NUM, T_S1, T_S2, T_HAVE, T_AGE, T_A = range(8)
+TREND_STATE = 8
+
+
+def new_trend_state(block_s: float, tau_s: float) -> np.ndarray:
+    """A fresh tracker state for blocks of ``block_s`` [s] and time constant ``tau_s`` [s]."""
+    st = np.zeros(TREND_STATE)
+    st[T_AGE] = 1.0
+    st[T_A] = 1.0 - math.exp(-block_s / tau_s)
+    return st
+
+
+@njit(cache=True, nogil=True)
+def trend_chunk(x, out, block_n, st):
+    """``out[i] = x[i] - forecast``, block by block; ``st`` (see module) updated in place.
+
+    Before the first block completes the forecast is NaN (``out`` NaN). NaN
+    samples are ignored in the block means. Resumable: any split of ``x`` into
+    consecutive chunks gives the same ``out``. ``out`` may be ``x`` itself.
+    """
+    a = st[T_A]
+    c = int(st[T_CNT])
+    tot = st[T_SUM]
+    m = int(st[T_NUM])
+    s1 = st[T_S1]
+    s2 = st[T_S2]
+    have = st[T_HAVE] > 0.5
+    age = st[T_AGE]
+    if have:
+        pred = 2.0 * s1 - s2 + a / (1.0 - a) * (s1 - s2) * age
+    else:
+        pred = np.nan
+    for i in range(x.shape[0]):
+        v = x[i]
+        out[i] = v - pred
+        if v == v:
+            tot += v
+            m += 1
+        c += 1
+        if c < block_n:
+            continue
+        if m > 0:
+            mean = tot / m
+            if have:
+                s1 = a * mean + (1.0 - a) * s1
+                s2 = a * s1 + (1.0 - a) * s2
+            else:
+                s1 = mean
+                s2 = mean
+                have = True
+            age = 1.0
+        elif have:
+            age += 1.0
+        if have:
+            pred = 2.0 * s1 - s2 + a / (1.0 - a) * (s1 - s2) * age
+        c = 0
+        tot = 0.0
+        m = 0
+    st[T_CNT] = c
+    st[T_SUM] = tot
+    st[T_NUM] = m
+    st[T_S1] = s1
+    st[T_S2] = s2
+    st[T_HAVE] = 1.0 if have else 0.0
+    st[T_AGE] = age
+
+
+def remove_trend(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
+    """``e`` minus the tracker's forecast (module doc), for a whole record; ``window_s`` [s].
+
+    Blocks of 1 s; ``tau = window_s / TAU_PER_WINDOW``. The samples before the
+    first forecast (the first block with data) use that forecast, i.e. that
+    block's mean, so the output starts at ``e``'s own level rather than NaN. ``window_s <= 0`` returns ``e`` unchanged.
+    """
+    e = np.ascontiguousarray(e, dtype=float)
+    if window_s <= 0 or e.size == 0:
+        return e.copy()
+    blk = max(1, int(round(1.0 / dt)))
+    st = new_trend_state(blk * dt, window_s / TAU_PER_WINDOW)
+    out = np.empty_like(e)
+    trend_chunk(e, out, blk, st)
+    first = np.flatnonzero(np.isfinite(out))
+    if first.size and first[0] > 0:
+        # before the first forecast: the first forecast (that block's mean)
+        level = e[first[0]] - out[first[0]]
+        out[:first[0]] = e[:first[0]] - level
+    return out
+
+
+def remove_level(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
+    """``e`` minus its trailing running median over ``window_s`` [s] (causal; NaN-aware).
+
+    The level tracker (type 1): for plants whose residual does not wander
+    (inlet temperatures logged, or held constant). It removes offsets that
+    change over much more than ``window_s`` and keeps ramps (a ramp of slope
+    s leaves about ``s * window_s / 2``), so incipient faults are seen while
+    they grow; a wander of slope s leaves the same, hence :func:`remove_trend`
+    where inlets wander. The median is taken over 1 s block medians, so the
+    cost does not grow with the window. ``window_s <= 0`` returns ``e`` unchanged.
+    """
+    e = np.asarray(e, dtype=float)
+    if window_s <= 0 or e.size == 0:
+        return e.copy()
+    blk = max(1, int(round(1.0 / dt)))
+    nb = e.size // blk
+    import warnings
+
+    from numpy.lib.stride_tricks import sliding_window_view
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        meds = np.nanmedian(e[: nb * blk].reshape(nb, blk), axis=1) if nb else np.zeros(0)
+        wb = max(1, int(round(window_s / (blk * dt))))
+        pad = np.concatenate([np.full(wb - 1, np.nan), meds])
+        level = np.nanmedian(sliding_window_view(pad, wb), axis=1) if nb else meds
+        # until a full window exists, the level is the median of the first window
+        # (a median of one or two blocks would jump at every block boundary)
+        head = min(wb, nb)
+        if head:
+            level[:head] = np.nanmedian(meds[:head])
+    # the level known at sample i is that of the blocks completed before it
+    idx = np.arange(e.size) // blk - 1
+    lev = np.where(idx >= 0, level[np.clip(idx, 0, max(nb - 1, 0))] if nb else 0.0, np.nan)
+    first = np.flatnonzero(np.isfinite(lev))
+    if first.size:
+        lev[: first[0]] = lev[first[0]]
+    else:
+        lev[:] = 0.0
+    return e - lev
+
+
+#: ``trend``: :func:`remove_trend` (follows ramps; robust to wandering inlets);
+#: ``level``: :func:`remove_level` (keeps ramps; for logged or constant inlets);
+#: ``inlet``: as ``trend``, and the output-error residual's drift is taken for an
+#: inlet-temperature offset, whose effect scales with the flow (:func:`remove_inlet_drift`);
+#: ``auto``: ``level`` when the log records both inlet temperatures, else ``inlet``
+#: (``trend`` in the streaming engine, which has no inlet tracker).
+DRIFT_MODELS = ("auto", "trend", "level", "inlet")
+
+
+def resolve_drift_model(model: str, signals, *, streaming: bool = False) -> str:
+    """The tracker ``model`` stands for on a log whose columns are ``signals`` (a mapping).
+
+    ``streaming``: for the streaming engine, which tracks an unlogged inlet's
+    wander as a trend (``inlet`` resolves to ``trend`` there).
+    """
+    if model not in DRIFT_MODELS:
+        from rcatool.errors import ConfigError
+        raise ConfigError(f"drift model {model!r}: expected one of {', '.join(DRIFT_MODELS)}")
+    if model == "auto":
+        model = "level" if "Tpi" in signals and "Tui" in signals else "inlet"
+    if model == "inlet" and streaming:
+        return "trend"
+    return model
+
+
+def remove_inlet_drift(e: np.ndarray, s: np.ndarray, dt: float, window_s: float) -> np.ndarray:
+    """``e`` minus the effect of a slowly wandering inlet-temperature offset [K].
+
+    An inlet temperature off by ``d(t)`` [K] adds ``d(t) s(t)`` to the output-
+    error residual ``e`` (measured minus replayed reading), where ``s`` is the
+    replayed reading's sensitivity to the inlet [K/K] (the own-fluid balance,
+    model.md eq. 11, is linear in the inlet temperature, so ``s`` is exact for a
+    constant offset and quasi-static for a slow one). ``s`` follows the flow:
+    at every command move the offset changes the response by ``d`` times the
+    step of ``s``, which a tracker of ``e`` alone leaves in the residual (a
+    gain misfit that looks like a valve change). Here the offset is tracked as
+
+        d(t) = forecast(e)(t) / forecast(s)(t)
+
+    with the causal trend tracker of :func:`remove_trend` on both (the same
+    blocks, those where ``e`` is finite), and ``e - d s`` is returned. For a
+    constant ``s`` it equals :func:`remove_trend`; where ``forecast(s)`` is near
+    zero (``|s| < 1e-3``: the reading does not see the inlet) ``e`` is returned
+    there unchanged.
+    """
+    e = np.ascontiguousarray(e, dtype=float)
+    if window_s <= 0 or e.size == 0:
+        return e.copy()
+    s = np.where(np.isfinite(e), np.asarray(s, dtype=float), np.nan)
+    fe = e - remove_trend(e, dt, window_s)
+    fs = s - remove_trend(s, dt, window_s)
+    good = np.isfinite(fs) & (np.abs(fs) >= 1e-3)
+    d = np.where(good, fe / np.where(good, fs, 1.0), np.nan)
+    return np.where(good, e - d * s, e)
+
+
+def remove_drift(e: np.ndarray, dt: float, window_s: float, model: str = "trend") -> np.ndarray:
+    """``e`` minus the slow drift tracked by ``model`` [unit of e].
+
+    ``level`` or ``trend``; ``inlet`` tracks a residual other than the output-
+    error one (which :func:`remove_inlet_drift` takes) as ``trend``.
+    """
+    if model == "level":
+        return remove_level(e, dt, window_s)
+    if model in ("trend", "inlet"):
+        return remove_trend(e, dt, window_s)
+    raise ValueError(f"drift model {model!r}: expected 'trend' or 'level'")
