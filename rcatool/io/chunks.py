@@ -30,7 +30,9 @@ import pyarrow.parquet as pq
 
 from rcatool.jit import njit
 from rcatool.errors import InputError
-from rcatool.io.reader import PLAUSIBLE_DEGC, LogData, read_log
+from rcatool.io.logdata import LogData
+from rcatool.io.reader import read_log
+from rcatool.io.units import PLAUSIBLE_DEGC
 from rcatool.io.logconfig import LogConfig
 
 __all__ = ["Chunk", "RecordReader", "count_rows"]
