@@ -816,7 +816,7 @@ def _data_sha256(log) -> str:
 
 
 def _load(source, plant: Plant):
-    from rcatool.io.reader import LogData
+    from rcatool.io.logdata import LogData
     if isinstance(source, LogData):
         return source
     from rcatool.engine.pipeline import load_log

@@ -29,7 +29,8 @@ from rcatool.diagnosis.detection import Alarm, DetectionSettings, cusum, detect,
 from rcatool.errors import ConfigError, InputError
 from rcatool.signal.drift import remove_inlet_drift, resolve_drift_model
 from rcatool.model.faults import CAUSES, steady_flow_fraction
-from rcatool.io.reader import LogData, read_log
+from rcatool.io.logdata import LogData
+from rcatool.io.reader import read_log
 from rcatool.diagnosis.fits import FluidContext, isolate, ranked_by
 from rcatool.signal.noise import fit_ar, whitened
 from rcatool.diagnosis.movetest import command_moves, move_test

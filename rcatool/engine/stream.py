@@ -56,7 +56,7 @@ from rcatool.diagnosis.detection import CUSUM_CLIP, chi2_ppf, cusum_chunk, fit_c
 from rcatool.signal.drift import TAU_PER_WINDOW, new_trend_state, resolve_drift_model, trend_chunk
 from rcatool.errors import InputError
 from rcatool.model.faults import CAUSES
-from rcatool.io.reader import LogData
+from rcatool.io.logdata import LogData
 from rcatool.diagnosis.fits import FluidContext, isolate
 from rcatool.io.logconfig import LogConfig, parse_log_table
 from rcatool.diagnosis.observers import design_observer
