@@ -104,7 +104,7 @@ def run_stages(path: str) -> dict:
 
     from rcatool.signal import derivative
     from rcatool.io.reader import read_log
-    from rcatool.engine.pipeline import DiagnoseSettings
+    from rcatool.diagnosis.settings import DiagnoseSettings
     from rcatool.model.plant import default_plant
     from rcatool.model.process import reconstruct_flows
 

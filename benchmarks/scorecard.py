@@ -41,7 +41,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from rcatool.model.faults import CAUSE_IDS
-from rcatool.engine.pipeline import diagnose
+from rcatool.engine.api import diagnose
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
 
 NOISE_KINDS = ("white", "ar2")
@@ -178,6 +178,7 @@ def score_one(item):
         row = {"stratum": stratum, "label": label, "valve": v.valve, "status": v.status,
                "duration_h": scen.duration / 3600.0, "cpu_s": cpu}
         det = v.detection.time_s if v.detection else None
+        row["undetermined"] = v.status == "undetermined"
         if f is None:
             row["false_alarm"] = v.status == "faulty"
         else:
@@ -190,6 +191,8 @@ def score_one(item):
             row["false_alarm"] = det is not None and det < f.t0 - 1.0
             deadline = f.t0 + f.ramp_s if f.ramp_s > 0 else math.inf
             row["detected"] = det is not None and det >= f.t0 - 1.0 and det <= deadline
+            # the worst error: a fault the tool could see, reported healthy
+            row["missed_healthy"] = v.status == "healthy"
             row["delay_s"] = det - start if det is not None else None
             if scen.excitation == "constant" and f.cause == "stem_friction":
                 continue
@@ -234,6 +237,9 @@ def summarise(rows):
             "in set": f"{np.mean(inset):.1%}" if inset else "-",
             "size err median %": f"{np.median(sizes):.1f}" if sizes else "-",
             "size err p95 %": f"{np.percentile(sizes, 95):.1f}" if sizes else "-",
+            "missed reported healthy": (str(sum(bool(r.get("missed_healthy")) for r in faulty))
+                                        if faulty else "-"),
+            "undetermined": f"{np.mean([bool(r.get('undetermined')) for r in rs]):.1%}",
         })
     return out
 
@@ -272,7 +278,8 @@ def main(argv=None):
     print_table(summarise(rows))
     if args.failures:
         for r in rows:
-            bad = r.get("false_alarm") or (("detected" in r) and not r["detected"]) or \
+            bad = r.get("false_alarm") or r.get("undetermined") or \
+                  (("detected" in r) and not r["detected"]) or \
                   (("in_set" in r) and not r["in_set"]) or (("top1" in r) and not r["top1"])
             if bad:
                 print(r, file=sys.stderr)

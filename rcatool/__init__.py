@@ -24,6 +24,6 @@ __all__ = ["__version__", "diagnose", "DiagnoseSettings"]
 def __getattr__(name):
     # the engine imports numba kernels: load it only when asked for
     if name in ("diagnose", "DiagnoseSettings"):
-        from rcatool.engine import pipeline
-        return getattr(pipeline, name)
+        from rcatool.engine import api
+        return getattr(api, name)
     raise AttributeError(f"module 'rcatool' has no attribute {name!r}")

@@ -277,7 +277,8 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
     import dataclasses
 
     from rcatool.diagnosis.detection import DetectionSettings
-    from rcatool.engine.pipeline import DiagnoseSettings, diagnose as run
+    from rcatool.diagnosis.settings import DiagnoseSettings
+    from rcatool.engine.api import diagnose as run
     from rcatool.report.json import report_json
     from rcatool.report.text import summary_text, use_colour
     from rcatool.report.writer import parse_formats, write_reports
@@ -374,9 +375,8 @@ def _long_record(paths) -> bool:
 def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until, quiet):
     """Streamed diagnosis with a progress bar (rows done, rate, ETA) on stderr."""
     from rcatool.engine.progress import Progress
-    from rcatool.engine.stream import StreamSettings, diagnose_stream
-    ss = StreamSettings(baseline_s=baseline_until,
-                        **({"chunk_rows": chunk_rows} if chunk_rows else {}))
+    from rcatool.engine.api import StreamSettings, diagnose_stream
+    ss = StreamSettings(**({"chunk_rows": chunk_rows} if chunk_rows else {}))
     bar = None
 
     def progress(done, total):
@@ -450,7 +450,7 @@ def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseli
     from rcatool.engine.batch import parse_duration, run_batch
     from rcatool.diagnosis.detection import DetectionSettings
     from rcatool.errors import ConfigError
-    from rcatool.engine.pipeline import DiagnoseSettings
+    from rcatool.diagnosis.settings import DiagnoseSettings
     if scheduler and executor != "dask":
         raise click.BadParameter("needs --executor dask", param_hint="--scheduler")
     try:
@@ -518,7 +518,7 @@ def calibrate(logs, output, windows, plant_path, maps, tz):
     writes a plant TOML with the calibration's provenance.
     """
     from rcatool.engine.calibrate import calibrate as run
-    from rcatool.engine.pipeline import load_log
+    from rcatool.engine.logs import load_log
     plant_cfg = _load_plant(plant_path)
     mapping = _mapping(maps)
     sources = [load_log(p, plant_cfg, mapping=mapping, tz=tz) for p in logs]

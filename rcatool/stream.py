@@ -3,6 +3,6 @@
 The engine lives in :mod:`rcatool.engine`; this module only re-exports it.
 """
 
-from rcatool.engine.stream import StreamSettings, diagnose_log_streamed, diagnose_stream
+from rcatool.engine.api import StreamSettings, diagnose_log_streamed, diagnose_stream
 
 __all__ = ["StreamSettings", "diagnose_stream", "diagnose_log_streamed"]

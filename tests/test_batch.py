@@ -24,7 +24,7 @@ from rcatool.errors import ConfigError
 from rcatool.io.inputs import discover, partitions_of, safe_name
 from rcatool.model.simulate import FaultSpec, Scenario, simulate, write_simulation
 
-DURATION = 90.0
+DURATION = 120.0
 #: (file, fault or None): short logs, half of them faulty
 LOGS = [
     ("a_healthy.parquet", None),

@@ -32,7 +32,7 @@ def _chromium(args, profile, timeout=90):
 
 @pytest.fixture(scope="module")
 def html_report(tmp_path_factory):
-    from rcatool.engine.pipeline import diagnose
+    from rcatool.engine.api import diagnose
     from rcatool.report.writer import write_reports
     from rcatool.model.simulate import scenario_preset, simulate
     d = diagnose(simulate(scenario_preset("case-a")).log)

@@ -295,7 +295,7 @@ def test_logged_inlets_are_inputs_and_drift_is_warned():
 # ----------------------------------------------------------------------------- self-calibration
 
 def test_self_calibrate_on_a_baseline_window():
-    from rcatool.engine.pipeline import load_log
+    from rcatool.engine.logs import load_log
     true, _, sim = _sim(11, excitation="steps", noise=0.03, resolution=0.01, duration=300.0)
     log = load_log(sim.log, NOM)
     cal = self_calibrate(log, NOM, (0, 750))

@@ -16,7 +16,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rcatool.diagnosis.detection import remove_slow_drift
 from rcatool.signal.drift import new_trend_state, remove_trend, trend_chunk
 
 DT = 0.1
@@ -110,10 +109,24 @@ def test_nan_samples_and_head_of_record():
     assert np.allclose(out[:10], y[:10] - 4.5)
 
 
-def test_window_zero_is_identity_and_public_alias():
+def test_window_zero_is_identity():
     x = np.linspace(0, 1, 300)
-    assert np.array_equal(remove_slow_drift(x, DT, 0.0), x)
-    assert np.array_equal(remove_slow_drift(x, DT, WINDOW), remove_trend(x, DT, WINDOW))
+    assert np.array_equal(remove_trend(x, DT, 0.0), x)
+    from rcatool.signal.drift import remove_inlet_drift
+    assert np.array_equal(remove_inlet_drift(x, np.ones(300), DT, 0.0), x)
+
+
+def test_inlet_tracker_in_chunks_equals_the_whole_record():
+    from rcatool.signal.drift import InletTracker, remove_inlet_drift
+    rng = np.random.default_rng(9)
+    n = 5000
+    s = _flow_like_sensitivity(n, rng)
+    e = (0.2 + 0.001 * np.arange(n) * DT) * s + rng.normal(0, 0.01, n)
+    e[700:730] = np.nan
+    whole = remove_inlet_drift(e, s, DT, WINDOW)
+    tr = InletTracker(10, DT, WINDOW / 6.0)
+    parts = [tr.chunk(e[a:a + 777], s[a:a + 777]) for a in range(0, n, 777)]
+    assert np.array_equal(np.concatenate(parts), whole, equal_nan=True)
 
 
 def _flow_like_sensitivity(n, rng):
@@ -163,13 +176,14 @@ def test_inlet_tracker_leaves_blind_readings_and_nan_alone():
     assert np.allclose(out[np.isfinite(e)], e[np.isfinite(e)])
 
 
-def test_auto_drift_model_per_log_and_engine():
-    from rcatool.signal.drift import resolve_drift_model
+def test_auto_drift_model_per_log():
+    from rcatool.diagnosis.chain import resolve_drift_modes
+    from rcatool.diagnosis.settings import DiagnoseSettings
     from rcatool.errors import ConfigError
-    assert resolve_drift_model("auto", {"Tp": 1, "Tu": 1, "Tpi": 1, "Tui": 1}) == "level"
-    assert resolve_drift_model("auto", {"Tp": 1, "Tu": 1, "Tui": 1}) == "inlet"
-    assert resolve_drift_model("auto", {"Tp": 1, "Tu": 1}, streaming=True) == "trend"
-    assert resolve_drift_model("inlet", {}, streaming=True) == "trend"
-    assert resolve_drift_model("level", {}, streaming=True) == "level"
+    assert resolve_drift_modes("auto", True).name == "level"
+    assert resolve_drift_modes("auto", False) == resolve_drift_modes("inlet", False)
+    assert resolve_drift_modes("inlet", False).temperature == "inlet"
+    assert resolve_drift_modes("inlet", False).flow == "trend"
+    assert resolve_drift_modes("trend", True).temperature == "trend"
     with pytest.raises(ConfigError, match="expected one of"):
-        resolve_drift_model("median", {})
+        DiagnoseSettings(drift_model="median")

@@ -71,7 +71,7 @@ def _rc(cause, parameter, unit, nominal, change, std, onset, ramp=0.0, amb=()):
 
 
 def streamed_diagnosis() -> Diagnosis:
-    from rcatool.engine.pipeline import DiagnoseSettings
+    from rcatool.diagnosis.settings import DiagnoseSettings
     from rcatool.model.plant import default_plant
     rng = np.random.default_rng(7)
     plant = default_plant()
@@ -143,7 +143,7 @@ def streamed_dir(streamed, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def case_b():
-    from rcatool.engine.pipeline import diagnose
+    from rcatool.engine.api import diagnose
     return diagnose(str(ROOT / "sample_data" / "case_b.parquet"))
 
 
@@ -159,7 +159,7 @@ def test_shipped_schema_is_the_documented_one():
 
 def test_extended_schema_only_adds_fields():
     base, ext = load_schema(extended=False), load_schema()
-    assert set(ext["properties"]) - set(base["properties"]) == {"episodes"}
+    assert set(ext["properties"]) - set(base["properties"]) == {"episodes", "undetermined"}
     for key in base["properties"]:
         assert ext["properties"][key] == base["properties"][key]
     assert {k: v for k, v in ext.items() if k != "properties"} == \
@@ -378,10 +378,10 @@ def test_text_summary_of_streamed_report(streamed):
 
 
 def test_thresholds_from_the_valve_baseline_without_traces(streamed):
-    from rcatool.diagnosis.detection import Baseline, ScaleThreshold
+    from rcatool.diagnosis.detection import FlowThresholds, ScaleThreshold
     from rcatool.report.content import valve_views
     d, _ = streamed
-    base = Baseline(start=0, stop=36_000, scales=(ScaleThreshold(
+    base = FlowThresholds(start=0, stop=36_000, scales=(ScaleThreshold(
         window_s=30.0, window_n=300, center=0.0, sigma=1e-9, threshold=2e-8, z=4.0,
         k_tol=1.5, n_eff=40.0),), corr_time_s=2.0, floor=1e-9)
     d2 = dataclasses.replace(d, valves=(dataclasses.replace(d.valves[0], baseline=base),
@@ -403,9 +403,9 @@ def test_short_log_report_validates_and_shows_its_episodes(case_b):
     jsonschema.validate(rep, load_schema())
     assert [e["status"] for e in rep["episodes"]] == ["active", "active"]
     assert all(len(e["trend"]) == 1 for e in rep["episodes"])
-    # no episode figures for a short log (no windows, one size estimate each)
-    assert all(figmod.fig_episode_window(d, i) is None and figmod.fig_episode_trend(d, i) is None
-               for i in range(len(d.episodes)))
+    # each episode's zoomed window is drawn; no trend (one size estimate each)
+    assert all(figmod.fig_episode_window(d, i) is not None
+               and figmod.fig_episode_trend(d, i) is None for i in range(len(d.episodes)))
     md = render_markdown(d, rep, [])
     rows = _table_rows(md, "| \\# | Valve | Cause | Kind | Onset | Detected | Ended | Size |")
     assert [r[1] for r in rows] == [e.valve for e in d.episodes]
@@ -424,7 +424,7 @@ def test_short_log_report_validates_and_shows_its_episodes(case_b):
 
 def test_real_streamed_record_renders(tmp_path):
     """The streaming engine's own Diagnosis (short record, no episode) passes every writer."""
-    stream = pytest.importorskip("rcatool.engine.stream")
+    stream = pytest.importorskip("rcatool.engine.api")
     from rcatool.report.writer import write_reports
     d = stream.diagnose_stream(str(ROOT / "sample_data" / "case_b.parquet"))
     assert d.timeline is not None and d.front is None and not d.traces

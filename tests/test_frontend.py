@@ -1,12 +1,14 @@
 """Signal front end against the simulator's truth: smoothed Tp/Tu -> Fp~, Fu~.
 
 The healthy, guard and logged-inlet tests go through
-:func:`rcatool.engine.pipeline.diagnose` (the library path the CLI uses: reader ->
-Kalman estimate -> noise re-estimation from the baseline -> reconstruction)
-and read ``d.front.Fp`` / ``d.front.Fu``, the smoothed reconstructed flows,
-against the true flows of :func:`rcatool.model.simulate.simulate`. Logs with a
-fault would make diagnose run the (slow) isolation too, so the step tests use
-:func:`front_flows`, the same chain (:func:`rcatool.signal.derivative.estimate` ->
+:func:`rcatool.engine.api.diagnose` (the library path the CLI uses: reader ->
+Kalman estimator tuned on the baseline -> noise re-estimation from the
+baseline -> whole-record smoothing -> reconstruction) and read
+``d.front.Fp`` / ``d.front.Fu``, the smoothed reconstructed flows, against the
+true flows of :func:`rcatool.model.simulate.simulate`. Logs with a fault would
+make diagnose run the fits too, so the step tests use :func:`front_flows`, the
+same chain (:func:`rcatool.signal.derivative.estimate` on the baseline ->
+:func:`rcatool.signal.derivative.kalman_smooth` of the record ->
 :func:`rcatool.model.process.reconstruct_flows`) called directly;
 ``test_front_flows_is_the_diagnose_front_end`` pins it to diagnose's output.
 
@@ -26,7 +28,7 @@ import numpy as np
 import pytest
 
 from rcatool.signal.derivative import estimate
-from rcatool.engine.pipeline import DiagnoseSettings, diagnose
+from rcatool.engine.api import DiagnoseSettings, diagnose
 from rcatool.model.plant import default_plant, load_plant
 from rcatool.model.process import DEFAULT_MIN_DRIVE_K, reconstruct_flows
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
@@ -47,20 +49,27 @@ class _Front:
 
 
 def front_flows(log, plant=PLANT, Tpi=None, Tui=None) -> _Front:
-    """diagnose's front end on a canonical, gap-free frame: estimate -> reconstruct_flows.
+    """diagnose's front end on a canonical, gap-free frame: the estimator tuned on the
+    default baseline (the first 25 %), the whole record smoothed with it ->
+    reconstruct_flows.
 
     Same estimator settings (:class:`DiagnoseSettings` defaults), conditioning
-    guard and plausibility bounds as :func:`rcatool.engine.pipeline.diagnose` (without
+    guard and plausibility bounds as :func:`rcatool.engine.api.diagnose` (without
     its optional noise re-estimation from the baseline residual, which white
     noise does not trigger: checked by the test below).
     """
+    from rcatool.signal.derivative import kalman_smooth
     dt = float(log["time"].iloc[1] - log["time"].iloc[0])
     s = DiagnoseSettings()
-    kw = dict(model=s.estimator_model, q=s.estimator_q, r=s.estimator_r)
-    if hasattr(s, "estimator_min_bandwidth"):  # the pipeline's floor on the q search
-        kw["min_bandwidth"] = s.estimator_min_bandwidth
-    est = {k: estimate(log[k].to_numpy(), dt, **kw) for k in ("Tp", "Tu")}
-    rec = reconstruct_flows(est["Tp"].value, est["Tu"].value, est["Tp"].rate, est["Tu"].rate,
+    kw = dict(model=s.estimator_model, q=s.estimator_q, r=s.estimator_r,
+              min_bandwidth=s.estimator_min_bandwidth)
+    nb = int(round(max(0.25 * (len(log) - 1) * dt, 10.0) / dt))
+    xs = {}
+    for k in ("Tp", "Tu"):
+        y = log[k].to_numpy()
+        e = estimate(y[:nb], dt, **kw)
+        xs[k], _ = kalman_smooth(y, dt, e.model, e.q, e.r)
+    rec = reconstruct_flows(xs["Tp"][:, 0], xs["Tu"][:, 0], xs["Tp"][:, 1], xs["Tu"][:, 1],
                             plant.process, Tpi, Tui, min_drive=DEFAULT_MIN_DRIVE_K,
                             max_flow=tuple(20.0 * v.flow_nominal for v in plant.valves))
     return _Front(rec.Fp, rec.Fu)
@@ -207,7 +216,11 @@ def test_guard_is_per_sample_not_global():
     good = np.r_[50:290, 340:len(log)]
     err = d.front.Fp[good] - sim.truth["Fp"].to_numpy()[good]
     assert np.isfinite(err).all() and np.std(err) <= 0.01 * NOMINAL["Fp"]
-    assert d.valve("process").status != "undetermined"
+    # the logged inlet is nonsense there (50 K below its value, with no response of Tp):
+    # the process valve is not faulty, and at most the stretch from there is not judged
+    proc = d.valve("process")
+    assert proc.status != "faulty"
+    assert all(28.0 <= a <= 33.0 for a, _, _ in proc.undetermined), proc.undetermined
 
 
 # --------------------------------------------------------------------------- logged inlets

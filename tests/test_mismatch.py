@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from rcatool.engine.calibrate import calibrate
-from rcatool.engine.pipeline import diagnose
+from rcatool.engine.api import diagnose
 from rcatool.report.json import load_schema
 from rcatool.model.simulate import FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet
 
@@ -79,26 +79,6 @@ def test_fault_on_mismatched_plant_is_found(seed, valve, cause, rel):
     assert other.status == "healthy", (other.detection, other.root_cause, other.notes)
 
 
-def test_confirmation_floor_small_fits_are_model_error():
-    """The confirmation's floor: a significant but tiny change is not a fault."""
-    from rcatool.model.faults import steady_flow_fraction
-    from rcatool.engine.pipeline import MIN_FRICTION_FRACTION, unconfirmed
-    true, _ = mismatched_plant(None, 3)
-    v = true.valve("process")
-    # hand values: k -> k + d gives F'/F = k / (k + d); dP -> dP + d gives sqrt(1 + d/dP)
-    assert steady_flow_fraction(v, "spring_stiffness", -0.003 * v.k) == \
-        pytest.approx(1 / 0.997 - 1)
-    assert steady_flow_fraction(v, "pressure_drop", 0.21 * v.dP) == pytest.approx(0.1)
-    assert steady_flow_fraction(v, "pneumatic_leak", -0.05 * v.pc_nominal) == pytest.approx(0.05)
-    assert steady_flow_fraction(v, "stem_friction", 1e4) == 0.0
-    assert "accuracy" in unconfirmed(v, "spring_stiffness", -0.003 * v.k, 0.1, 1000.0, 0.005)
-    assert unconfirmed(v, "spring_stiffness", -0.02 * v.k, 0.1, 1000.0, 0.005) == ""
-    assert "BIC" in unconfirmed(v, "pressure_drop", 0.2 * v.dP, 1.0, 5.0, 0.005)
-    assert "sigma" in unconfirmed(v, "pressure_drop", 0.2 * v.dP, 0.1 * v.dP, 100.0, 0.005)
-    small_mu = 0.5 * MIN_FRICTION_FRACTION * v.mu
-    assert "friction" in unconfirmed(v, "stem_friction", small_mu, 1.0, 100.0, 0.005)
-
-
 def test_self_calibration_is_reported():
     """Default diagnose on a lagging sensor: the baseline fit applies the lag and says so."""
     from rcatool.report.content import calibration_text
@@ -122,54 +102,13 @@ def test_self_calibration_is_reported():
     assert off["source"] == "none (nominal plant)"
 
 
-def test_ranked_by_takes_names_from_one_fit_and_sizes_from_the_other():
-    from rcatool.diagnosis.fits import CandidateFit, Isolation, ranked_by
-
-    def fit(cause, delta, bic, score=0.0):
-        return CandidateFit(cause=cause, delta=delta, onset_index=10, ramp_s=0.0, ssr=1.0, n=100,
-                            bic=bic, residual_rms=0.1, score=score, delta_std=1.0)
-
-    ranking = Isolation(candidates=(fit("stem_friction", 9.0, -50.0, 0.9),
-                                    fit("pressure_drop", 8.0, -40.0, 0.1)),
-                        null_bic=-10.0, window=(0, 100), ambiguous_with=(), confidence=0.9,
-                        commands_moved=True, isolation_index=42)
-    sizing = Isolation(candidates=(fit("pressure_drop", 123.0, -60.0, 0.7),
-                                   fit("stem_friction", 456.0, -55.0, 0.3)),
-                       null_bic=-20.0, window=(0, 100), ambiguous_with=("stem_friction",),
-                       confidence=0.7, commands_moved=True, isolation_index=7)
-    got = ranked_by(ranking, sizing)
-    assert [c.cause for c in got.candidates] == ["stem_friction", "pressure_drop"]
-    assert [c.delta for c in got.candidates] == [456.0, 123.0]
-    assert [c.score for c in got.candidates] == [0.9, 0.1]
-    assert got.best.bic == -55.0 and got.null_bic == -20.0
-    assert got.confidence == 0.9 and got.ambiguous_with == () and got.isolation_index == 42
-
-
-def test_detrended_residual_has_no_offset_or_slope():
-    from rcatool.diagnosis.fits import _Problem
-    rng = np.random.default_rng(5)
-    n = 400
-    t = np.linspace(-1.0, 1.0, n)
-    prob = _Problem.__new__(_Problem)                 # only the projection is exercised
-    prob.phi, prob._basis = np.zeros(0), {}
-    prob.nuisance = np.column_stack([np.ones(n), t])
-    noise = rng.normal(size=n)
-    ok = np.ones(n, dtype=bool)
-    out = prob._without_nuisance(0.7 - 2.0 * t + noise, ok)
-    assert abs(out @ np.ones(n)) < 1e-9 and abs(out @ t) < 1e-9
-    # = the noise minus its own offset-and-slope fit (hand: least squares on [1, t])
-    A = np.column_stack([np.ones(n), t])
-    expected = noise - A @ np.linalg.lstsq(A, noise, rcond=None)[0]
-    assert np.allclose(out, expected)
-
-
 def test_move_test_dead_zone_is_a_soft_threshold_on_the_friction_estimate():
-    from rcatool.diagnosis.movetest import _beyond_model_accuracy
+    from rcatool.diagnosis.movetest import beyond_model_accuracy
     sigma_w = 0.02                                     # [K]
     norms = np.array([0.001, 0.001, 0.0002, 0.0002, np.nan])   # [K per N s/m]
     # estimates z sigma_w / norm [N s/m]: 100, -40, 300, -300, (none)
     z = np.array([5.0, -2.0, 3.0, -3.0, 1.0])
-    got = _beyond_model_accuracy(z, norms, sigma_w, 75.0)
+    got = beyond_model_accuracy(z, norms, sigma_w, 75.0)
     # hand: shrink by 75 N s/m, back to z = est norm / sigma_w
     assert got[0] == pytest.approx(25.0 * 0.001 / sigma_w)      # 1.25
     assert got[1] == 0.0                                         # within the dead zone
@@ -179,14 +118,14 @@ def test_move_test_dead_zone_is_a_soft_threshold_on_the_friction_estimate():
 
 
 def _inlet_offset_fits(fault=None, seed=11, window=(1000, 2400), det=2300):
-    """Plain and inlet-nuisance fits of the utility valve on a nominal plant whose
-    utility inlet sits 0.4 degC above the plant file's value (unlogged).
-
-    The output-error context is built from the simulator's truth (temperatures
-    and valve state), so only the inlet is wrong.
-    """
+    """No-change and change fits of the utility valve, with and without the inlet nuisance,
+    on a nominal plant whose utility inlet sits 0.4 degC above the plant file's value
+    (unlogged). The context is the simulator's truth (temperatures and valve
+    state), so only the inlet is wrong. Returns (G without, G with the nuisance,
+    the fits with it) [chi-square units, kappa = 1]."""
     import dataclasses
-    from rcatool.diagnosis.fits import FluidContext, isolate
+    from rcatool.diagnosis.fits import FitProblem, FluidContext, fit_window
+    from rcatool.diagnosis.nuisance import NuisancePrior
     from rcatool.model.plant import default_plant
     nominal = default_plant()
     true = dataclasses.replace(nominal, process=dataclasses.replace(
@@ -198,36 +137,45 @@ def _inlet_offset_fits(fault=None, seed=11, window=(1000, 2400), det=2300):
     Tp, Tu = tr["Tp_true"].to_numpy(), tr["Tu_true"].to_numpy()
     ctx = FluidContext(T_meas=sim.log["Tu"].to_numpy(), T0=Tu, Tm0=Tu, T_other=Tp,
                        dT_other=np.gradient(Tp, dt), T_in=np.full(Tu.size, proc.Tui),
-                       V=proc.Vu, a_hx=proc.b, tau=0.0, nsub=5, dt=dt)
+                       V=proc.Vu, a_hx=proc.b, tau=0.0, nsub=1, dt=dt)
     x = tr["X2"].to_numpy()
-    a = window[0]
+    a, b = window
     x0 = (x[a], (x[a + 1] - x[a - 1]) / (2 * dt))
     pc = sim.log["pc2"].to_numpy()
     valve = nominal.valve("utility")
-    return [isolate(valve, pc, ctx, dt, x0, window, det, np.zeros(0), inlet=flag)
-            for flag in (False, True)]
+    inlet_only = NuisancePrior(hA=1e-9, Cv=1e-9, inlet=0.5, wander=0.3, sensor_tau=1e-9,
+                               source="test")
+    out = []
+    for prior in (None, inlet_only):
+        prob = FitProblem(valve, pc, ctx, x0, np.zeros(0), 0.02, a, b, prior)
+        fits = fit_window(prob, (1, b - a - 20), det - a, max_ramp_s=0.0)
+        out.append((fits.J0 - min(c.J for c in fits.candidates), fits))
+    return out[0][0], out[1][0], out[1][1]
 
 
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_inlet_nuisance_absorbs_an_inlet_offset_but_not_a_fault(seed):
-    """isolate(..., inlet=True): an unlogged inlet offset scales the response to
-    every move with the flow; projected out, no change remains -- while a real
-    fault in the same window still stands out."""
-    gain = lambda iso: iso.null_bic - iso.best.bic
-    plain, inlet = _inlet_offset_fits(seed=seed)
-    assert gain(inlet) < 10.0 < gain(plain)
+    """An unlogged inlet offset scales the response to every move with the flow; with the
+    inlet nuisance no change remains -- while a real fault in the same window still
+    stands out, at the right onset."""
+    from rcatool.diagnosis.decision import confirm_threshold
+    eta = confirm_threshold(4 * 140.0)
+    plain, inlet, _ = _inlet_offset_fits(seed=seed)
+    assert inlet < eta < plain
     from rcatool.model.plant import default_plant
     fault = FaultSpec("utility", "pressure_drop", 180.0, -0.2 * default_plant().valve("utility").dP)
-    _, faulty = _inlet_offset_fits(fault, seed=seed)
-    assert gain(faulty) > 100.0
-    assert faulty.best.cause in ("pressure_drop", "spring_stiffness", "pneumatic_leak")
-    assert abs(faulty.best.onset_index - 1800) <= 10
+    _, faulty, fits = _inlet_offset_fits(fault, seed=seed)
+    assert faulty > 10 * eta
+    best = min(fits.candidates, key=lambda c: c.J)
+    assert best.cause in ("pressure_drop", "spring_stiffness", "pneumatic_leak")
+    assert abs(best.onset_index - 1800) <= 10
 
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_two_faults_are_both_found_beyond_the_coupling(seed):
-    """The valve whose change comes second is judged again beyond an hA misfit
-    (pipeline._later_change): a real second fault still stands out."""
+    """The second fault moves the operating point, where an hA known only roughly misfits
+    the other fluid: the hA nuisance of every fit keeps that apart from a change, and a
+    real second fault still stands out."""
     from rcatool.model.plant import default_plant
     p = default_plant()
     f1 = FaultSpec("process", "pressure_drop", 150.0, -0.3 * p.valve("process").dP)

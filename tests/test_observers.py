@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from rcatool.model.actuator import simulate_valve
-from rcatool.diagnosis.detection import DetectionSettings, detect, filtered, fit_baseline, fit_cusum, \
-    cusum, siegmund_h
+from rcatool.diagnosis.detection import (CUSUM_CLIP, DetectionSettings, cusum_chunk, filtered,
+                                         fit_cusum, fit_flow_thresholds, median_chunk, siegmund_h)
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.signal.noise import fit_ar, whitened
 from rcatool.diagnosis.observers import design_observer, run_detection_observer, run_rca_bank
@@ -68,32 +68,103 @@ def white_residual(n, sigma, seed):
     return sigma * np.random.default_rng(seed).standard_normal(n)
 
 
+def _median_state(th):
+    sc = th.scales
+    w = max(x.window_n for x in sc)
+    return (np.array([x.center for x in sc]), np.array([x.threshold for x in sc]),
+            np.array([x.window_n for x in sc], dtype=np.int64),
+            np.zeros((len(sc), w), dtype=np.int64), np.zeros((len(sc), 5), dtype=np.int64),
+            np.zeros(len(sc), dtype=np.int64))
+
+
+def detect(e, th, begin, persist=2, chunk=None):
+    """The flow rules (median scales, then CUSUM) from sample ``begin``: earliest alarm
+    index or None, fed in chunks of ``chunk`` samples."""
+    c, t, w, ring, counts, run = _median_state(th)
+    m = th.cusum
+    st, hist = np.zeros(5), np.zeros(max(1, len(m.phi)))
+    x = np.ascontiguousarray(e[begin:])
+    step = chunk or x.size
+    best = None
+    for a in range(0, x.size, step):
+        j, i = median_chunk(x[a:a + step], c, t, w, persist, ring, counts, run)
+        if j >= 0:
+            best = a + i + begin
+            break
+    for a in range(0, x.size, step):
+        i, _ = cusum_chunk(x[a:a + step], m.center, m.phi, m.sigma_w, m.kappa, CUSUM_CLIP, m.h,
+                           st, hist)
+        if i >= 0:
+            k = a + i + begin
+            best = k if best is None else min(best, k)
+            break
+    return best
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_no_alarm_on_an_hour_of_healthy_white_residual(seed):
     e = white_residual(36000, 1e-8, seed)
-    base = fit_baseline(e, 0, 3000, DT, floor=1e-12)
-    assert detect(e, base, DT, begin=3000) is None
+    th = fit_flow_thresholds(e[:3000], 0, DT, floor=1e-12)
+    assert detect(e, th, 3000) is None
 
 
 def test_a_single_spike_is_not_an_alarm_but_a_step_is():
     e = white_residual(6000, 1e-8, 7)
-    base = fit_baseline(e, 0, 3000, DT, floor=1e-12)
+    th = fit_flow_thresholds(e[:3000], 0, DT, floor=1e-12)
     spiked = e.copy()
     spiked[4000] = 1e-6  # 100 sigma, one sample
-    assert detect(spiked, base, DT, begin=3000) is None
+    assert detect(spiked, th, 3000) is None
     stepped = e.copy()
     stepped[4000:] += 1e-7
-    alarm = detect(stepped, base, DT, begin=3000)
-    assert alarm is not None and 4000 <= alarm.index <= 4010
+    alarm = detect(stepped, th, 3000)
+    assert alarm is not None and 4000 <= alarm <= 4010
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_median_rule_is_the_running_median_beyond_its_threshold(seed):
+    """median_chunk's exceedance counts give the samples where the trailing running median
+    (:func:`filtered`) lies beyond its threshold, for odd windows without missing samples,
+    in any chunking; with missing samples, where more than half the window is valid."""
+    rng = np.random.default_rng(seed)
+    n = 4000
+    e = np.cumsum(rng.normal(0, 1.0, n)) * 0.05 + rng.normal(0, 1.0, n)
+    for w, thr in ((3, 1.5), (11, 1.0), (51, 0.8)):
+        med = filtered(e, w)
+        beyond = np.nan_to_num(np.abs(med), nan=0.0) > thr
+        first = next((i for i in range(1, n) if beyond[i] and beyond[i - 1]), None)
+        for chunk in (n, 997, 13):
+            state = (np.array([0.0]), np.array([thr]), np.array([w], dtype=np.int64),
+                     np.zeros((1, w), dtype=np.int64), np.zeros((1, 5), dtype=np.int64),
+                     np.zeros(1, dtype=np.int64))
+            got = None
+            for a in range(0, n, chunk):
+                j, i = median_chunk(e[a:a + chunk], *state[:3], 2, *state[3:])
+                if j >= 0:
+                    got = a + i
+                    break
+            assert got == (None if first is None else first - 1), (w, chunk)
+    x = np.zeros(30)
+    x[10:30] = 5.0
+    x[12:17] = np.nan                                   # 5 of a 9-window missing at 16
+    st = (np.array([0.0]), np.array([1.0]), np.array([9], dtype=np.int64),
+          np.zeros((1, 9), dtype=np.int64), np.zeros((1, 5), dtype=np.int64),
+          np.zeros(1, dtype=np.int64))
+    j, i = median_chunk(x, *st[:3], 1, *st[3:])
+    # the window ending at sample k holds k-8..k and needs >= 5 valid samples, more
+    # than half of them beyond: k = 20 holds 12..20 (valid 17..20: 4, too few); k = 21
+    # holds 13..21 (valid 17..21: 5, all beyond)
+    assert (j, i) == (0, 21)
 
 
 def test_cusum_catches_a_small_persistent_shift_the_medians_miss():
     e = white_residual(20000, 1.0, 11)
     model = fit_cusum(e[:3000], DT, 1e-9, 1e-3)
     e[10000:] += 0.7  # 0.7 sigma: far below any median threshold
-    hit = cusum(e, model, 3000)
-    assert hit is not None and 10000 <= hit[0] <= 11000
-    assert hit[1] >= 9900  # the CUSUM's onset estimate is near the change
+    st, hist = np.zeros(5), np.zeros(max(1, len(model.phi)))
+    i, z = cusum_chunk(e[3000:], model.center, model.phi, model.sigma_w, model.kappa,
+                       CUSUM_CLIP, model.h, st, hist)
+    assert 10000 <= i + 3000 <= 11000
+    assert z + 3000 >= 9900  # the CUSUM's onset estimate is near the change
 
 
 def test_siegmund_interval_grows_with_the_run_length():
@@ -126,8 +197,9 @@ def test_fit_ar_recovers_ar2_coefficients_and_whitens(seed):
 
 def test_detection_settings_budget_is_respected_in_thresholds():
     e = white_residual(6000, 1.0, 3)
-    loose = fit_baseline(e, 0, 3000, DT, 1e-12, DetectionSettings(false_alarm_rate_per_h=1.0))
-    strict = fit_baseline(e, 0, 3000, DT, 1e-12, DetectionSettings(false_alarm_rate_per_h=1e-4))
+    loose = fit_flow_thresholds(e[:3000], 0, DT, 1e-12, DetectionSettings(false_alarm_rate_per_h=1.0))
+    strict = fit_flow_thresholds(e[:3000], 0, DT, 1e-12,
+                                 DetectionSettings(false_alarm_rate_per_h=1e-4))
     for a, b in zip(loose.scales, strict.scales):
         assert b.threshold >= a.threshold
     assert strict.cusum.h > loose.cusum.h

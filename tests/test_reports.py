@@ -31,7 +31,7 @@ FIG_REF = re.compile(r"!\[[^\]]*\]\(([^)\s]+)\)")
 # --------------------------------------------------------------------------- fixtures
 
 def _diagnosed(tmp_path_factory, preset, name, **over):
-    from rcatool.engine.pipeline import diagnose
+    from rcatool.engine.api import diagnose
     from rcatool.model.simulate import scenario_preset, simulate, write_simulation
     sim = simulate(scenario_preset(preset, **over))
     path = tmp_path_factory.mktemp(name) / f"{name}.parquet"
@@ -48,7 +48,7 @@ def case_a_run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def healthy_run(tmp_path_factory):
-    path, d = _diagnosed(tmp_path_factory, "healthy", "healthy", duration=90.0)
+    path, d = _diagnosed(tmp_path_factory, "healthy", "healthy", duration=120.0)
     return path, d, figmod.make_figures(d)
 
 
@@ -84,7 +84,7 @@ def _files(out: Path) -> set[str]:
 def _use_cached(monkeypatch, run):
     """Make the CLI's diagnose return the cached diagnosis and figures."""
     _, d, figs = run
-    monkeypatch.setattr("rcatool.engine.pipeline.diagnose", lambda *a, **k: d)
+    monkeypatch.setattr("rcatool.engine.api.diagnose", lambda *a, **k: d)
     monkeypatch.setattr(figmod, "make_figures", lambda _d: figs)
 
 
@@ -97,7 +97,8 @@ def test_case_a_reports_are_complete(case_a_run, case_a_dir):
     fig_ids = {f.id for f in figs}
     assert {"fig-temperatures", "fig-flow-process", "fig-residual-process", "fig-rca-process",
             "fig-estimates-process", "fig-flow-utility", "fig-residual-utility",
-            "fig-rca-utility", "fig-estimates-utility"} == fig_ids
+            "fig-rca-utility", "fig-estimates-utility", "fig-episode-1-utility",
+            "fig-episode-2-process"} == fig_ids
     assert {f"figures/{i}.svg" for i in fig_ids} <= files
 
     html = (case_a_dir / "report.html").read_text("utf-8")
@@ -316,7 +317,7 @@ def test_cli_bad_format_exit_2(case_a_run, tmp_path, monkeypatch, args):
 @pytest.mark.parametrize("existing", [False, True])
 def test_cli_failed_figure_leaves_nothing(case_a_run, tmp_path, monkeypatch, existing):
     _, d, _ = case_a_run
-    monkeypatch.setattr("rcatool.engine.pipeline.diagnose", lambda *a, **k: d)
+    monkeypatch.setattr("rcatool.engine.api.diagnose", lambda *a, **k: d)
 
     def boom(*a, **k):
         raise RuntimeError("figure backend exploded")

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from rcatool.model.simulate import FaultSpec, Scenario, simulate, simulate_chunks
-from rcatool.engine.stream import StreamSettings, diagnose_stream
+from rcatool.engine.api import StreamSettings, diagnose_stream
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
@@ -120,7 +120,7 @@ def test_healthy_long_record_has_no_episode(tmp_path, seed):
 
 def test_agrees_with_the_in_memory_path(tmp_path):
     """On a short log both engines find the same fault (times and sizes close)."""
-    from rcatool.engine.pipeline import diagnose
+    from rcatool.engine.api import diagnose
     scen = Scenario(duration=1200.0, noise=0.02, excitation="steps", seed=3, substep_s=0.01,
                     faults=(FaultSpec("utility", "spring_stiffness", 700.0, -300.0),))
     path = _write(simulate(scen).log, tmp_path / "short.parquet")
@@ -362,9 +362,9 @@ def test_reconstruct_kernel_equals_reconstruct_flows():
 
 
 def test_in_memory_log_through_the_stream_engine_matches_the_file(two_hour):
-    from rcatool.engine.pipeline import load_log
+    from rcatool.engine.logs import load_log
     from rcatool.model.plant import default_plant
-    from rcatool.engine.stream import diagnose_log_streamed
+    from rcatool.engine.api import diagnose_log_streamed
     a = json.loads(_comparable(diagnose_stream(two_hour)))
     b = json.loads(_comparable(diagnose_log_streamed(load_log(two_hour, default_plant()))))
     assert a["episodes"] == b["episodes"] and a["valves"] == b["valves"]

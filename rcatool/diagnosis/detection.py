@@ -1,34 +1,37 @@
-"""Detection decision: thresholds from a healthy baseline, multi-scale persistence rule.
+"""Detection rules: thresholds from a healthy baseline, and the resumable detectors.
 
-The detection residual ``e = F~ - F^`` of a valve (flow reconstructed from the
-temperatures minus the detection observer's flow, [m^3/s]) is judged on
-several time scales at once. At each scale ``w`` (default 0.3 s, 1 s, 5 s and
-30 s) the residual is passed through a running median of ``w`` (a single spike
-cannot move a median) and compared with a threshold
+Each valve has four per-sample residuals (:mod:`rcatool.diagnosis.chain`) and
+these rules watch them, each with its share of the stated false-alarm rate
+(:data:`BUDGET`):
 
-    thr_w = max( z * k_tol * sigma_w,  1.25 * max|baseline excursion|,  floor )
+* **multi-scale median** on the flow residual ``e = F~ - F_matched`` [m^3/s]. At
+  each scale ``w`` (default 0.3 s, 1 s, 5 s, 30 s) the running median of ``e``
+  over ``w`` is compared with
 
-where ``sigma_w`` is the robust std (1.4826 MAD) of the filtered residual over
-the healthy baseline window, ``z`` the two-sided normal quantile for the
-false-alarm budget of that scale (the stated false-alarm rate per hour of log,
-split equally over the scales, one test per max(w, correlation time) of log),
-``k_tol`` the 99 % upper confidence factor of a std estimated from ``n_eff``
-independent baseline windows (chi-square, ``sqrt((n-1)/chi2_0.01(n-1))``), and
-``floor`` a model-accuracy floor (default 0.5 % of the valve's nominal flow).
-An alarm needs the filtered residual above ``thr_w`` for ``persist`` consecutive
-samples (default 2); the detection time is the first sample of that run. Scales
-whose window the baseline holds fewer than ``MIN_WINDOWS`` times are not used.
+      thr_w = max( z * k_tol * sigma_w,  1.25 * max|baseline excursion|,  floor )
 
-Beside the scales, a two-sided CUSUM (Page 1954) watches for small persistent
-shifts and slow drifts: the residual is whitened with an AR model fitted on the
-baseline (``u = (e - mu - sum phi_k (e[n-k] - mu)) / sigma_w``), clipped to
-+-``CUSUM_CLIP`` (so one spike adds at most ``CUSUM_CLIP - kappa``), and
-``g+ = max(0, g+ + u - kappa)``, ``g- = max(0, g- - u - kappa)``; an alarm when
-either exceeds h. h is set from Siegmund's approximation of the in-control
-average run length, ``ARL0 = (exp(2 kappa b) - 2 kappa b - 1) / (2 kappa^2)``
-with ``b = h + 1.166`` (Siegmund 1985, Basseville & Nikiforov 1993 §5.2), for
-the CUSUM's half of the false-alarm budget. Its detection time is the alarm
-itself (the onset is estimated later, by the isolation fit).
+  where ``sigma_w`` is the robust std of the filtered residual over the
+  baseline, ``z`` the two-sided normal quantile for the scale's share of the
+  budget (one test per max(w, correlation time) of log), ``k_tol`` the 99 %
+  upper confidence factor of a std estimated from ``n_eff`` independent
+  windows (chi-square, ``sqrt((n-1)/chi2_0.01(n-1))``) and ``floor`` the
+  model-accuracy floor (0.5 % of the nominal flow). The running median lies
+  beyond ``c + thr`` exactly when more than half of the window's samples do,
+  so the rule is evaluated on exceedance counts (:func:`median_chunk`, O(1) per
+  sample and resumable) instead of a sorted window. An alarm needs
+  ``persist`` consecutive samples; its detection time is the first of them.
+* **CUSUM** (Page 1954) on ``e`` and, separately, on the temperature residual
+  ``e_T`` [K]: the residual is whitened with an AR model fitted on the
+  baseline, clipped to +-``CUSUM_CLIP`` and accumulated two-sided,
+  ``g+ = max(0, g+ + u - kappa)``; an alarm when ``g > h``, with h from
+  Siegmund's approximation of the in-control average run length
+  ``ARL0 = (exp(2 kappa b) - 2 kappa b - 1) / (2 kappa^2)``, ``b = h + 1.166``
+  (Siegmund 1985; Basseville & Nikiforov 1993, sec. 5.2).
+* the friction **move test** (:mod:`rcatool.diagnosis.movetest`) and the **slow
+  drift** CUSUM on 30-s block means (:mod:`rcatool.diagnosis.slowdrift`).
+
+A detector's alarm is only a reason to look: the decision rule
+(:mod:`rcatool.diagnosis.decision`) confirms or dismisses it.
 """
 
 from __future__ import annotations
@@ -39,16 +42,32 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize
 
-# scipy.ndimage is imported where used, and scipy.stats not at all (its import
-# alone is ~0.6 s of every command's start-up): the two quantiles needed come
-# from scipy.special below.
+from rcatool.jit import njit
+from rcatool.signal.noise import fit_ar, robust_spread, whitened
+
+__all__ = ["DetectionSettings", "ScaleThreshold", "FlowThresholds", "CusumModel", "Alarm",
+           "BUDGET", "fit_flow_thresholds", "fit_cusum", "siegmund_h", "cusum_chunk",
+           "median_chunk", "filtered", "chi2_ppf", "norm_isf", "CUSUM_KAPPA", "CUSUM_CLIP",
+           "MIN_WINDOWS"]
+
+#: Shares of the false-alarm budget per rule (they sum to 1): the flow residual's
+#: multi-scale median and CUSUM, the temperature residual's CUSUM, the friction
+#: move test and the slow-drift CUSUM.
+BUDGET = {"median": 0.20, "cusum": 0.20, "output_error": 0.25, "move_test": 0.25,
+          "slow_drift": 0.10}
+#: A scale is calibrated only when the baseline holds this many of its windows.
+MIN_WINDOWS = 20
+#: CUSUM reference value kappa (half the whitened shift it is tuned to) and clip.
+CUSUM_KAPPA = 0.5
+CUSUM_CLIP = 4.0
 
 
 def chi2_ppf(q: float, df: float) -> float:
     """Quantile of the chi-square law: ``P(X <= x) = q`` for ``df`` degrees of freedom.
 
     ``x = 2 P^-1(df/2, q)`` with P the regularised lower incomplete gamma function
-    (Abramowitz & Stegun 26.4.19); equals ``scipy.stats.chi2.ppf``.
+    (Abramowitz & Stegun 26.4.19); equals ``scipy.stats.chi2.ppf`` (scipy.stats
+    itself is not imported: its import alone costs ~0.6 s of every start-up).
     """
     import scipy.special
     return 2.0 * float(scipy.special.gammaincinv(0.5 * df, q))
@@ -59,35 +78,24 @@ def norm_isf(p: float) -> float:
     import scipy.special
     return -float(scipy.special.ndtri(p))
 
-from rcatool.jit import njit
-
-__all__ = ["DetectionSettings", "ScaleThreshold", "Baseline", "Alarm", "fit_baseline",
-           "detect", "filtered", "CusumModel", "cusum", "fit_cusum", "siegmund_h",
-           "remove_slow_drift", "cusum_chunk"]
-
-#: A scale is calibrated only when the baseline holds this many of its windows.
-MIN_WINDOWS = 20
-#: CUSUM reference value kappa (half the whitened shift it is tuned to) and clip.
-CUSUM_KAPPA = 0.5
-CUSUM_CLIP = 4.0
-
 
 @dataclass(frozen=True)
 class DetectionSettings:
-    """Settings of the detection rule.
+    """Settings of the detection rules.
 
     Attributes
     ----------
     false_alarm_rate_per_h : float
-        Target false alarms per hour of log per valve [1/h].
+        Target false alarms per hour of log per valve [1/h], shared by the
+        rules as :data:`BUDGET` says.
     scales_s : tuple of float
         Running-median window lengths [s].
     persist : int
-        Consecutive samples above threshold that make an alarm.
+        Consecutive samples beyond the threshold that make a median alarm.
     floor_fraction : float
-        Threshold floor as a fraction of the nominal flow [-].
+        Model-accuracy floor as a fraction of the nominal flow [-].
     warmup_s : float
-        Start-up time skipped at the beginning of each segment [s].
+        Start-up skipped after each (re)start of a valve's chain [s].
     """
 
     false_alarm_rate_per_h: float = 1e-3
@@ -95,12 +103,15 @@ class DetectionSettings:
     persist: int = 2
     floor_fraction: float = 0.005
     warmup_s: float = 5.0
-    cusum: bool = True
+
+    def rate(self, rule: str) -> float:
+        """False alarms per hour [1/h] given to ``rule`` (a key of :data:`BUDGET`)."""
+        return BUDGET[rule] * self.false_alarm_rate_per_h
 
 
 @dataclass(frozen=True)
 class ScaleThreshold:
-    """Threshold of one time scale (see module doc)."""
+    """Threshold of one running-median time scale (see module doc)."""
 
     window_s: float
     window_n: int
@@ -114,23 +125,23 @@ class ScaleThreshold:
 
 @dataclass(frozen=True)
 class CusumModel:
-    """Whitening model and decision interval of the CUSUM rule.
+    """Whitening model and decision interval of a CUSUM rule.
 
     Attributes
     ----------
     center : float
-        Baseline mean of the residual [m^3/s].
+        Baseline median of the residual [unit of the residual].
     phi : ndarray
         AR coefficients of the baseline residual.
     sigma_w : float
-        Std of the whitened residual [m^3/s] (with the tolerance factor).
+        Std of the whitened residual [unit], with the tolerance factor.
     h : float
         Decision interval [whitened sigma units].
     kappa : float
         Reference value [whitened sigma units].
     min_shift : float
         Persistent residual shift the rule is tuned to, ``2 kappa sigma_w /
-        (1 - sum phi)`` [m^3/s] (reported as the threshold when it fires).
+        (1 - sum phi)`` [unit] (reported as the threshold when it fires).
     """
 
     center: float
@@ -142,8 +153,8 @@ class CusumModel:
 
 
 @dataclass(frozen=True)
-class Baseline:
-    """Statistics of the healthy baseline of one valve's residual."""
+class FlowThresholds:
+    """The flow residual's rules as calibrated on the baseline of one valve."""
 
     start: int
     stop: int
@@ -156,25 +167,30 @@ class Baseline:
 
 @dataclass(frozen=True)
 class Alarm:
-    """A detection: the first sample of the alarm run, at one scale."""
+    """A detector's alarm (sample indices on the record axis).
+
+    ``index`` is the detection sample (first sample of the evidence that
+    crossed), ``alarm_index`` the sample at which the rule fired, and
+    ``onset_index`` the rule's own onset estimate (the CUSUM's last zero), if
+    any. ``threshold`` and ``unit`` describe what crossed; ``scale_s`` is the
+    running-median window that fired (0 for other rules).
+    """
 
     index: int
-    time_s: float
+    alarm_index: int
+    rule: str
     threshold: float
-    peak: float
-    rule: str           # "median", "cusum" or "output_error"
-    window_s: float     # time scale of the rule [s]
-    alarm_index: int    # sample at which the alarm was raised
-    unit: str = "m^3/s"  # unit of threshold and peak
-    onset_index: int | None = None  # the rule's own onset estimate (CUSUM: last zero)
+    unit: str
+    onset_index: int | None = None
+    scale_s: float = 0.0
 
 
 def filtered(e: np.ndarray, window_n: int) -> np.ndarray:
     """Trailing running median of ``e`` over ``window_n`` samples (NaN-aware).
 
-    The value at sample n uses samples n-w+1..n only (causal), so an alarm is
-    never raised before the data show it. NaN samples are ignored; a window
-    with more than half NaN gives NaN.
+    The value at sample n uses samples n-w+1..n only (causal). NaN samples are
+    ignored; a window with more than half NaN gives NaN. Used to calibrate the
+    scales on the baseline (detection itself uses :func:`median_chunk`).
     """
     e = np.asarray(e, dtype=float)
     if window_n <= 1:
@@ -186,7 +202,6 @@ def filtered(e: np.ndarray, window_n: int) -> np.ndarray:
                                           origin=(window_n - 1) // 2)
         med[: window_n - 1] = np.nan
         return med
-    # with missing samples: fill by the median of each window's valid values
     from numpy.lib.stride_tricks import sliding_window_view
     pad = np.concatenate([np.full(window_n - 1, np.nan), e])
     win = sliding_window_view(pad, window_n)
@@ -197,21 +212,6 @@ def filtered(e: np.ndarray, window_n: int) -> np.ndarray:
     count = np.sum(np.isfinite(win), axis=1)
     med[count * 2 < window_n] = np.nan
     return med
-
-
-def remove_slow_drift(e: np.ndarray, dt: float, window_s: float,
-                      model: str = "trend") -> np.ndarray:
-    """``e`` minus the causal estimate of its slow drift (:func:`rcatool.signal.drift.remove_drift`).
-
-    Slow wander that is not a valve fault -- inlet temperatures drifting over
-    minutes, slow fouling -- moves the residuals of an otherwise calibrated
-    model. ``trend``: a local-linear-trend predictor with a memory of about
-    ``window_s`` [s] takes out wander and ramps and keeps changes that take
-    seconds; ``level``: a trailing running median over ``window_s`` takes out
-    offsets only and keeps ramps. ``window_s <= 0`` returns ``e`` unchanged.
-    """
-    from rcatool.signal.drift import remove_drift
-    return remove_drift(e, dt, window_s, model)
 
 
 def _corr_time(x: np.ndarray, dt: float) -> float:
@@ -229,58 +229,49 @@ def _corr_time(x: np.ndarray, dt: float) -> float:
     return max(dt, float(dt * (2 * ac[:end].sum() - 1)))
 
 
-def fit_baseline(e: np.ndarray, start: int, stop: int, dt: float, floor: float,
-                 settings: DetectionSettings = DetectionSettings(), *,
-                 share: float = 1.0) -> Baseline:
-    """Thresholds of every scale from the residual over ``[start, stop)`` (see module doc).
+def _tolerance(n_eff: float) -> float:
+    """99 % upper confidence factor of a std estimated from ``n_eff`` independent values."""
+    return math.sqrt((n_eff - 1) / chi2_ppf(0.01, n_eff - 1))
 
-    Parameters
-    ----------
-    e : ndarray
-        Detection residual F~ - F^ [m^3/s] over the whole record.
-    start, stop : int
-        Baseline window (sample indices).
-    dt : float
-        Sample period [s].
-    floor : float
-        Threshold floor [m^3/s].
-    share : float
-        Fraction of the false-alarm budget given to this residual's rules (the
-        rest goes to other detectors running beside it).
+
+def fit_flow_thresholds(base: np.ndarray, start: int, dt: float, floor: float,
+                        settings: DetectionSettings = DetectionSettings()) -> FlowThresholds:
+    """The flow residual's scales and CUSUM from its baseline values ``base`` [m^3/s].
+
+    ``start`` is the baseline's first sample (recorded), ``floor`` the
+    threshold floor [m^3/s]. Scales whose window the baseline holds fewer
+    than MIN_WINDOWS times are left out.
     """
     notes = []
-    base = e[start:stop]
     tau = _corr_time(base, dt)
-    dur = (stop - start) * dt
-    rate = share * settings.false_alarm_rate_per_h / (2.0 if settings.cusum else 1.0)
+    dur = base.size * dt
+    rate = settings.rate("median")
     scales = []
     for w_s in settings.scales_s:
         wn = max(1, int(round(w_s / dt)))
         wn += 1 - wn % 2  # odd, so the median is a sample value
         if wn * dt > dur / MIN_WINDOWS:
-            continue  # the baseline cannot calibrate a scale this long
-        f = filtered(e, wn)[start:stop]
+            continue
+        f = filtered(base, wn)
         f = f[np.isfinite(f)]
         if f.size < 4:
             continue
         center = float(np.median(f))
-        sigma = 1.4826 * float(np.median(np.abs(f - center)))
-        sigma = max(sigma, float(np.std(f)) * 0.5)
+        sigma = max(robust_spread(f), float(np.std(f)) * 0.5)
         spacing = max(wn * dt, tau)
-        tests_per_h = 3600.0 / spacing
-        alpha = rate / (tests_per_h * len(settings.scales_s))
+        alpha = rate / ((3600.0 / spacing) * len(settings.scales_s))
         z = norm_isf(alpha / 2)
         n_eff = max(2.0, dur / spacing)
-        k_tol = math.sqrt((n_eff - 1) / chi2_ppf(0.01, n_eff - 1))
+        k_tol = _tolerance(n_eff)
         peak = float(np.max(np.abs(f - center)))
         thr = max(z * k_tol * sigma, 1.25 * peak, floor)
         scales.append(ScaleThreshold(window_s=wn * dt, window_n=wn, center=center, sigma=sigma,
                                      threshold=thr, z=z, k_tol=k_tol, n_eff=n_eff))
     if not scales:
         notes.append(f"baseline of {dur:.1f} s is too short to set a threshold")
-    model = fit_cusum(base, dt, floor, rate) if settings.cusum and scales else None
-    return Baseline(start=start, stop=stop, scales=tuple(scales), corr_time_s=tau, floor=floor,
-                    notes=tuple(notes), cusum=model)
+    model = fit_cusum(base, dt, floor, settings.rate("cusum")) if scales else None
+    return FlowThresholds(start=start, stop=start + base.size, scales=tuple(scales),
+                          corr_time_s=tau, floor=floor, notes=tuple(notes), cusum=model)
 
 
 def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> CusumModel | None:
@@ -297,7 +288,6 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> C
     rate_per_h : float
         This rule's false alarms per hour of log (both sides together) [1/h].
     """
-    from rcatool.signal.noise import fit_ar, whitened
     x = base[np.isfinite(base)]
     if x.size < 50:
         return None
@@ -307,11 +297,8 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> C
     w = w[ok]
     if w.size < 30:
         return None
-    sigma = max(1.4826 * float(np.median(np.abs(w - np.median(w)))), 0.5 * float(np.std(w)))
-    n_eff = float(w.size)
-    sigma *= math.sqrt((n_eff - 1) / chi2_ppf(0.01, n_eff - 1))
+    sigma = max(robust_spread(w), 0.5 * float(np.std(w))) * _tolerance(float(w.size))
     gain = 1.0 - float(phi.sum())
-    # decision interval for ARL0 = samples per hour / (rate per side)
     kappa = CUSUM_KAPPA
     h = siegmund_h(kappa, (3600.0 / dt) / (rate_per_h / 2.0))
     min_shift = 2 * kappa * sigma / max(gain, 1e-12)
@@ -328,7 +315,7 @@ def siegmund_h(kappa: float, arl0: float) -> float:
 
     Solves Siegmund's approximation ``ARL0 = (exp(2 kappa b) - 2 kappa b - 1) /
     (2 kappa^2)``, ``b = h + 1.166``, for a unit-variance Gaussian statistic
-    (Siegmund 1985; Basseville & Nikiforov 1993, §5.2).
+    (Siegmund 1985; Basseville & Nikiforov 1993, sec. 5.2).
     """
     f = lambda h: (math.exp(2 * kappa * (h + 1.166)) - 2 * kappa * (h + 1.166) - 1) \
         / (2 * kappa ** 2) - arl0
@@ -387,53 +374,58 @@ def cusum_chunk(e, center, phi, sigma, kappa, clip, h, st, hist):
     return -1, 0
 
 
-def cusum(e: np.ndarray, model: CusumModel, begin: int) -> tuple[int, int] | None:
-    """Run the CUSUM rule from sample ``begin``: (alarm index, onset index) or None."""
-    p = len(model.phi)
-    start = max(begin - p, 0)           # the p samples before ``begin`` prime the whitening
-    st = np.array([0.0, 0.0, begin - start, begin - start, 0.0])   # "last zero" = begin
-    i, z = cusum_chunk(np.ascontiguousarray(e[start:], dtype=float), model.center, model.phi,
-                       model.sigma_w, model.kappa, CUSUM_CLIP, model.h, st, np.zeros(max(p, 1)))
-    return None if i < 0 else (int(i) + start, int(z) + start)
+@njit(cache=True, nogil=True)
+def median_chunk(e, centers, thresholds, windows, persist, ring, counts, run):
+    """The multi-scale running-median rule over a chunk, resumable.
 
-
-def _first_run(mask: np.ndarray, persist: int, begin: int) -> int | None:
-    """Index of the first run of ``persist`` True values starting at or after ``begin``."""
-    m = mask[begin:]
-    if persist <= 1:
-        idx = np.flatnonzero(m)
-        return int(idx[0]) + begin if idx.size else None
-    c = np.convolve(m.astype(np.int32), np.ones(persist, dtype=np.int32), mode="valid")
-    idx = np.flatnonzero(c == persist)
-    return int(idx[0]) + begin if idx.size else None
-
-
-def detect(e: np.ndarray, baseline: Baseline, dt: float, *, begin: int,
-           settings: DetectionSettings = DetectionSettings()) -> Alarm | None:
-    """First alarm at or after sample ``begin`` over all scales, or None.
-
-    The alarm run must last ``settings.persist`` samples; its first sample is the
-    detection time. With several scales firing, the earliest wins.
+    For scale j with window ``windows[j]`` (odd), the trailing running median of
+    ``e`` lies above ``centers[j] + thresholds[j]`` exactly when more than half of
+    the window's valid samples do (and below likewise); a window with more than
+    half missing samples tests nothing (as :func:`filtered`). ``ring[j, :w]``
+    holds each window sample's class (1 above, -1 below, 0 inside, 2 missing),
+    ``counts[j]`` = [above, below, valid, ring position, samples seen],
+    ``run[j]`` the current run of samples beyond. Returns (scale, first sample
+    of the run) relative to the chunk at the first run of ``persist`` samples
+    (the state left just after it), or (-1, 0).
     """
-    best: Alarm | None = None
-    for sc in baseline.scales:
-        f = filtered(e, sc.window_n)
-        dev = np.abs(f - sc.center)
-        over = np.nan_to_num(dev, nan=0.0) > sc.threshold
-        i = _first_run(over, settings.persist, begin)
-        if i is None:
-            continue
-        if best is None or i < best.index:
-            peak = float(np.nanmax(dev[i:]))
-            best = Alarm(index=i, time_s=i * dt, threshold=sc.threshold, peak=peak,
-                         rule="median", window_s=sc.window_s, alarm_index=i + settings.persist - 1)
-    if baseline.cusum is not None:
-        hit = cusum(e, baseline.cusum, begin)
-        if hit is not None and (best is None or hit[0] < best.alarm_index):
-            alarm_i = hit[0]
-            m = baseline.cusum
-            dev = np.abs(e[alarm_i:] - m.center)
-            best = Alarm(index=alarm_i, time_s=alarm_i * dt, threshold=m.min_shift,
-                         peak=float(np.nanmax(dev)) if np.isfinite(dev).any() else 0.0,
-                         rule="cusum", window_s=0.0, alarm_index=alarm_i, onset_index=hit[1])
-    return best
+    nsc = windows.shape[0]
+    for i in range(e.shape[0]):
+        x = e[i]
+        hit = -1
+        for j in range(nsc):
+            w = windows[j]
+            pos = int(counts[j, 3])
+            if counts[j, 4] >= w:
+                old = ring[j, pos]
+                if old == 1:
+                    counts[j, 0] -= 1
+                elif old == -1:
+                    counts[j, 1] -= 1
+                if old != 2:
+                    counts[j, 2] -= 1
+            else:
+                counts[j, 4] += 1
+            if x == x:
+                d = x - centers[j]
+                c = 1 if d > thresholds[j] else (-1 if d < -thresholds[j] else 0)
+                counts[j, 2] += 1
+                if c == 1:
+                    counts[j, 0] += 1
+                elif c == -1:
+                    counts[j, 1] += 1
+            else:
+                c = 2
+            ring[j, pos] = c
+            counts[j, 3] = (pos + 1) % w
+            nv = counts[j, 2]
+            beyond = counts[j, 4] >= w and 2 * nv >= w and (
+                2 * counts[j, 0] > nv or 2 * counts[j, 1] > nv)
+            if beyond:
+                run[j] += 1
+                if run[j] >= persist and hit < 0:
+                    hit = j
+            else:
+                run[j] = 0
+        if hit >= 0:
+            return hit, i - persist + 1
+    return -1, 0

@@ -1,70 +1,79 @@
-"""Offline confirmation of the root cause: fit every candidate cause and compare the fits.
+"""Fits of every candidate cause over a window: the evidence the decision rule weighs.
 
-For a detected valve, each cause i is a hypothesis "parameter theta_i changed by
-Delta at onset t0, abruptly or along a linear ramp of length T_r". It is
-*replayed* in output-error form (:mod:`rcatool.model.replay`, model notes §6): the
-exact ZOH valve model (eq. 12) from the valve state at the window start, driven
-by the logged command, feeds the fluid's heat balance (eq. 11) with the other
-fluid's smoothed temperature as a known input, and the simulated reading is
-compared with the *measured* temperature over the fault window. No
-derivative of noisy data enters, so the estimator's smoothing cannot distort
-the shape of a fast transient (which is what separates an instant
-pressure-drop step from a leak's second-order response). The issue's
-suggestion was a replay against F~; fitting against the temperature the flow
-was reconstructed from is the same model with an honest likelihood.
+For a valve, each cause i is a hypothesis "parameter theta_i changed by Delta
+at onset t0, abruptly or along a linear ramp of length T_r". It is *replayed*
+in output-error form (:mod:`rcatool.model.replay`, model notes sec. 6): the
+exact ZOH valve model (eq. 12), from the valve state at the window start and
+driven by the logged command, feeds the fluid's heat balance (eq. 11) with the
+other fluid's measured temperature as a known input, and the replayed reading
+is compared with the *measured* one. No derivative of noisy data enters, so
+the shape of a fast transient (which separates an instant pressure-drop step
+from a leak's second-order response) is not smoothed away.
+
+The residual ``T_meas - T_i`` is AR-whitened with the baseline's noise model
+and divided by its whitened noise std, so its sum of squares is ``-2 ln L``
+up to a constant; the model's nuisance parameters (hA, Cv, the sensor lag,
+an unlogged inlet's offset) are maximised out with their prior
+(:mod:`rcatool.diagnosis.nuisance`), which leaves the objective
+
+    J_i(Delta, t0, T_r) = r' (I + B P B')^-1 r      [chi-square units].
+
 Delta is fitted by a safeguarded 1-D Gauss-Newton for every onset on a grid
-(coarse, then refined to one sample), and ramps of increasing length are tried.
-
-The residual ``T_meas - T_i`` is whitened with an AR model fitted on the
-healthy baseline's nominal replay residual (measurement noise is coloured in
-real logs), so its sum of squares is a Gaussian log-likelihood with the
-variance profiled out:
-``-2 ln L = N ln(SSR_w / N)``. Hypotheses are compared by the Bayesian
-information criterion ``BIC = -2 ln L + p ln N`` (p = 2 for Delta and t0, 3 with
-a ramp length; Schwarz 1978). With equal prior weight on the four causes the
-posterior weight of cause i is ``exp(-BIC_i/2) / sum_j exp(-BIC_j/2)``: the top
-weight is the reported ``confidence``; every cause within ``AMBIGUITY_BIC`` of
-the best (a Bayes factor under e^(AMBIGUITY_BIC/2), about 150 at 10) cannot be
-ruled out and is listed in ``ambiguous_with``.
+(coarse, then refined to one sample), and ramps of increasing length are
+tried. :func:`fit_window` returns each cause's best hypothesis with ``J``,
+its curvature in Delta (the Fisher information, which gives the 1-sigma of
+Delta and the power of the test) and the no-change objective ``J_0``;
+:mod:`rcatool.diagnosis.decision` turns them into a verdict.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from rcatool.diagnosis.nuisance import NuisancePrior, NuisanceTransform, sensitivities
 from rcatool.model.actuator import flow_gain
-from rcatool.model.faults import CAUSE_IDS
-from rcatool.diagnosis.observers import _cause_bounds
+from rcatool.model.faults import CAUSE_IDS, change_bounds
 from rcatool.model.plant import ValveParams
 from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import whitened
 
-__all__ = ["CandidateFit", "Isolation", "FluidContext", "isolate", "AMBIGUITY_BIC", "ranked_by"]
+__all__ = ["FluidContext", "FitProblem", "CandidateFit", "WindowFits", "fit_window",
+           "fit_quasi_static", "ONSET_SEARCH_S", "MIN_RAMP_S"]
 
-#: BIC difference below which a rival cause is reported as not ruled out.
-AMBIGUITY_BIC = 10.0
-#: Onsets are searched this long before the detection [s] (abrupt faults).
+#: Ramp onsets are searched this long before the ramp's end at the detection [s].
 ONSET_SEARCH_S = 5.0
+#: Shortest ramp tried [s] (shorter is an abrupt change to the fits' resolution).
+MIN_RAMP_S = 4.0
+#: Gauss-Newton on Delta: at most this many iterations, stopping when a step moves Delta
+#: by less than GN_TOL of its size (or of 0.1 % of nominal).
+GN_MAX_ITER = 12
+GN_TOL = 1e-4
+#: Onset refinements start from this many of the best grid points.
+REFINE_STARTS = 3
+#: Threads searching the causes of one window in parallel (the replays release the GIL).
+FIT_THREADS = 2
+#: A sensor lag is replayed only when it spans this many integration sub-steps (RK4's
+#: stability and accuracy); shorter lags enter to first order.
+LAG_REPLAY_STEPS = 3.0
 
 
-#: Threads searching the causes of one isolation in parallel.
-ISOLATION_THREADS = 2
 @dataclass(frozen=True)
 class FluidContext:
-    """Everything the output-error replay of one valve needs, over the whole record.
+    """Everything the output-error replay of one valve needs, over a stretch of samples.
 
     Attributes
     ----------
     T_meas : ndarray
-        Measured temperature of this valve's fluid [degC] (raw reading).
+        Measured reading of this valve's fluid [degC].
     T0, Tm0 : ndarray
         Smoothed fluid temperature (sensor lag inverted) and smoothed reading [degC].
     T_other, dT_other : ndarray
-        Smoothed temperature [degC] and rate [K/s] of the other fluid.
+        The other fluid's temperature [degC] and rate [K/s] (its reading, lag-inverted
+        when the sensor lags).
     T_in : ndarray
         Inlet temperature of this fluid [degC] per sample.
     V : float
@@ -77,8 +86,8 @@ class FluidContext:
         Integration sub-steps per sample.
     dt : float
         Sample period [s].
-    T_other_c : ndarray, optional
-        Causal (forward-filter) temperature of the other fluid [degC].
+    dTm0 : ndarray, optional
+        Rate of the smoothed reading [K/s] (for a perturbed sensor lag).
     """
 
     T_meas: np.ndarray
@@ -92,7 +101,7 @@ class FluidContext:
     tau: float
     nsub: int
     dt: float
-    T_other_c: np.ndarray | None = None
+    dTm0: np.ndarray | None = None
 
     def replay(self, valve: ValveParams, pc, x0, a: int, b: int, cause_idx: int = 0,
                delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None,
@@ -109,22 +118,48 @@ class FluidContext:
 
     def replay_states(self, valve: ValveParams, pc, x0, a: int, b: int, cause_idx: int = 0,
                       delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None,
-                      inlet_offset: float = 0.0, hx_scale: float = 1.0):
+                      inlet_offset: float = 0.0, hx_scale: float = 1.0, tau=None,
+                      T_other=None):
         """As :meth:`replay`, also returning the valve velocity X' per sample."""
         T0, S0 = (self.T0[a], self.Tm0[a]) if fluid0 is None else fluid0
         T_in = self.T_in[a:b] + inlet_offset if inlet_offset else self.T_in[a:b]
+        To = self.T_other[a:b] if T_other is None else T_other
         return replay_temperature(
             cause_idx, valve.m, valve.mu, valve.k, valve.Aa, flow_gain(valve), valve.dP,
             self.dt, self.nsub, np.ascontiguousarray(pc[a:b]), float(x0[0]), float(x0[1]),
             float(delta), int(onset), float(ramp_n), float(T0), float(S0),
-            np.ascontiguousarray(self.T_other[a:b]), np.ascontiguousarray(self.dT_other[a:b]),
-            np.ascontiguousarray(T_in), self.V, self.a_hx * hx_scale, self.tau)
+            np.ascontiguousarray(To), np.ascontiguousarray(self.dT_other[a:b]),
+            np.ascontiguousarray(T_in), self.V, self.a_hx * hx_scale,
+            self.tau if tau is None else float(tau))
 
+    def lag_sensitivity(self, valve: ValveParams, pc, x0, a: int, b: int,
+                        dtau: float) -> np.ndarray:
+        """d(reading)/d(sensor lag) over [a, b) [K/s], by a finite step ``dtau`` [s].
+
+        A longer lag makes the replayed reading trail its fluid, and the other
+        fluid's measured temperature (an input of the replay) trail *its* fluid,
+        so both move: the input by ``dtau`` times its rate, the output through
+        the sensor. Where the lag is below a few integration sub-steps the sensor
+        is not replayed (RK4 would be unstable there) and its first-order effect,
+        ``-dtau dS/dt``, is used instead.
+        """
+        _, _, y0 = self.replay(valve, pc, x0, a, b)
+        rate0 = float(self.dTm0[a]) if self.dTm0 is not None else 0.0
+        To = self.T_other[a:b] + dtau * self.dT_other[a:b]
+        fluid0 = (self.T0[a] + dtau * rate0, self.Tm0[a])
+        h = self.dt / self.nsub
+        if self.tau + dtau >= LAG_REPLAY_STEPS * h:
+            y1 = self.replay_states(valve, pc, x0, a, b, fluid0=fluid0, tau=self.tau + dtau,
+                                    T_other=To)[2]
+            return (y1 - y0) / dtau
+        y1 = self.replay_states(valve, pc, x0, a, b, fluid0=fluid0, T_other=To)[2]
+        grad = np.gradient(y0, self.dt) if y0.size > 1 else np.zeros_like(y0)
+        return (y1 - y0) / dtau - grad
 
 
 @dataclass(frozen=True)
 class CandidateFit:
-    """Best fit of one cause.
+    """Best fit of one cause over a window.
 
     Attributes
     ----------
@@ -132,21 +167,21 @@ class CandidateFit:
     delta : float
         Fitted parameter change [SI unit of the parameter].
     onset_index : int
-        Sample index of the onset.
+        Onset sample (window-local).
     ramp_s : float
         Ramp length [s] (0 = abrupt).
-    ssr : float
-        Whitened sum of squares [K^2].
+    J : float
+        Objective at the fit [chi-square units] (module doc).
     n : int
         Whitened samples used.
-    bic : float
+    curvature : float
+        ``d^2 J / d Delta^2 / 2`` at the fit [per unit^2]: ``1/sqrt`` of it is the
+        1-sigma of Delta, and ``Delta^2`` times it the evidence a change of that size
+        gives.
     residual_rms : float
         RMS of ``T_meas - T_i`` over the window [K].
     score : float
-        Posterior weight among the four causes.
-    delta_std : float
-        1-sigma uncertainty of ``delta`` from the Gauss-Newton curvature with the
-        profiled variance [SI unit]; NaN when not available.
+        Posterior weight among the causes (set by the decision rule).
     flow : ndarray or None
         The fitted flow over the window [m^3/s] (for figures).
     """
@@ -155,148 +190,117 @@ class CandidateFit:
     delta: float
     onset_index: int
     ramp_s: float
-    ssr: float
+    J: float
     n: int
-    bic: float
+    curvature: float
     residual_rms: float
     score: float = 0.0
-    delta_std: float = float("nan")
     flow: np.ndarray | None = None
+
+    @property
+    def delta_std(self) -> float:
+        """1-sigma of ``delta`` [its unit] (NaN when the data do not bound it)."""
+        return 1.0 / math.sqrt(self.curvature) if self.curvature > 0 else float("nan")
 
 
 @dataclass(frozen=True)
-class Isolation:
-    """Result of :func:`isolate` for one valve."""
+class WindowFits:
+    """Every cause's best abrupt and ramped fit over one window, and the no-change objective
+    ``J0`` [chi-square units] over ``n`` whitened samples."""
 
-    candidates: tuple[CandidateFit, ...]   # sorted best first
-    null_bic: float
+    candidates: tuple[CandidateFit, ...]   # abrupt changes, catalog order
+    ramps: tuple[CandidateFit | None, ...]  # ramps, catalog order (None: not tried)
+    J0: float
+    n: int
     window: tuple[int, int]
-    ambiguous_with: tuple[str, ...]
-    confidence: float
     commands_moved: bool
-    isolation_index: int | None
-    notes: tuple[str, ...] = field(default_factory=tuple)
-
-    @property
-    def best(self) -> CandidateFit:
-        return self.candidates[0]
+    problem: "FitProblem" = field(repr=False, default=None)
 
 
-#: Knot spacing of the inlet-offset nuisance [s]: an unlogged inlet wanders over
-#: minutes (the drift tracker's window); a valve fault changes within seconds.
-INLET_KNOT_S = 60.0
 
+class FitProblem:
+    """One valve's window [a, b): replay, whiten, take the nuisances out, fit Delta.
 
-def _hats(n: int, dt: float) -> list[np.ndarray]:
-    """Hat functions on ``n`` samples, knots evenly spaced at most INLET_KNOT_S apart.
-
-    Their span is the piecewise-linear functions on those knots (two knots:
-    offset and slope).
+    Parameters
+    ----------
+    valve : ValveParams
+        The model the change is relative to.
+    pc : ndarray
+        Command [Pa] (indexed like the context).
+    ctx : FluidContext
+    x0 : (float, float)
+        Valve state at sample ``a``.
+    phi, sigma : ndarray, float
+        Whitening AR model and whitened noise std [K] (from the baseline).
+    a, b : int
+        The window.
+    prior : NuisancePrior or None
+        The nuisances' prior (None: the model is taken as exact).
     """
-    m = max(2, int(math.ceil(n * dt / INLET_KNOT_S)) + 1)
-    x = np.linspace(0.0, m - 1.0, n)
-    return [np.clip(1.0 - np.abs(x - j), 0.0, None) for j in range(m)]
 
-
-def _bic(ssr: float, n: int, p: int) -> float:
-    n = max(n, 1)
-    return n * math.log(max(ssr, 1e-300) / n) + p * math.log(n)
-
-
-class _Problem:
-    """One valve's fit window [a, b): replay, whiten, and the 1-D fit of Delta."""
-
-    def __init__(self, valve: ValveParams, pc, ctx: FluidContext, x0, phi, a: int, b: int,
-                 detrend: bool = False, inlet: bool = False, coupling: bool = False):
+    def __init__(self, valve: ValveParams, pc, ctx: FluidContext, x0, phi, sigma: float,
+                 a: int, b: int, prior: NuisancePrior | None = None):
         self.valve, self.pc, self.ctx, self.x0, self.phi = valve, pc, ctx, x0, phi
+        self.sigma = float(sigma)
         self.a, self.b = a, b
-        self._basis: dict = {}
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
-        self.bounds = _cause_bounds(valve)
+        self.bounds = change_bounds(valve)
         self.evals = 0
         # nominal replay of the whole window: states to restart faulty replays at the onset
         F, T, S, V = ctx.replay_states(valve, pc, x0, a, b)
         self.c0 = flow_gain(valve)
         self.nom = (F / self.c0 if self.c0 else np.zeros_like(F), V, T, S)
-        # nuisance regressors projected out of every residual (raw, whitened later)
-        t = np.linspace(-1.0, 1.0, b - a)
-        cols = []
-        if detrend:
-            cols += [np.ones(b - a), t]
-        if inlet:
-            # the reading's response to a unit inlet offset [K/K], from the same
-            # start (the balance is linear in the inlet: exact for a constant offset),
-            # times a piecewise-linear offset with a knot every INLET_KNOT_S
-            s_in = ctx.replay(valve, pc, x0, a, b, inlet_offset=1.0)[2] - S
-            cols += [s_in * h for h in _hats(b - a, ctx.dt)]
-        if coupling:
-            # the reading's response to a 1 % error of the heat-exchange rate (hA):
-            # seen once the other fluid's temperature moves far from where the
-            # model was calibrated
-            cols.append(ctx.replay(valve, pc, x0, a, b, hx_scale=1.01)[2] - S)
-        self.nuisance = np.column_stack(cols) if cols else None
+        self.nuisance = None
+        if prior is not None:
+            Smat, P = sensitivities(valve, pc, ctx, x0, a, b, prior)
+            self.nuisance = NuisanceTransform(Smat, P, phi, self.sigma)
 
-    def residual(self, ci, delta, onset, ramp_n, stop=None):
+    def residual(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
         """Measured minus replayed reading [K] over the window (up to ``stop``)."""
         b = self.b if stop is None else self.a + stop
         k = int(min(max(onset, 0), b - self.a - 1))
         self.evals += 1
         X1, X2, T, S = self.nom
+        if delta == 0.0:
+            return self.y[: b - self.a] - S[: b - self.a]
         _, _, Tm = self.ctx.replay(self.valve, self.pc, (X1[k], X2[k]), self.a + k, b, ci, delta,
                                    onset - k, ramp_n, fluid0=(T[k], S[k]))
         return self.y[: b - self.a] - np.concatenate([S[:k], Tm])
 
-    def wres(self, ci, delta, onset, ramp_n, stop=None):
+    def wres(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
+        """The whitened, noise-normalised residual with the nuisances taken out, and its
+        validity mask: ``||w||^2`` is the objective J."""
         w, ok = whitened(self.residual(ci, delta, onset, ramp_n, stop), self.phi)
+        w = w / self.sigma
         if self.nuisance is not None:
-            w = self._without_nuisance(w, ok)
+            w = self.nuisance.apply(w, ok)
         return w, ok
 
-    def _without_nuisance(self, w: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """``w`` minus its least-squares fit by the whitened nuisance regressors.
+    def fit_delta(self, ci: int, onset: int, ramp_n: float, stop=None, start=None):
+        """Safeguarded Gauss-Newton on Delta; returns (delta, J, n, curvature).
 
-        An unlogged inlet that wanders during the window adds a slow, nearly
-        linear term ``c0 + c1 t`` to every candidate's residual (``detrend``),
-        or, more exactly, ``d(t) s_in(t)`` with ``s_in`` the reading's
-        sensitivity to the inlet, which steps with the flow at every command
-        move, and ``d`` a piecewise-linear inlet offset (knots INLET_KNOT_S
-        apart) (``inlet``); a heat-exchange rate off its calibrated value shows
-        once the other fluid moves (``coupling``). Projecting the (whitened)
-        span of these out of all of them, the null model included, compares
-        the causes on what a valve fault adds beyond such a drift.
+        The first Jacobian is a finite difference; later ones are secants
+        through the last two iterates (one residual per iteration). Stops when
+        the step falls below GN_TOL of the parameter's scale.
         """
-        n = w.size
-        key = (n, int(ok.sum()))
-        Q = self._basis.get(key)
-        if Q is None:
-            B = np.column_stack([whitened(np.ascontiguousarray(c), self.phi)[0]
-                                 for c in self.nuisance[:n].T])
-            Q, _ = np.linalg.qr(np.nan_to_num(B[ok]))
-            self._basis[key] = Q
-        out = w.copy()
-        v = np.nan_to_num(w[ok])
-        out[ok] = v - Q @ (Q.T @ v)
-        return out
-
-    def fit_delta(self, ci, onset, ramp_n, stop=None, start=None):
-        """Safeguarded Gauss-Newton on Delta; returns (delta, ssr, n, curvature)."""
         lo, hi, nominal = self.bounds[CAUSE_IDS[ci]]
         h = 1e-3 * nominal
         d = 0.0 if start is None else float(np.clip(start, lo, hi))
         w, ok = self.wres(ci, d, onset, ramp_n, stop)
         ssr = float(w @ w)
-        jj = 0.0
-        for _ in range(12):
-            hd = h if d + h <= hi else -h
-            w2, _ = self.wres(ci, d + hd, onset, ramp_n, stop)
-            J = (w2 - w) / hd
-            jj = float(J @ J)
+        hd = h if d + h <= hi else -h
+        w2, _ = self.wres(ci, d + hd, onset, ramp_n, stop)
+        Jv = (w2 - w) / hd
+        jj = float(Jv @ Jv)
+        for _ in range(GN_MAX_ITER):
             if jj <= 0:
                 break
-            step = -float(w @ J) / jj
+            step = -float(w @ Jv) / jj
             accepted = False
             for _ in range(6):
                 dn = float(np.clip(d + step, lo, hi))
+                if dn == d:
+                    break
                 wn, okn = self.wres(ci, dn, onset, ramp_n, stop)
                 sn = float(wn @ wn)
                 if sn <= ssr:
@@ -305,11 +309,43 @@ class _Problem:
                 step *= 0.5
             if not accepted:
                 break
-            moved = abs(dn - d)
+            moved = dn - d
+            Js = (wn - w) / moved
             d, w, ok, ssr = dn, wn, okn, sn
-            if moved <= 1e-6 * nominal:
+            js = float(Js @ Js)
+            if js > 0:
+                Jv, jj = Js, js
+            if abs(moved) <= GN_TOL * max(abs(d), h):
                 break
         return d, ssr, int(ok.sum()), jj
+
+
+    def correlation_factor(self, fit: "CandidateFit", block_n: int) -> float:
+        """How much the residual's correlation inflates the variance of ``fit.delta`` [-].
+
+        The curvature's variance ``1 / (J'J)`` assumes whitened residuals are
+        white. A model misfit that repeats at every command move (a lag, a
+        gain known only roughly) is not; the batch-means (sandwich) estimate
+        ``sum_b g_b^2 / J'J`` with ``g_b = sum_{i in b} J_i r_i`` over blocks of
+        ``block_n`` samples counts it (White 1980). Returns that ratio times
+        ``B / (B - 1)`` (B blocks), never below 1; 1 when there are fewer than
+        4 blocks.
+        """
+        ci = CAUSE_IDS.index(fit.cause)
+        k = fit.onset_index - self.a
+        rn = fit.ramp_s / self.ctx.dt
+        w, ok = self.wres(ci, fit.delta, k, rn)
+        lo, hi, nominal = self.bounds[fit.cause]
+        h = 1e-3 * nominal
+        hd = h if fit.delta + h <= hi else -h
+        w2, _ = self.wres(ci, fit.delta + hd, k, rn)
+        Jv = (w2 - w) / hd
+        jj = float(Jv @ Jv)
+        nb = w.size // block_n
+        if jj <= 0 or nb < 4:
+            return 1.0
+        g = (Jv[: nb * block_n] * w[: nb * block_n]).reshape(nb, block_n).sum(axis=1)
+        return max(1.0, float(g @ g) / jj * nb / (nb - 1))
 
 
 def _onset_grid(lo: int, hi: int, step: int) -> list[int]:
@@ -322,44 +358,66 @@ def _onset_grid(lo: int, hi: int, step: int) -> list[int]:
     return g
 
 
-def _refine_onset(prob: _Problem, ci: int, lo: int, hi: int, ramp_n: float, start=None):
-    """Best onset in [lo, hi] for one cause: a coarse grid, then finer grids around the best.
+def _refine_onset(prob: FitProblem, ci: int, lo: int, hi: int, ramp_n: float,
+                  near: tuple[tuple[int, int], ...] = ()):
+    """Best onset in [lo, hi] for one cause (returns (delta, onset, J, n, curvature)).
 
-    Returns (delta, onset, ssr, n, curvature).
+    A coarse grid over the whole range and dense ones (every other sample) over
+    the ranges ``near`` (where the detectors say the change began), then finer grids around
+    each of the best REFINE_STARTS points: with little noise the objective's
+    minimum over the onset is a needle the coarse grid alone can miss.
     """
-    step = max(1, (hi - lo) // 24)
-    grid = _onset_grid(lo, hi, step)
-    best = None
-    seen = set()
-    while True:
-        for k in grid:
-            if k in seen:
-                continue
-            seen.add(k)
-            d, s, cnt, jj = prob.fit_delta(ci, k, ramp_n, start=start if best is None else best[0])
-            if best is None or s < best[2]:
-                best = (d, k, s, cnt, jj)
-        if step == 1:
-            return best
-        k = best[1]
-        step = max(1, step // 4)
-        grid = _onset_grid(max(lo, k - 4 * step), min(hi, k + 4 * step), step)
+    seen: dict[int, tuple] = {}
+
+    def at(k, start=None):
+        if k not in seen:
+            d, s, cnt, jj = prob.fit_delta(ci, k, ramp_n, start=start)
+            seen[k] = (d, k, s, cnt, jj)
+        return seen[k]
+
+    step0 = max(1, (hi - lo) // 24)
+    for k in _onset_grid(lo, hi, step0):
+        at(k)
+    for r_lo, r_hi in near:
+        n_lo, n_hi = max(lo, r_lo), min(hi, r_hi)
+        if n_hi >= n_lo:
+            for k in _onset_grid(n_lo, n_hi, 2):
+                at(k)
+    starts = sorted(seen.values(), key=lambda f: f[2])[:REFINE_STARTS]
+    best = starts[0]
+    for first in starts:
+        cur, step = first, step0
+        while step > 1:
+            step = max(1, step // 4)
+            k = cur[1]
+            for kk in _onset_grid(max(lo, k - 4 * step), min(hi, k + 4 * step), step):
+                f = at(kk, start=cur[0])
+                if f[2] < cur[2]:
+                    cur = f
+        for kk in (cur[1] - 1, cur[1] + 1):
+            if lo <= kk <= hi:
+                f = at(kk, start=cur[0])
+                if f[2] < cur[2]:
+                    cur = f
+        if cur[2] < best[2]:
+            best = cur
+    return best
 
 
-def _polish_ramp(prob: _Problem, ci: int, fit, det_rel: int, dt: float, max_ramp_s: float):
+def _polish_ramp(prob: FitProblem, ci: int, fit, lo: int, hi: int, dt: float,
+                 max_ramp_s: float):
     """Local search of onset and ramp length around a grid fit (pattern search).
 
     Onset steps start at 1/8 of the ramp and halve down to one sample; the
     ramp length moves by factors starting at 1.25 and shrinking to 1.02.
     """
-    d, k, rn, s, cnt, p, jj = fit
+    d, k, rn, s, cnt, jj = fit
     step = max(1, int(rn // 8))
     fac = 1.25
     while True:
         improved = False
-        trials = [(k - step, rn), (k + step, rn), (k, rn * fac), (k, rn / fac)]
-        for kk, rr in trials:
-            if not (1 <= kk <= det_rel) or not (2.0 / dt <= rr <= max_ramp_s / dt):
+        for kk, rr in ((k - step, rn), (k + step, rn), (k, rn * fac), (k, rn / fac)):
+            if not (lo <= kk <= hi) or not (MIN_RAMP_S / dt <= rr <= max_ramp_s / dt):
                 continue
             dd, ss, cc, jr = prob.fit_delta(ci, kk, rr, start=d)
             if ss < s:
@@ -367,173 +425,87 @@ def _polish_ramp(prob: _Problem, ci: int, fit, det_rel: int, dt: float, max_ramp
                 improved = True
         if not improved:
             if step == 1 and fac <= 1.02:
-                return (d, k, rn, s, cnt, p, jj)
+                return (d, k, rn, s, cnt, jj)
             step = max(1, step // 2)
             fac = max(1.02, fac ** 0.5)
 
 
-def _search_cause(prob: _Problem, ci: int, det_rel: int, dt: float, max_ramp_s: float):
-    """Candidate fits of one cause: abrupt (onset anywhere before detection, refined to
-    one sample) and linear ramps (incipient faults) of length 4 s up to ``max_ramp_s``,
-    which may run on past the detection.
+def _search_cause(prob: FitProblem, ci: int, lo: int, hi: int, ramp_end: int, dt: float,
+                  max_ramp_s: float, near: tuple[tuple[int, int], ...] = ()):
+    """The best abrupt change of one cause with the onset in [lo, hi] (refined to one
+    sample), and the best linear ramp of 4 s up to ``max_ramp_s`` reaching at least to
+    ``ramp_end`` (onsets up to ONSET_SEARCH_S earlier than its length implies), or None.
 
-    Returns a list of (delta, onset, ramp_n, ssr, n, p, curvature).
+    Each as (delta, onset, ramp_n, J, n, curvature).
     """
-    out = []
-    d, k, s, cnt, jj = _refine_onset(prob, ci, 1, det_rel, 0.0)
-    out.append((d, k, 0.0, s, cnt, 2, jj))
+    d, k, s, cnt, jj = _refine_onset(prob, ci, lo, hi, 0.0, near)
+    abrupt = (d, k, 0.0, s, cnt, jj)
+    if max_ramp_s < MIN_RAMP_S:
+        return abrupt, None
     back = int(round(ONSET_SEARCH_S / dt))
-
-    def ramp_fit(T):
-        rn = T / dt
-        lo = max(1, det_rel - min(int(rn), det_rel) - back)
-        onsets = _onset_grid(lo, det_rel, max(1, (det_rel - lo) // 8))
-        fits = [(prob.fit_delta(ci, kk, rn, start=d), kk) for kk in onsets]
-        (dr, sr, cr, jr), kr = min(fits, key=lambda t: t[0][1])
-        return (dr, kr, rn, sr, cr, 3, jr)
-
     ramps = []
-    T = 4.0
+    T = MIN_RAMP_S
     while T <= max_ramp_s:
-        ramps.append(ramp_fit(T))
+        rn = T / dt
+        r_lo = max(lo, ramp_end - min(int(rn), ramp_end) - back)
+        r_hi = min(hi, ramp_end)
+        if r_hi >= r_lo:
+            onsets = _onset_grid(r_lo, r_hi, max(1, (r_hi - r_lo) // 8))
+            fits = [(prob.fit_delta(ci, kk, rn, start=d), kk) for kk in onsets]
+            (dr, sr, cr, jr), kr = min(fits, key=lambda t: t[0][1])
+            ramps.append((dr, kr, rn, sr, cr, jr))
         T *= 2.5
-    if ramps:
-        ramps.append(_polish_ramp(prob, ci, min(ramps, key=lambda t: t[3]), det_rel, dt,
-                                  max_ramp_s))
-    return out + ramps
+    if not ramps:
+        return abrupt, None
+    return abrupt, _polish_ramp(prob, ci, min(ramps, key=lambda t: t[3]), lo, hi, dt,
+                                max_ramp_s)
 
 
-def isolate(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, dt: float, x_start,
-            window: tuple[int, int], detection_index: int, phi: np.ndarray, *,
-            max_ramp_s: float | None = None, detrend: bool = False,
-            inlet: bool = False, coupling: bool = False) -> Isolation:
-    """Fit the four causes over ``window`` and rank them (see module doc).
+def _moved(pc: np.ndarray, valve: ValveParams) -> bool:
+    return bool(np.nanmax(pc) - np.nanmin(pc) > 1e-3 * abs(valve.pc_nominal))
 
-    Parameters
-    ----------
-    valve : ValveParams
-    pc : ndarray
-        Whole-record command [Pa].
-    ctx : FluidContext
-        Temperatures and constants of this valve's fluid.
-    dt : float
-        Sample period [s].
-    x_start : (float, float)
-        Valve state at ``window[0]`` (e.g. from the detection observer).
-    window : (int, int)
-        Sample range [a, b) of the fit.
-    detection_index : int
-        Detection sample; onsets are searched before it.
-    phi : ndarray
-        AR whitening coefficients of the temperature residual (from the baseline).
-    max_ramp_s : float, optional
-        Longest ramp tried [s]; default the window length.
-    detrend, inlet, coupling : bool
-        Nuisance terms projected out of every fit (see ``_Problem._without_nuisance``):
-        an offset and slope of the reading (``detrend``), a piecewise-linear
-        inlet-temperature offset (``inlet``), a constant error of the heat-
-        exchange rate (``coupling``).
-    """
-    a, b = window
-    prob = _Problem(valve, pc, ctx, x_start, phi, a, b, detrend=detrend, inlet=inlet,
-                    coupling=coupling)
-    det_rel = detection_index - a
-    if max_ramp_s is None:
-        max_ramp_s = max(0.0, (b - a) * dt - ONSET_SEARCH_S)
+
+def _candidate(prob: FitProblem, ci: int, fit, dt: float) -> CandidateFit:
+    d, k, rn, s, cnt, jj = fit
+    res = prob.residual(ci, d, k, rn)
+    F, _, _ = prob.ctx.replay(prob.valve, prob.pc, prob.x0, prob.a, prob.b, ci, d, k, rn)
+    return CandidateFit(cause=CAUSE_IDS[ci], delta=float(d), onset_index=prob.a + k,
+                        ramp_s=rn * dt, J=float(s), n=int(cnt), curvature=float(jj),
+                        residual_rms=float(np.sqrt(np.nanmean(res ** 2))), flow=F)
+
+
+def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
+               max_ramp_s: float, near: tuple[tuple[int, int], ...] = ()) -> WindowFits:
+    """Each cause's best change over ``prob``'s window, with the onset in ``onsets`` =
+    (lo, hi) (window-local samples): abrupt, and ramped (:func:`_search_cause`);
+    ``near`` are the ranges where the detectors place the onset (searched densely)."""
+    lo, hi = onsets
+    dt = prob.ctx.dt
     w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
-    null_bic = _bic(float(w0 @ w0), int(ok0.sum()), 0)
-    per_cause = []
-    # the causes' searches are independent and their replays release the GIL:
-    # two threads (same results, about 1.7x faster on two cores)
-    from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(max_workers=ISOLATION_THREADS) as pool:
-        searched = list(pool.map(lambda ci: _search_cause(prob, ci, det_rel, dt, max_ramp_s),
-                                 range(len(CAUSE_IDS))))
+    def search(ci):
+        return _search_cause(prob, ci, lo, hi, ramp_end, dt, max_ramp_s, near)
+
+    if FIT_THREADS > 1:
+        with ThreadPoolExecutor(max_workers=FIT_THREADS) as pool:
+            fits = list(pool.map(search, range(len(CAUSE_IDS))))
+    else:
+        fits = [search(ci) for ci in range(len(CAUSE_IDS))]
+    return WindowFits(candidates=tuple(_candidate(prob, ci, f[0], dt) for ci, f in enumerate(fits)),
+                      ramps=tuple(None if f[1] is None else _candidate(prob, ci, f[1], dt)
+                                  for ci, f in enumerate(fits)),
+                      J0=float(w0 @ w0), n=int(ok0.sum()), window=(prob.a, prob.b),
+                      commands_moved=_moved(prob.pc[prob.a:prob.b], prob.valve), problem=prob)
+
+
+def fit_quasi_static(prob: FitProblem, starts=None) -> WindowFits:
+    """Each cause as a change present over the whole window (onset at its first sample):
+    the hypothesis of a drift too slow to have an onset inside the window. ``starts``
+    optionally maps a cause to its Gauss-Newton starting value."""
+    fits = []
     for ci, cid in enumerate(CAUSE_IDS):
-        fits = searched[ci]
-        d, k, rn, s, cnt, p, jj = min(fits, key=lambda t: _bic(t[3], t[4], t[5]))
-        res = prob.residual(ci, d, k, rn)
-        F, _, _ = ctx.replay(valve, pc, x_start, a, b, ci, d, k, rn)
-        std = math.sqrt(s / max(cnt, 1) / jj) if jj > 0 and s > 0 else float("nan")
-        per_cause.append(CandidateFit(cause=cid, delta=d, onset_index=a + k, ramp_s=rn * dt,
-                                      ssr=s, n=cnt, bic=_bic(s, cnt, p),
-                                      residual_rms=float(np.sqrt(np.nanmean(res ** 2))),
-                                      delta_std=std, flow=F))
-    bics = np.array([c.bic for c in per_cause])
-    wts = np.exp(-(bics - bics.min()) / 2)
-    wts /= wts.sum()
-    cands = sorted((CandidateFit(**{**c.__dict__, "score": float(x)})
-                    for c, x in zip(per_cause, wts)), key=lambda c: c.bic)
-    top = cands[0]
-    ambiguous = tuple(c.cause for c in cands[1:] if c.bic - top.bic < AMBIGUITY_BIC)
-    seg_pc = pc[a:b]
-    moved = bool(np.nanmax(seg_pc) - np.nanmin(seg_pc) > 1e-3 * abs(valve.pc_nominal))
-    notes = []
-    if ambiguous and not moved:
-        notes.append("the command did not move during the fault window, so a pressure-drop "
-                     "change, a pneumatic leak and a spring fault end as the same flow step (and "
-                     "stem friction has no effect); a step test on this valve would separate them")
-    iso = _isolation_index(prob, cands, det_rel)
-    return Isolation(candidates=tuple(cands), null_bic=null_bic, window=window,
-                     ambiguous_with=ambiguous, confidence=top.score, commands_moved=moved,
-                     isolation_index=iso, notes=tuple(notes))
-
-
-def _isolation_index(prob: _Problem, cands, det_rel: int) -> int | None:
-    """First time after detection at which the final ranking is already clear.
-
-    The candidates are re-fitted (Delta only, onset and ramp kept) on growing
-    windows ending 0.2, 0.5, 1, 2.5, 6.25, ... s after detection; the isolation
-    time is the first end at which the final top cause leads every rival by at
-    least AMBIGUITY_BIC. None when the final ranking itself is ambiguous.
-    """
-    if len(cands) < 2 or cands[1].bic - cands[0].bic < AMBIGUITY_BIC:
-        return None
-    n = prob.b - prob.a
-    ends = []
-    t = 0.2
-    while True:
-        e = det_rel + int(round(t / prob.ctx.dt))
-        if e >= n:
-            break
-        ends.append(e)
-        t = {0.2: 0.5, 0.5: 1.0}.get(t, t * 2.5)
-    ends.append(n)
-    top = cands[0]
-    for e in ends:
-        scores = {}
-        for c in cands:
-            k = c.onset_index - prob.a
-            if k >= e:
-                continue
-            ci = CAUSE_IDS.index(c.cause)
-            rn = c.ramp_s / prob.ctx.dt
-            _, s, cnt, _ = prob.fit_delta(ci, k, rn, stop=e, start=c.delta)
-            scores[c.cause] = _bic(s, cnt, 3 if c.ramp_s > 0 else 2)
-        if top.cause not in scores or len(scores) < 2:
-            continue
-        best = scores[top.cause]
-        if all(v - best >= AMBIGUITY_BIC for kk, v in scores.items() if kk != top.cause):
-            return prob.a + e - 1
-    return None
-
-
-def ranked_by(ranking: Isolation, sizing: Isolation) -> Isolation:
-    """The causes in ``ranking``'s order and scores, with ``sizing``'s fits of each.
-
-    The detrended fit (``isolate(..., detrend=True)``) is the better judge of
-    *which* cause: on a plant whose unlogged inlets wander, the slow drift in
-    the window otherwise decides the ranking (measured on the mismatched-plant
-    scorecard: top-1 75 % -> 92 %). But it is the worse estimator of *how
-    much*: a ramp is nearly collinear with the slope nuisance, and a step
-    with the offset where the commands do not move (incipient size error
-    0.6 % -> 4 %). So names, scores, rivals, confidence and the isolation
-    time come from ``ranking``; each cause's change, onset, ramp, fit
-    statistics and BIC, and the null model's BIC, from ``sizing``. Both must
-    be fits of the same window. (The pipeline confirms the change on
-    ``sizing`` alone, and uses this naming only when the named cause's own
-    plain fit confirms it too.)
-    """
-    fits = {c.cause: c for c in sizing.candidates}
-    cands = tuple(dataclasses.replace(fits[c.cause], score=c.score) for c in ranking.candidates)
-    return dataclasses.replace(ranking, candidates=cands, null_bic=sizing.null_bic)
+        d, s, cnt, jj = prob.fit_delta(ci, 0, 0.0, start=(starts or {}).get(cid))
+        fits.append(_candidate(prob, ci, (d, 0, 0.0, s, cnt, jj), prob.ctx.dt))
+    w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
+    return WindowFits(candidates=tuple(fits), ramps=(None,) * len(fits), J0=float(w0 @ w0),
+                      n=int(ok0.sum()), window=(prob.a, prob.b),
+                      commands_moved=_moved(prob.pc[prob.a:prob.b], prob.valve), problem=prob)

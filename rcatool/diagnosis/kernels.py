@@ -2,7 +2,7 @@
 
 Every kernel takes its complete state as arrays and updates them in place, so
 a record processed in chunks of any size gives the same numbers as one call
-over the whole record (the equivalence :mod:`rcatool.engine.stream` relies on).
+over the whole record (the equivalence :mod:`rcatool.engine.engine` relies on).
 
 ``valve_chunk`` runs one valve's detection chain sample by sample:
 
@@ -16,6 +16,11 @@ over the whole record (the equivalence :mod:`rcatool.engine.stream` relies on).
   [m^3/s];
 * output-error replay: the valve model run open loop from the commands and the
   same heat balance; residual ``e_T = T_measured - T_replay`` [K];
+* the replayed reading's sensitivity to the inlet temperature ``s = dT_replay /
+  dT_in`` [K/K]: the balance is linear in ``T_in`` for a given flow, so ``s`` obeys
+  ``s' = F/V (1 - s) - a_hx s`` (and the sensor's first-order lag), integrated
+  exactly over each period with the period's mean open-loop flow (what an
+  unlogged inlet's offset ``d`` adds to ``e_T`` is ``d s``: :mod:`rcatool.signal.drift`);
 * (``drift_chunk``) slow-drift tracking of both residuals: minus the running
   median of the last ``nb`` 1-s block means (blocks completed before the sample).
 
@@ -25,6 +30,8 @@ readings at both ends), so a sample's outputs need no later sample.
 
 from __future__ import annotations
 
+
+import math
 
 import numpy as np
 
@@ -49,7 +56,8 @@ S_MT, S_MS = 2, 3                 # matched replay: fluid, sensor [degC]
 S_KF = 4                          # matched Kalman state (3)
 S_OX1, S_OX2, S_OT, S_OS = 7, 8, 9, 10   # open-loop replay: valve, fluid, sensor
 S_PREV_PC, S_PREV_TO, S_PREV_TIN, S_PREV_X1, S_PREV_X2, S_HAVE = 11, 12, 13, 14, 15, 16
-S_SIZE = 17
+S_SENS, S_SENSM = 17, 18          # inlet sensitivity of the open-loop replay: fluid, sensor [K/K]
+S_SIZE = 19
 
 # drift tracker meta columns: [samples in block, ring position, values in ring, level]
 D_COUNT, D_POS, D_FILL, D_LEVEL = 0, 1, 2, 3
@@ -131,7 +139,8 @@ def drift_chunk(x, out, blk, ring, srt, meta, block_n, nb):
 
 
 @njit(cache=True, nogil=True)
-def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_Fh):
+def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_Fh,
+                out_sens):
     """One valve's detection chain over a chunk (see module doc); state updated in place.
 
     P: parameters (layout P_*); S: state (layout S_*). Inputs per sample: ``pc`` command
@@ -140,7 +149,7 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     temperature [degC] (raw reading, gaps filled), ``Toc`` its causal estimate
     [degC], ``Tin`` this fluid's inlet temperature [degC]. Outputs per sample:
     ``e`` [m^3/s] and ``e_T`` [K] (before drift tracking, see :func:`drift_chunk`),
-    observer state X [model units, 1/s], F^ [m^3/s].
+    observer state X [model units, 1/s], F^ [m^3/s], inlet sensitivity ``s`` [K/K].
     """
     n = pc.shape[0]
     m, mu, kk, Aa, c0, pcoff = P[P_M], P[P_MU], P[P_K], P[P_AA], P[P_C0], P[P_PCOFF]
@@ -158,9 +167,12 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     ox1, ox2, oT, oS = S[S_OX1], S[S_OX2], S[S_OT], S[S_OS]
     have = S[S_HAVE] > 0.5
     ppc, pTo, pTin, px1, px2 = S[S_PREV_PC], S[S_PREV_TO], S[S_PREV_TIN], S[S_PREV_X1], S[S_PREV_X2]
+    sens, sensm = S[S_SENS], S[S_SENSM]
+    lag = math.exp(-dt / tau) if tau > 0.0 else 0.0
     for i in range(n):
         to_i = To[i]
         if have:
+            ox1_prev = ox1
             # the matched and the open-loop replay over the last period; one sub-step
             # (the default kernel step at 10 Hz) is passed as a literal, so that the
             # sub-step fractions and length are compile-time constants: the same
@@ -177,6 +189,13 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
                 oT, oS, ox1, ox2 = advance_period(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah,
                                                   pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
                                                   nsub, True)
+            # inlet sensitivity over the period: exact for the period's mean flow
+            g = c0 * 0.5 * (ox1_prev + ox1) / V
+            rate = g + a_hx
+            if rate > 0.0:
+                s_inf = g / rate
+                sens = s_inf + (sens - s_inf) * math.exp(-rate * dt)
+            sensm = sensm + (1.0 - lag) * (sens - sensm) if tau > 0.0 else sens
             # matched Kalman filter: predict, update with the steady-state gain
             if order == 3:
                 p0 = Fk[0] * k0 + Fk[1] * k1 + Fk[2] * k2
@@ -200,6 +219,7 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
         Fm = V * (dTh - a_hx * (Toc[i] - Th)) / (Tin[i] - Th)
         out_e[i] = Fc[i] - Fm
         out_eTraw[i] = Tmeas[i] - oS
+        out_sens[i] = sensm
         # observer update
         ee = Fc[i] - Fh
         if not (ee == ee):
@@ -217,6 +237,7 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     S[S_OX1], S[S_OX2], S[S_OT], S[S_OS] = ox1, ox2, oT, oS
     S[S_PREV_PC], S[S_PREV_TO], S[S_PREV_TIN], S[S_PREV_X1], S[S_PREV_X2] = ppc, pTo, pTin, px1, px2
     S[S_HAVE] = 1.0 if have else 0.0
+    S[S_SENS], S[S_SENSM] = sens, sensm
 
 
 @njit(cache=True, nogil=True)

@@ -1,41 +1,44 @@
 """Move-by-move test for stem friction (the cause that shows only when the command moves).
 
 A change of friction mu leaves the steady state alone and only slows or
-speeds the valve's response to command changes (model notes §3), so
+speeds the valve's response to command changes (model notes sec. 3), so
 persistent-shift detectors see little of it. This rule looks where the
 evidence is: after every command move m it takes the output-error residual
-``e_T`` (measured reading minus the nominal replay, [K]) over the next
-``window_s`` seconds and its linearised friction signature ``s_m`` (the
-replayed reading's sensitivity to mu, [K per N s/m], from the valve state at
-the move), both whitened with the baseline AR model, and forms the matched
+``e_T`` (measured reading minus the replay, [K]) over the next ``window_s``
+seconds and its linearised friction signature ``s_m`` (the replayed
+reading's sensitivity to mu, [K per N s/m], from the valve state at the
+move), both whitened with the baseline AR model, and forms the matched
 filter score
 
     z_m = <w(e_T), w(s_m)> / (sigma_w ||w(s_m)||)     ~ N(0, 1) when healthy,
 
 the standardised least-squares estimate of a friction change from that move
-alone (the residual's level over the second before the move is removed first,
-so slow drift does not count). A two-sided CUSUM over the moves (``g = max(0, g + |z| - kappa)`` per
-sign) accumulates the evidence of successive moves; its decision interval
-comes from Siegmund's approximation for the rule's share of the false-alarm
-budget, counting one test per move. The alarm time is the end of the window
-of the move that crossed (the data were complete then). When the healthy
-baseline holds enough moves, their scores calibrate the rule's centre and
-spread.
+alone (the residual's level over the second before the move is removed
+first, so slow drift does not count). A two-sided CUSUM over the moves
+(``g = max(0, g + z - kappa)`` per sign) accumulates the evidence of
+successive moves; its decision interval comes from Siegmund's approximation
+for the rule's share of the false-alarm budget, counting at most one test
+per window (the most moves an hour can hold). The alarm time is the end of
+the window of the move that crossed (the data were complete then). When the
+healthy baseline holds enough moves, their scores calibrate the rule's centre
+and spread. The test runs move by move as data arrive (:class:`MoveTest`),
+so any chunking of the record gives the same moves, scores and alarm.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
-from rcatool.diagnosis.detection import CUSUM_CLIP, CUSUM_KAPPA, siegmund_h
-from rcatool.diagnosis.fits import FluidContext
-from rcatool.signal.noise import whitened
+from rcatool.diagnosis.detection import CUSUM_CLIP, CUSUM_KAPPA, Alarm, siegmund_h
 from rcatool.model.plant import ValveParams
+from rcatool.signal.noise import robust_spread, whitened
 
-__all__ = ["MoveTest", "move_test", "command_moves", "WINDOW_S"]
+__all__ = ["MoveTest", "MoveWindow", "move_score", "command_moves", "beyond_model_accuracy",
+           "WINDOW_S", "MOVE_FRACTION"]
 
 #: Length of the response window after each move [s] (the valve settles in ~1 s,
 #: the process follows within ~1-2 s).
@@ -47,13 +50,15 @@ MIN_BASELINE_MOVES = 12
 #: A command change larger than this fraction of the nominal command is a move.
 MOVE_FRACTION = 1e-3
 #: Per-move friction estimates within this fraction of the nominal friction are
-#: model accuracy, not evidence (half the pipeline's smallest confirmed change,
-#: ``MIN_FRICTION_FRACTION``).
+#: model accuracy, not evidence (half the smallest friction change the decision
+#: rule calls material).
 DEAD_ZONE_FRACTION = 0.05
+#: Friction step of the linearised signature, as a fraction of nominal mu.
+SIGNATURE_STEP = 0.05
 
 
-def _beyond_model_accuracy(z: np.ndarray, norms: np.ndarray, sigma_w: float,
-                           dead: float) -> np.ndarray:
+def beyond_model_accuracy(z: np.ndarray, norms: np.ndarray, sigma_w: float,
+                          dead: float) -> np.ndarray:
     """Scores with a dead zone of ``dead`` [N s/m] on the per-move friction estimate.
 
     ``z_m sigma_w / ||w(s_m)||`` is move m's least-squares friction change
@@ -62,8 +67,7 @@ def _beyond_model_accuracy(z: np.ndarray, norms: np.ndarray, sigma_w: float,
     percent of the nominal friction, which the standardised score of a large,
     clean move makes many sigma. Shrinking each estimate towards zero by
     ``dead`` (soft threshold) before re-standardising keeps that bias out of
-    the CUSUM, while a fault of the size the pipeline confirms (at least twice
-    ``dead``) still adds at least half its evidence.
+    the CUSUM, while a material fault still adds at least half its evidence.
     """
     scale = np.where(norms > 0, sigma_w / norms, np.nan)      # [N s/m] per unit z
     est = z * scale
@@ -71,120 +75,157 @@ def _beyond_model_accuracy(z: np.ndarray, norms: np.ndarray, sigma_w: float,
     return np.where(np.isfinite(z), shrunk / scale, np.nan)
 
 
-@dataclass(frozen=True)
-class MoveTest:
-    """Outcome of :func:`move_test` for one valve."""
-
-    moves: np.ndarray        # sample indices of the command moves tested
-    z: np.ndarray            # matched-filter score per move [-]
-    h: float                 # decision interval [-]
-    alarm_index: int | None  # sample at which the rule fired
-    alarm_move: int | None   # index of the move that crossed
-    onset_index: int | None = None  # first move of the alarm run (the CUSUM's onset estimate)
-
-
-def command_moves(pc: np.ndarray, nominal: float, begin: int, end: int,
+def command_moves(pc: np.ndarray, nominal: float, last: int, first: int = 1,
                   spacing: int = 1) -> np.ndarray:
-    """Sample indices in [begin, end) where the command changes by > MOVE_FRACTION of nominal.
-
-    Successive moves closer than ``spacing`` samples are merged into the first
-    (a continuously moving command is tested once per window, so the tests
-    do not overlap and stay independent).
-    """
-    d = np.abs(np.diff(pc[begin - 1:end])) if begin > 0 else np.abs(np.diff(pc[:end]))
-    idx = np.flatnonzero(d > MOVE_FRACTION * abs(nominal)) + (begin if begin > 0 else 1)
+    """Indices i >= ``first`` of ``pc`` where it changes by > MOVE_FRACTION of nominal,
+    successive moves closer than ``spacing`` samples merged into the first (``last`` is
+    the index of the move accepted before this stretch, or -spacing)."""
+    d = np.abs(np.diff(pc[first - 1:])) if first > 0 else np.abs(np.diff(pc))
+    idx = np.flatnonzero(d > MOVE_FRACTION * abs(nominal)) + max(first, 1)
     keep = []
-    last = -spacing
     for i in idx:
         if i - last >= spacing:
-            keep.append(i)
-            last = i
+            keep.append(int(i))
+            last = int(i)
     return np.asarray(keep, dtype=np.int64)
 
 
-def move_test(valve: ValveParams, pc: np.ndarray, ctx: FluidContext, X: np.ndarray,
-              e_T: np.ndarray, phi: np.ndarray, sigma_w: float, begin: int, end: int,
-              dt: float, rate_per_h: float, *, window_s: float = WINDOW_S,
-              baseline_stop: int | None = None) -> MoveTest:
-    """Run the friction move test over samples [begin, end) (see module doc).
+@dataclass(frozen=True)
+class MoveWindow:
+    """What one move's score needs, window-local: the replay context from ``p`` samples
+    before the move to the end of its window, the command, valve states and residual."""
 
-    Parameters
-    ----------
-    valve : ValveParams
-    pc : ndarray
-        Command [Pa].
-    ctx : FluidContext
-        Output-error context of this valve's fluid.
-    X : ndarray (n, 2)
-        Valve state estimates (detection observer) at each sample.
-    e_T : ndarray
-        Output-error residual [K] (NaN where not usable).
-    phi, sigma_w : ndarray, float
-        Whitening AR coefficients and whitened std [K] from the baseline.
-    begin, end : int
-        Sample range to test.
-    baseline_stop : int, optional
-        End of the healthy baseline: when it holds at least MIN_BASELINE_MOVES
-        moves, their scores calibrate the rule (median removed, spread scaled
-        up to at least 1), so a systematic per-move misfit of the nominal model
-        (e.g. an estimator's lag at steps, a sensor lag known only roughly) is
-        not taken for friction.
-    dt : float
-        Sample period [s].
-    rate_per_h : float
-        This rule's false alarms per hour of log [1/h].
-    """
-    W = max(3, int(round(window_s / dt)))
+    ctx: object            # rcatool.diagnosis.fits.FluidContext over the window
+    pc: np.ndarray         # command [Pa]
+    X: np.ndarray          # (n, 2) observer valve states
+    e_T: np.ndarray        # output-error residual [K]
+    move: int              # index of the move in the window
+
+
+def move_score(valve: ValveParams, win: MoveWindow, phi: np.ndarray, sigma_w: float,
+               window_n: int) -> tuple[float, float]:
+    """(z, ||w(s)||) of one move (module doc); (NaN, NaN) when it cannot be scored."""
     p = len(phi)
-    moves = command_moves(pc, valve.pc_nominal, max(begin, p + 1), end - W, spacing=W)
-    zs = np.full(moves.size, np.nan)
-    norms = np.full(moves.size, np.nan)     # ||w(s_m)|| [K per N s/m]
-    dmu = 0.05 * valve.mu
-    for j, m in enumerate(moves):
-        a, b = m - p, m + W
-        x0 = X[m]
-        if not np.all(np.isfinite(x0)):
-            continue
-        _, _, T0 = ctx.replay(valve, pc, x0, m, b)
-        _, _, T1 = ctx.replay(valve, pc, x0, m, b, 0, dmu, 0, 0.0)
-        s = np.concatenate([np.zeros(p), (T1 - T0) / dmu])
-        ws, oks = whitened(s, phi)
-        # the level just before the move: slow drift is an offset here, not friction
-        pre = e_T[max(0, m - PRE_N):m]
-        level = float(np.nanmedian(pre)) if np.isfinite(pre).any() else 0.0
-        we, oke = whitened(np.ascontiguousarray(e_T[a:b] - level), phi)
-        ok = oks & oke
-        nrm = math.sqrt(float(ws[ok] @ ws[ok]))
-        if nrm <= 0 or ok.sum() < W // 2:
-            continue
-        zs[j] = float(we[ok] @ ws[ok]) / (sigma_w * nrm)
-        norms[j] = nrm
-    if baseline_stop is not None:
-        base = zs[(moves < baseline_stop) & np.isfinite(zs)]
+    m = win.move
+    b = m + window_n
+    x0 = win.X[m]
+    if not np.all(np.isfinite(x0)) or b > win.pc.size:
+        return math.nan, math.nan
+    dmu = SIGNATURE_STEP * valve.mu
+    _, _, T0 = win.ctx.replay(valve, win.pc, x0, m, b)
+    _, _, T1 = win.ctx.replay(valve, win.pc, x0, m, b, 0, dmu, 0, 0.0)
+    s = np.concatenate([np.zeros(p), (T1 - T0) / dmu])
+    ws, oks = whitened(s, phi)
+    pre = win.e_T[max(0, m - PRE_N):m]
+    level = float(np.nanmedian(pre)) if np.isfinite(pre).any() else 0.0
+    we, oke = whitened(np.ascontiguousarray(win.e_T[m - p:b] - level), phi)
+    ok = oks & oke
+    nrm = math.sqrt(float(ws[ok] @ ws[ok]))
+    if nrm <= 0 or ok.sum() < window_n // 2:
+        return math.nan, math.nan
+    return float(we[ok] @ ws[ok]) / (sigma_w * nrm), nrm
+
+
+@dataclass
+class MoveTest:
+    """The friction move test of one valve, fed sample ranges as the record arrives.
+
+    ``window(m)`` returns the :class:`MoveWindow` of the move at global sample m
+    (the engine reads it from its history). Call :meth:`calibrate` with the
+    baseline's moves once, then :meth:`scan` on each new stretch.
+    """
+
+    valve: ValveParams
+    dt: float
+    phi: np.ndarray
+    sigma_w: float
+    rate_per_h: float
+    window_s: float = WINDOW_S
+    center: float = 0.0
+    spread: float = 1.0
+    moves: list = field(default_factory=list)     # (global move index, score) of every move
+    h: float = field(init=False)
+    window_n: int = field(init=False)
+
+    def __post_init__(self):
+        self.window_n = max(3, int(round(self.window_s / self.dt)))
+        # one test per window at most: the largest number of moves an hour can hold
+        self.h = siegmund_h(CUSUM_KAPPA, (3600.0 / (self.window_n * self.dt))
+                            / (self.rate_per_h / 2.0))
+        self.next = 0                 # first global sample not yet searched for moves
+        self.last = -self.window_n    # last accepted move
+        self.reset(0)
+
+    def reset(self, at: int) -> None:
+        """Restart the CUSUM (and the move search) at global sample ``at``."""
+        self.gp = self.gm = 0.0
+        self.zp = self.zm = None
+        self.next = max(self.next, at)
+
+    def _scores(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> list:
+        """Scores of the moves in [self.next, hi - window) (``pc`` from global g0 to hi)."""
+        first = max(self.next, g0 + 1, len(self.phi) + 1)
+        stop = hi - self.window_n
+        if stop <= first:
+            return []
+        rel = command_moves(pc[first - 1 - g0:stop - g0], self.valve.pc_nominal,
+                            self.last - (first - 1), 1, self.window_n) + first - 1
+        self.next = stop
+        out = []
+        for m in rel:
+            z, nrm = move_score(self.valve, window(int(m)), self.phi, self.sigma_w,
+                                self.window_n)
+            out.append((int(m), z, nrm))
+            self.last = int(m)
+        return out
+
+    def calibrate(self, pc: np.ndarray, g0: int, stop: int, window: Callable) -> None:
+        """Score the baseline's moves up to global sample ``stop`` and, when there are at
+        least MIN_BASELINE_MOVES, set the scores' centre and spread from them (a
+        systematic per-move misfit of the model is then not taken for friction)."""
+        scored = self._scores(pc, g0, stop, window)
+        base = np.array([z for _, z, _ in scored if math.isfinite(z)])
         if base.size >= MIN_BASELINE_MOVES:
             center = float(np.median(base))
-            spread = max(1.0, 1.4826 * float(np.median(np.abs(base - center))))
+            spread = max(1.0, robust_spread(base))
             # remove the centre only when it is clearly there: a noisy centre
             # estimate would shift every later score by the same error
             if abs(center) < 2.0 * 1.25 * spread / np.sqrt(base.size):
                 center = 0.0
-            zs = (zs - center) / spread
-    zs = _beyond_model_accuracy(zs, norms, sigma_w, DEAD_ZONE_FRACTION * valve.mu)
-    duration_h = max((end - begin) * dt / 3600.0, 1e-9)
-    moves_per_h = max(moves.size / duration_h, 1.0)
-    h = siegmund_h(CUSUM_KAPPA, moves_per_h / (rate_per_h / 2.0))
-    gp = gm = 0.0
-    zp = zm = 0
-    for j, z in enumerate(zs):
-        if not math.isfinite(z):
-            continue
-        z = max(-CUSUM_CLIP, min(CUSUM_CLIP, z))
-        gp = max(0.0, gp + z - CUSUM_KAPPA)
-        gm = max(0.0, gm - z - CUSUM_KAPPA)
-        zp = j + 1 if gp == 0.0 else zp
-        zm = j + 1 if gm == 0.0 else zm
-        if gp > h or gm > h:
-            first = zp if gp > h else zm
-            return MoveTest(moves=moves, z=zs, h=h, alarm_index=int(moves[j] + W - 1),
-                            alarm_move=j, onset_index=int(moves[min(first, j)]))
-    return MoveTest(moves=moves, z=zs, h=h, alarm_index=None, alarm_move=None)
+            self.center, self.spread = center, spread
+        self._pending = scored
+
+    def scan(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> Alarm | None:
+        """Score the new moves whose windows end by global sample ``hi`` and run the
+        CUSUM over them; the first alarm, or None."""
+        scored = getattr(self, "_pending", []) + self._scores(pc, g0, hi, window)
+        self._pending = []
+        dead = DEAD_ZONE_FRACTION * self.valve.mu
+        for k, (m, z, nrm) in enumerate(scored):
+            zz = (z - self.center) / self.spread if math.isfinite(z) else math.nan
+            zz = float(beyond_model_accuracy(np.array([zz]), np.array([nrm]), self.sigma_w,
+                                             dead)[0]) if math.isfinite(zz) else math.nan
+            self.moves.append((m, zz))
+            if not math.isfinite(zz):
+                continue
+            zz = max(-CUSUM_CLIP, min(CUSUM_CLIP, zz))
+            self.gp = max(0.0, self.gp + zz - CUSUM_KAPPA)
+            self.gm = max(0.0, self.gm - zz - CUSUM_KAPPA)
+            if self.gp == 0.0:
+                self.zp = None
+            elif self.zp is None:
+                self.zp = m
+            if self.gm == 0.0:
+                self.zm = None
+            elif self.zm is None:
+                self.zm = m
+            if self.gp > self.h or self.gm > self.h:
+                onset = self.zp if self.gp > self.h else self.zm
+                end = m + self.window_n - 1
+                # the moves after this one are scored again after the re-arm
+                self.next = min(self.next, m + 1)
+                self.last = m
+                del scored[k + 1:]
+                return Alarm(index=end, alarm_index=end, rule="move_test", threshold=self.h,
+                             unit="-", onset_index=int(onset if onset is not None else m))
+        return None

@@ -60,7 +60,7 @@ import scipy.linalg
 
 from rcatool.jit import njit
 from rcatool.model.actuator import flow_gain, steady_travel, valve_state_space, zoh_closed_form
-from rcatool.model.faults import CAUSE_IDS
+from rcatool.model.faults import CAUSE_IDS, change_bounds
 from rcatool.model.plant import ValveParams
 
 __all__ = [
@@ -306,21 +306,6 @@ def _rca_step_kernel(cause, m, mu0, k0, Aa, c0, dP0, dt, L, pc, Ft, x1, x2, gamm
     return Fh, vh, x1, x2
 
 
-def _cause_bounds(valve: ValveParams) -> dict[str, tuple[float, float, float]]:
-    """Per cause: (lowest change, highest change, nominal value) of its parameter (SI units).
-
-    Bounds keep the adapted model physical: friction and stiffness stay positive,
-    the pressure drop stays positive, the leak stays within the command range.
-    """
-    span = valve.pc_max - valve.pc_min
-    return {
-        "stem_friction": (-0.95 * valve.mu, 20.0 * valve.mu, valve.mu),
-        "pressure_drop": (-0.99 * valve.dP, 10.0 * valve.dP, valve.dP),
-        "pneumatic_leak": (-span, span, valve.pc_nominal),
-        "spring_stiffness": (-0.9 * valve.k, 10.0 * valve.k, valve.k),
-    }
-
-
 def run_rca_bank(design: ObserverDesign, pc: np.ndarray, F_tilde: np.ndarray, start: int,
                  x_start=None, *, gamma: float = DEFAULT_GAMMA) -> RcaBank:
     """Run the four adaptive RCA observers of one valve from sample ``start`` on (eq. 15).
@@ -353,7 +338,7 @@ def run_rca_bank(design: ObserverDesign, pc: np.ndarray, F_tilde: np.ndarray, st
         x_start = (float(steady_travel(pc[start], valve)), 0.0)
     Fh = np.full((len(CAUSE_IDS), n), np.nan)
     vh = np.full((len(CAUSE_IDS), n), np.nan)
-    bounds = _cause_bounds(valve)
+    bounds = change_bounds(valve)
     F0 = design.c0 * valve.travel_nominal
     for idx, cid in enumerate(CAUSE_IDS):
         lo, hi, nominal = bounds[cid]

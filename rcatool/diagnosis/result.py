@@ -23,7 +23,7 @@ from rcatool.version import __version__
 from rcatool.model.faults import CAUSES
 
 __all__ = ["Detection", "RootCause", "Candidate", "ValveDiagnosis", "ValveTraces", "FrontEnd",
-           "Diagnosis", "SCHEMA_ID", "RecordInfo", "Episode", "TrendPoint", "EpisodeWindow", "Timeline"]
+           "Diagnosis", "SCHEMA_ID", "jsonable", "RecordInfo", "Episode", "TrendPoint", "EpisodeWindow", "Timeline"]
 
 SCHEMA_ID = "rcatool.report/1"
 
@@ -102,6 +102,8 @@ class ValveDiagnosis:
     candidates: tuple[Candidate, ...]
     notes: tuple[str, ...] = ()
     baseline: Any = None
+    #: stretches the data could not judge: (from [s], to [s], reason)
+    undetermined: tuple[tuple[float, float, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -114,13 +116,10 @@ class ValveTraces:
     ok: np.ndarray
     threshold: Any
     rca: Any
-    F_matched: np.ndarray | None = None
     F_causal: np.ndarray | None = None
     T_residual: np.ndarray | None = None
     move_test: Any = None
-    fit_window: tuple[int, int] | None = None
-    #: inputs of the confirmed fit (pipeline-internal: its re-check beyond the coupling)
-    confirmed_fit: Any = None
+    fit_window: tuple[float, float] | None = None   # last fit window [s]
 
 
 @dataclass(frozen=True)
@@ -320,11 +319,15 @@ class Diagnosis:
             "data_quality": {"warnings": warnings,
                              "gaps": [{"from_s": float(a), "to_s": float(b)} for a, b in log.gaps]},
             "baseline": {"from_s": self.baseline[0], "to_s": self.baseline[1]},
-            "settings": _jsonable(self.settings.to_dict()),
-            "estimator": _jsonable(self.front.estimator if self.front is not None else []),
-            "calibration": _jsonable(self.extra.get("calibration", {"source": "none"})),
+            "settings": jsonable(self.settings.to_dict()),
+            "estimator": jsonable(self.extra.get("estimator", self.front.estimator
+                                                  if self.front is not None else [])),
+            "calibration": jsonable(self.extra.get("calibration", {"source": "none"})),
             "valves": [self._valve_report(v) for v in self.valves],
             "episodes": [self._episode_report(e) for e in self.episodes],
+            "undetermined": [{"valve": v.valve, "from_s": a, "to_s": b,
+                              "from_at": self.timestamp(a), "to_at": self.timestamp(b),
+                              "reason": why} for v in self.valves for a, b, why in v.undetermined],
         }
 
     def _episode_report(self, e: Episode) -> dict[str, Any]:
@@ -409,11 +412,12 @@ def _frame_sha(log) -> str:
     return h.hexdigest()
 
 
-def _jsonable(x):
+def jsonable(x):
+    """``x`` with numpy scalars as Python numbers and NaN/inf as None (JSON-safe), recursively."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, (np.floating, float)):
         return _num(x)
     if isinstance(x, np.integer):

@@ -2,7 +2,7 @@
 
 ``run_batch(inputs, output_dir, ...) -> BatchResult`` finds the log files
 (:mod:`rcatool.io.inputs`), cuts them into units of work (one per file, or
-overlapping time windows of long logs), runs :func:`rcatool.engine.pipeline.diagnose`
+overlapping time windows of long logs), runs the engine (:func:`rcatool.engine.api.diagnose_log_streamed`)
 on every unit in worker processes and writes::
 
     DIR/reports/<unit>/report.json|.md|.html   same files as ``diagnose --output``
@@ -134,14 +134,14 @@ def parse_duration(text: str | float) -> float:
 
 
 def _fit_and_warmup_s(settings) -> float:
-    from rcatool.engine.pipeline import FIT_AFTER_S, FIT_BEFORE_S
+    from rcatool.engine.valve import FIT_AFTER_S, FIT_BEFORE_S
     return settings.detection.warmup_s + FIT_BEFORE_S + FIT_AFTER_S
 
 
 def default_baseline(window_s: float) -> float:
     """The diagnosis' default baseline for a log of this length [s] (25 %, 10 s to 1 h)."""
-    from rcatool.engine.pipeline import BASELINE_FRACTION, BASELINE_MAX_S, BASELINE_MIN_S
-    return min(max(BASELINE_FRACTION * window_s, BASELINE_MIN_S), BASELINE_MAX_S)
+    from rcatool.diagnosis.baseline import default_baseline_s
+    return default_baseline_s(window_s)
 
 
 def default_overlap(window_s: float, baseline_s: float | None = None, settings=None) -> float:
@@ -153,7 +153,7 @@ def default_overlap(window_s: float, baseline_s: float | None = None, settings=N
     warm-up + fit window (60 s before + 120 s after the detection); a 60 s
     margin covers the detection delay. Never less than 3 minutes.
     """
-    from rcatool.engine.pipeline import DiagnoseSettings
+    from rcatool.diagnosis.settings import DiagnoseSettings
     settings = settings or DiagnoseSettings()
     base = default_baseline(window_s) if baseline_s is None else baseline_s
     return max(180.0, base + _fit_and_warmup_s(settings) + _MARGIN_S)
@@ -206,7 +206,7 @@ _LOG_CACHE: dict = {}
 
 def _load(spec: dict):
     """The unit's log, cached per worker process (windows of one file share one read)."""
-    from rcatool.engine.pipeline import load_log
+    from rcatool.engine.logs import load_log
     key = (spec["input"], spec["sha256"], json.dumps(spec["mapping"], sort_keys=True),
            spec["tz"], spec["plant"].config_sha256)
     if key in _LOG_CACHE:
@@ -351,28 +351,18 @@ def run_unit(spec: dict) -> dict:
     try:
         settings = spec["settings"]
         w = spec.get("window")
+        from rcatool.engine.api import diagnose_log_streamed, diagnose_stream
         if spec.get("stream") and w is None:
-            # the whole file in one streaming pass, in bounded memory, every episode
-            from rcatool.engine.stream import StreamSettings, diagnose_stream
-            d = diagnose_stream(spec["input"], spec["plant"],
-                                dataclasses.replace(settings, baseline_until_s=None),
-                                StreamSettings(baseline_s=settings.baseline_until_s),
+            # the whole file read in chunks, in bounded memory
+            d = diagnose_stream(spec["input"], spec["plant"], settings,
                                 mapping=spec["mapping"] or None, tz=spec["tz"])
-        elif spec.get("stream"):
-            # a window, through the same streaming kernels (its own baseline first)
-            from rcatool.engine.stream import StreamSettings, diagnose_log_streamed
-            d = diagnose_log_streamed(window_log(_load(spec), w["a"], w["b"]), spec["plant"],
-                                      dataclasses.replace(settings, baseline_until_s=None),
-                                      StreamSettings(baseline_s=w["baseline_s"]))
         else:
             log = _load(spec)
-            w = spec.get("window")
-            if w is not None:
+            if w is not None:   # a window, judged against its own first part
                 log = window_log(log, w["a"], w["b"])
-                settings = dataclasses.replace(
-                    settings, baseline_until_s=float(log.time_s[0]) + w["baseline_s"])
-            from rcatool.engine.pipeline import diagnose
-            d = diagnose(log, spec["plant"], settings)
+                settings = dataclasses.replace(settings, baseline_until_s=w["baseline_s"])
+            d = diagnose_log_streamed(log, spec["plant"], settings,
+                                      keep_all=not spec.get("stream"))
         report = d.to_report()
     except Exception as exc:
         shutil.rmtree(rep_dir, ignore_errors=True)
@@ -449,8 +439,8 @@ class BatchResult:
 
 
 def _settings_dict(settings) -> dict:
-    from rcatool.diagnosis.result import _jsonable
-    return _jsonable(settings.to_dict())
+    from rcatool.diagnosis.result import jsonable
+    return jsonable(settings.to_dict())
 
 
 def _same(a, b) -> bool:
@@ -498,7 +488,7 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     settings : DiagnoseSettings, optional
         ``baseline_until_s`` applies per file; with windows use ``baseline_s``.
     mapping, tz
-        As for :func:`rcatool.engine.pipeline.diagnose`.
+        As for :func:`rcatool.engine.api.diagnose`.
     formats : iterable of str, optional
         Report formats (default: all, as ``diagnose --output``).
     window_s, overlap_s : float, optional
@@ -518,7 +508,7 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     quiet : bool
         No progress bar.
     stream : bool
-        Diagnose with the streaming engine (:mod:`rcatool.engine.stream`: every fault
+        Read each file in chunks in bounded memory (:func:`rcatool.engine.api.diagnose_stream`: every fault
         episode, the summary's ``episodes`` columns): each file whole in one pass
         in bounded memory, or, with windows, each window through the same kernels.
 
@@ -526,7 +516,7 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     -------
     BatchResult
     """
-    from rcatool.engine.pipeline import DiagnoseSettings
+    from rcatool.diagnosis.settings import DiagnoseSettings
     from rcatool.model.plant import Plant, default_plant, load_plant
     from rcatool.engine.progress import Progress
     from rcatool.report.writer import FORMATS, parse_formats

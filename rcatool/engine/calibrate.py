@@ -97,7 +97,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from rcatool.errors import ConfigError, InputError
-from rcatool.model.plant import Plant, default_plant, load_plant, plant_to_toml
+from rcatool.model.plant import DATASHEET_SD, Plant, default_plant, load_plant, plant_to_toml
 
 __all__ = ["Calibration", "calibrate", "self_calibrate", "PARAMETERS", "FIT_GROUPS",
            "DEFAULT_FIT", "PRIOR_SD", "MAX_REL_STD", "MAX_CORR", "DRIFT_WARN_PCT"]
@@ -125,8 +125,9 @@ DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau")
 
 #: Typical uncertainty of a nominal value before calibration: relative for hA (fouling) and
 #: Cv (data-sheet tolerance), K for the inlet temperatures, s for the sensor lag.
-PRIOR_SD: dict[str, float] = {"hA": 0.10, "Cv_process": 0.10, "Cv_utility": 0.10,
-                              "Tpi": 1.0, "Tui": 1.0, "sensor_tau": 0.5}
+PRIOR_SD: dict[str, float] = {"hA": DATASHEET_SD["hA"], "Cv_process": DATASHEET_SD["Cv"],
+                              "Cv_utility": DATASHEET_SD["Cv"], "Tpi": DATASHEET_SD["inlet"],
+                              "Tui": DATASHEET_SD["inlet"], "sensor_tau": DATASHEET_SD["sensor_tau"]}
 #: A parameter whose 1-sigma uncertainty from the data exceeds this fraction of its
 #: PRIOR_SD is not identifiable (the data would not even halve what is known already) ...
 MAX_REL_STD = 0.5
@@ -660,8 +661,9 @@ _PRIOR_SD = np.array([0.25, 0.25, 0.25, 2.0, 2.0, 1.0])
 
 
 def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
-         prior: bool = False) -> np.ndarray:
-    """Least squares over theta[idx] (others fixed); optionally with the weak prior."""
+         prior: bool = False, prior_sd: np.ndarray | None = None) -> np.ndarray:
+    """Least squares over theta[idx] (others fixed); with ``prior`` the weak first-pass
+    prior, or ``prior_sd`` (theta units, per parameter) as a Gaussian prior about nominal."""
     from scipy.optimize import least_squares
     theta = theta.copy()
     if not idx:
@@ -673,7 +675,8 @@ def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
             lo[c], hi[c] = prob.theta0[i] - 20.0, prob.theta0[i] + 20.0
     x0 = np.clip(theta[idx], lo + 1e-9, hi - 1e-9)
     mu0 = prob.theta0[idx].copy()
-    psd = _PRIOR_SD[idx]
+    psd = (_PRIOR_SD if prior_sd is None else prior_sd)[idx]
+    prior = prior or prior_sd is not None
 
     def full(x):
         t = theta.copy()
@@ -694,13 +697,16 @@ def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
 
 
 def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_std: float,
-            max_corr: float, max_nfev: int, rounds: int, prior: np.ndarray):
+            max_corr: float, max_nfev: int, rounds: int, prior: np.ndarray,
+            map_fit: bool = False):
     """First pass, select, final fit; returns (theta, kept, dropped, cov, prob, conditional, n).
 
     1. all candidates, weak prior, first-pass noise weights (difference-based);
     2. noise model (AR + innovation std) of each fluid from that fit's residual;
     3. identifiability (whitened Fisher information of all candidates at that point);
-    4. the identifiable set, no prior, whitened residuals (held parameters at nominal);
+    4. the identifiable set, whitened residuals (held parameters at nominal), no prior,
+       or with ``map_fit`` the data-sheet prior ``prior`` (a maximum a posteriori fit: a
+       short baseline cannot then move a constant far from its data sheet);
     5. re-check at the result: a parameter that fails now is removed and 4 repeated
        (at most ``rounds`` times).
     """
@@ -713,7 +719,7 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
     for _ in range(max(rounds, 1)):
         start = prob.theta0.copy()
         start[kept] = theta[kept]
-        theta = _fit(prob, start, kept, max_nfev)
+        theta = _fit(prob, start, kept, max_nfev, prior_sd=_theta_sd(prior) if map_fit else None)
         if not kept:
             break
         Jk = prob.jacobian(theta, kept)
@@ -732,7 +738,9 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
     if kept:
         if Jk is None:
             Jk = prob.jacobian(theta, kept, r)
-        cov_given, _, _ = _covariance(Jk, s2)
+        # with a prior, its information adds to the data's (the posterior covariance)
+        Jp = np.vstack([Jk, np.diag(math.sqrt(s2) / _theta_sd(prior)[kept])]) if map_fit else Jk
+        cov_given, _, _ = _covariance(Jp, s2)
         cov_given = _robust_inflation(cov_given, Jk, r, prob.windows)
         cov = cov_given
         held = sorted(dropped)
@@ -756,6 +764,11 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
 # =========================================================================
 # Public entry points
 # =========================================================================
+def _theta_sd(prior: np.ndarray) -> np.ndarray:
+    """The prior 1-sigma in theta's units (relative scale factors, K, s): the same numbers."""
+    return np.asarray(prior, dtype=float)
+
+
 def _resolve_fit(fit: Iterable[str]) -> list[str]:
     if isinstance(fit, str):
         fit = (fit,)
@@ -819,7 +832,7 @@ def _load(source, plant: Plant):
     from rcatool.io.logdata import LogData
     if isinstance(source, LogData):
         return source
-    from rcatool.engine.pipeline import load_log
+    from rcatool.engine.logs import load_log
     return load_log(source, plant)
 
 
@@ -944,15 +957,16 @@ def self_calibrate(log, plant: Plant, window: tuple[int, int], *,
     return _calibrate_windows(plant, wins, _resolve_fit(fit), [entry], notes,
                               max_rel_std=max_rel_std, max_corr=max_corr,
                               drift_warn_pct=DRIFT_WARN_PCT, allow_conditional=allow_conditional,
-                              max_nfev=max_nfev, rounds=2, prior_sd=prior_sd,
-                              method_note="self-calibration on the log's own baseline window")
+                              max_nfev=max_nfev, rounds=2, prior_sd=prior_sd, map_fit=True,
+                              method_note="self-calibration on the log's own baseline window "
+                                          "(maximum a posteriori, data-sheet prior)")
 
 
 def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov: list[dict],
                        notes: list[str], *, max_rel_std: float, max_corr: float,
                        drift_warn_pct: float, allow_conditional: bool, max_nfev: int,
                        rounds: int = 3, prior_sd: dict[str, float] | None = None,
-                       method_note: str | None = None) -> Calibration:
+                       map_fit: bool = False, method_note: str | None = None) -> Calibration:
     if not wins:
         raise InputError("calibrate: no usable window (each needs at least "
                          f"{MIN_WINDOW_S:g} s of valid commands and temperatures)")
@@ -985,7 +999,7 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
                      "commands move (steps, PRBS) to identify them separately")
     theta, kept, dropped, cov, cov_given, prob, conditional, n_ok = _engine(
         plant, wins, cand, max_rel_std=max_rel_std, max_corr=max_corr, max_nfev=max_nfev,
-        rounds=rounds, prior=prior)
+        rounds=rounds, prior=prior, map_fit=map_fit)
     if not allow_conditional and conditional:
         for i, partners in conditional.items():
             dropped[i] = ("collinear with " + ", ".join(_NAMES[j] for j in partners)
@@ -993,7 +1007,7 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
         kept2 = [i for i in kept if i not in conditional]
         theta, kept, dropped2, cov, cov_given, prob, conditional, n_ok = _engine(
             plant, wins, kept2, max_rel_std=max_rel_std, max_corr=max_corr,
-            max_nfev=max_nfev, rounds=1, prior=prior)
+            max_nfev=max_nfev, rounds=1, prior=prior, map_fit=map_fit)
         dropped.update(dropped2)
     std = np.full(6, np.nan)
     std_given = np.full(6, np.nan)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 def _warm() -> None:
     try:
-        from rcatool.engine.pipeline import diagnose
+        from rcatool.engine.api import diagnose
         from rcatool.model.simulate import FaultSpec, Scenario, simulate
         sim = simulate(Scenario(duration=40.0, noise=0.02, excitation="steps", seed=0,
                                 faults=(FaultSpec("process", "pressure_drop", 25.0, 4e4),)))

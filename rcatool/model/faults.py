@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from rcatool.errors import ConfigError
 
-__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction"]
+__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction", "change_bounds"]
 
 
 @dataclass(frozen=True)
@@ -139,3 +139,19 @@ def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
         return abs(delta / valve.pc_nominal)
     r = valve.k + delta
     return abs(valve.k / r - 1.0) if r > 0 else float("inf")
+
+
+def change_bounds(valve) -> dict[str, tuple[float, float, float]]:
+    """Per cause: (lowest change, highest change, nominal value) of its parameter (SI units)
+    for a :class:`rcatool.model.plant.ValveParams`.
+
+    Bounds keep the adapted model physical: friction and stiffness stay positive,
+    the pressure drop stays positive, the leak stays within the command range.
+    """
+    span = valve.pc_max - valve.pc_min
+    return {
+        "stem_friction": (-0.95 * valve.mu, 20.0 * valve.mu, valve.mu),
+        "pressure_drop": (-0.99 * valve.dP, 10.0 * valve.dP, valve.dP),
+        "pneumatic_leak": (-span, span, valve.pc_nominal),
+        "spring_stiffness": (-0.9 * valve.k, 10.0 * valve.k, valve.k),
+    }

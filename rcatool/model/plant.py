@@ -31,7 +31,7 @@ from typing import Any, Mapping
 
 from rcatool.errors import ConfigError
 
-__all__ = [
+__all__ = ["DATASHEET_SD", 
     "ProcessParams", "ValveParams", "Plant", "VALVE_NAMES", "PROCESS_KEYS",
     "VALVE_KEYS", "default_plant", "load_plant", "plant_from_table", "plant_to_toml",
     "plant_to_table",
@@ -175,6 +175,13 @@ class Plant:
 # --------------------------------------------------------------------------- defaults
 
 #: Nominal operating point of the paper (§5.3): flows [m^3/s] from which Cv is derived.
+#: Data-sheet uncertainty (1-sigma) of the model constants no calibration has seen:
+#: relative for hA (fouling) and each valve's Cv (data-sheet tolerance), K for an
+#: inlet temperature, s for the sensor lag. Calibration starts from it
+#: (identifiability, self-calibration's prior) and the decision rule uses it for the
+#: nuisance parameters a calibration did not determine.
+DATASHEET_SD = {"hA": 0.10, "Cv": 0.10, "inlet": 1.0, "sensor_tau": 0.5}
+
 _NOMINAL_FLOW = {"process": 4.17e-6, "utility": 4.22e-5}
 _NOMINAL = {"process": dict(pc_nominal=1.2e6, dP=60e3), "utility": dict(pc_nominal=1.0e6, dP=0.6e6)}
 

@@ -83,6 +83,19 @@ def steady_state(Fp: float, Fu: float, proc: ProcessParams, Tpi=None, Tui=None):
     return float(Tp), float(Tu)
 
 
+def flow_sensitivity(F: float, V: float, a_hx: float, T_in: float, T_other: float) -> float:
+    """Steady-state sensitivity of one fluid's temperature to its own flow [K per unit ln F].
+
+    One row of eq. 11 with the other fluid's temperature held (the output-error
+    form, model.md sec. 6): ``0 = g (T_in - T) + a_hx (T_other - T)``, ``g = F/V``,
+    so ``T = (g T_in + a_hx T_other) / (g + a_hx)`` and
+
+        dT / d(ln F) = g a_hx (T_in - T_other) / (g + a_hx)^2.
+    """
+    g = F / V
+    return g * a_hx * (T_in - T_other) / (g + a_hx) ** 2
+
+
 def decoupling_matrix(Tp: float, Tu: float, proc: ProcessParams, Tpi=None, Tui=None) -> np.ndarray:
     """Decoupling matrix of eq. 11 w.r.t. the inputs (Fp, Fu), relative degree 1 each.
 

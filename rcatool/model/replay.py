@@ -26,7 +26,7 @@ import numpy as np
 from rcatool.jit import njit
 from rcatool.model.actuator import zoh_closed_form
 
-__all__ = ["replay_temperature", "smooth_given_flow", "replay_plant"]
+__all__ = ["replay_temperature", "advance_period", "replay_plant"]
 
 
 @njit(cache=True)
@@ -188,33 +188,6 @@ def advance_period(T, S, x1, x2, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx,
             o1 = _hermite(To0, Do0, To1, Do1, dt, w1)
         T, S, x1, x2 = _substep(T, S, x1, x2, u, c0, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h)
     return T, S, x1, x2
-
-
-@njit(cache=True)
-def smooth_given_flow(m, mu0, k0, Aa, c0, dt, nsub, pc, X, T0, Tm0, T_other, dT_other, T_in, V,
-                      a_hx, tau):
-    """Temperature a given valve-state trajectory would produce (for the matched residual).
-
-    Like :func:`replay_temperature` with no fault, but the valve state is reset
-    to ``X[i]`` (e.g. the detection observer's state) at every sample, so the
-    flow within each period is the exact ZOH response from that state.
-    Returns the sensor reading Tm per sample [degC].
-    """
-    n = pc.shape[0]
-    Tm = np.empty(n)
-    h = dt / nsub
-    T = T0
-    S = Tm0 if tau > 0.0 else T0
-    A = zoh_closed_form(m, mu0, k0, Aa, h)
-    Ah = zoh_closed_form(m, mu0, k0, Aa, 0.5 * h)
-    for i in range(n):
-        Tm[i] = S
-        if i == n - 1:
-            break
-        T, S, _, _ = advance_period(T, S, X[i, 0], X[i, 1], pc[i], c0, A, Ah, T_other[i],
-                                    dT_other[i], T_other[i + 1], dT_other[i + 1], T_in[i], V,
-                                    a_hx, tau, dt, nsub, False)
-    return Tm
 
 
 @njit(cache=True)

@@ -37,7 +37,7 @@ def summary_text(report: dict, *, colour: bool = False) -> str:
         from rcatool.report.content import calibration_text
         lines.append("model: " + calibration_text(cal))
     for v in report["valves"]:
-        head = f"{v['valve'].upper():<8} valve  " + _paint(f"{STATUS_WORDS[v['status']]:<12}",
+        head = f"{v['valve'].upper():<8} valve  " + _paint(f"{STATUS_WORDS[v['status']]:<13}",
                                                            v["status"], colour)
         rc, det = v.get("root_cause"), v.get("detection")
         if v["status"] == "healthy":
@@ -47,7 +47,15 @@ def summary_text(report: dict, *, colour: bool = False) -> str:
                                  if ended else "no fault detected"))
             continue
         if v["status"] == "undetermined":
-            lines.append(head + "the data cannot say: " + "; ".join(v.get("notes") or ["see report"]))
+            stretches = [u for u in report.get("undetermined") or [] if u["valve"] == v["valve"]]
+            if stretches:
+                lines.append(head + "the data cannot say for part of the record:")
+                for u in stretches:
+                    lines.append(" " * 22 + f"{fmt_time(u['from_s'], u.get('from_at'))} to "
+                                 f"{fmt_time(u['to_s'], u.get('to_at'))}: {u['reason']}")
+            else:
+                lines.append(head + "the data cannot say: " + "; ".join(
+                    v.get("notes") or ["see report"]))
             continue
         if rc is None:
             lines.append(head + "fault detected, cause not narrowed down")

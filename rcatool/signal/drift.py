@@ -30,8 +30,8 @@ largest 10-s mean of the utility output-error residual 0.045-0.080 K with a
 The price: a step is absorbed within a few ``tau`` (the detectors must fire
 before), and a ramp fault is followed too, so only its onset transient
 (about ``slope * tau``) stays in the residual; drifts slower than that are by
-design not detections here (the streaming engine's slow-drift detector and
-calibration report them).
+design not detections here (the slow-drift detector,
+:mod:`rcatool.diagnosis.slowdrift`, and calibration report them).
 """
 
 from __future__ import annotations
@@ -42,9 +42,8 @@ import numpy as np
 
 from rcatool.jit import njit
 
-__all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend", "remove_level",
-           "remove_drift", "remove_inlet_drift", "DRIFT_MODELS", "resolve_drift_model",
-           "TAU_PER_WINDOW"]
+__all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend",
+           "remove_inlet_drift", "InletTracker", "TAU_PER_WINDOW"]
 
 #: The smoothing time constant is the drift window divided by this: a 120-s
 #: window gives tau = 20 s, whose forecast error on the mismatch scorecard's
@@ -142,70 +141,36 @@ def remove_trend(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
     return out
 
 
-def remove_level(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
-    """``e`` minus its trailing running median over ``window_s`` [s] (causal; NaN-aware).
+class InletTracker:
+    """The inlet tracker of :func:`remove_inlet_drift`, fed chunk by chunk (resumable).
 
-    The level tracker (type 1): for plants whose residual does not wander
-    (inlet temperatures logged, or held constant). It removes offsets that
-    change over much more than ``window_s`` and keeps ramps (a ramp of slope
-    s leaves about ``s * window_s / 2``), so incipient faults are seen while
-    they grow; a wander of slope s leaves the same, hence :func:`remove_trend`
-    where inlets wander. The median is taken over 1 s block medians, so the
-    cost does not grow with the window. ``window_s <= 0`` returns ``e`` unchanged.
+    Two trend trackers of blocks of ``block_n`` samples and time constant
+    ``tau_s`` [s] (sample period ``dt`` [s]), one on the residual ``e`` and one
+    on the sensitivity ``s`` (masked where ``e`` is missing, so both see the
+    same blocks).
     """
-    e = np.asarray(e, dtype=float)
-    if window_s <= 0 or e.size == 0:
-        return e.copy()
-    blk = max(1, int(round(1.0 / dt)))
-    nb = e.size // blk
-    import warnings
 
-    from numpy.lib.stride_tricks import sliding_window_view
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        meds = np.nanmedian(e[: nb * blk].reshape(nb, blk), axis=1) if nb else np.zeros(0)
-        wb = max(1, int(round(window_s / (blk * dt))))
-        pad = np.concatenate([np.full(wb - 1, np.nan), meds])
-        level = np.nanmedian(sliding_window_view(pad, wb), axis=1) if nb else meds
-        # until a full window exists, the level is the median of the first window
-        # (a median of one or two blocks would jump at every block boundary)
-        head = min(wb, nb)
-        if head:
-            level[:head] = np.nanmedian(meds[:head])
-    # the level known at sample i is that of the blocks completed before it
-    idx = np.arange(e.size) // blk - 1
-    lev = np.where(idx >= 0, level[np.clip(idx, 0, max(nb - 1, 0))] if nb else 0.0, np.nan)
-    first = np.flatnonzero(np.isfinite(lev))
-    if first.size:
-        lev[: first[0]] = lev[first[0]]
-    else:
-        lev[:] = 0.0
-    return e - lev
+    def __init__(self, block_n: int, dt: float, tau_s: float):
+        self.block_n = block_n
+        self.st_e = new_trend_state(block_n * dt, tau_s)
+        self.st_s = new_trend_state(block_n * dt, tau_s)
+
+    def chunk(self, e: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """``e - d s`` for the next samples (see :func:`remove_inlet_drift`)."""
+        e = np.ascontiguousarray(e, dtype=float)
+        s = np.where(np.isfinite(e), np.asarray(s, dtype=float), np.nan)
+        re = np.empty_like(e)
+        rs = np.empty_like(s)
+        trend_chunk(e, re, self.block_n, self.st_e)
+        trend_chunk(s, rs, self.block_n, self.st_s)
+        fe, fs = e - re, s - rs
+        good = np.isfinite(fs) & (np.abs(fs) >= MIN_SENSITIVITY)
+        d = np.where(good, fe / np.where(good, fs, 1.0), np.nan)
+        return np.where(good, e - d * s, e)
 
 
-#: ``trend``: :func:`remove_trend` (follows ramps; robust to wandering inlets);
-#: ``level``: :func:`remove_level` (keeps ramps; for logged or constant inlets);
-#: ``inlet``: as ``trend``, and the output-error residual's drift is taken for an
-#: inlet-temperature offset, whose effect scales with the flow (:func:`remove_inlet_drift`);
-#: ``auto``: ``level`` when the log records both inlet temperatures, else ``inlet``
-#: (``trend`` in the streaming engine, which has no inlet tracker).
-DRIFT_MODELS = ("auto", "trend", "level", "inlet")
-
-
-def resolve_drift_model(model: str, signals, *, streaming: bool = False) -> str:
-    """The tracker ``model`` stands for on a log whose columns are ``signals`` (a mapping).
-
-    ``streaming``: for the streaming engine, which tracks an unlogged inlet's
-    wander as a trend (``inlet`` resolves to ``trend`` there).
-    """
-    if model not in DRIFT_MODELS:
-        from rcatool.errors import ConfigError
-        raise ConfigError(f"drift model {model!r}: expected one of {', '.join(DRIFT_MODELS)}")
-    if model == "auto":
-        model = "level" if "Tpi" in signals and "Tui" in signals else "inlet"
-    if model == "inlet" and streaming:
-        return "trend"
-    return model
+#: Below this forecast sensitivity [K/K] the reading does not see the inlet.
+MIN_SENSITIVITY = 1e-3
 
 
 def remove_inlet_drift(e: np.ndarray, s: np.ndarray, dt: float, window_s: float) -> np.ndarray:
@@ -223,30 +188,14 @@ def remove_inlet_drift(e: np.ndarray, s: np.ndarray, dt: float, window_s: float)
         d(t) = forecast(e)(t) / forecast(s)(t)
 
     with the causal trend tracker of :func:`remove_trend` on both (the same
-    blocks, those where ``e`` is finite), and ``e - d s`` is returned. For a
-    constant ``s`` it equals :func:`remove_trend`; where ``forecast(s)`` is near
-    zero (``|s| < 1e-3``: the reading does not see the inlet) ``e`` is returned
-    there unchanged.
+    blocks, those where ``e`` is finite; 1-s blocks, ``tau = window_s /
+    TAU_PER_WINDOW``), and ``e - d s`` is returned. For a constant ``s`` it
+    equals :func:`remove_trend` after the first block; where ``forecast(s)`` is
+    near zero (below MIN_SENSITIVITY: the reading does not see the inlet) ``e``
+    is returned unchanged. :class:`InletTracker` is the same, chunk by chunk.
     """
     e = np.ascontiguousarray(e, dtype=float)
     if window_s <= 0 or e.size == 0:
         return e.copy()
-    s = np.where(np.isfinite(e), np.asarray(s, dtype=float), np.nan)
-    fe = e - remove_trend(e, dt, window_s)
-    fs = s - remove_trend(s, dt, window_s)
-    good = np.isfinite(fs) & (np.abs(fs) >= 1e-3)
-    d = np.where(good, fe / np.where(good, fs, 1.0), np.nan)
-    return np.where(good, e - d * s, e)
-
-
-def remove_drift(e: np.ndarray, dt: float, window_s: float, model: str = "trend") -> np.ndarray:
-    """``e`` minus the slow drift tracked by ``model`` [unit of e].
-
-    ``level`` or ``trend``; ``inlet`` tracks a residual other than the output-
-    error one (which :func:`remove_inlet_drift` takes) as ``trend``.
-    """
-    if model == "level":
-        return remove_level(e, dt, window_s)
-    if model in ("trend", "inlet"):
-        return remove_trend(e, dt, window_s)
-    raise ValueError(f"drift model {model!r}: expected 'trend' or 'level'")
+    blk = max(1, int(round(1.0 / dt)))
+    return InletTracker(blk, dt, window_s / TAU_PER_WINDOW).chunk(e, s)

@@ -1,0 +1,236 @@
+"""One valve's per-sample detection chain, resumable over chunks.
+
+For each sample the compiled kernel :func:`rcatool.diagnosis.kernels.valve_chunk`
+gives the detection observer's state and flow (eq. 14 of Zhang et al. 2017),
+the flow residual ``e = F~ - F_matched`` [m^3/s], the output-error residual
+``e_T`` [K] of the open-loop replay and the replay's inlet sensitivity ``s``
+[K/K]. :class:`ValveChain` then takes the slow drift out of the residuals
+(:mod:`rcatool.signal.drift`):
+
+* ``e``: a level tracker (running median of 1-s block means over the drift
+  window), or a local-linear-trend tracker when an inlet temperature is not
+  logged (it follows a wander without lag);
+* ``e_T``: a level or trend tracker, or the inlet tracker ``e_T - d s`` with
+  ``d = forecast(e_T) / forecast(s)``: an unlogged inlet off by ``d`` [K] adds
+  ``d s`` to ``e_T``, and ``s`` steps with the flow at every command move.
+
+The chain holds the valve's *current* model: the nominal valve plus the
+changes of its confirmed fault episodes (``dev``, per cause); after a change
+it restarts from the observer's state at the restart sample. Every state
+lives in arrays, so any chunking of the record gives the same numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from rcatool.diagnosis import kernels as K
+from rcatool.diagnosis.observers import design_observer
+from rcatool.model.actuator import flow_gain, steady_travel
+from rcatool.model.faults import CAUSE_IDS
+from rcatool.model.plant import ProcessParams, ValveParams
+from rcatool.signal import derivative
+from rcatool.signal.drift import TAU_PER_WINDOW, InletTracker, new_trend_state, trend_chunk
+
+__all__ = ["ValveChain", "DriftModes", "resolve_drift_modes", "CHAIN_KEYS", "initial_travel"]
+
+#: Per-sample outputs of a chain: flow residual e [m^3/s], drift-tracked e_T and raw e_T
+#: [K], e_T as the move test judges it [K], observer state X and flow Fh, inlet
+#: sensitivity s [K/K].
+CHAIN_KEYS = ("e", "eT", "eTr", "eTm", "X", "Fh", "s")
+
+
+@dataclasses.dataclass(frozen=True)
+class DriftModes:
+    """How the chain tracks slow drift: ``flow`` (``level``/``trend``) for e, ``temperature``
+    (``level``/``trend``/``inlet``) for e_T, and the resolved setting's name."""
+
+    flow: str
+    temperature: str
+    name: str
+
+
+def resolve_drift_modes(model: str, inlets_logged: bool) -> DriftModes:
+    """The trackers a ``drift_model`` setting stands for (see DiagnoseSettings.drift_model)."""
+    if model == "auto":
+        model = "level" if inlets_logged else "inlet"
+    if model == "level":
+        return DriftModes("level", "level", "level")
+    if model == "trend":
+        return DriftModes("trend", "trend", "trend")
+    return DriftModes("trend", "inlet", "inlet")
+
+
+def initial_travel(valve: ValveParams, pc: np.ndarray, F: np.ndarray, dt: float) -> tuple:
+    """Observer start (X, X'): travel from the median reconstructed flow of the first second,
+    else the steady travel of the first command."""
+    k = max(1, int(round(1.0 / dt)))
+    f = F[:k]
+    f = f[np.isfinite(f)]
+    if f.size:
+        return (float(np.median(f)) / flow_gain(valve), 0.0)
+    return (float(steady_travel(pc[0], valve)), 0.0)
+
+
+class ValveChain:
+    """The per-sample chain of valve ``j`` (0 process, 1 utility); see the module doc.
+
+    Parameters
+    ----------
+    j : int
+    valve : ValveParams
+        The nominal valve.
+    process : ProcessParams
+    dt : float
+        Sample period [s].
+    estimator : dict
+        The own fluid's derivative-estimator model (``model``, ``q``, ``r``).
+    kernel_step_s : float
+        Integration step of the per-sample replays [s].
+    speedup : float
+        Observer speed-up (:func:`rcatool.diagnosis.observers.design_observer`).
+    drift : DriftModes
+    warm_n : int
+        Samples after a restart that the drift trackers do not see (the replay's
+        start-up transient would seed them with a slope that is not there).
+    drift_window_s : float
+        Memory of the drift trackers [s].
+    """
+
+    def __init__(self, j: int, valve: ValveParams, process: ProcessParams, dt: float,
+                 estimator: dict, kernel_step_s: float, speedup: float, drift: DriftModes,
+                 warm_n: int, drift_window_s: float):
+        self.j = j
+        self.nominal = valve
+        self.name = valve.name
+        self.process = process
+        self.own, self.other = ("Tp", "Tu") if j == 0 else ("Tu", "Tp")
+        self.cmd = valve.command_column
+        self.dt = dt
+        self.speedup = speedup
+        self.drift = drift
+        self.warm_n = warm_n
+        self.est = estimator
+        self.nsub = max(1, int(math.ceil(dt / kernel_step_s - 1e-9)))
+        self.block_n = max(1, int(round(1.0 / dt)))
+        self.nb = max(1, int(round(drift_window_s / (self.block_n * dt))))
+        self.tau_s = drift_window_s / TAU_PER_WINDOW
+        self.dev = {c: 0.0 for c in CAUSE_IDS}
+        self.P = np.zeros(K.P_SIZE)
+        self.S = np.zeros(K.S_SIZE)
+        self.set_model()
+        self._set_filter()
+        self._reset_drift()
+
+    # model ------------------------------------------------------------------------
+    @property
+    def model(self) -> ValveParams:
+        """The valve as the chain now models it (nominal plus the confirmed changes)."""
+        return self.model_for(self.dev)
+
+    def model_for(self, dev: dict) -> ValveParams:
+        """The nominal valve with the parameter changes ``dev`` (the leak is a command offset,
+        :attr:`pc_offset`, not a valve parameter)."""
+        v = self.nominal
+        return dataclasses.replace(v, mu=v.mu + dev["stem_friction"], dP=v.dP + dev["pressure_drop"],
+                                   k=v.k + dev["spring_stiffness"])
+
+    @property
+    def pc_offset(self) -> float:
+        """Effective command offset of the current model [Pa] (a pneumatic leak)."""
+        return self.dev["pneumatic_leak"]
+
+    def set_model(self) -> None:
+        """Load the current model into the kernel's parameter vector."""
+        m = self.model
+        d = design_observer(m, self.dt, speedup=self.speedup)
+        proc = self.process
+        P = self.P
+        P[K.P_M], P[K.P_MU], P[K.P_K], P[K.P_AA] = m.m, m.mu, m.k, m.Aa
+        P[K.P_C0], P[K.P_PCOFF] = flow_gain(m), self.pc_offset
+        P[K.P_AD:K.P_AD + 4] = np.asarray(d.Ad, dtype=float).ravel()
+        P[K.P_BD:K.P_BD + 2] = np.asarray(d.Bd, dtype=float).ravel()
+        P[K.P_L:K.P_L + 2] = np.asarray(d.L, dtype=float).ravel()
+        P[K.P_V] = proc.Vp if self.j == 0 else proc.Vu
+        P[K.P_AHX] = proc.a if self.j == 0 else proc.b
+        P[K.P_TAU], P[K.P_DT], P[K.P_NSUB] = proc.sensor_tau, self.dt, self.nsub
+
+    def _set_filter(self) -> None:
+        e = self.est
+        F, Q = derivative.kinematic_model(e["model"], self.dt, e["q"])
+        ss = derivative.steady_state(F, Q, e["r"])
+        n = F.shape[0]
+        F3 = np.zeros((3, 3))
+        F3[:n, :n] = F
+        K3 = np.zeros(3)
+        K3[:n] = np.asarray(ss.K, dtype=float).ravel()
+        self.P[K.P_KF_ORDER] = n
+        self.P[K.P_KF_F:K.P_KF_F + 9] = F3.ravel()
+        self.P[K.P_KF_K:K.P_KF_K + 3] = K3
+
+    # state ------------------------------------------------------------------------
+    def _reset_drift(self) -> None:
+        self.trend = [new_trend_state(self.block_n * self.dt, self.tau_s) for _ in range(2)]
+        self.inlet = InletTracker(self.block_n, self.dt, self.tau_s)
+        self.DB = np.zeros((2, self.block_n))
+        self.DR = np.zeros((2, self.nb))
+        self.DS = np.zeros((2, self.nb))
+        self.DM = np.zeros((2, 4))
+        self.DM[:, K.D_LEVEL] = np.nan
+        self.skip = self.warm_n
+
+    def restart(self, x, T: float, kf) -> None:
+        """Restart the chain: observer and open-loop valve state ``x`` = (X, X'), fluid
+        temperature ``T`` [degC], matched Kalman state ``kf`` (3,); fresh drift trackers."""
+        S = self.S
+        S[:] = 0.0
+        S[K.S_X1], S[K.S_X2] = x
+        S[K.S_OX1], S[K.S_OX2] = x
+        S[K.S_MT] = S[K.S_OT] = T
+        S[K.S_MS] = S[K.S_OS] = kf[0]
+        S[K.S_KF:K.S_KF + 3] = kf
+        g = self.P[K.P_C0] * float(x[0]) / self.P[K.P_V]
+        s0 = g / (g + self.P[K.P_AHX]) if g + self.P[K.P_AHX] > 0 else 0.0
+        S[K.S_SENS] = S[K.S_SENSM] = s0
+        S[K.S_HAVE] = 0.0
+        self._reset_drift()
+
+    # per chunk --------------------------------------------------------------------
+    def run(self, A: dict, lo: int, hi: int) -> None:
+        """Run rows [lo, hi) of the arrays ``A`` (history rows; this valve's outputs are the
+        keys ``CHAIN_KEYS`` suffixed ``:<valve>``)."""
+        nm = self.name
+
+        def out(key):
+            return A[f"{key}:{nm}"][lo:hi]
+
+        e, eTr, s = out("e"), out("eTr"), out("s")
+        K.valve_chunk(self.P, self.S, A[self.cmd][lo:hi], A["F" + self.own[1] + "_c"][lo:hi],
+                      A[self.own][lo:hi], A["To:" + nm][lo:hi], A[self.other + "_c"][lo:hi],
+                      A["Tin:" + nm][lo:hi], e, eTr, out("X"), out("Fh"), s)
+        k = min(self.skip, hi - lo)
+        self.skip -= k
+        if k:
+            e_in, eT_in, s_in = e.copy(), eTr.copy(), s.copy()
+            e_in[:k] = eT_in[:k] = s_in[:k] = np.nan
+        else:
+            e_in, eT_in, s_in = e, eTr, s
+        eT, eTm = out("eT"), out("eTm")
+        if self.drift.flow == "trend":
+            trend_chunk(e_in, e, self.block_n, self.trend[0])
+        else:
+            K.drift_chunk(e_in, e, self.DB[0], self.DR[0], self.DS[0], self.DM[0],
+                          self.block_n, self.nb)
+        if self.drift.temperature == "inlet":
+            eT[:] = self.inlet.chunk(eT_in, s_in)
+            eTm[:] = eT
+        elif self.drift.temperature == "trend":
+            trend_chunk(eT_in, eT, self.block_n, self.trend[1])
+            eTm[:] = eT_in
+        else:
+            K.drift_chunk(eT_in, eT, self.DB[1], self.DR[1], self.DS[1], self.DM[1],
+                          self.block_n, self.nb)
+            eTm[:] = eT_in

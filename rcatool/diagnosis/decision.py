@@ -1,0 +1,334 @@
+"""The one decision rule: is there a change, of which cause, and can the data tell?
+
+Every alarm of every detector, on a log of any length, is judged here
+(``docs/decision.md`` states the rule as mathematics). Over the alarm's fit
+window the fits (:mod:`rcatool.diagnosis.fits`) give, for the no-change
+hypothesis H0 and for each cause c its best change (size, onset, abrupt or
+ramped), the objective ``J`` with the model's nuisance parameters maximised
+out under their prior (:mod:`rcatool.diagnosis.nuisance`). Then:
+
+1. The noise level is itself a nuisance: the whitened noise std comes from
+   the baseline, and where the window's best fit leaves more residual than
+   that, the variance is inflated by ``kappa = max(1, J_best / n)``.
+2. The generalised likelihood ratio of cause c against H0 is
+   ``G_c = (J_0 - J_c) / kappa`` (minus ``eta_1`` for a ramp's extra parameter).
+3. A change is **confirmed** when ``G_best >= eta``, the threshold at which the
+   rule confirms a change in a window without one with probability ``ALPHA``
+   (Bonferroni over the causes and the onsets the search could take,
+   ``eta = F^-1_chi2(1)(1 - ALPHA / M)``), unless a named check below says why
+   not.
+4. The **candidate set** is every cause with ``G_best - G_c < eta_1 =
+   F^-1_chi2(1)(1 - ALPHA)``: the best cannot rule it out at level ALPHA. The
+   confidence is the posterior weight ``exp(-G'_c/2)`` normalised over causes.
+5. A window that confirms nothing is **dismissed** (examined, no change) only
+   when the test had the power to see a change that matters: some cause's
+   smallest material change would have given ``G >= eta``. Otherwise the
+   window is **undetermined**: too little data after the alarm, a model that
+   misfits so much that nothing can be confirmed or dismissed, or commands
+   that do not excite the cause.
+
+The named checks (one function each, the same list for every log):
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from rcatool.diagnosis.detection import chi2_ppf
+from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
+from rcatool.model.faults import CAUSE_IDS, CAUSES, steady_flow_fraction
+from rcatool.model.plant import ValveParams
+
+__all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
+           "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index"]
+
+#: Probability that the rule confirms a change in a window that has none (per alarm).
+ALPHA = 1e-3
+#: Onsets closer than this [s] are one hypothesis for the threshold's multiplicity, and
+#: the onset a fit can place a change to (the fluid's response time).
+ONSET_RESOLUTION_S = 1.0
+#: The smallest friction change that matters, as a fraction of nominal mu: friction has
+#: no steady-state effect, so it is judged against its own nominal value.
+MIN_FRICTION_FRACTION = 0.10
+#: Block length of the correlation (batch-means) factor of the variance [s]: a few
+#: command moves' responses, longer than the fluid's response to one.
+CORRELATION_BLOCK_S = 10.0
+#: Above this variance inflation the undetermined reason names a model misfit.
+MISFIT_INFLATION = 4.0
+
+
+def confirm_threshold(n_hypotheses: float) -> float:
+    """``eta``: the chi-square(1) quantile at ``1 - ALPHA / n_hypotheses`` [-]."""
+    return chi2_ppf(1.0 - ALPHA / max(1.0, n_hypotheses), 1)
+
+
+def rank_threshold() -> float:
+    """``eta_1``: the chi-square(1) quantile at ``1 - ALPHA`` [-] (one comparison)."""
+    return chi2_ppf(1.0 - ALPHA, 1)
+
+
+def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> float:
+    """The smallest change of ``cause``'s parameter that matters [SI unit of it].
+
+    A flow-gain cause matters when it moves the steady-state flow by the model's
+    stated accuracy ``floor_fraction`` (:func:`rcatool.model.faults.steady_flow_fraction`
+    inverted: dP by ``dP ((1 + f)^2 - 1)``, the leak by ``f pc_nominal``, k by
+    ``k (1 / (1 - f) - 1)``); friction when it changes by MIN_FRICTION_FRACTION.
+    """
+    f = floor_fraction
+    param = CAUSES[cause].parameter
+    if param == "mu":
+        return MIN_FRICTION_FRACTION * valve.mu
+    if param == "dP":
+        return valve.dP * ((1.0 + f) ** 2 - 1.0)
+    if param == "pc":
+        return f * valve.pc_nominal
+    return valve.k * (1.0 / (1.0 - f) - 1.0)
+
+
+# ---------------------------------------------------------------------- named checks
+
+def started_after_alarm(fit: CandidateFit, alarm_rel: int, dt: float) -> str:
+    """A change that starts after the alarm (beyond the onset resolution) did not raise
+    it: the detectors, re-armed after the alarm, will raise its own."""
+    if fit.onset_index > alarm_rel + int(round(ONSET_RESOLUTION_S / dt)):
+        return (f"the best-fitting change starts {(fit.onset_index - alarm_rel) * dt:.1f} s "
+                "after the alarm (a later change, left to the re-armed detectors)")
+    return ""
+
+
+def immaterial(valve: ValveParams, fit: CandidateFit, floor_fraction: float) -> str:
+    """A change below the model's stated accuracy cannot be told from model error, however
+    significant: it is not attributed to the valve."""
+    cause = fit.cause
+    if CAUSES[cause].parameter == "mu":
+        if abs(fit.delta) < MIN_FRICTION_FRACTION * valve.mu:
+            return (f"friction change {fit.delta:+.4g} N s/m is below "
+                    f"{MIN_FRICTION_FRACTION:.0%} of nominal, within model accuracy")
+        return ""
+    frac = steady_flow_fraction(valve, cause, fit.delta)
+    if frac < floor_fraction:
+        return (f"the change moves the steady flow by {frac:.2%}, below the model's "
+                f"{floor_fraction:.1%} accuracy")
+    return ""
+
+
+def not_a_change_point(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: float) -> str:
+    """A change is a change *point* only if the data before its onset contradict it: when
+    the same cause, present over the whole window, fits as well, the model was already
+    wrong before the onset (a misfit, or a change older than the window)."""
+    prob = fits.problem
+    if prob is None:
+        return ""
+    if fit.onset_index - prob.a < int(round(ONSET_RESOLUTION_S / prob.ctx.dt)):
+        return (f"the fitted {fit.cause} change starts with the stretch, so no data before it "
+                "tell a change from a model that did not fit")
+    ci = CAUSE_IDS.index(fit.cause)
+    _, J_all, _, _ = prob.fit_delta(ci, 1, 0.0, start=fit.delta)
+    if (J_all - fit.J) / kappa < eta1:
+        return (f"the fitted {fit.cause} change fits the data before its onset as well (the "
+                "model did not fit there either), so it is not a change that started in this "
+                "stretch")
+    return ""
+
+
+def without_power(power: float, eta: float) -> bool:
+    """A window that confirms nothing is only examined if a change that matters would have
+    been confirmed in it."""
+    return power < eta
+
+
+#: The checks, with their one-line rationale, in the order they apply.
+CHECKS = (
+    ("started_after_alarm", started_after_alarm.__doc__.split("\n")[0]),
+    ("not_a_change_point", not_a_change_point.__doc__.split("\n")[0]),
+    ("immaterial", immaterial.__doc__.split("\n")[0]),
+    ("without_power", without_power.__doc__.split("\n")[0]),
+)
+
+
+# ---------------------------------------------------------------------- the verdict
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the decision rule concluded about one window.
+
+    ``kind``: ``confirmed`` (a change of ``best.cause``), ``dismissed`` (examined:
+    no change that matters), ``undetermined`` (the data cannot tell) or ``later``
+    (the change found starts after the alarm). ``candidates`` are the causes'
+    chosen fits (abrupt or ramp), best first, with their posterior ``score``;
+    ``ambiguous_with`` the rivals the best cannot rule out. ``statistic`` is
+    ``G_best``, ``threshold`` ``eta``, ``inflation`` ``kappa``, ``power`` the
+    largest evidence a material change would have given [chi-square units].
+    """
+
+    kind: str
+    reason: str
+    best: CandidateFit | None
+    candidates: tuple[CandidateFit, ...]
+    ambiguous_with: tuple[str, ...]
+    confidence: float
+    statistic: float
+    threshold: float
+    inflation: float
+    power: float
+
+    def delta_std(self, fit: CandidateFit) -> float:
+        """1-sigma of ``fit.delta`` with the variance inflation [its unit]."""
+        return fit.delta_std * math.sqrt(self.inflation)
+
+
+def _chosen(fits: WindowFits, kappa: float, pen: float) -> list[tuple[CandidateFit, float]]:
+    """Per cause the abrupt or ramped fit, whichever scores better, with its score
+    ``J / kappa`` (+ ``pen`` for a ramp)."""
+    out = []
+    for ab, rp in zip(fits.candidates, fits.ramps):
+        s_ab = ab.J / kappa
+        if rp is not None and rp.J / kappa + pen < s_ab:
+            out.append((rp, rp.J / kappa + pen))
+        else:
+            out.append((ab, s_ab))
+    return out
+
+
+def _information(fits: WindowFits, ci: int, onset: int) -> float:
+    """Fisher information of a change of cause ``ci`` starting at window-local sample
+    ``onset``, ``||dr/dDelta||^2`` at Delta = 0 [per unit^2]; from the abrupt fit's
+    curvature when the window has no problem to replay."""
+    prob = fits.problem
+    if prob is None:
+        return fits.candidates[ci].curvature
+    k = int(min(max(onset, 1), prob.b - prob.a - 2))
+    _, _, nominal = prob.bounds[CAUSE_IDS[ci]]
+    h = 1e-3 * nominal
+    w0, _ = prob.wres(ci, 0.0, k, 0.0)
+    w1, _ = prob.wres(ci, h, k, 0.0)
+    g = (w1 - w0) / h
+    return float(g @ g)
+
+
+def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float,
+           floor_fraction: float, reference_fraction: float | None = None,
+           evidence_from: int | None = None, block_s: float = CORRELATION_BLOCK_S) -> Verdict:
+    """The verdict on a window (module doc).
+
+    Parameters
+    ----------
+    fits : WindowFits
+    valve : ValveParams
+        The model the changes are relative to.
+    alarm_rel : int
+        The alarm's sample, window-local (a change must not start after it).
+    n_onsets : float
+        Distinct onsets the search could place a change at (the threshold's
+        multiplicity is that times the number of causes).
+    floor_fraction : float
+        The model's stated accuracy as a fraction of the steady flow [-]: smaller
+        changes are immaterial.
+    reference_fraction : float, optional
+        The flow change the detectors are tuned to see, as a fraction [-] (at least
+        ``floor_fraction``, its default): the power of the test is its evidence
+        for a change that large ...
+    evidence_from : int, optional
+        ... starting where the detector's evidence starts (its onset estimate,
+        window-local; default the alarm).
+    """
+    dt = fits.problem.ctx.dt if fits.problem is not None else 1.0
+    n = max(fits.n, 1)
+    eta = confirm_threshold(len(CAUSE_IDS) * n_onsets)
+    eta1 = rank_threshold()
+    best_J = min(min(c.J for c in fits.candidates),
+                 min((r.J for r in fits.ramps if r is not None), default=math.inf))
+    kappa = max(1.0, best_J / n)
+    chosen = _chosen(fits, kappa, eta1)
+    if fits.problem is not None:
+        # the residual's correlation along the best change inflates its variance too
+        top = min(chosen, key=lambda cs: cs[1])[0]
+        kappa *= fits.problem.correlation_factor(top, max(1, int(round(block_s / dt))))
+        chosen = _chosen(fits, kappa, eta1)
+    null = fits.J0 / kappa
+    stats = np.array([null - s for _, s in chosen])
+    order = np.argsort(-stats, kind="stable")
+    w = np.exp(0.5 * (stats - stats.max()))
+    w /= w.sum()
+    cands = tuple(replace(chosen[i][0], score=float(w[i])) for i in order)
+    best = cands[0]
+    g = float(stats[order[0]])
+    rivals = tuple(cands[k].cause for k in range(1, len(cands))
+                   if g - float(stats[order[k]]) < eta1)
+    ref = max(floor_fraction, reference_fraction or 0.0)
+    k_ev = alarm_rel if evidence_from is None else min(evidence_from, alarm_rel)
+    power = max(material_change(valve, cid, ref) ** 2 * _information(fits, ci, k_ev)
+                for ci, cid in enumerate(CAUSE_IDS)) / kappa
+
+    def verdict(kind, reason):
+        return Verdict(kind=kind, reason=reason, best=best, candidates=cands,
+                       ambiguous_with=rivals, confidence=float(best.score), statistic=g,
+                       threshold=eta, inflation=kappa, power=float(power))
+
+    if g >= eta:
+        why = started_after_alarm(best, alarm_rel, dt)
+        if why:
+            return verdict("later", why)
+        why = not_a_change_point(fits, best, kappa, eta1) if n_onsets > 1 else ""
+        if why:
+            return verdict("undetermined", why)
+        why = immaterial(valve, best, floor_fraction)
+        if why:
+            return verdict("dismissed", why)
+        return verdict("confirmed", "")
+    if without_power(power, eta):
+        if kappa > MISFIT_INFLATION:
+            why = (f"the model does not fit this stretch (residual {math.sqrt(kappa):.1f} times "
+                   "the baseline noise), so a change can be neither confirmed nor dismissed")
+        elif (fits.window[1] - fits.window[0]) - alarm_rel < int(round(10.0 / dt)):
+            why = ("too little data after the alarm to confirm or dismiss a change "
+                   f"({((fits.window[1] - fits.window[0]) - alarm_rel) * dt:.1f} s)")
+        else:
+            why = "the data cannot tell a change that matters from none here"
+        return verdict("undetermined", why)
+    return verdict("dismissed", f"no change beyond the nuisances (evidence {g:.1f} below the "
+                                f"threshold {eta:.1f})")
+
+
+def isolation_index(prob: FitProblem, cands: tuple[CandidateFit, ...], alarm_rel: int,
+                    lead: float) -> int | None:
+    """First window-local sample after the alarm at which the final ranking is already clear.
+
+    The candidates are re-fitted (Delta only, onset and ramp kept) on growing
+    windows ending 0.2, 0.5, 1, 2.5, 6.25, ... s after the alarm; the isolation
+    time is the first end at which the final top cause leads every rival by at
+    least ``lead`` [chi-square units]. None when no end does.
+    """
+    if len(cands) < 2:
+        return None
+    n = prob.b - prob.a
+    dt = prob.ctx.dt
+    ends = []
+    t = 0.2
+    while True:
+        e = alarm_rel + int(round(t / dt))
+        if e >= n:
+            break
+        ends.append(e)
+        t = {0.2: 0.5, 0.5: 1.0}.get(t, t * 2.5)
+    ends.append(n)
+    top = cands[0]
+    for e in ends:
+        scores = {}
+        for c in cands:
+            k = c.onset_index - prob.a
+            if k >= e:
+                continue
+            ci = CAUSE_IDS.index(c.cause)
+            _, s, _, _ = prob.fit_delta(ci, k, c.ramp_s / dt, stop=e, start=c.delta)
+            scores[c.cause] = s
+        if top.cause not in scores or len(scores) < 2:
+            continue
+        b = scores[top.cause]
+        if all(v - b >= lead for kk, v in scores.items() if kk != top.cause):
+            return prob.a + e - 1
+    return None

@@ -1,0 +1,204 @@
+"""Nuisance parameters of the decision rule: what the model may be off by without a fault.
+
+A valve's output-error replay (:mod:`rcatool.model.replay`) depends on model
+constants that are only known to some accuracy: the heat-transfer coefficient
+hA, the valve's flow coefficient Cv, the temperature sensor's lag, and, when
+they are not logged, the inlet temperatures, which also wander slowly. Over a
+fit window their effect on the replayed reading is, to first order,
+
+    y(theta + nu) = y(theta) + S nu,
+
+with ``S`` the reading's sensitivities (one replay per parameter, from the
+same start: :func:`sensitivities`) and ``nu ~ N(0, P)`` the deviations, whose
+prior covariance ``P`` comes from the calibration (stored or the log's own
+self-calibration) or, when neither exists, from a data-sheet uncertainty
+(:class:`NuisancePrior`). The inlet offset is piecewise linear in time (knots
+at most INLET_KNOT_S apart): a constant part with the calibration's
+uncertainty plus a slow wander (an Ornstein-Uhlenbeck process of standard
+deviation INLET_WANDER_K and correlation time INLET_WANDER_S).
+
+Minimising a whitened residual ``r`` (noise-normalised) over ``nu`` with that
+prior,
+
+    J(r) = min_nu ||r - B nu||^2 + nu' P^-1 nu = r' (I + B P B')^-1 r,
+
+(``B`` the whitened, noise-normalised sensitivities; the second form by the
+Woodbury identity) is the same as marginalising ``nu``. With the thin SVD
+``B L = U diag(s) V'`` (``L`` the Cholesky factor of ``P``),
+``(I + B P B')^(-1/2) = I - U diag(1 - 1/sqrt(1 + s^2)) U'``, so
+:meth:`NuisanceTransform.apply` returns a vector whose squared norm is ``J``:
+every fit minimises it by ordinary least squares. With an infinitely wide
+prior this is the projection onto the complement of ``B``; with none it is
+the identity.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rcatool.model.plant import DATASHEET_SD, Plant
+from rcatool.signal.noise import whitened
+
+__all__ = ["NuisancePrior", "NuisanceTransform", "sensitivities", "nuisance_prior",
+           "ACCURACY_SD", "INLET_KNOT_S", "INLET_WANDER_K"]
+
+#: The least uncertainty a calibrated constant keeps (the model's stated accuracy,
+#: and what a plant drifts by between calibrations): same units.
+ACCURACY_SD = {"hA": 0.01, "Cv": 0.01, "inlet": 0.1, "sensor_tau": 0.05}
+#: Knot spacing of the inlet-offset nuisance [s]: an unlogged inlet wanders over
+#: minutes; a valve fault changes within seconds.
+INLET_KNOT_S = 60.0
+#: Wander of an unlogged inlet temperature about its mean [K] (1-sigma) ...
+INLET_WANDER_K = 0.3
+#: ... and its correlation time [s]: the wander is a stationary (Ornstein-Uhlenbeck)
+#: process, slow against a valve fault, so knots t_j, t_k apart have the covariance
+#: INLET_WANDER_K^2 exp(-|t_j - t_k| / INLET_WANDER_S).
+INLET_WANDER_S = 300.0
+#: Relative step of the finite-difference sensitivities to hA and Cv [-], and
+#: lag step [s].
+REL_STEP = 1e-3
+TAU_STEP_S = 0.05
+
+
+@dataclass(frozen=True)
+class NuisancePrior:
+    """1-sigma uncertainty of each nuisance parameter for one valve's fit.
+
+    ``hA`` and ``Cv`` relative [-], ``inlet`` [K] (the constant part; None when
+    the inlet is logged: no inlet nuisance), ``wander`` [K] (the wander's std,
+    correlation time INLET_WANDER_S), ``sensor_tau`` [s]. ``source`` says where
+    they came from.
+    """
+
+    hA: float
+    Cv: float
+    inlet: float | None
+    wander: float
+    sensor_tau: float
+    source: str
+
+
+def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
+                   calibration: list[dict] | None, source: str) -> NuisancePrior:
+    """The prior of valve ``valve_index``'s nuisances.
+
+    ``calibration`` is a list of calibrated parameters (``name``, ``nominal``,
+    ``std``, ``status``: the rows of :mod:`rcatool.engine.calibrate`), or None.
+    A parameter the calibration fitted keeps its 1-sigma, but not less than
+    :data:`ACCURACY_SD`; any other keeps the data sheet's
+    (:data:`rcatool.model.plant.DATASHEET_SD`).
+    """
+    vname = plant.valves[valve_index].name
+    inlet_name = "Tpi" if valve_index == 0 else "Tui"
+    names = {"hA": "hA", "Cv": f"Cv_{vname}", "inlet": inlet_name, "sensor_tau": "sensor_tau"}
+    rows = {p["name"]: p for p in (calibration or [])}
+    sd = {}
+    for key, cname in names.items():
+        p = rows.get(cname)
+        fitted = p is not None and p.get("std") and p.get("status") in ("fitted", "conditional")
+        if fitted:
+            v = float(p["std"])
+            if key in ("hA", "Cv"):
+                v /= abs(float(p["nominal"])) or 1.0
+            sd[key] = max(v, ACCURACY_SD[key])
+        else:
+            sd[key] = DATASHEET_SD[key]
+    return NuisancePrior(hA=sd["hA"], Cv=sd["Cv"], inlet=None if inlet_logged else sd["inlet"],
+                         wander=INLET_WANDER_K, sensor_tau=sd["sensor_tau"], source=source)
+
+
+def _hats(n: int, dt: float) -> list[np.ndarray]:
+    """Hat functions on ``n`` samples, knots evenly spaced at most INLET_KNOT_S apart
+    (their span: the piecewise-linear functions on those knots)."""
+    m = max(2, int(math.ceil(n * dt / INLET_KNOT_S)) + 1)
+    x = np.linspace(0.0, m - 1.0, n)
+    return [np.clip(1.0 - np.abs(x - j), 0.0, None) for j in range(m)]
+
+
+def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior):
+    """Columns ``S`` (n, q) of the reading's response to each nuisance over [a, b), and
+    their prior covariance ``P`` (q, q).
+
+    Order: ln hA, ln Cv, sensor lag [s], then (unlogged inlet) the inlet offset at
+    each knot [K]. Each column is a finite difference of the replay from the same
+    start (:meth:`rcatool.diagnosis.fits.FluidContext.replay`); the inlet columns
+    are exact (the balance is linear in the inlet temperature). A lag makes the
+    reading trail the fluid and the *other* fluid's measured temperature, an
+    input of the replay, trail its fluid too: both are shifted.
+    """
+    _, _, y0 = ctx.replay(valve, pc, x0, a, b)
+    cols, var = [], []
+    _, _, y = ctx.replay(valve, pc, x0, a, b, hx_scale=1.0 + REL_STEP)
+    cols.append((y - y0) / REL_STEP)
+    var.append(prior.hA ** 2)
+    v2 = dataclasses.replace(valve, Cv=valve.Cv * (1.0 + REL_STEP))
+    _, _, y = ctx.replay(v2, pc, x0, a, b)
+    cols.append((y - y0) / REL_STEP)
+    var.append(prior.Cv ** 2)
+    cols.append(ctx.lag_sensitivity(valve, pc, x0, a, b, TAU_STEP_S))
+    var.append(prior.sensor_tau ** 2)
+    q0 = len(cols)
+    P = None
+    if prior.inlet is not None:
+        _, _, y = ctx.replay(valve, pc, x0, a, b, inlet_offset=1.0)
+        s_in = y - y0
+        hats = _hats(b - a, ctx.dt)
+        cols += [s_in * h for h in hats]
+        m = len(hats)
+        knots = np.linspace(0.0, (b - a - 1) * ctx.dt, m)
+        P = np.zeros((q0 + m, q0 + m))
+        P[q0:, q0:] = prior.inlet ** 2 + prior.wander ** 2 * np.exp(
+            -np.abs(knots[:, None] - knots[None, :]) / INLET_WANDER_S)
+    S = np.column_stack(cols)
+    if P is None:
+        P = np.zeros((q0, q0))
+    P[np.arange(q0), np.arange(q0)] = var
+    return S, P
+
+
+class NuisanceTransform:
+    """``r -> (I + B P B')^(-1/2) r`` for whitened, noise-normalised residuals (module doc).
+
+    ``S`` (n, q) raw sensitivities [K per unit], ``P`` their prior covariance,
+    ``phi`` the AR whitening model, ``sigma`` the whitened noise std [K]. The
+    factor is built per validity mask (a residual cut short, or with missing
+    samples, has other valid rows) and cached.
+    """
+
+    def __init__(self, S: np.ndarray, P: np.ndarray, phi: np.ndarray, sigma: float):
+        self.phi = phi
+        self.sigma = sigma
+        self.Bw = np.column_stack([whitened(np.ascontiguousarray(c), phi)[0]
+                                   for c in S.T]) / sigma
+        self.L = np.linalg.cholesky(P + 1e-18 * np.eye(P.shape[0]))
+        self._cache: dict = {}
+
+    def _factor(self, n: int, ok: np.ndarray):
+        key = (n, int(ok.sum()))
+        f = self._cache.get(key)
+        if f is None:
+            M = np.nan_to_num(self.Bw[:n][ok]) @ self.L
+            U, s, _ = np.linalg.svd(M, full_matrices=False)
+            c = 1.0 - 1.0 / np.sqrt(1.0 + s ** 2)
+            Ufull = np.zeros((n, U.shape[1]))
+            Ufull[ok] = U
+            f = (np.ascontiguousarray(Ufull), c, np.ascontiguousarray((Ufull * c).T))
+            self._cache[key] = f
+        return f
+
+    def apply(self, w: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """``w`` (whitened, noise-normalised; invalid samples 0) with the nuisances'
+        allowed part taken out of its valid samples."""
+        U, _, Uc = self._factor(w.size, ok)
+        return w - U @ (Uc @ w)
+
+    def estimate(self, w: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """The nuisance deviations ``nu`` that best explain ``w`` under the prior (q,)."""
+        B = np.nan_to_num(self.Bw[:w.size][ok])
+        P = self.L @ self.L.T
+        A = B.T @ B + np.linalg.pinv(P)
+        return np.linalg.solve(A, B.T @ np.nan_to_num(w[ok]))

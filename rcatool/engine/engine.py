@@ -1,0 +1,301 @@
+"""The one diagnosis engine: a record, fed in chunks, diagnosed with every state carried.
+
+A short log is one chunk; months of history are many. The result does not
+depend on how the rows arrive (tested), because every step is a function of
+the samples only:
+
+1. **Baseline.** The record's first stretch (``baseline_until_s``, default
+   25 % of the record, 10 s to 1 h) is buffered; it tunes the derivative
+   estimator (:func:`rcatool.diagnosis.frontend.smoothed_front`), is checked
+   for a change-point (:mod:`rcatool.diagnosis.baseline`), self-calibrates
+   the plant (:mod:`rcatool.engine.selfcal`) and sets the noise level. The
+   calibration's covariance is the prior of the decision rule's nuisance
+   parameters (:func:`rcatool.diagnosis.nuisance.nuisance_prior`).
+2. **Front end**, per piece: causal Kalman filter of Tp, Tu with the tuned
+   model (state carried), sensor inverse, flow reconstruction
+   (:class:`rcatool.diagnosis.frontend.CausalFront`).
+3. **Valves**, each on its own thread, block by block (BLOCK_S): chain,
+   detectors, the decision rule's verdicts, episodes
+   (:class:`rcatool.engine.valve.Channel`).
+
+The front end of the next piece overlaps the valves' work on the previous
+one. What a report draws of a record held in memory (whole-record traces) is
+computed after the verdicts, from the same rows; a record streamed from disk
+gets a bounded timeline instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from rcatool.diagnosis.baseline import (baseline_change_point, baseline_residuals,
+                                        baseline_verdict, default_baseline_s,
+                                        noise_from_baseline)
+from rcatool.diagnosis.chain import CHAIN_KEYS, resolve_drift_modes
+from rcatool.diagnosis.frontend import CausalFront, smoothed_front
+from rcatool.diagnosis.nuisance import nuisance_prior
+from rcatool.diagnosis.settings import DiagnoseSettings
+from rcatool.diagnosis.window import other_input
+from rcatool.engine.history import History
+from rcatool.engine.logs import CommandHold
+from rcatool.engine.selfcal import BaselineCalibration, calibrate_on_baseline
+from rcatool.engine.timeline import Envelope, nice_step
+from rcatool.engine.valve import HISTORY_S, Channel
+from rcatool.errors import ConfigError, InputError
+from rcatool.io.chunks import DEFAULT_CHUNK_ROWS
+from rcatool.io.logdata import LogData
+from rcatool.model.plant import Plant
+from rcatool.signal import derivative
+
+__all__ = ["Engine", "StreamSettings", "BLOCK_S"]
+
+#: Rows are processed in blocks of this length [s] (a model change re-runs at most the
+#: rest of one block).
+BLOCK_S = 3600.0
+
+
+@dataclass(frozen=True)
+class StreamSettings:
+    """How a record is read: memory and parallelism only, never a verdict.
+
+    chunk_rows : rows read per chunk (memory scales with it, not with the record).
+    timeline_buckets : about this many buckets in a streamed report's timeline.
+    threads : valves processed in parallel (1 or 2).
+    """
+
+    chunk_rows: int = DEFAULT_CHUNK_ROWS
+    timeline_buckets: int = 4000
+    threads: int = 2
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class Engine:
+    """Feed a record's chunks with :meth:`feed`, then :meth:`flush`; the valves' results
+    are then in :attr:`channels` (see :mod:`rcatool.engine.result` for the report).
+
+    Parameters
+    ----------
+    plant : Plant
+    settings : DiagnoseSettings
+    stream : StreamSettings
+    total_rows : int or None
+        Rows of the record, when known (sets the default baseline and timeline).
+    keep_all : bool
+        Keep every row (a record held in memory: its report draws whole-record
+        traces); else HISTORY_S of rows.
+    """
+
+    def __init__(self, plant: Plant, settings: DiagnoseSettings, stream: StreamSettings,
+                 total_rows: int | None, *, keep_all: bool = False):
+        self.plant = plant
+        self.s = settings
+        self.stream = stream
+        self.total_rows = total_rows
+        self.keep_all = keep_all
+        self.dt: float | None = None
+        self.channels: list[Channel] = []
+        self.env: Envelope | None = None
+        self.warnings: list[str] = []
+        self.baseline_rows: list = []
+        self.baseline_n: int | None = None
+        self.baseline_span = (0.0, 0.0)
+        self.baseline_faulty = False
+        self.front: CausalFront | None = None
+        self.estimator: list = []
+        self.calibration = BaselineCalibration(plant)
+        self.drift = None
+        self.rows = 0
+        self.t_last = 0.0
+        self.hold = CommandHold()
+        self.pool = ThreadPoolExecutor(max_workers=2) if stream.threads > 1 else None
+        self._running = None
+        self._seg_t0 = None
+        self._seg_row = 0
+
+    # input -------------------------------------------------------------------------------
+    def feed(self, start_s: float, log: LogData, new_segment: bool) -> None:
+        """Add one chunk (a LogData whose first sample is at ``start_s`` on the record axis)."""
+        if self.dt is None:
+            self.dt = log.dt
+        segs = log.segments or [(0, len(log))]
+        for k, (a, b) in enumerate(segs):
+            if b <= a:
+                continue
+            piece = {n: np.asarray(v[a:b], dtype=float) for n, v in log.signals.items()}
+            new = new_segment or k > 0
+            t_first = start_s + float(log.time_s[a])
+            if new or self._seg_t0 is None:
+                self._seg_t0, self._seg_row = t_first, 0
+            # times from the row count within the segment: independent of the chunking
+            piece["t"] = self._seg_t0 + (self._seg_row + np.arange(b - a)) * self.dt
+            self._seg_row += b - a
+            self._piece(self.hold.piece(piece, new), new)
+
+    def _piece(self, piece: dict, new_segment: bool) -> None:
+        if self.front is None:
+            self.baseline_rows.append((piece, new_segment))
+            have = sum(len(p["t"]) for p, _ in self.baseline_rows)
+            if self.baseline_n is None:
+                self.baseline_n = self._baseline_rows()
+            if have >= self.baseline_n or (len(self.baseline_rows) > 1 and new_segment):
+                self._start()
+            return
+        self._process(piece, new_segment)
+
+    def flush(self) -> None:
+        """The record has ended: start on a record shorter than its baseline, finish the
+        valves' work, and judge the alarms still waiting for data."""
+        if self.front is None and self.baseline_rows:
+            self.baseline_n = sum(len(p["t"]) for p, _ in self.baseline_rows)
+            self._start()
+        self._drain()
+        for ch in self.channels:
+            ch.settle()
+        if self.pool is not None:
+            self.pool.shutdown()
+
+    def _baseline_rows(self) -> int:
+        if self.s.baseline_until_s is not None:
+            if self.s.baseline_until_s < 0:
+                raise ConfigError(f"--baseline-until {self.s.baseline_until_s:g} s lies before "
+                                  "the first sample at 0 s")
+            return max(2, int(math.floor(self.s.baseline_until_s / self.dt + 1e-9)) + 1)
+        dur = self.total_rows * self.dt if self.total_rows else None
+        return max(2, int(round(default_baseline_s(dur) / self.dt)))
+
+    # baseline ----------------------------------------------------------------------------
+    def _start(self) -> None:
+        """Tune, check and calibrate on the baseline, then process the buffered pieces."""
+        s = self.s
+        dt = self.dt
+        pieces = self.baseline_rows
+        self.baseline_rows = []
+        k = 1
+        while k < len(pieces) and not pieces[k][1]:
+            k += 1
+        first = {key: np.concatenate([p[key] for p, _ in pieces[:k]]) for key in pieces[0][0]}
+        nb = min(self.baseline_n, len(first["t"]))
+        if nb < derivative.MIN_SAMPLES:
+            raise InputError(f"the record's first segment has {nb} samples: too short for a "
+                             f"baseline (need {derivative.MIN_SAMPLES})")
+        warm = min(int(round(s.detection.warmup_s / dt)), nb)
+
+        def baseline(nb, plant, r_fixed=None):
+            lb = LogData(path=None, sha256=None, rows=nb, time_s=first["t"][:nb] - first["t"][0],
+                         t0=None, dt=dt, signals={key: v[:nb] for key, v in first.items()
+                                                  if key != "t"}, segments=[(0, nb)])
+            front = smoothed_front(lb, plant, s, [(0, nb)], r_fixed=r_fixed)
+            return lb, front, baseline_residuals(lb, plant, front, warm, s.replay_step_s)
+
+        lb, front, res = baseline(nb, self.plant)
+        stop, faulty = baseline_verdict(baseline_change_point(res, dt), first["t"], dt,
+                                        s.baseline_until_s is not None, self.warnings)
+        if stop is not None:
+            nb = stop
+            warm = min(warm, nb)
+            lb, front, res = baseline(nb, self.plant)
+        self.baseline_faulty = faulty
+        inlets = ("Tpi" in lb.signals, "Tui" in lb.signals)
+        self.drift = resolve_drift_modes(s.drift_model, all(inlets))
+        self.calibration = calibrate_on_baseline(lb, self.plant, (warm, nb), s.calibrate, faulty,
+                                                 self.warnings)
+        if self.calibration.applied:
+            self.plant = self.calibration.plant
+            lb, front, res = baseline(nb, self.plant)
+        if self.plant.calibration:
+            self.warnings.extend(f"stored calibration: {w}" for w in
+                                 self.plant.calibration.get("drift_warnings", []) or [])
+        if s.estimator_r is None:
+            r_fix = noise_from_baseline(front, res)
+            if r_fix:
+                lb, front, res = baseline(nb, self.plant, r_fix)
+        self.estimator = front.estimator
+        est = front.estimator[0]
+        self.front = CausalFront(self.plant, est, dt, s.min_drive_K)
+        self.baseline_span = (float(first["t"][0]), float(first["t"][nb - 1]))
+        rows, source = self.calibration.nuisance_rows()
+        keep = None if self.keep_all else int(round(HISTORY_S / dt))
+        self.keep = keep
+        total_s = (self.total_rows or nb * 4) * dt
+        self.env = Envelope(nice_step(total_s, self.stream.timeline_buckets),
+                            ["Tp", "Tu", "pc1", "pc2", "e_T:process", "e_T:utility"])
+        self.env_stride = max(1, int(round(1.0 / dt)))
+        self.channels = []
+        for j in range(len(self.plant.valves)):
+            prior = nuisance_prior(self.plant, j, inlets[j], rows, source)
+            ch = Channel(j, self.plant, dt, est, s, self.drift, warm, nb, prior,
+                         keep_traces=self.keep_all)
+            ch.hist = History()
+            self.channels.append(ch)
+        for piece, new in pieces:
+            self._process(piece, new)
+
+    # per piece ---------------------------------------------------------------------------
+    def _inputs(self, piece: dict, new_segment: bool) -> dict:
+        """Front end of a piece and the valves' output arrays."""
+        n = len(piece["t"])
+        tau = self.plant.process.sensor_tau
+        arrs = {"t": piece["t"]}
+        for k in ("Tp", "Tu", "pc1", "pc2"):
+            arrs[k] = piece[k]
+        arrs.update(self.front.piece(piece, new_segment))
+        for ch in self.channels:
+            o = ch.other
+            arrs["To:" + ch.name] = other_input(piece[o], arrs[o + "_kf0"], arrs[o + "_kf1"], tau)
+            for key in CHAIN_KEYS:
+                arrs[f"{key}:{ch.name}"] = np.empty((n, 2)) if key == "X" else np.empty(n)
+        return arrs
+
+    def _process(self, piece: dict, new_segment: bool) -> None:
+        """One piece: each valve on its own thread, block by block."""
+        n = len(piece["t"])
+        arrs = self._inputs(piece, new_segment)
+        step = max(1, int(round(BLOCK_S / self.dt)))
+        blocks = [({k: v[a:a + step] for k, v in arrs.items()}, new_segment and a == 0)
+                  for a in range(0, n, step)]
+
+        def run(ch):
+            mine_keys = [k for k in arrs if ":" not in k or k.endswith(":" + ch.name)]
+            for blk, new in blocks:
+                rows = {k: blk[k] for k in mine_keys}
+                keep = ch.hist.n + len(rows["t"]) if self.keep is None else self.keep
+                ch.block(keep, rows, new)
+
+        done = self._wait()
+        if self.pool is not None and len(self.channels) > 1:
+            self._running = ([self.pool.submit(run, ch) for ch in self.channels], arrs)
+        else:
+            for ch in self.channels:
+                run(ch)
+            self._running = ([], arrs)
+        if done is not None:
+            self._account(done)
+
+    def _wait(self) -> dict | None:
+        if self._running is None:
+            return None
+        futures, arrs = self._running
+        self._running = None
+        for f in futures:
+            f.result()
+        return arrs
+
+    def _account(self, arrs: dict) -> None:
+        """A finished piece: add it to the timeline and the row count."""
+        self.env.add(arrs["t"], {"Tp": arrs["Tp"], "Tu": arrs["Tu"], "pc1": arrs["pc1"],
+                                 "pc2": arrs["pc2"], "e_T:process": arrs["eTr:process"],
+                                 "e_T:utility": arrs["eTr:utility"]}, stride=self.env_stride)
+        self.rows += len(arrs["t"])
+        self.t_last = float(arrs["t"][-1])
+
+    def _drain(self) -> None:
+        done = self._wait()
+        if done is not None:
+            self._account(done)

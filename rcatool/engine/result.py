@@ -1,0 +1,157 @@
+"""From a finished engine to the plain :class:`rcatool.diagnosis.result.Diagnosis`.
+
+A valve's status is honest (docs/decision.md):
+
+* ``faulty`` when an episode is active at the end (its latest state);
+* ``undetermined`` when any stretch could not be judged (the reasons and
+  time ranges are listed), when the thresholds could not be set, when the
+  flow reconstruction is ill-conditioned on most of the record, or when the
+  baseline itself looked faulty;
+* ``healthy`` only when all of it was examined and no change was found.
+
+For a record held in memory the whole-record traces the report draws are
+computed here, after the verdicts, from the same rows (figures only).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rcatool.diagnosis.observers import design_observer, run_rca_bank
+from rcatool.diagnosis.result import Diagnosis, FrontEnd, ValveDiagnosis, ValveTraces
+from rcatool.engine.episodes import detection_of, episode_result, root_cause_of
+from rcatool.engine.valve import MAX_ILL_FRACTION, Channel
+
+__all__ = ["diagnosis_of", "valve_verdict", "dataclass_dict"]
+
+
+def _fmt_range(a: float, b: float) -> str:
+    return f"{a:.1f}-{b:.1f} s"
+
+
+def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
+    """The latest state of one valve, with its notes (module doc)."""
+    notes = list(ch.notes)
+    ended = [e for e in ch.episodes if e.end_s is not None]
+    if ended:
+        notes.append(f"{len(ended)} earlier fault episode(s) ended (see episodes)")
+    if ch.dismissed:
+        notes.append(f"{ch.dismissed} alarm(s) examined and dismissed: no change beyond what "
+                     "the model's uncertain constants explain")
+    und = tuple(ch.undetermined)
+    for a, b, why in und:
+        notes.append(f"not judged {_fmt_range(a, b)}: {why}")
+    base = ch.flow
+    common = dict(valve=ch.name, candidates=(), baseline=base, undetermined=und)
+    if not ch.calibrated or (ch.oe is None and not (base is not None and base.scales)):
+        notes.append("the baseline is too short to set thresholds: the valve was not examined")
+        return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
+                              notes=tuple(notes), **common)
+    if ch.ill_fraction > MAX_ILL_FRACTION:
+        notes.append(f"flow reconstruction ill-conditioned on {ch.ill_fraction:.0%} of the log "
+                     "(inlet and fluid temperatures too close, or implausible flows)")
+        return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
+                              notes=tuple(notes), **common)
+    if ch.active:
+        ep = max(ch.active.values(), key=lambda e: e.detection_s)
+        if len(ch.active) > 1:
+            notes.append("more than one cause active: " + ", ".join(ch.active))
+        return ValveDiagnosis(status="faulty", detection=detection_of(ep),
+                              root_cause=root_cause_of(ch.nominal, ep), notes=tuple(notes),
+                              **{**common, "candidates": ep.candidates})
+    if und:
+        return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
+                              notes=tuple(notes), **common)
+    if baseline_faulty:
+        notes.append("the baseline looks faulty, so the thresholds may hide a fault that "
+                     "started there: healthy cannot be claimed")
+        return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
+                              notes=tuple(notes), **common)
+    return ValveDiagnosis(status="healthy", detection=None, root_cause=None,
+                          notes=tuple(notes), **common)
+
+
+def _traces(engine, log) -> tuple[dict, FrontEnd]:
+    """Whole-record traces of a record held in memory (NaN where no row was analysed)."""
+    from rcatool.diagnosis.frontend import smooth_record
+    n = len(log)
+    est = engine.estimator[0]
+    sm = smooth_record(log, engine.plant, est, engine.s.min_drive_K)
+    traces = {}
+    for ch in engine.channels:
+        A = ch.hist.a
+        t = np.asarray(A["t"][0:ch.hist.n])
+        idx = np.rint((t - float(log.time_s[0])) / log.dt).astype(np.int64)
+        keep = (idx >= 0) & (idx < n)
+
+        def whole(key, shape=()):
+            out = np.full((n,) + shape, np.nan)
+            out[idx[keep]] = np.asarray(A[key][0:ch.hist.n])[keep]
+            return out
+
+        F_s = sm["Fp" if ch.j == 0 else "Fu"]
+        rca = None
+        vd_active = max(ch.active.values(), key=lambda e: e.detection_s) if ch.active else None
+        if vd_active is not None:
+            kd = int(np.searchsorted(log.time_s, vd_active.detection_s))
+            X = whole("X:" + ch.name, (2,))
+            if 0 <= kd < n and np.all(np.isfinite(X[kd])):
+                design = design_observer(ch.nominal, log.dt, speedup=engine.s.observer_speedup)
+                rca = run_rca_bank(design, log.signals[ch.cmd], F_s, kd,
+                                   (float(X[kd, 0]), float(X[kd, 1])), gamma=engine.s.gamma)
+        traces[ch.name] = ValveTraces(
+            F_tilde=F_s, F_hat=whole("Fh:" + ch.name), residual=whole("e:" + ch.name),
+            ok=sm["ok"][ch.j], threshold=ch.flow, rca=rca,
+            F_causal=whole("F" + ch.own[1] + "_c"), T_residual=whole("eT:" + ch.name),
+            move_test=tuple(ch.move.moves) if ch.move is not None else None,
+            fit_window=ch.last_fit_window)
+    front = FrontEnd(Tp_smooth=sm["Tp"], Tu_smooth=sm["Tu"], Fp=sm["Fp"], Fu=sm["Fu"],
+                     estimator=engine.estimator)
+    return traces, front
+
+
+def diagnosis_of(engine, info, settings_dict: dict, log=None) -> Diagnosis:
+    """The Diagnosis of a finished engine: ``info`` is the record (a LogData held in memory,
+    given again as ``log`` for its whole-record traces, or a RecordInfo)."""
+    valves, episodes = [], []
+    for ch in engine.channels:
+        episodes.extend(episode_result(ch.name, ch.nominal, ep) for ep in ch.episodes)
+        valves.append(valve_verdict(ch, engine.baseline_faulty))
+    episodes.sort(key=lambda e: e.onset_s)
+    warnings = list(info.warnings) + engine.hold.notes() + engine.warnings
+    settings_dict = {**settings_dict, "drift_model": engine.drift.name if engine.drift else None,
+                     "nuisance_prior": [dataclass_dict(ch.prior) for ch in engine.channels]}
+    if log is not None and engine.keep_all:
+        traces, front = _traces(engine, log)
+        timeline = None
+    else:
+        traces, front, timeline = {}, None, engine.env.timeline()
+    return Diagnosis(log=info, plant=engine.plant, settings=_SettingsView(settings_dict),
+                     valves=tuple(valves), traces=traces, front=front,
+                     warnings=tuple(warnings), baseline=engine.baseline_span,
+                     extra={"calibration": engine.calibration.summary(),
+                            "estimator": engine.estimator},
+                     episodes=tuple(episodes), timeline=timeline)
+
+
+def dataclass_dict(x) -> dict:
+    """A frozen dataclass as a plain dict (for the report's settings)."""
+    import dataclasses
+    return dataclasses.asdict(x)
+
+
+class _SettingsView:
+    """What Diagnosis.settings offers a report: ``to_dict()`` and attribute access."""
+
+    def __init__(self, d: dict):
+        self._d = d
+
+    def to_dict(self) -> dict:
+        return dict(self._d)
+
+    def __getattr__(self, name):
+        try:
+            return self._d[name]
+        except KeyError:
+            raise AttributeError(name) from None
+

@@ -1,0 +1,147 @@
+"""The default self-calibration of a diagnosis on the record's own healthy baseline.
+
+:func:`calibrate_on_baseline` fits, by output-error least squares with the
+data-sheet uncertainty as a prior (:func:`rcatool.engine.calibrate.self_calibrate`,
+a maximum a posteriori fit), what the baseline identifies: hA, the valves'
+flow gains, the inlet temperatures that are not logged, the sensor lag. Its
+posterior covariance is then the prior of the decision rule's nuisance
+parameters (:func:`nuisance_rows`).
+
+A fitted value is applied only when it is more than SELF_CAL_SIGMA standard
+deviations and the model's stated accuracy away from nominal (an exact plant
+keeps its nominal model). A fit that would move a constant more than
+SELF_CAL_MAX_PRIOR prior standard deviations from its data sheet is a misfit
+of the model, not a calibration: it is refused, and the report says that the
+model does not fit this plant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from rcatool.engine.calibrate import PRIOR_SD, self_calibrate
+from rcatool.errors import ConfigError, InputError
+from rcatool.model.plant import Plant
+
+__all__ = ["BaselineCalibration", "calibrate_on_baseline", "SELF_CAL_SIGMA",
+           "SELF_CAL_MAX_PRIOR", "SELF_CAL_MAX_S"]
+
+#: Applied only when more than this many standard deviations from nominal ...
+SELF_CAL_SIGMA = 3.0
+#: ... and by more than the model's stated accuracy: hA and the valve coefficients to
+#: this fraction, the inlet temperatures to SELF_CAL_FLOOR_K [K], the sensor lag to
+#: SELF_CAL_FLOOR_TAU_S [s] (on a quiet log the standard deviations shrink to the
+#: replay's numerical error, and "correcting" hA by 0.2 % only moves the model away
+#: from a plant that matches it).
+SELF_CAL_FLOOR_REL = 0.01
+SELF_CAL_FLOOR_K = 0.1
+SELF_CAL_FLOOR_TAU_S = 0.05
+#: A fit further than this many data-sheet standard deviations from nominal is refused.
+SELF_CAL_MAX_PRIOR = 4.0
+#: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
+#: the window; ten minutes identify what a baseline can).
+SELF_CAL_MAX_S = 600.0
+
+
+def _floor(p: dict) -> float:
+    """Smallest deviation from nominal self-calibration applies for parameter ``p``."""
+    if p["name"] in ("Tpi", "Tui"):
+        return SELF_CAL_FLOOR_K
+    if p["name"] == "sensor_tau":
+        return SELF_CAL_FLOOR_TAU_S
+    return SELF_CAL_FLOOR_REL * abs(p["nominal"])
+
+
+def _prior_sd(p: dict) -> float:
+    """The data-sheet 1-sigma of parameter ``p`` in its own unit."""
+    sd = PRIOR_SD[p["name"]]
+    return sd * abs(p["nominal"]) if p["name"] in ("hA", "Cv_process", "Cv_utility") else sd
+
+
+def _apply(plant: Plant, params: list[dict]) -> Plant:
+    """The plant with the calibrated values of ``params`` (names of rcatool.engine.calibrate)."""
+    dc = dataclasses
+    proc = plant.process
+    valves = {v.name: v for v in plant.valves}
+    for p in params:
+        name, value = p["name"], float(p["value"])
+        if name in ("hA", "Tpi", "Tui", "sensor_tau"):
+            proc = dc.replace(proc, **{name: value})
+        elif name.startswith("Cv_") and name[3:] in valves:
+            valves[name[3:]] = dc.replace(valves[name[3:]], Cv=value)
+    return dc.replace(plant, process=proc, valves=tuple(valves[v.name] for v in plant.valves))
+
+
+@dataclasses.dataclass(frozen=True)
+class BaselineCalibration:
+    """What the baseline calibration did: the ``plant`` to diagnose with, the
+    :class:`rcatool.engine.calibrate.Calibration` (None when not run), the names of the
+    parameters ``applied``, and whether the fit was ``refused`` (a model misfit)."""
+
+    plant: Plant
+    cal: object = None
+    applied: tuple = ()
+    refused: bool = False
+
+    def nuisance_rows(self) -> tuple[list[dict] | None, str]:
+        """The calibrated parameters the decision rule's nuisance prior starts from, and
+        their source: this self-calibration's, else a stored calibration's, else None."""
+        if self.cal is not None and not self.refused:
+            return list(self.cal.parameters), "baseline self-calibration"
+        table = (self.plant.calibration or {}).get("parameters")
+        if table:
+            return [{"name": k, **v} for k, v in table.items()], "plant file calibration"
+        return None, "data sheet"
+
+    def summary(self) -> dict:
+        """What was calibrated, for the report: source, and per parameter value/std/drift
+        (for a self-calibration each with ``applied``)."""
+        if self.cal is not None:
+            keep = ("name", "unit", "nominal", "value", "std", "status", "identifiable",
+                    "drift_pct", "reason")
+            params = [{**{k: p.get(k) for k in keep}, "applied": p["name"] in self.applied}
+                      for p in self.cal.parameters]
+            return {"source": "baseline self-calibration", "applied": list(self.applied),
+                    "refused": self.refused, "parameters": params,
+                    "drift_warnings": list(self.cal.drift_warnings)}
+        if self.plant.calibration:
+            return {"source": "plant file", "table": dict(self.plant.calibration)}
+        return {"source": "none (nominal plant)"}
+
+
+def calibrate_on_baseline(log, plant: Plant, window: tuple[int, int], enabled: bool,
+                          faulty: bool, warnings: list) -> BaselineCalibration:
+    """Self-calibrate on samples ``window`` of ``log`` (module doc).
+
+    Not run when ``enabled`` is off or the plant file carries a stored
+    calibration; skipped, with a warning, when the baseline looks ``faulty``.
+    """
+    if not enabled or plant.calibration:
+        return BaselineCalibration(plant)
+    if faulty:
+        warnings.append("self-calibration skipped: the baseline looks faulty")
+        return BaselineCalibration(plant)
+    a, b = window
+    a = max(a, b - int(round(SELF_CAL_MAX_S / log.dt)))
+    try:
+        cal = self_calibrate(log, plant, (a, b))
+    except (ConfigError, InputError, ValueError, np.linalg.LinAlgError) as exc:
+        warnings.append(f"self-calibration on the baseline skipped: {exc}")
+        return BaselineCalibration(plant)
+    fitted = [p for p in cal.parameters if p.get("status") == "fitted" and p.get("std")]
+    far = [p for p in fitted if abs(p["value"] - p["nominal"]) > SELF_CAL_MAX_PRIOR * _prior_sd(p)]
+    if far:
+        what = ", ".join(f"{p['name']} {p['value'] - p['nominal']:+.3g} {p['unit']} (data sheet "
+                         f"+-{_prior_sd(p):.3g})" for p in far)
+        warnings.append("the model does not fit this plant: the baseline asks " + what +
+                        "; self-calibration refused, the nominal model kept (calibrate the "
+                        "plant on a longer healthy log, or check the plant file)")
+        return BaselineCalibration(plant, cal, (), refused=True)
+    used = [p for p in fitted
+            if abs(p["value"] - p["nominal"]) > max(SELF_CAL_SIGMA * p["std"], _floor(p))]
+    if not used:
+        return BaselineCalibration(plant, cal)
+    warnings.extend(f"calibration: {w}" for w in cal.drift_warnings)
+    return BaselineCalibration(_apply(plant, used), cal, tuple(p["name"] for p in used))

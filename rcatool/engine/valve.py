@@ -1,0 +1,622 @@
+"""One valve inside the engine: its chain, its detectors, its alarms' verdicts and episodes.
+
+Per block of rows (:meth:`Channel.block`): the valve's chain
+(:class:`rcatool.diagnosis.chain.ValveChain`) runs over the rows; once the
+baseline is complete the detectors are calibrated on it; then the detectors
+scan the new rows (:data:`rcatool.diagnosis.detection.BUDGET`). An alarm waits
+until FIT_AFTER_S of data follow it (or the segment or record ends), then the
+decision rule (:mod:`rcatool.diagnosis.decision`) judges the window around it:
+
+* **confirmed**: a change of a cause opens an episode or grows an active one
+  (:mod:`rcatool.engine.episodes`); the valve's model takes the change, the
+  chain restarts from the observer's state at the window's end and the
+  detectors re-arm against the new model there;
+* **dismissed** or **later**: the model stands up to the alarm; the detectors
+  re-arm just after it, so a later change gets its own alarm;
+* **undetermined**: the data could not tell; the window is recorded with the
+  reason, and the detectors re-arm after it.
+
+Every index is a global sample of the record and every state lives here or
+in arrays, so the verdicts do not depend on how the record was chunked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
+from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, decide, isolation_index,
+                                        rank_threshold)
+from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
+                                         cusum_chunk, fit_cusum, fit_flow_thresholds,
+                                         median_chunk)
+from rcatool.diagnosis.fits import ONSET_SEARCH_S, FitProblem, fit_quasi_static, fit_window
+from rcatool.diagnosis.movetest import MoveTest, MoveWindow
+from rcatool.diagnosis.nuisance import NuisancePrior
+from rcatool.diagnosis.result import EpisodeWindow, TrendPoint
+from rcatool.diagnosis.settings import DiagnoseSettings
+from rcatool.diagnosis.slowdrift import SlowDetector, fit_slow
+from rcatool.diagnosis.window import smoothed_other_input, stretch_context
+from rcatool.engine.episodes import REPAIR_FRACTION, OpenEpisode, candidates_of, grow
+from rcatool.model.faults import CAUSE_IDS
+from rcatool.model.plant import Plant
+from rcatool.model.process import flow_sensitivity
+from rcatool.signal.noise import fit_ar, robust_spread, whitened
+
+__all__ = ["Channel", "NoiseModel", "prob_moved", "FIT_BEFORE_S", "FIT_AFTER_S",
+           "FIT_MAX_BEFORE_S", "SLOW_WINDOW_S", "HISTORY_S"]
+
+#: A fit window reaches this long before the alarm [s] ...
+FIT_BEFORE_S = 60.0
+#: ... and this long after it [s] (the data that size and name the change).
+FIT_AFTER_S = 120.0
+#: ... and at least this long before the detector's own onset estimate, or before a
+#: stretch the rule could not judge [s] (a healthy stretch to compare with) ...
+FIT_MARGIN_S = 20.0
+#: ... but never more than this before the alarm [s] (slow-drift alarms: SLOW_WINDOW_S).
+FIT_MAX_BEFORE_S = 600.0
+SLOW_WINDOW_S = 1200.0
+#: A change is fitted with at least this much data after its onset [s].
+MIN_AFTER_ONSET_S = 1.0
+#: History kept for the fits, re-scans and move windows [s] (covers every window).
+HISTORY_S = 1800.0
+#: Smallest persistent temperature shift the output-error CUSUM is tuned to [K] ...
+OE_FLOOR_K = 0.005
+#: ... and at least this fraction of the baseline residual's spread (a calibrated model is
+#: right to about the noise level, not to the whitened noise's resolution).
+OE_FLOOR_SPREAD = 1.0
+#: The whitened noise std the fits assume is at least this [K] (the replay's accuracy).
+NOISE_FLOOR_K = 1e-4
+#: A valve whose flow reconstruction is ill-conditioned on more than this fraction of
+#: the examined samples cannot be judged.
+MAX_ILL_FRACTION = 0.5
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Whitening AR model and whitened noise std [K] of a valve's temperature residual."""
+
+    phi: np.ndarray
+    sigma: float
+
+
+@dataclass
+class Pending:
+    """An alarm waiting for its data."""
+
+    alarm: Alarm
+    confirm: int        # global sample at which the window ends (at the latest)
+
+
+class Channel:
+    """One valve's part of the engine (module doc).
+
+    Parameters
+    ----------
+    j : int
+        Valve index (0 process, 1 utility).
+    plant : Plant
+        The plant as diagnosed (calibrated if it was).
+    dt : float
+        Sample period [s].
+    estimator : dict
+        Per fluid the tuned derivative-estimator model.
+    settings : DiagnoseSettings
+    drift : DriftModes
+    warm_n : int
+        Start-up samples after each (re)start.
+    baseline_end : int
+        Global sample where the baseline ends.
+    prior : NuisancePrior
+    keep_traces : bool
+        Keep per-move scores and the other records a whole-record figure needs.
+    """
+
+    def __init__(self, j: int, plant: Plant, dt: float, estimator: dict,
+                 settings: DiagnoseSettings, drift: DriftModes, warm_n: int, baseline_end: int,
+                 prior: NuisancePrior, keep_traces: bool):
+        valve = plant.valves[j]
+        self.j, self.plant, self.dt, self.s = j, plant, dt, settings
+        self.name = valve.name
+        self.nominal = valve
+        self.est = estimator
+        self.prior = prior
+        self.chain = ValveChain(j, valve, plant.process, dt, estimator[("Tp", "Tu")[j]],
+                                settings.kernel_step_s, settings.observer_speedup, drift,
+                                warm_n, settings.drift_window_s)
+        self.own, self.other = self.chain.own, self.chain.other
+        self.cmd = valve.command_column
+        self.warm_n = warm_n
+        # after a restart the detectors wait for the chain to settle and for a stretch a
+        # fit window can compare a change with (an alarm before it could not be judged)
+        self.settle_n = warm_n + int(round(FIT_MARGIN_S / dt))
+        self.baseline_end = baseline_end
+        self.keep_traces = keep_traces
+        self.hist = None                # set by the engine (rcatool.engine.history.History)
+        self.flow: FlowThresholds | None = None
+        self.oe: CusumModel | None = None
+        self.noise: NoiseModel | None = None
+        self.slow = None
+        self.move: MoveTest | None = None
+        self.calibrated = False
+        self.reference_fraction = settings.detection.floor_fraction
+        self.pending: Pending | None = None
+        self.begin = 0                  # first global sample the detectors may look at
+        # first sample of a stretch the rule could not judge and the detectors then skipped
+        # (None: everything before the current alarm was accepted)
+        self.unjudged_from: int | None = None
+        self.floor_g = 0                # no fit window starts before this global sample
+        self.episodes: list[OpenEpisode] = []
+        self.active: dict[str, OpenEpisode] = {}
+        self.undetermined: list[tuple[float, float, str]] = []
+        self.dismissed = 0
+        self.notes: list[str] = []
+        self.examined = 0               # samples after the baseline seen by the detectors
+        self.ill = 0                    # ... of which the reconstruction was ill-conditioned
+        self.last_fit_window: tuple[float, float] | None = None
+
+    def n(self, seconds: float) -> int:
+        """Samples in ``seconds``."""
+        return int(round(seconds / self.dt))
+
+    # rows ------------------------------------------------------------------------
+    def restart(self, i: int, *, segment: bool) -> None:
+        """Restart the chain at history row ``i`` (a segment start, or a model change)."""
+        A = self.hist.a
+        kf = np.array([A[self.own + "_kf0"][i], A[self.own + "_kf1"][i],
+                       A[self.own + "_kf2"][i]])
+        T = float(A[self.own + "_c"][i])
+        g = self.hist.g0 + i
+        if segment:
+            F = A["F" + self.own[1] + "_c"][i:i + 20]
+            x = initial_travel(self.chain.model, A[self.cmd][i:i + 20] + self.chain.pc_offset,
+                               F, self.dt)
+            self.begin = max(self.begin, g + self.settle_n)
+        else:
+            x = (float(A["X:" + self.name][i, 0]), float(A["X:" + self.name][i, 1]))
+        # the observer state at a restart is the old chain's: the new model's observer
+        # settles first, and no fit window starts before it has
+        self.floor_g = g + self.warm_n
+        self.chain.restart(x, T, kf)
+
+    def block(self, keep: int, rows: dict, new_segment: bool) -> None:
+        """Take one block of rows (this valve's arrays), run the chain and the detectors."""
+        h = self.hist
+        n = len(rows["t"])
+        if new_segment and self.pending is not None:
+            self.settle()    # the alarm's segment ended: judge it on the data it has
+        h.append(rows, keep if self.calibrated else max(keep, self.baseline_end + 1))
+        lo, hi = h.n - n, h.n
+        if new_segment:
+            self.restart(lo, segment=True)
+        self.chain.run(h.a, lo, hi)
+        scan_from = lo
+        if not self.calibrated and h.g0 + hi >= self.baseline_end:
+            self._calibrate()
+            scan_from = max(0, self.warm_n - h.g0)
+        if self.calibrated:
+            self._count(lo, hi)
+            self._scan(scan_from, hi)
+
+    def settle(self) -> None:
+        """The record or the segment ended: judge the waiting alarm on the data it has, and
+        re-scan what its verdict leaves to the detectors, until no alarm waits."""
+        if not self.calibrated:
+            return
+        h = self.hist
+        end = h.n
+        while self.pending is not None:
+            self._confirm(end - 1, end)
+            self._scan(self.begin - h.g0, end)
+
+    def _count(self, lo: int, hi: int) -> None:
+        g0 = self.hist.g0
+        lo = max(lo, self.baseline_end - g0)
+        if hi > lo:
+            F = self.hist.a["F" + self.own[1] + "_c"][lo:hi]
+            self.examined += hi - lo
+            self.ill += int(np.count_nonzero(~np.isfinite(F)))
+
+    # calibration of the detectors ---------------------------------------------------
+    def _calibrate(self) -> None:
+        """The detectors' thresholds and the fits' noise model from the baseline rows."""
+        s = self.s
+        h = self.hist
+        lo = self.warm_n - h.g0
+        hi = self.baseline_end - h.g0
+        A = h.a
+        e = np.asarray(A["e:" + self.name][lo:hi])
+        eT = np.asarray(A["eT:" + self.name][lo:hi])
+        raw = np.asarray(A["eTr:" + self.name][lo:hi])
+        floor = s.detection.floor_fraction * self.nominal.flow_nominal
+        self.flow = fit_flow_thresholds(e, self.warm_n, self.dt, floor, s.detection)
+        spread = robust_spread(eT)
+        self.oe = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread),
+                            s.detection.rate("output_error"))
+        fin = eT[np.isfinite(eT)]
+        if fin.size >= 50:
+            phi = self.oe.phi if self.oe is not None else fit_ar(eT)
+            w, ok = whitened(np.ascontiguousarray(eT - np.median(fin)), phi)
+            self.noise = NoiseModel(phi=phi, sigma=max(robust_spread(w[ok]), NOISE_FLOOR_K))
+        self.slow = None
+        sm = fit_slow(raw, self.dt, s.slow_block_s, s.detection.rate("slow_drift"))
+        if sm is not None:
+            self.slow = SlowDetector(sm)
+        if self.oe is not None:
+            self.move = MoveTest(self.chain.model, self.dt, self.oe.phi, self.oe.sigma_w,
+                                 s.detection.rate("move_test"))
+            self.move.reset(self.warm_n)
+            self.move.calibrate(A[self.cmd], h.g0, self.baseline_end, self._move_window)
+        # the flow change the output-error rule is tuned to see [fraction of nominal]: a
+        # window that could not confirm one that large cannot dismiss an alarm either
+        proc = self.plant.process
+        other = np.asarray(A[self.other][lo:hi])
+        sens = abs(flow_sensitivity(
+            self.nominal.flow_nominal, proc.Vp if self.j == 0 else proc.Vu,
+            proc.a if self.j == 0 else proc.b, float(np.nanmedian(np.asarray(
+                A["Tin:" + self.name][lo:hi]))), float(np.nanmedian(other))))
+        self.reference_fraction = max(s.detection.floor_fraction,
+                                      self.oe.min_shift / sens if self.oe and sens > 0 else 0.0)
+        if not self.flow.scales and self.oe is None:
+            self.notes.append("baseline too short to set thresholds; not diagnosed")
+        self.calibrated = True
+        self._reset_detectors(self.warm_n)
+
+    def _reset_detectors(self, at: int) -> None:
+        """Fresh detector states; the detectors look at global samples from ``at`` on."""
+        self.begin = at
+        sc = self.flow.scales if self.flow is not None else ()
+        wmax = max((x.window_n for x in sc), default=1)
+        self.med = (np.array([x.center for x in sc]), np.array([x.threshold for x in sc]),
+                    np.array([x.window_n for x in sc], dtype=np.int64),
+                    np.zeros((len(sc), wmax), dtype=np.int64),
+                    np.zeros((len(sc), 5), dtype=np.int64), np.zeros(len(sc), dtype=np.int64))
+        self.cus = {}
+        for key, m in (("cusum", self.flow.cusum if self.flow is not None else None),
+                       ("output_error", self.oe)):
+            if m is not None:
+                self.cus[key] = (m, np.zeros(5), np.zeros(max(1, len(m.phi))))
+        if self.slow is not None:
+            self.slow.reset()
+        if self.move is not None:
+            self.move.reset(at)
+
+    # detection ------------------------------------------------------------------------
+    def _scan(self, lo: int, hi: int) -> None:
+        h = self.hist
+        pos = max(lo, self.begin - h.g0)
+        while True:
+            if self.pending is not None:
+                c = self.pending.confirm - h.g0
+                if c >= hi:
+                    return
+                self._confirm(c, hi)
+                pos = self.begin - h.g0
+                continue
+            if pos >= hi:
+                return
+            alarm = self._detect(pos, hi)
+            if alarm is None:
+                return
+            self.pending = Pending(alarm, alarm.alarm_index + self.n(FIT_AFTER_S))
+            pos = hi
+
+    def _detect(self, lo: int, hi: int) -> Alarm | None:
+        """The earliest alarm of the valve's rules over history rows [lo, hi)."""
+        A = self.hist.a
+        g0 = self.hist.g0
+        found = []
+        e = A["e:" + self.name][lo:hi]
+        centers, thr, win, ring, counts, run = self.med
+        if win.size:
+            j, i = median_chunk(np.ascontiguousarray(e), centers, thr, win,
+                                self.s.detection.persist, ring, counts, run)
+            if j >= 0:
+                sc = self.flow.scales[j]
+                found.append(Alarm(index=g0 + lo + i,
+                                   alarm_index=g0 + lo + i + self.s.detection.persist - 1,
+                                   rule="median", threshold=sc.threshold, unit="m^3/s",
+                                   scale_s=sc.window_s))
+        for key, (m, st, hist) in self.cus.items():
+            x = e if key == "cusum" else A["eT:" + self.name][lo:hi]
+            i, z = cusum_chunk(np.ascontiguousarray(x), m.center, m.phi, m.sigma_w, m.kappa,
+                               CUSUM_CLIP, m.h, st, hist)
+            if i >= 0:
+                found.append(Alarm(index=g0 + lo + i, alarm_index=g0 + lo + i, rule=key,
+                                   threshold=m.min_shift,
+                                   unit="m^3/s" if key == "cusum" else "K",
+                                   onset_index=g0 + lo + z))
+        if self.slow is not None:
+            a = self.slow.scan(np.ascontiguousarray(A["eTr:" + self.name][lo:hi]), g0 + lo)
+            if a is not None:
+                found.append(a)
+        if self.move is not None:
+            a = self.move.scan(A[self.cmd], g0, g0 + hi, self._move_window)
+            if a is not None:
+                found.append(a)
+        return min(found, key=lambda a: a.alarm_index) if found else None
+
+    def _move_window(self, m: int) -> MoveWindow:
+        """The move test's window around the move at global sample ``m``."""
+        h = self.hist
+        p = len(self.move.phi) if self.move is not None else 0
+        i = m - h.g0
+        W = max(3, int(round(3.0 / self.dt)))
+        a = max(0, i - p - 10)
+        b = min(h.n, i + W + 2)
+        ctx, pc = self._context(a, b)
+        return MoveWindow(ctx=ctx, pc=pc, X=np.asarray(h.a["X:" + self.name][a:b]),
+                          e_T=np.asarray(h.a["eTm:" + self.name][a:b]), move=i - a)
+
+    # the verdict ------------------------------------------------------------------------
+    def _context(self, a: int, b: int):
+        """Replay context and command (current model's leak added) over history rows [a, b)."""
+        A = self.hist.a
+        proc = self.plant.process
+        To = smoothed_other_input(np.asarray(A[self.other][a:b]),
+                                  np.asarray(A[self.other + "_kf0"][a:b]), self.est[self.other],
+                                  self.dt, proc.sensor_tau)
+        ctx = stretch_context(self.j, A[self.own][a:b], To, A["Tin:" + self.name][a:b],
+                              self.est[self.own], proc, self.dt, self.s.replay_step_s)
+        pc = np.ascontiguousarray(A[self.cmd][a:b] + self.chain.pc_offset)
+        return ctx, pc
+
+    def _window_start(self, al: Alarm, growing: bool) -> int:
+        """First history row of the fit window of alarm ``al``.
+
+        FIT_BEFORE_S before the alarm, and, when the detector estimates an onset,
+        at least as long before that onset as the detector needed after it (and
+        FIT_MARGIN_S): the nuisances are pinned by the healthy data before a
+        change, which must weigh as much as the evidence after it. Never before
+        a chain restart, nor more than FIT_MAX_BEFORE_S (SLOW_WINDOW_S for a
+        drift) before the alarm.
+        """
+        g0 = self.hist.g0
+        kd = al.index - g0
+        back = kd - self.n(FIT_BEFORE_S)
+        if al.onset_index is not None:
+            k0 = al.onset_index - g0
+            back = min(back, k0 - max(self.n(FIT_MARGIN_S), kd - k0))
+        if self.unjudged_from is not None:
+            # reach back over the stretch nobody judged, to where the model was accepted
+            back = min(back, self.unjudged_from - g0 - self.n(FIT_MARGIN_S))
+        longest = SLOW_WINDOW_S if (al.rule == "slow_drift" or growing) else FIT_MAX_BEFORE_S
+        return max(back, kd - self.n(longest), self.floor_g - g0, 0)
+
+    def _confirm(self, c: int, hi: int) -> None:
+        """Judge the pending alarm on history rows up to ``c`` (inclusive); act on it."""
+        al = self.pending.alarm
+        self.pending = None
+        h = self.hist
+        g0 = h.g0
+        t = h.a["t"]
+        growing = any(e.kind == "incipient" for e in self.active.values())
+        a = self._window_start(al, growing)
+        b = c + 1
+        ka = al.alarm_index - g0
+        if self.noise is None or b - a < max(50, self.n(2.0)) or ka <= a:
+            self._undetermined(a, c, "too little data around the alarm to judge it")
+            return
+        ctx, pc = self._context(a, b)
+        X = h.a["X:" + self.name]
+        x0 = (float(X[a, 0]), float(X[a, 1]))
+        model = self.chain.model
+        if al.rule == "slow_drift" or growing:
+            self._confirm_slow(al, ctx, pc, x0, a, b, c, hi, growing)
+            return
+        prob = FitProblem(model, pc, ctx, x0, self.noise.phi, self.noise.sigma, 0, b - a,
+                          self.prior)
+        lo_on = max(1, self.baseline_end - g0 - a)
+        hi_on = max(lo_on, (b - a) - 1 - self.n(MIN_AFTER_ONSET_S))
+        kd = al.index - g0 - a
+        near = [(kd - self.n(ONSET_SEARCH_S), kd + self.n(ONSET_RESOLUTION_S))]
+        if al.onset_index is not None:
+            k0 = al.onset_index - g0 - a
+            near.append((k0 - self.n(ONSET_SEARCH_S), k0 + self.n(ONSET_SEARCH_S)))
+        fits = fit_window(prob, (lo_on, hi_on), min(max(kd, lo_on), hi_on),
+                          max_ramp_s=(b - a) * self.dt - ONSET_SEARCH_S, near=tuple(near))
+        v = decide(fits, model, ka - a, (hi_on - lo_on) * self.dt / ONSET_RESOLUTION_S,
+                   self.s.detection.floor_fraction, self.reference_fraction,
+                   evidence_from=None if al.onset_index is None else al.onset_index - g0 - a)
+        self.last_fit_window = (float(t[a]), float(t[c]))
+        if v.kind == "confirmed":
+            self._confirmed(al, v, prob, ctx, pc, x0, a, b, c, hi)
+        elif v.kind == "undetermined":
+            # the stretch not judged: from where the detector's evidence starts
+            self._undetermined(max(a, (al.onset_index if al.onset_index is not None
+                                       else al.index) - g0), c, v.reason)
+        else:
+            self._dismissed(al, v)
+
+    def _times(self, a: int):
+        t = self.hist.a["t"]
+        n = self.hist.n
+        return lambda k: float(t[min(a + int(k), n - 1)])
+
+    def _dismissed(self, al: Alarm, v: Verdict) -> None:
+        self.dismissed += 1
+        self.unjudged_from = None
+        self._reset_detectors(al.alarm_index + 1)
+
+    def _undetermined(self, a: int, c: int, reason: str) -> None:
+        t = self.hist.a["t"]
+        self.undetermined.append((float(t[a]), float(t[c]), reason))
+        if self.unjudged_from is None:
+            self.unjudged_from = self.hist.g0 + a
+        self._reset_detectors(self.hist.g0 + c + 1)
+
+    def _switch(self, c: int, hi: int) -> None:
+        """The valve's model changed: restart its chain at history row c and re-run to hi."""
+        self.chain.set_model()
+        if self.move is not None:
+            self.move.valve = self.chain.model
+        self.restart(c, segment=False)
+        self.chain.run(self.hist.a, c, hi)
+        g = self.hist.g0 + c
+        self.unjudged_from = None
+        self._reset_detectors(g + self.settle_n)
+
+    def _peak(self, al: Alarm, b: int) -> float:
+        """Largest deviation of the firing rule's residual from its centre after the alarm."""
+        key, center = {"median": ("e:", self.flow.scales[0].center if self.flow and
+                                  self.flow.scales else 0.0),
+                       "cusum": ("e:", self.flow.cusum.center if self.flow and self.flow.cusum
+                                 else 0.0),
+                       "output_error": ("eT:", self.oe.center if self.oe else 0.0)}.get(
+            al.rule, ("eTr:", 0.0))
+        x = np.asarray(self.hist.a[key + self.name][al.index - self.hist.g0:b])
+        x = x[np.isfinite(x)]
+        return float(np.max(np.abs(x - center))) if x.size else float("nan")
+
+    def _episode_window(self, fit, ctx, pc, x0, a: int, b: int) -> EpisodeWindow:
+        A = self.hist.a
+        model = self.chain.model
+        _, _, Tm0 = ctx.replay(model, pc, x0, 0, b - a)
+        ci = CAUSE_IDS.index(fit.cause)
+        _, _, Tm1 = ctx.replay(model, pc, x0, 0, b - a, ci, fit.delta, fit.onset_index,
+                               fit.ramp_s / self.dt)
+        return EpisodeWindow(time_s=np.asarray(A["t"][a:b]).copy(), fluid=self.own,
+                             T_meas=ctx.T_meas.copy(), T_model=Tm0, T_fit=Tm1,
+                             pc=np.asarray(A[self.cmd][a:b]).copy(),
+                             F_tilde=np.asarray(A["F" + self.own[1] + "_c"][a:b]).copy(),
+                             F_hat=np.asarray(A["Fh:" + self.name][a:b]).copy())
+
+    def _confirmed(self, al: Alarm, v: Verdict, prob: FitProblem, ctx, pc, x0, a: int, b: int,
+                   c: int, hi: int) -> None:
+        t = self.hist.a["t"]
+        times = self._times(a)
+        best = v.best
+        det_s = float(t[al.index - self.hist.g0])
+        same = [e for e in self.active.values()
+                if e.cause == best.cause or e.cause in v.ambiguous_with]
+        if same:
+            ep = same[0]
+            fit = next(cf for cf in v.candidates if cf.cause == ep.cause)
+            if grow(ep, fit.delta, v.delta_std(fit), det_s, times(fit.onset_index),
+                    fit.ramp_s > 0):
+                del self.active[ep.cause]
+                self.chain.dev[ep.cause] = 0.0
+            else:
+                self.chain.dev[ep.cause] = ep.deviation
+        else:
+            iso = isolation_index(prob, v.candidates, al.alarm_index - self.hist.g0 - a,
+                                  rank_threshold() * v.inflation)
+            std_of = v.delta_std
+            ep = OpenEpisode(
+                cause=best.cause, onset_s=times(best.onset_index), detection_s=det_s,
+                rule=al.rule, kind="incipient" if best.ramp_s > 0 else "abrupt",
+                ramp_s=float(best.ramp_s), deviation=float(best.delta), std=std_of(best),
+                confidence=v.confidence, ambiguous=v.ambiguous_with,
+                candidates=candidates_of(v.candidates, times, std_of),
+                isolation_s=None if iso is None else times(iso), moved=prob_moved(pc, self.nominal),
+                threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
+                scale_s=al.scale_s, window=self._episode_window(best, ctx, pc, x0, a, b))
+            ep.trend.append(TrendPoint(det_s, ep.deviation, ep.std))
+            self.episodes.append(ep)
+            self.active[best.cause] = ep
+            self.chain.dev[best.cause] = ep.deviation
+        self._switch(c, hi)
+
+    def _confirm_slow(self, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
+                      growing: bool) -> None:
+        """A drift too slow for an onset in the window: each cause as a change present over
+        the whole window (quasi-static), judged by the same rule with one onset."""
+        t = self.hist.a["t"]
+        det_s = float(t[al.index - self.hist.g0])
+        ka = al.alarm_index - self.hist.g0 - a
+        floor = self.s.detection.floor_fraction
+        ep = None
+        if growing:
+            ep = max((e for e in self.active.values() if e.kind == "incipient"),
+                     key=lambda e: e.detection_s)
+            dev0 = dict(self.chain.dev)
+            dev0[ep.cause] = 0.0
+            model = self.chain.model_for(dev0)
+            pc0 = np.ascontiguousarray(pc - self.chain.pc_offset + dev0["pneumatic_leak"])
+            prob = FitProblem(model, pc0, ctx, x0, self.noise.phi, self.noise.sigma, 0, b - a,
+                              self.prior)
+            fits = fit_quasi_static(prob, starts={ep.cause: ep.deviation})
+            # the episode's current size is the no-change hypothesis of an update
+            ci = CAUSE_IDS.index(ep.cause)
+            w, _ = prob.wres(ci, ep.deviation, 0, 0.0)
+            fits = type(fits)(candidates=fits.candidates, ramps=fits.ramps, J0=float(w @ w),
+                              n=fits.n, window=fits.window, commands_moved=fits.commands_moved,
+                              problem=prob)
+        else:
+            model = self.chain.model
+            prob = FitProblem(model, pc, ctx, x0, self.noise.phi, self.noise.sigma, 0, b - a,
+                              self.prior)
+            fits = fit_quasi_static(prob)
+        v = decide(fits, model, ka, 1.0, floor, self.reference_fraction)
+        self.last_fit_window = (float(t[a]), float(t[c]))
+        if v.kind == "undetermined":
+            self._undetermined(a, c, v.reason)
+            return
+        if v.kind != "confirmed" and not (growing and v.statistic >= v.threshold):
+            self._dismissed(al, v)
+            return
+        best = v.best
+        if growing:
+            cause = best.cause if best.cause != ep.cause and ep.cause not in v.ambiguous_with \
+                else ep.cause
+            fit = next(cf for cf in v.candidates if cf.cause == cause)
+            total, std = float(fit.delta), v.delta_std(fit)
+            if abs(total) <= max(REPAIR_FRACTION * abs(ep.deviation), 3 * std):
+                ep.end_s = float(t[a])
+                ep.trend.append(TrendPoint(det_s, 0.0, std))
+                del self.active[ep.cause]
+                self.chain.dev[ep.cause] = 0.0
+            else:
+                if cause != ep.cause:   # re-identified: the trend restarts in the new parameter
+                    del self.active[ep.cause]
+                    self.chain.dev[ep.cause] = 0.0
+                    ep.ambiguous = tuple(x for x in (ep.cause, *ep.ambiguous) if x != cause)
+                    ep.cause = cause
+                    ep.trend = []
+                    self.active[cause] = ep
+                ep.deviation, ep.std = total, std
+                ep.trend.append(TrendPoint(det_s, total, std))
+                self.chain.dev[cause] = total
+            self._switch(c, hi)
+            return
+        times = self._times(a)
+        same = [e for e in self.active.values()
+                if e.cause == best.cause or e.cause in v.ambiguous_with]
+        if same:
+            e0 = same[0]
+            fit = next(cf for cf in v.candidates if cf.cause == e0.cause)
+            if grow(e0, fit.delta, v.delta_std(fit), det_s, float(t[a]), True):
+                del self.active[e0.cause]
+                self.chain.dev[e0.cause] = 0.0
+            else:
+                self.chain.dev[e0.cause] = e0.deviation
+        else:
+            onset = float(t[max(a, (al.onset_index or 0) - self.hist.g0)])
+            ep = OpenEpisode(
+                cause=best.cause, onset_s=onset, detection_s=det_s, rule=al.rule,
+                kind="incipient", ramp_s=0.0, deviation=float(best.delta),
+                std=v.delta_std(best), confidence=v.confidence, ambiguous=v.ambiguous_with,
+                candidates=candidates_of(v.candidates, times, v.delta_std),
+                isolation_s=None, moved=prob_moved(pc, self.nominal),
+                threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
+                window=self._episode_window(best, ctx, pc, x0, a, b))
+            ep.trend.append(TrendPoint(det_s, ep.deviation, ep.std))
+            self.episodes.append(ep)
+            self.active[best.cause] = ep
+            self.chain.dev[best.cause] = ep.deviation
+        self._switch(c, hi)
+
+    # results ---------------------------------------------------------------------------
+    @property
+    def ill_fraction(self) -> float:
+        """Fraction of the examined samples with an ill-conditioned reconstruction [-]."""
+        return self.ill / self.examined if self.examined else 0.0
+
+
+def prob_moved(pc: np.ndarray, valve) -> bool:
+    """Whether the command moved over a window (by more than 0.1 % of nominal)."""
+    pc = pc[np.isfinite(pc)]
+    return bool(pc.size and np.ptp(pc) > 1e-3 * abs(valve.pc_nominal))
+

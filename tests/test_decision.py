@@ -1,0 +1,131 @@
+"""The decision rule and its nuisance model, against hand-derived values (docs/decision.md)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rcatool.diagnosis.decision import (ALPHA, MIN_FRICTION_FRACTION, CHECKS, confirm_threshold,
+                                        decide, immaterial, material_change, rank_threshold)
+from rcatool.diagnosis.fits import CandidateFit, WindowFits
+from rcatool.diagnosis.nuisance import NuisanceTransform
+from rcatool.model.faults import CAUSE_IDS, steady_flow_fraction
+from rcatool.model.plant import default_plant
+
+VALVE = default_plant().valve("process")
+
+
+def test_thresholds_are_chi_square_quantiles():
+    # chi2(1) upper quantile = (Phi^-1(1 - p/2))^2; p = 1e-3 -> 3.2905^2
+    assert rank_threshold() == pytest.approx(3.290527 ** 2, rel=1e-6)
+    # Bonferroni: M = 720 hypotheses -> p = 1e-3/720 = 1.389e-6 -> z = 4.826593
+    assert confirm_threshold(720) == pytest.approx(4.826593 ** 2, rel=1e-6)
+    assert confirm_threshold(0.5) == rank_threshold()      # never below one hypothesis
+    assert ALPHA == 1e-3
+
+
+def test_material_change_inverts_the_steady_flow_fraction():
+    f = 0.005
+    for cause in ("pressure_drop", "pneumatic_leak", "spring_stiffness"):
+        d = material_change(VALVE, cause, f)
+        assert steady_flow_fraction(VALVE, cause, d) == pytest.approx(f, rel=1e-9)
+    assert material_change(VALVE, "stem_friction", f) == MIN_FRICTION_FRACTION * VALVE.mu
+    # hand values: dP (1.005^2 - 1) = 0.010025 dP; k (1/0.995 - 1) = 0.0050251 k
+    assert material_change(VALVE, "pressure_drop", f) == pytest.approx(0.010025 * VALVE.dP)
+    assert material_change(VALVE, "spring_stiffness", f) == pytest.approx(0.00502513 * VALVE.k)
+
+
+def _fit(cause, delta, J, onset=500, curvature=1.0, ramp=0.0):
+    return CandidateFit(cause=cause, delta=delta, onset_index=onset, ramp_s=ramp, J=J, n=1000,
+                        curvature=curvature, residual_rms=0.02)
+
+
+def _fits(Js, deltas=None, onsets=None, curvature=1.0, J0=1400.0, n=1000):
+    deltas = deltas or {}
+    onsets = onsets or {}
+    cands = tuple(_fit(c, deltas.get(c, 0.1 * VALVE.dP), Js[c], onsets.get(c, 500), curvature)
+                  for c in CAUSE_IDS)
+    return WindowFits(candidates=cands, ramps=(None,) * 4, J0=J0, n=n, window=(0, 1200),
+                      commands_moved=True, problem=None)
+
+
+def test_confirmed_with_the_candidate_set_and_posterior_confidence():
+    eta = confirm_threshold(4 * 100)
+    Js = {"stem_friction": 1390.0, "pressure_drop": 990.0, "pneumatic_leak": 995.0,
+          "spring_stiffness": 1100.0}
+    v = decide(_fits(Js), VALVE, 600, 100, 0.005)
+    assert v.kind == "confirmed" and v.best.cause == "pressure_drop"
+    assert v.inflation == 1.0                       # J_best / n < 1
+    assert v.statistic == pytest.approx(1400.0 - 990.0)
+    assert v.threshold == pytest.approx(eta)
+    # the leak is 5 < eta_1 = 10.83 behind: not ruled out; the spring is 110 behind
+    assert v.ambiguous_with == ("pneumatic_leak",)
+    # posterior weights exp(-J/2): pressure_drop vs leak = 1 : exp(-2.5)
+    assert v.confidence == pytest.approx(1 / (1 + math.exp(-2.5)), rel=1e-9)
+    assert [c.cause for c in v.candidates][:2] == ["pressure_drop", "pneumatic_leak"]
+
+
+def test_variance_inflation_when_the_best_fit_leaves_more_than_noise():
+    # J_best / n = 2: every likelihood ratio is halved
+    Js = {"stem_friction": 2390.0, "pressure_drop": 2000.0, "pneumatic_leak": 2015.0,
+          "spring_stiffness": 2100.0}
+    v = decide(_fits(Js, J0=2400.0), VALVE, 600, 100, 0.005)
+    assert v.inflation == pytest.approx(2.0)
+    assert v.statistic == pytest.approx(200.0)
+    # 15 / 2 = 7.5 < 10.83: still a rival
+    assert "pneumatic_leak" in v.ambiguous_with
+    assert v.delta_std(v.best) == pytest.approx(math.sqrt(2.0))   # curvature 1, kappa 2
+
+
+def test_dismissed_only_with_power_else_undetermined():
+    Js = {c: 995.0 for c in CAUSE_IDS}
+    # a material change of 0.010025 dP = 601.5 Pa; curvature c gives 601.5^2 c of evidence
+    eta = confirm_threshold(4 * 100)
+    strong = decide(_fits(Js, J0=1000.0, curvature=1.0), VALVE, 600, 100, 0.005)
+    assert strong.kind == "dismissed" and strong.power > eta
+    weak = decide(_fits(Js, J0=1000.0, curvature=1e-8), VALVE, 600, 100, 0.005)
+    assert weak.kind == "undetermined" and weak.power < eta
+    assert "cannot tell" in weak.reason or "too little data" in weak.reason
+
+
+def test_named_checks_later_and_immaterial():
+    Js = {"stem_friction": 1390.0, "pressure_drop": 990.0, "pneumatic_leak": 1200.0,
+          "spring_stiffness": 1100.0}
+    later = decide(_fits(Js, onsets={"pressure_drop": 900}), VALVE, 600, 100, 0.005)
+    assert later.kind == "later" and "after the alarm" in later.reason
+    tiny = decide(_fits(Js, deltas={"pressure_drop": 0.001 * VALVE.dP}), VALVE, 600, 100, 0.005)
+    assert tiny.kind == "dismissed" and "accuracy" in tiny.reason
+    assert immaterial(VALVE, _fit("stem_friction", 0.05 * VALVE.mu, 0.0), 0.005)
+    assert not immaterial(VALVE, _fit("stem_friction", 0.2 * VALVE.mu, 0.0), 0.005)
+    assert [name for name, _ in CHECKS] == ["started_after_alarm", "not_a_change_point",
+                                            "immaterial", "without_power"]
+    assert all(why for _, why in CHECKS)
+
+
+def test_nuisance_transform_is_the_marginal_likelihood():
+    """||T r||^2 = r' (I + B P B')^-1 r (Woodbury), the projection as P grows, the
+    identity as P shrinks."""
+    rng = np.random.default_rng(1)
+    n, q = 300, 3
+    S = rng.normal(size=(n, q))
+    P = np.diag([0.5, 2.0, 0.1]) ** 2
+    sigma = 0.7
+    T = NuisanceTransform(S, P, np.zeros(0), sigma)
+    r = rng.normal(size=n)
+    ok = np.ones(n, dtype=bool)
+    B = S / sigma
+    J = float(r @ np.linalg.solve(np.eye(n) + B @ P @ B.T, r))
+    w = T.apply(r, ok)
+    assert float(w @ w) == pytest.approx(J, rel=1e-9)
+    # = min over nu of ||r - B nu||^2 + nu' P^-1 nu at nu = (B'B + P^-1)^-1 B'r
+    nu = np.linalg.solve(B.T @ B + np.linalg.inv(P), B.T @ r)
+    assert J == pytest.approx(float((r - B @ nu) @ (r - B @ nu) + nu @ np.linalg.solve(P, nu)),
+                              rel=1e-9)
+    assert np.allclose(T.estimate(r, ok), nu)
+    wide = NuisanceTransform(S, P * 1e12, np.zeros(0), sigma).apply(r, ok)
+    proj = r - B @ np.linalg.lstsq(B, r, rcond=None)[0]
+    assert np.allclose(wide, proj, atol=1e-5)
+    narrow = NuisanceTransform(S, P * 1e-14, np.zeros(0), sigma).apply(r, ok)
+    assert np.allclose(narrow, r, atol=1e-6)

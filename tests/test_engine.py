@@ -1,0 +1,98 @@
+"""One engine: the same verdicts however the record arrives (chunk sizes, file or memory).
+
+The issue's equivalence criterion: scorecard-strata logs and a 6-hour record with a
+friction fault in the middle, fed in chunks of 1 000 and 7 777 rows and as a single
+chunk, give identical verdicts: status, cause, candidate set, onset and size to
+1e-6 relative.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from rcatool.engine.api import StreamSettings, diagnose, diagnose_log_streamed, diagnose_stream
+from rcatool.engine.logs import load_log
+from rcatool.model.plant import default_plant
+from rcatool.model.simulate import FaultSpec, Scenario, simulate, simulate_chunks
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+PLANT = default_plant()
+CHUNKS = (1000, 7777)
+
+
+def _verdicts(d):
+    """Everything the equivalence criterion compares (sizes rounded to 1e-6 relative)."""
+    def size(x):
+        return float(f"{x:.7g}") if x is not None else None
+    out = []
+    for v in d.valves:
+        r = v.root_cause
+        out.append((v.valve, v.status, v.detection.time_s if v.detection else None,
+                    None if r is None else (r.cause, tuple(r.ambiguous_with), round(r.onset_s, 6),
+                                            size(r.estimated_change)),
+                    tuple((a, b) for a, b, _ in v.undetermined)))
+    eps = [(e.valve, e.cause, round(e.onset_s, 6), e.end_s, size(e.estimated_change),
+            tuple(e.ambiguous_with)) for e in d.episodes]
+    return out, eps
+
+
+def _case(stratum_case: str):
+    """A few logs of the scorecard's strata (seeds not the scorecard's)."""
+    v = PLANT.valve("utility")
+    if stratum_case == "moving-friction":
+        f = FaultSpec("process", "stem_friction", 150.0, 1.5 * PLANT.valve("process").mu)
+        return Scenario(name="m", duration=300.0, noise=0.03, excitation="prbs", faults=(f,),
+                        seed=41)
+    if stratum_case == "constant-leak":
+        f = FaultSpec("utility", "pneumatic_leak", 110.0, -0.08 * v.pc_nominal)
+        return Scenario(name="c", duration=240.0, noise=0.03, excitation="constant",
+                        faults=(f,), seed=42)
+    if stratum_case == "incipient-spring":
+        f = FaultSpec("utility", "spring_stiffness", 100.0, 0.3 * v.k, ramp_s=90.0)
+        return Scenario(name="i", duration=300.0, noise=0.03, excitation="steps", faults=(f,),
+                        seed=43)
+    return Scenario(name="h", duration=600.0, noise=0.05, noise_kind="ar2", excitation="steps",
+                    seed=44)
+
+
+@pytest.mark.parametrize("case", ["moving-friction", "constant-leak", "incipient-spring",
+                                  "healthy"])
+def test_any_chunking_gives_the_same_verdicts(case):
+    log = load_log(simulate(_case(case)).log, PLANT)
+    ref = _verdicts(diagnose_log_streamed(log))
+    for rows in CHUNKS:
+        assert _verdicts(diagnose_log_streamed(log, stream=StreamSettings(chunk_rows=rows))) \
+            == ref, rows
+    # the in-memory entry point is the same engine with one chunk (plus traces)
+    assert _verdicts(diagnose(log)) == ref
+
+
+def test_file_streamed_equals_memory(tmp_path):
+    scen = _case("moving-friction")
+    path = tmp_path / "m.parquet"
+    simulate(scen).log.to_parquet(path, index=False)
+    ref = _verdicts(diagnose(str(path)))
+    for rows in CHUNKS:
+        assert _verdicts(diagnose_stream(str(path), stream=StreamSettings(chunk_rows=rows))) == ref
+
+
+@pytest.mark.slow
+def test_six_hour_record_with_a_friction_fault_in_the_middle(tmp_path):
+    f = FaultSpec("utility", "stem_friction", 3 * 3600.0, 1.5 * PLANT.valve("utility").mu)
+    scen = Scenario(name="six", duration=6 * 3600.0, noise=0.02, excitation="prbs", faults=(f,),
+                    seed=45)
+    parts = [log for log, _ in simulate_chunks(scen, chunk_rows=200_000)]
+    path = tmp_path / "six.parquet"
+    pd.concat(parts, ignore_index=True).to_parquet(path, index=False)
+    whole = diagnose_stream(str(path), stream=StreamSettings(chunk_rows=10 ** 9))
+    ref = _verdicts(whole)
+    for rows in CHUNKS:
+        assert _verdicts(diagnose_stream(str(path), stream=StreamSettings(chunk_rows=rows))) \
+            == ref, rows
+    got = whole.valve("utility")
+    assert got.status == "faulty" and got.root_cause.cause == "stem_friction"
+    assert got.detection.time_s >= 3 * 3600.0 - 1.0
+    assert abs(got.root_cause.onset_s - 3 * 3600.0) < 30.0
+    assert whole.valve("process").status == "healthy"
