@@ -183,23 +183,32 @@ def test_mixed_good_and_broken_inputs(logs_dir, tmp_path):
         rep = json.loads((out / "reports" / name / "report.json").read_text())
         assert rep["schema"] == "rcatool.report/1"
 
-    # index.html: every input, faulty first, errors listed, relative links that resolve
+    # index.html: every input in the table data, paths relative to the input, errors listed,
+    # the two faulty logs on the work list, relative links that resolve, nothing external
     page = (out / "index.html").read_text()
-    rows = re.findall(r'<tr class="(\w+)">(.*?)</tr>', page, re.S)
-    assert len(rows) == 6
-    classes = [c for c, _ in rows]
-    assert classes[:2] == ["faulty", "faulty"] and classes[2:5] == ["error"] * 3
-    for name in ["b_faulty.parquet", "truncated.parquet", "image.csv", "no_pc2.csv",
-                 "plant=p1/date=2026-03-01/part-0.parquet"]:
-        assert name in page
+    data = json.loads(re.search(r'<script type="application/json" id="batch-data">(.*?)</script>',
+                                page, re.S).group(1))
+    assert len(data["units"]) == 6
+    assert sorted(u[5] for u in data["units"]) == ["error"] * 3 + ["faulty"] * 2 + ["healthy"]
+    assert sorted(u[0] for u in data["units"]) == sorted(
+        ["b_faulty.parquet", "d_faulty.csv.gz", "image.csv", "no_pc2.csv", "truncated.parquet",
+         "plant=p1/date=2026-03-01/part-0.parquet"])
+    assert str(src) not in page and str(tmp_path) not in page
+    errors = page[page.index('id="errors-section"'):]
+    assert "Errors <span class=\"count\">(3)</span>" in page
+    for name in ["truncated.parquet", "image.csv", "no_pc2.csv"]:
+        assert f"<code>{name}</code> <span class=\"kind\">input</span>" in errors
+    work = page[page.index('id="worklist"'):page.index('id="timeline-section"')]
+    faulty_rows = ok[ok.status == "faulty"]
+    assert re.findall(r'<tr class="work" data-valve="(\w+)" data-cause="(\w+)"', work) == \
+        sorted(zip(faulty_rows.valve, faulty_rows.cause))
     links = re.findall(r'href="([^"]+)"', page)
     assert not [u for u in links if "://" in u]
     assert "<script src" not in page and "<link" not in page
-    report_links = [u for u in links if u.endswith("report.html")]
+    report_links = {u[6] for u in data["units"] if u[6]}
     assert len(report_links) == 3
-    for u in report_links:
+    for u in report_links | {unquote(x) for x in links if x.endswith("report.html")}:
         assert (out / unquote(u)).is_file()
-    assert "Errors (3)" in page
     man = json.loads((out / "manifest.json").read_text())
     assert man["counts"] == {"faulty": 2, "healthy": 1, "undetermined": 0, "error": 3}
 

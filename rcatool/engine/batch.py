@@ -8,7 +8,7 @@ on every unit in worker processes and writes::
     DIR/reports/<unit>/report.json|.md|.html   same files as ``diagnose --output``
     DIR/units/<unit>.json                        per-unit completion record (resume)
     DIR/summary.parquet, DIR/summary.csv         one row per (input, window, valve)
-    DIR/index.html                               self-contained overview, faulty first
+    DIR/index.html                               overview: work list, timeline, table
     DIR/manifest.json                            run settings and the list of units
 
 Units of work
@@ -60,6 +60,7 @@ import dataclasses
 import datetime as _dt
 import json
 import math
+import numbers
 import os
 import re
 import shutil
@@ -72,14 +73,16 @@ from rcatool.version import __version__
 from rcatool.atomic import atomic_path, atomic_write_text
 from rcatool.errors import ConfigError, InputError, RcaError
 from rcatool.engine.executors import DaskExecutor, LocalExecutor, make_executor
-from rcatool.io.inputs import OUTPUT_MARKER, InputFile, discover, file_sha256
+from rcatool.io.inputs import OUTPUT_MARKER, InputFile, discover, file_sha256, input_root
+from rcatool.report.batch_data import unit_overview
 from rcatool.report.batch_index import unit_status, write_index
 
 __all__ = ["run_batch", "BatchResult", "parse_duration", "default_overlap", "plan_windows",
            "window_log", "run_unit", "scan_log", "LocalExecutor", "DaskExecutor",
            "SUMMARY_COLUMNS", "TIMING_COLUMNS", "RECORD_SCHEMA", "MANIFEST_SCHEMA"]
 
-RECORD_SCHEMA = "rcatool.batch-unit/1"
+#: Version 2 adds the unit's ``overview`` (episodes, warnings) the batch index page reads.
+RECORD_SCHEMA = "rcatool.batch-unit/2"
 MANIFEST_SCHEMA = "rcatool.batch/1"
 SCAN_SCHEMA = "rcatool.batch-scan/1"
 
@@ -90,12 +93,13 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "valve", "status", "cause", "parameter", "estimated_change", "unit_of_change",
     "relative_change", "detection_time_s", "detection_at", "onset_s", "onset_at",
     "confidence", "ambiguous_with", "warnings_count", "warnings", "error", "error_kind",
-    "input_sha256", "report", "tool_version", "elapsed_s", "episodes", "episodes_ended")
+    "input_sha256", "report", "tool_version", "elapsed_s", "episodes", "episodes_ended",
+    "change_std", "action")
 #: Columns that depend on the run's timing (excluded when comparing runs).
 TIMING_COLUMNS: tuple[str, ...] = ("elapsed_s",)
 
 _FLOAT_COLS = {"window_start_s", "window_end_s", "estimated_change", "relative_change",
-               "detection_time_s", "onset_s", "confidence", "elapsed_s"}
+               "detection_time_s", "onset_s", "confidence", "elapsed_s", "change_std"}
 _INT_COLS = {"window", "warnings_count", "episodes", "episodes_ended"}
 
 _MARGIN_S = 60.0  # extra overlap beyond baseline + warm-up + fit window [s]
@@ -306,7 +310,8 @@ def _rows_from_report(spec: dict, d, report: dict, report_rel: str) -> list[dict
             input_sha256=report["source"].get("sha256") or spec["sha256"], report=report_rel,
             episodes=sum(e["valve"] == v["valve"] for e in report.get("episodes", [])),
             episodes_ended=sum(e["valve"] == v["valve"] and e["status"] == "ended"
-                               for e in report.get("episodes", [])))
+                               for e in report.get("episodes", [])),
+            change_std=rc.get("change_std"), action=rc.get("action"))
         rows.append(row)
     return rows
 
@@ -348,6 +353,7 @@ def run_unit(spec: dict) -> dict:
     except FileNotFoundError:
         pass
     reports: dict[str, str] = {}
+    overview = {"episodes": [], "warnings": []}
     try:
         settings = spec["settings"]
         w = spec.get("window")
@@ -386,6 +392,7 @@ def run_unit(spec: dict) -> dict:
         main = "report.html" if "report.html" in reports else (
             "report.md" if "report.md" in reports else "report.json")
         rows = _rows_from_report(spec, d, report, f"reports/{spec['id']}/{main}")
+        overview = unit_overview(report)
         kind = ""
         if problem:
             kind = "internal"
@@ -395,8 +402,8 @@ def run_unit(spec: dict) -> dict:
     for r in rows:
         r["elapsed_s"] = elapsed
     record = {"schema": RECORD_SCHEMA, "id": spec["id"], "fingerprint": spec["fingerprint"],
-              "error_kind": kind, "reports": reports, "rows": rows, "elapsed_s": elapsed,
-              "finished_at": _now()}
+              "error_kind": kind, "reports": reports, "rows": rows, "overview": overview,
+              "elapsed_s": elapsed, "finished_at": _now()}
     atomic_write_text(rec_path, json.dumps(record, indent=1, allow_nan=False) + "\n")
     return record
 
@@ -449,8 +456,23 @@ class BatchResult:
 
 
 def _settings_dict(settings) -> dict:
-    from rcatool.diagnosis.result import _jsonable
-    return _jsonable(settings.to_dict())
+    return _plain(settings.to_dict())
+
+
+def _plain(x):
+    """A settings value as plain JSON data: tuples as lists, NaN/inf as None, numpy scalars unboxed."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, bool) or x is None or isinstance(x, str):
+        return x
+    if isinstance(x, numbers.Integral):
+        return int(x)
+    if isinstance(x, numbers.Real):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    return x
 
 
 def _same(a, b) -> bool:
@@ -695,7 +717,9 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     paths = {"summary_parquet": out / "summary.parquet", "summary_csv": out / "summary.csv",
              "index": out / "index.html", "manifest": out / "manifest.json"}
     write_summary(rows, columns, paths["summary_parquet"], paths["summary_csv"])
-    write_index(rows, out, paths["index"], skipped=skipped, window=win)
+    overviews = {sp["id"]: records[sp["id"]].get("overview") for sp in specs}
+    write_index(rows, out, paths["index"], skipped=skipped, window=win, overviews=overviews,
+                root=input_root(inputs, files))
     elapsed = time.perf_counter() - t_run
     manifest = {"schema": MANIFEST_SCHEMA, "tool_version": __version__, "finished_at": _now(),
                 "elapsed_s": elapsed, "inputs": [str(i) for i in inputs], "output": str(out),

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote
 
-__all__ = ["InputFile", "discover", "file_sha256", "safe_name", "partitions_of",
+__all__ = ["InputFile", "discover", "file_sha256", "safe_name", "partitions_of", "input_root",
            "LOG_SUFFIXES", "OUTPUT_MARKER"]
 
 #: File name endings read as logs when searching a directory.
@@ -152,3 +152,19 @@ def discover(inputs, *, exclude: list[str | os.PathLike] = ()) -> list[InputFile
         out.append(InputFile(path=path, name=n, partitions=partitions_of(path),
                              exists=absp not in missing_abs))
     return out
+
+
+def input_root(inputs, files) -> str:
+    """The common root directory of a batch's inputs (absolute), for showing paths relative to it.
+
+    A directory given as input is its own root; a file or glob contributes the
+    directories of the files it found. So ``batch plant/`` shows
+    ``date=2026-03-01/part-0.parquet``, and ``batch a/x.csv b/y.csv`` shows
+    ``a/x.csv`` and ``b/y.csv``.
+    """
+    dirs = [os.path.abspath(str(a)) for a in inputs if os.path.isdir(str(a))]
+    dirs += [os.path.dirname(f.abspath) for f in files]
+    if not dirs:
+        return os.path.abspath(os.curdir)
+    return os.path.commonpath(dirs)
+

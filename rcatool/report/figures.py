@@ -43,6 +43,7 @@ from matplotlib.ticker import LogLocator, NullLocator  # noqa: E402
 
 from rcatool.model.faults import CAUSE_IDS, CAUSES  # noqa: E402
 from rcatool.report.format import FLOW_FACTOR, FLOW_UNIT, display_unit  # noqa: E402
+from rcatool.report.palette import CAUSE_COLOURS  # noqa: E402
 
 __all__ = ["ReportFigure", "make_figures", "envelope", "zoom_window", "fig_temperatures",
            "fig_flow", "fig_residual", "fig_rca", "fig_estimates", "fig_timeline",
@@ -54,7 +55,7 @@ PIXELS = 900
 ZOOM_BEFORE_S = 10.0
 ZOOM_AFTER_S = 30.0
 
-# one palette for every figure (colour-blind-safe Okabe-Ito hues)
+# one palette for every figure (colour-blind-safe Okabe-Ito hues; causes in rcatool.report.palette)
 C_MEAS = "#9aa3ad"
 C_SMOOTH = "#0b5fa5"
 C_MODEL = "#e69f00"
@@ -63,8 +64,6 @@ C_DETECT = "#c0392b"
 C_ONSET = "#444444"
 C_ISOL = "#6a3d9a"
 C_BASE = "#2e8b57"
-CAUSE_COLOURS = {"stem_friction": "#0072b2", "pressure_drop": "#d55e00",
-                 "pneumatic_leak": "#009e73", "spring_stiffness": "#cc79a7"}
 #: Episode marks are coloured by valve.
 VALVE_COLOURS = {"process": "#d55e00", "utility": "#7b3294"}
 C_FIT = "#009e73"
