@@ -16,9 +16,13 @@ Episodes across units (:func:`valve_history`)
     (the valve returned to nominal); the units after its last sighting carry
     it (shown hatched). An episode of the same valve and cause seen again,
     in the same unit's overlapping window or in a later unit while it is
-    open, continues it (its size trend grows). A repair between two logs, or
-    inside a later log's baseline, is not visible in the data: such an
-    episode stays open, and the page says since when it was last seen. On an
+    open, continues it. A later log measures its change against a baseline
+    that already held the fault, so its size adds to the episode's
+    (relative changes multiply, :func:`compose`): an incipient fault cut into
+    hourly files grows hour by hour, and a later log's opposite change that
+    brings the size back near nominal is the repair. A repair between two
+    logs, or inside a later log's baseline, is not visible in the data: such
+    an episode stays open, and the page says since when it was last seen. On an
     input-order axis the inputs are not known to follow each other: there an
     episode is carried and continued only within its own input (its windows).
 """
@@ -31,7 +35,7 @@ from dataclasses import dataclass, field
 from rcatool.report.batch_data import EpisodeView, UnitView, epoch_of, partition_time
 
 __all__ = ["Axis", "Placed", "Chain", "Segment", "place_units", "valve_history",
-           "valve_segments", "latest_units"]
+           "valve_segments", "latest_units", "compose", "RETURN_FRACTION"]
 
 #: Episodes closer than this fraction of the axis span are the same one seen twice.
 JOIN_FRACTION = 0.005
@@ -201,12 +205,14 @@ def _place_in_order(units: list[UnitView]) -> list[Placed]:
 class Chain:
     """One fault episode of one valve across the units that saw or carried it.
 
-    ``x_start`` is the onset, ``x_seen`` the last time a unit reported it
-    active (or its end when repaired), ``x_last`` the end of the last unit
-    it is carried through; ``ended`` tells a seen repair at ``x_seen``.
-    ``trend`` is ``(x, estimated_change)`` in time order as the units
-    reported it; ``latest`` the last sighting. ``carried`` lists the
-    ``(x0, x1, unit)`` stretches of units that did not see it.
+    ``x_start`` is the onset, ``x_seen`` the last time a unit saw it (its end
+    when repaired), ``x_last`` the end of the last unit it is carried
+    through; ``ended`` tells a seen repair at ``x_seen`` (``returned``: by a
+    later log's opposite change, see :func:`valve_history`). ``size`` [the
+    cause's unit] is the change from nominal composed over the logs that saw
+    it (``pieces``), ``trend`` its ``(x, size)`` history; ``latest`` the
+    last sighting. ``carried`` lists the ``(x0, x1, unit)`` stretches of
+    units that did not see it.
     """
 
     valve: str
@@ -219,14 +225,25 @@ class Chain:
     first_unit: UnitView
     last_unit: UnitView
     first: EpisodeView
+    size: float | None = None
+    nominal: float | None = None
+    prior: float = 0.0
+    pieces: int = 1
+    returned: bool = False
     trend: list[tuple[float, float]] = field(default_factory=list)
     carried: list[tuple[float, float, UnitView]] = field(default_factory=list)
+    returns: list[tuple[str, float]] = field(default_factory=list)
     sightings: int = 1
 
     @property
     def open(self) -> bool:
         """Not seen ended: the valve is taken to be faulty still."""
         return not self.ended
+
+    @property
+    def relative(self) -> float | None:
+        """``size`` relative to the nominal value [-]."""
+        return self.size / self.nominal if self.size is not None and self.nominal else None
 
     @property
     def growing(self) -> bool:
@@ -236,6 +253,29 @@ class Chain:
         a, b = abs(self.trend[0][1]), abs(self.trend[-1][1])
         std = self.latest.change_std or 0.0
         return b - a > max(2.0 * std, 0.05 * max(a, 1e-300))
+
+
+#: A later log's change that brings the composed size within this fraction of nominal is a repair.
+RETURN_FRACTION = 0.25
+
+
+def _nominal(e: EpisodeView) -> float | None:
+    if e.estimated_change and e.relative_change:
+        return e.estimated_change / e.relative_change
+    return None
+
+
+def compose(prior: float, change: float, nominal: float | None) -> float:
+    """The change from nominal after ``change`` on top of ``prior`` [unit].
+
+    A log's change is relative to its own baseline, which may hold the
+    ``prior`` change; relative changes multiply (``(1+a)(1+b)-1``: a flow gain
+    ``sqrt(dP)`` or a stiffness scales), so ``-33 %`` then ``+50 %`` is back at
+    nominal. Without a nominal value the changes add.
+    """
+    if nominal:
+        return prior + change + prior * change / nominal
+    return prior + change
 
 
 def _synthetic_episode(u: UnitView, valve: str) -> EpisodeView | None:
@@ -265,7 +305,16 @@ def _episodes_of(u: UnitView, valve: str) -> list[EpisodeView]:
 
 
 def valve_history(placed: list[Placed], valve: str, axis: Axis) -> list[Chain]:
-    """The valve's fault episodes across the batch (see the module docstring), in onset order."""
+    """The valve's fault episodes across the batch, in onset order.
+
+    See the module docstring. A sighting continues a chain in one of two
+    ways: a *second view* (a unit that began before the chain was last seen,
+    e.g. an overlapping window) replaces the latest sighting's size; a *later
+    log* (it began after, so its baseline held the fault) adds its change on
+    top (:func:`compose`). A later log's change that brings the composed size
+    back within :data:`RETURN_FRACTION` of nominal is the repair: the chain
+    ends at its onset, and that sighting is not drawn as a fault.
+    """
     tol = JOIN_FRACTION * (axis.hi - axis.lo)
     in_time = axis.kind == "time"
     chains: list[Chain] = []
@@ -278,23 +327,17 @@ def valve_history(placed: list[Placed], valve: str, axis: Axis) -> list[Chain]:
                 xs = p.x(e.onset_s)
                 xe = p.x(e.end_s) if e.end_s is not None else p.x1
                 c = _match([c for c in chains if in_time or c.last_unit.order == u.order],
-                           e.cause, xs, tol)
-                pts = [(p.x(t), ch) for t, ch in e.trend] or (
-                    [(xs, e.estimated_change)] if e.estimated_change is not None else [])
+                           e.cause, xs, p.x0, tol)
                 if c is None:
                     c = Chain(valve=valve, cause=e.cause, x_start=xs, x_seen=xe, x_last=xe,
                               ended=not e.active, latest=e, first_unit=u, last_unit=u, first=e,
-                              trend=pts)
+                              size=e.estimated_change, nominal=_nominal(e),
+                              trend=[(p.x(t), ch) for t, ch in e.trend] or (
+                                  [(xs, e.estimated_change)]
+                                  if e.estimated_change is not None else []))
                     chains.append(c)
                 else:
-                    _trim_carried(c, xs)
-                    c.x_start = min(c.x_start, xs)
-                    c.x_seen = max(c.x_seen, xe)
-                    c.x_last = max(c.x_last, xe)
-                    c.ended = not e.active
-                    c.latest, c.last_unit = e, u
-                    c.sightings += 1
-                    c.trend = _merge_trend(c.trend, pts)
+                    _continue(c, p, e, xs, xe, later=p.x0 >= c.x_seen - tol)
                 touched.add(id(c))
         for c in chains:  # open episodes this unit did not see: carried through it
             if c.open and id(c) not in touched and p.x1 > c.x_last and \
@@ -304,17 +347,56 @@ def valve_history(placed: list[Placed], valve: str, axis: Axis) -> list[Chain]:
     return sorted(chains, key=lambda c: c.x_start)
 
 
-def _match(chains: list[Chain], cause, xs: float, tol: float) -> Chain | None:
-    """The chain a new sighting continues: an open one of that cause, or one it overlaps."""
+def _continue(c: Chain, p: Placed, e: EpisodeView, xs: float, xe: float, later: bool) -> None:
+    """Add a sighting ``e`` (in unit ``p``) to chain ``c``: a later log's change, or a second view."""
+    _trim_carried(c, xs)
+    c.nominal = c.nominal or _nominal(e)
+    change = e.estimated_change
+    if later and c.open:
+        if xs > c.x_last:   # this log's baseline held the fault: carried until it sees it again
+            c.carried.append((c.x_last, xs, p.unit))
+            c.x_last = xs
+        before = c.size
+        prior = before if before is not None else 0.0
+        after = compose(prior, change, c.nominal) if change is not None else before
+        if before and after is not None and abs(after) <= RETURN_FRACTION * abs(before):
+            c.ended = c.returned = True          # back near nominal: the repair
+            c.x_seen = c.x_last = xs
+            c.last_unit = p.unit
+            c.returns.append((p.unit.id, e.onset_s))
+            c.trend.append((xs, after))
+            return
+        c.prior, c.pieces = prior, c.pieces + 1
+    else:
+        prior = c.prior
+    if change is not None:
+        c.size = compose(prior, change, c.nominal)
+    pts = [(p.x(t), compose(prior, ch, c.nominal)) for t, ch in e.trend]
+    if not pts and c.size is not None:
+        pts = [(xs, c.size)]
+    c.trend = _merge_trend(c.trend, pts)
+    c.x_start = min(c.x_start, xs)
+    c.x_seen = max(c.x_seen, xe)
+    c.x_last = max(c.x_last, xe)
+    c.ended = not e.active
+    c.latest, c.last_unit = e, p.unit
+    c.sightings += 1
+
+
+def _match(chains: list[Chain], cause, xs: float, x0: float, tol: float) -> Chain | None:
+    """The chain a sighting continues: an open one of its cause, or an ended one it views again."""
     for c in reversed(chains):
-        if c.cause == cause and (c.open or xs <= c.x_seen + tol):
+        if c.cause != cause:
+            continue
+        if c.open or (xs <= c.x_seen + tol and x0 < c.x_seen - tol):
             return c
     return None
 
 
 def _trim_carried(c: Chain, xs: float) -> None:
-    """A carried stretch the chain is seen again in is no longer carried."""
-    c.carried = [(a, b, u) for a, b, u in c.carried if b <= xs]
+    """A carried stretch the chain is seen again in is no longer carried (they are in time order)."""
+    while c.carried and c.carried[-1][1] > xs:
+        c.carried.pop()
 
 
 def _merge_trend(old, new):
@@ -349,6 +431,7 @@ class Segment:
 
 def valve_segments(placed: list[Placed], valve: str, chains: list[Chain]) -> list[Segment]:
     """Every unit's status stretches for the valve, the episodes inside them and the carried parts."""
+    returns = {r for c in chains for r in c.returns}
     segs: list[Segment] = []
     for p in placed:
         u = p.unit
@@ -362,6 +445,8 @@ def valve_segments(placed: list[Placed], valve: str, chains: list[Chain]) -> lis
         if v.status == "undetermined":
             continue
         for e in _episodes_of(u, valve):
+            if (u.id, e.onset_s) in returns:     # a later log's view of the repair
+                continue
             xs = max(p.x(e.onset_s), p.x0)
             xe = min(p.x(e.end_s), p.x1) if e.end_s is not None else p.x1
             segs.append(Segment(xs, max(xe, xs), "faulty", e.cause, u))

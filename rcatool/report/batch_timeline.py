@@ -162,16 +162,20 @@ def chain_title(c: Chain, axis: Axis) -> str:
     e = c.latest
     cause = CAUSES[c.cause].title if c.cause in CAUSES else "cause not narrowed"
     parts = [f"{c.valve} valve: {cause}", f"since {axis.label(c.x_start)}"]
-    if c.ended:
+    if c.returned:
+        parts.append(f"back to nominal at {axis.label(c.x_seen)} (a later log's opposite change)")
+    elif c.ended:
         parts.append(f"repaired at {axis.label(c.x_seen)}")
     elif c.x_last > c.x_seen:
         parts.append(f"last seen {axis.label(c.x_seen)}, carried to {axis.label(c.x_last)}")
-    size = size_text(e.estimated_change, e.unit, e.relative_change)
+    size = size_text(c.size, e.unit, c.relative)
     if e.change_std is not None:
         size += f" ± {fmt_quantity(e.change_std, e.unit)} (1σ)"
     parts.append(f"size {size}")
     if c.growing:
         parts.append(f"growing from {fmt_quantity(c.trend[0][1], e.unit, signed=True)}")
+    if c.pieces > 1:
+        parts.append(f"size composed over {c.pieces} logs, each against its own baseline")
     if c.sightings > 1:
         parts.append(f"seen by {c.sightings} units")
     return "; ".join(parts)
@@ -228,7 +232,7 @@ def _bar_svg(b: _Bar, axis: Axis, y: float) -> str:
                          f'height="{h + 2}" class="repair"/>')
         if c.growing:
             parts.append(_trend_svg(c, axis, yb, h))
-        label = size_text(c.latest.estimated_change, c.latest.unit)
+        label = size_text(c.size, c.latest.unit)
         if b.px1 - b.px0 > 7 * len(label) + 16:
             parts.append(f'<text x="{b.px0 + 4:.1f}" y="{yb + h - 4:.1f}" class="barlabel">'
                          f"{html.escape(label)}{' ↗' if c.growing else ''}</text>")

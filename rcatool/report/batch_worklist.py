@@ -67,13 +67,14 @@ def _since(c: Chain, axis: Axis) -> str:
 
 def _trend(c: Chain) -> str:
     e = c.latest
+    logs = f", over {c.pieces} logs" if c.pieces > 1 else ""
     if c.growing:
         return (f"growing: {fmt_quantity(c.trend[0][1], e.unit, signed=True)} → "
                 f"{fmt_quantity(c.trend[-1][1], e.unit, signed=True)} "
-                f"({len(c.trend)} estimates)")
+                f"({len(c.trend)} estimates{logs})")
     if e.kind == "incipient":
-        return "incipient (drift), not growing"
-    return "steady" if len(c.trend) > 1 else "one estimate"
+        return f"incipient (drift), not growing{logs}"
+    return ("steady" + logs) if len(c.trend) > 1 else "one estimate"
 
 
 def _last_seen(c: Chain, axis: Axis, latest: set[str]) -> str:
@@ -81,7 +82,7 @@ def _last_seen(c: Chain, axis: Axis, latest: set[str]) -> str:
     where = u.input + (f" window #{u.window}" if u.window is not None else "")
     if u.id in latest:
         return f"in the latest log ({where})"
-    n = len({unit.id for _, _, unit in c.carried})
+    n = len({unit.id for a, _, unit in c.carried if a >= c.x_seen})   # after the last sighting
     text = f"last seen in {where}"
     if axis.kind == "order":
         return text + " (the inputs have no times: no later log is known to follow it)"
@@ -99,7 +100,7 @@ def work_list(valves: list[str], chains: dict[str, list[Chain]], placed: list[Pl
         latest = {p.unit.id for p in latest_units(placed, v)}
         for c in sorted((c for c in chains.get(v, []) if c.open), key=lambda c: c.x_start):
             e = c.latest
-            size = size_text(e.estimated_change, e.unit, e.relative_change)
+            size = size_text(c.size, e.unit, c.relative)
             if e.change_std is not None:
                 size += f" ± {fmt_quantity(e.change_std, e.unit)} (1σ)"
             items.append(WorkItem(
