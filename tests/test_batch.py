@@ -287,6 +287,25 @@ def test_resume_reruns_changed_inputs(logs_dir, tmp_path):
     res = _batch([src, "-o", out, "--format", "json", "-j", 1, "--resume",
                   "--false-alarm-rate", "0.01"], code=0)
     assert "earlier run" not in res.output
+    # every unit resumed: the overview page still has the faulty unit's episode from its record
+    page_before = (out / "index.html").read_text()
+    res = _batch([src, "-o", out, "--format", "json", "-j", 1, "--resume",
+                  "--false-alarm-rate", "0.01"], code=0)
+    assert "2 from an earlier run" in res.output
+    work = re.findall(r'<tr class="work" data-valve="(\w+)"', (out / "index.html").read_text())
+    assert work == ["process"] and work == re.findall(r'<tr class="work" data-valve="(\w+)"',
+                                                      page_before)
+    # a record of the previous schema (no overview) is re-run, not misread
+    rec_path = out / "units" / "one.parquet.json"
+    rec = json.loads(rec_path.read_text())
+    assert rec["schema"] == "rcatool.batch-unit/2" and rec["overview"]["episodes"]
+    rec["schema"] = "rcatool.batch-unit/1"
+    del rec["overview"]
+    rec_path.write_text(json.dumps(rec))
+    res = _batch([src, "-o", out, "--format", "json", "-j", 1, "--resume",
+                  "--false-alarm-rate", "0.01"], code=0)
+    assert "1 from an earlier run" in res.output
+    assert json.loads(rec_path.read_text())["schema"] == "rcatool.batch-unit/2"
 
 
 def _records(units: Path) -> list[Path]:

@@ -265,9 +265,10 @@ def test_errors_have_their_own_section_with_the_readers_message():
     day4 = T0 + dt.timedelta(days=3, hours=12)
     assert _status_at(placed, chains, axis, "process", day4)[0] == "error"
     assert _status_at(placed, chains, axis, "utility", day4)[0] == "error"
-    # the leak is carried on through the unreadable day
-    assert [u.id for _, _, u in chains["utility"][0].carried] == \
-        ["date=2026-03-03__part-0.parquet", "bad"]
+    # the leak goes on through the unreadable day (which saw nothing, so it is not "carried")
+    leak = chains["utility"][0]
+    assert leak.open and leak.x_last == pytest.approx(T0.timestamp() + 4 * DAY)
+    assert [u.id for _, _, u in leak.carried] == ["date=2026-03-03__part-0.parquet"]
 
 
 def test_ten_thousand_units_stay_a_few_megabytes_and_a_bounded_figure():

@@ -29,7 +29,9 @@ Episodes across units (:func:`valve_history`)
 
 from __future__ import annotations
 
+import bisect
 import datetime as _dt
+import itertools
 from dataclasses import dataclass, field
 
 from rcatool.report.batch_data import EpisodeView, UnitView, epoch_of, partition_time
@@ -81,13 +83,19 @@ def _tz_name(tz) -> str:
 
 @dataclass(frozen=True)
 class Placed:
-    """A unit on the axis: it covers ``[x0, x1]``; its log second ``t`` is at ``offset + scale t``."""
+    """A unit on the axis: it covers ``[x0, x1]``; its log second ``t`` is at ``offset + scale t``.
+
+    ``vague``: an unreadable file placed only by its partition's whole span
+    (where in that span its data lay is unknown); only placed where no other
+    unit covers any of that span (say, a missing day among daily files).
+    """
 
     unit: UnitView
     x0: float
     x1: float
     offset: float
     scale: float
+    vague: bool = False
 
     def x(self, t_s: float) -> float:
         return self.offset + self.scale * t_s
@@ -126,8 +134,8 @@ def place_units(units: list[UnitView]) -> tuple[Axis, list[Placed]]:
                 f"so each of the {n_inputs} inputs takes one slot (in batch order) and its "
                 "windows sit within it by their seconds; slot widths are not durations.")
     if unplaced:
-        note += (f" {unplaced} unit(s) that could not be read carry no time and are not on the "
-                 "timeline (see Errors).")
+        note += (f" {unplaced} unreadable unit(s) are not on the timeline: they carry no time, "
+                 "or only a partition that other units cover (see Errors).")
     slots: tuple[str, ...] = ()
     if source == "order":
         names: dict[int, str] = {}
@@ -158,7 +166,8 @@ def _place_in_time(units: list[UnitView], parts: dict) -> list[Placed]:
     for u in units:
         if u.start_s is not None:
             first[u.order] = min(first.get(u.order, u.start_s), u.start_s)
-    out = []
+    out: list[Placed] = []
+    vague: list[Placed] = []
     for u in units:
         start = epoch_of(u.start_at)
         if start is not None and u.start_s is not None and u.end_s is not None:
@@ -172,8 +181,15 @@ def _place_in_time(units: list[UnitView], parts: dict) -> list[Placed]:
         if u.start_s is not None and u.end_s is not None:
             t0 = p0 - first[u.order]
             out.append(Placed(u, t0 + u.start_s, t0 + u.end_s, t0, 1.0))
-        else:  # an unreadable file: its partition's time
-            out.append(Placed(u, p0, p0 + length, p0, 1.0))
+        else:  # an unreadable file: its partition's time, when no other unit tells that time
+            vague.append(Placed(u, p0, p0 + length, p0, 1.0, vague=True))
+    spans = sorted((p.x0, p.x1) for p in out)
+    starts = [a for a, _ in spans]
+    reach = list(itertools.accumulate((b for _, b in spans), max))
+    for p in vague:
+        k = bisect.bisect_left(starts, p.x1)          # units starting before its end
+        if k == 0 or reach[k - 1] <= p.x0:            # ... none reaching into it
+            out.append(p)
     return out
 
 
@@ -342,7 +358,8 @@ def valve_history(placed: list[Placed], valve: str, axis: Axis) -> list[Chain]:
         for c in chains:  # open episodes this unit did not see: carried through it
             if c.open and id(c) not in touched and p.x1 > c.x_last and \
                     (in_time or c.last_unit.order == u.order):
-                c.carried.append((max(p.x0, c.x_last), p.x1, u))
+                if v is not None:   # an unreadable file saw nothing: its error shows there
+                    c.carried.append((max(p.x0, c.x_last), p.x1, u))
                 c.x_last = p.x1
     return sorted(chains, key=lambda c: c.x_start)
 
@@ -419,7 +436,10 @@ def latest_units(placed: list[Placed], valve: str) -> list[Placed]:
 
 @dataclass(frozen=True)
 class Segment:
-    """A stretch ``[x0, x1]`` of one valve's status, from one unit (``carried``: see Chain)."""
+    """A stretch ``[x0, x1]`` of one valve's status, from one unit.
+
+    ``carried``: a fault the unit did not see (see :class:`Chain`).
+    """
 
     x0: float
     x1: float

@@ -61,7 +61,7 @@ def group_notes(units: list[UnitView]) -> tuple[list[NoteGroup], dict[str, list[
 
 
 def _when(p: Placed | None, axis: Axis) -> str:
-    if p is None:
+    if p is None or p.vague:
         return ""
     u = p.unit
     if axis.kind == "time":

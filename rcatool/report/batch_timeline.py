@@ -227,7 +227,7 @@ def _bar_svg(b: _Bar, axis: Axis, y: float) -> str:
             parts.append(f'<rect x="{seen1:.1f}" y="{yb:.1f}" width="{b.px1 - seen1:.1f}" '
                          f'height="{h}" rx="3" fill="url(#carry-{c.cause or "unknown"})" '
                          f'stroke="{col}" stroke-width="1"/>')
-        if c.ended:  # the repair the data showed
+        if c.ended and seen1 - b.px0 >= 6.0:  # the repair the data showed (on bars wide enough)
             parts.append(f'<rect x="{max(seen1 - 2.5, b.px0):.1f}" y="{yb - 1:.1f}" width="2.5" '
                          f'height="{h + 2}" class="repair"/>')
         if c.growing:
@@ -296,7 +296,7 @@ def render_timeline(axis: Axis, valves: list[str], strips: dict[str, list[Cell]]
             body.append(_bar_svg(b, axis, y))
         y += lanes * LANE_H + 2
         body.append(f'<text x="{LEFT - 6}" y="{y + STRIP_H - 4:.1f}" class="vsub">status</text>')
-        body.append('<g class="strip">')
+        body.append('<g class="strip" shape-rendering="crispEdges">')
         body.extend(_strip_svg(strips.get(v, []), axis, y, buckets))
         body.append("</g></g>")
         y += STRIP_H + GAP

@@ -143,7 +143,7 @@ def render_work_list(items: list[WorkItem]) -> str:
             f"<td>{html.escape(it.trend)}</td><td>{conf}</td>"
             f"<td>{html.escape(it.action)}</td>"
             f"<td><small>{html.escape(it.last_seen)}</small>{rep}</td></tr>")
-    head = "".join(f"<th>{h}</th>" for h in ("Valve", "Cause", "Size (latest)", "Since",
+    head = "".join(f"<th>{h}</th>" for h in ("Valve", "Cause", "Size now", "Since",
                                               "Trend", "Confidence", "Maintenance action",
                                               "Evidence"))
     return (f'<table id="worklist"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}'
