@@ -37,7 +37,8 @@ h2 .count{color:var(--muted);font-weight:400;font-size:.9em}
 .counts span{background:var(--bg2);border-radius:6px;padding:6px 12px;font-size:.92em}
 .counts b{font-size:1.2em;margin-right:4px}
 .counts .c-faulty{border-left:5px solid #c0392b}.counts .c-error{border-left:5px solid #3d3d3d}
-.counts .c-undetermined{border-left:5px solid #d4c200}.counts .c-healthy{border-left:5px solid #8fb59a}
+.counts .c-undetermined{border-left:5px solid #d4c200}
+.counts .c-healthy{border-left:5px solid #8fb59a}
 .counts .c-work{border-left:5px solid #c0392b;background:#fdecea}
 small,.small{color:var(--muted);font-size:.84em}
 table{border-collapse:collapse;width:100%;font-size:.9em}
@@ -145,22 +146,25 @@ function keep(u, i) {
   if (S.q && HAY[i].indexOf(S.q) < 0) return false;
   return true;
 }
+function when(u) { return u[4] == null ? 1e300 : u[4]; }
 function vrank(u, j) { var v = u[10][j]; return v ? RANK[v[0]] * 10 + (v[1] ? 0 : 1) : 99; }
 function cmp(a, b) {
   var ua = U[a], ub = U[b], r = 0;
   if (S.sort === "input") r = ua[0] < ub[0] ? -1 : ua[0] > ub[0] ? 1 : (ua[2] || 0) - (ub[2] || 0);
-  else if (S.sort === "when") r = (ua[4] == null ? 1e300 : ua[4]) - (ub[4] == null ? 1e300 : ub[4]);
+  else if (S.sort === "when") r = when(ua) - when(ub);
   else if (S.sort === "status") r = RANK[ua[5]] - RANK[ub[5]];
   else if (S.sort === "notes") r = ub[7].length - ua[7].length;
   else r = vrank(ua, +S.sort) - vrank(ub, +S.sort);
-  if (r === 0 && S.sort !== "when") r = (ua[4] == null ? 1e300 : ua[4]) - (ub[4] == null ? 1e300 : ub[4]);
+  if (r === 0 && S.sort !== "when") r = when(ua) - when(ub);
   if (r === 0) r = a - b;
   return r * S.dir;
 }
 function verdict(v) {
   if (!v) return "";
   var h = '<span class="st st-' + esc(v[0]) + '">' + esc(v[0]) + "</span>";
-  if (v[1]) h += ' <i class="sw" style="background:' + (CAUSE[v[1]] || UNKNOWN) + '"></i>' + esc(v[1]);
+  if (v[1]) {
+    h += ' <i class="sw" style="background:' + (CAUSE[v[1]] || UNKNOWN) + '"></i>' + esc(v[1]);
+  }
   if (v[2]) h += " " + esc(v[2]);
   if (v[3] != null) h += ' <small>conf ' + v[3].toFixed(2) + "</small>";
   if (v[4]) h += ' <small>' + v[4] + " episode" + (v[4] > 1 ? "s" : "") + "</small>";
@@ -249,7 +253,9 @@ document.getElementById("f-cause").addEventListener("change", function (e) {
 var timer = null;
 document.getElementById("f-q").addEventListener("input", function (e) {
   clearTimeout(timer);
-  timer = setTimeout(function () { S.q = e.target.value.trim().toLowerCase(); S.page = 0; render(); }, 120);
+  timer = setTimeout(function () {
+    S.q = e.target.value.trim().toLowerCase(); S.page = 0; render();
+  }, 120);
 });
 document.querySelectorAll("#units th[data-sort]").forEach(function (th) {
   th.addEventListener("click", function () {

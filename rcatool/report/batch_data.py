@@ -23,7 +23,7 @@ import os
 import re
 from dataclasses import dataclass
 
-__all__ = ["EpisodeView", "ValveView", "UnitView", "unit_overview", "build_units",
+__all__ = ["EpisodeView", "ValveView", "UnitView", "unit_overview", "build_units", "unit_status",
            "relative_input", "partition_time", "epoch_of", "TREND_POINTS", "VALVES"]
 
 #: Size estimates kept per episode in the unit record (first, last and evenly spaced between).
@@ -203,7 +203,8 @@ def _relative_text(text: str, root: str | None) -> str:
     return text.replace(root.rstrip(os.sep) + os.sep, "")
 
 
-def _status(rows: list[dict]) -> str:
+def unit_status(rows: list[dict]) -> str:
+    """A unit's status from its valves' rows, the worst of: error, faulty, undetermined, healthy."""
     st = {r.get("status") for r in rows}
     for s in ("error", "faulty", "undetermined"):
         if s in st:
@@ -275,7 +276,7 @@ def build_units(rows: list[dict], overviews: dict | None = None,
             order=order.setdefault(r0["input"], len(order)), partitions=parts,
             window=None if window is None or (isinstance(window, float) and math.isnan(window))
             else int(window),
-            status=_status(rs), valves=tuple(_valve_view(r) for r in rs if r.get("valve")),
+            status=unit_status(rs), valves=tuple(_valve_view(r) for r in rs if r.get("valve")),
             start_s=_num(r0.get("window_start_s")), end_s=_num(r0.get("window_end_s")),
             start_at=r0.get("window_start_at") or None,
             episodes=tuple(e for e in eps if e is not None),

@@ -123,7 +123,8 @@ def place_units(units: list[UnitView]) -> tuple[Axis, list[Placed]]:
     offset = _common_offset([u.start_at for u in stamped])
     by_part = sum(1 for u in ran if epoch_of(u.start_at) is None)
     if source == "timestamps":
-        note = f"Time axis: the logs' own timestamps ({_tz_name(_dt.timezone(_dt.timedelta(seconds=offset)))})."
+        tz = _dt.timezone(_dt.timedelta(seconds=offset))
+        note = f"Time axis: the logs' own timestamps ({_tz_name(tz)})."
     elif source == "partitions":
         note = ("Time axis: the logs' timestamps where they have them, else their hive partition "
                 f"values ({by_part} of {len(ran)} logs without timestamps are taken to start at "
@@ -365,7 +366,7 @@ def valve_history(placed: list[Placed], valve: str, axis: Axis) -> list[Chain]:
 
 
 def _continue(c: Chain, p: Placed, e: EpisodeView, xs: float, xe: float, later: bool) -> None:
-    """Add a sighting ``e`` (in unit ``p``) to chain ``c``: a later log's change, or a second view."""
+    """Add sighting ``e`` (in unit ``p``) to chain ``c``: a later log's change or a second view."""
     _trim_carried(c, xs)
     c.nominal = c.nominal or _nominal(e)
     change = e.estimated_change
@@ -411,7 +412,7 @@ def _match(chains: list[Chain], cause, xs: float, x0: float, tol: float) -> Chai
 
 
 def _trim_carried(c: Chain, xs: float) -> None:
-    """A carried stretch the chain is seen again in is no longer carried (they are in time order)."""
+    """A carried stretch the chain is seen again in is no longer carried (time-ordered list)."""
     while c.carried and c.carried[-1][1] > xs:
         c.carried.pop()
 
@@ -450,7 +451,7 @@ class Segment:
 
 
 def valve_segments(placed: list[Placed], valve: str, chains: list[Chain]) -> list[Segment]:
-    """Every unit's status stretches for the valve, the episodes inside them and the carried parts."""
+    """Every unit's status stretches for the valve, the episodes in them, the carried parts."""
     returns = {r for c in chains for r in c.returns}
     segs: list[Segment] = []
     for p in placed:

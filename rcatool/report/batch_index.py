@@ -23,7 +23,7 @@ from pathlib import Path
 
 from rcatool.atomic import atomic_write_text
 from rcatool.report.batch_assets import CSP, CSS, PAGE_ROWS, SCRIPT
-from rcatool.report.batch_data import VALVES, UnitView, build_units
+from rcatool.report.batch_data import VALVES, UnitView, build_units, unit_status
 from rcatool.report.batch_history import place_units, valve_history, valve_segments
 from rcatool.report.batch_table import (data_script, group_notes, render_errors, render_notes,
                                         table_data)
@@ -34,15 +34,6 @@ from rcatool.version import __version__
 __all__ = ["write_index", "render_index", "unit_status"]
 
 _STATUSES = ("faulty", "error", "undetermined", "healthy")
-
-
-def unit_status(rows: list[dict]) -> str:
-    """A unit's status from its valves' rows: error, else faulty, else undetermined, else healthy."""
-    st = {r.get("status") for r in rows}
-    for s in ("error", "faulty", "undetermined"):
-        if s in st:
-            return s
-    return "healthy"
 
 
 def _now() -> str:

@@ -1,4 +1,4 @@
-"""The batch overview's timeline figure: per valve a status strip and its fault episodes (inline SVG).
+"""The batch overview's timeline: per valve a status strip and its fault episodes (inline SVG).
 
 The strip is decimated to at most :data:`BUCKETS` time buckets per valve;
 in each bucket the worst status wins (a seen fault, then an error, a
@@ -31,12 +31,12 @@ __all__ = ["BUCKETS", "Cell", "strip_cells", "render_timeline", "legend_html", "
 BUCKETS = 480
 WIDTH = 1000           # SVG user units (px at 100 %)
 LEFT = 150             # label column [px]
-RIGHT = 8
+RIGHT = 8              # right margin [px]
 LANE_H = 18            # one episode lane [px]
 STRIP_H = 16           # the status strip [px]
 GAP = 14               # between valves [px]
-AXIS_H = 22
-MAX_LANES = 3
+AXIS_H = 22            # the time axis' labels [px]
+MAX_LANES = 3          # episode lanes per valve (overlapping episodes of different causes)
 
 _RANK = {"no data": 0, "healthy": 1, "undetermined": 2, "carried": 3, "error": 4, "faulty": 5}
 
@@ -99,9 +99,14 @@ def _px(x: float, axis: Axis) -> float:
     return LEFT + (x - axis.lo) / (axis.hi - axis.lo) * (WIDTH - LEFT - RIGHT)
 
 
+def _carry_fill(cause: str | None) -> str:
+    """The hatch pattern of a carried fault of this cause (defined in :func:`_defs`)."""
+    return f"url(#carry-{cause if cause in CAUSE_COLOURS else 'unknown'})"
+
+
 def _fill(status: str, cause: str | None, carried: bool) -> str:
     if status == "faulty":
-        return f"url(#carry-{cause or 'unknown'})" if carried else cause_colour(cause)
+        return _carry_fill(cause) if carried else cause_colour(cause)
     if status == "no data":
         return "url(#nodata)"
     return STATUS_COLOURS.get(status, STATUS_COLOURS["no data"])
@@ -149,6 +154,7 @@ def _strip_svg(cells: list[Cell], axis: Axis, y: float, buckets: int) -> list[st
 
 
 def size_text(value: float | None, unit: str, rel: float | None = None) -> str:
+    """A change with its unit and, when known, relative to nominal: ``-20 kPa (-33 %)``."""
     if value is None:
         return "size n/a"
     text = fmt_quantity(value, unit, signed=True)
@@ -225,7 +231,7 @@ def _bar_svg(b: _Bar, axis: Axis, y: float) -> str:
                      f'height="{h}" rx="3" fill="{col}"/>')
         if c.x_last > c.x_seen:
             parts.append(f'<rect x="{seen1:.1f}" y="{yb:.1f}" width="{b.px1 - seen1:.1f}" '
-                         f'height="{h}" rx="3" fill="url(#carry-{c.cause or "unknown"})" '
+                         f'height="{h}" rx="3" fill="{_carry_fill(c.cause)}" '
                          f'stroke="{col}" stroke-width="1"/>')
         if c.ended and seen1 - b.px0 >= 6.0:  # the repair the data showed (on bars wide enough)
             parts.append(f'<rect x="{max(seen1 - 2.5, b.px0):.1f}" y="{yb - 1:.1f}" width="2.5" '
@@ -248,7 +254,8 @@ def _bar_svg(b: _Bar, axis: Axis, y: float) -> str:
     rep = b.chains[-1].last_unit.report
     body = "".join(parts) + f"<title>{html.escape(title)}</title>"
     kind = "ended" if all(ch.ended for ch in b.chains) else "open"
-    inner = f'<g class="episode {kind}" data-valve="{c.valve}" data-cause="{c.cause or ""}">{body}</g>'
+    inner = (f'<g class="episode {kind}" data-valve="{c.valve}" data-cause="{c.cause or ""}">'
+             f"{body}</g>")
     return f'<a href="{href(rep)}">{inner}</a>' if rep else inner
 
 
