@@ -24,7 +24,7 @@ import re
 from dataclasses import dataclass
 
 __all__ = ["EpisodeView", "ValveView", "UnitView", "unit_overview", "build_units", "unit_status",
-           "relative_input", "partition_time", "epoch_of", "TREND_POINTS", "VALVES"]
+           "decimate", "relative_input", "partition_time", "epoch_of", "TREND_POINTS", "VALVES"]
 
 #: Size estimates kept per episode in the unit record (first, last and evenly spaced between).
 TREND_POINTS = 24
@@ -59,10 +59,10 @@ def _compact_episode(e: dict) -> dict:
             "confidence": _num(e.get("confidence")),
             "ambiguous_with": list(e.get("ambiguous_with") or []),
             "trend": [[float(p["time_s"]), float(p["estimated_change"])]
-                      for p in _decimate(trend, TREND_POINTS)]}
+                      for p in decimate(trend, TREND_POINTS)]}
 
 
-def _decimate(items: list, n: int) -> list:
+def decimate(items: list, n: int) -> list:
     """At most ``n`` items: the first, the last and evenly spaced ones between."""
     if len(items) <= n:
         return list(items)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from urllib.parse import quote
 
 from rcatool.model.faults import CAUSES
+from rcatool.report.batch_data import decimate
 from rcatool.report.batch_history import Axis, Chain, Segment
 from rcatool.report.format import fmt_pct, fmt_quantity
 from rcatool.report.palette import CAUSE_COLOURS, STATUS_COLOURS, cause_colour
@@ -37,6 +38,7 @@ STRIP_H = 16           # the status strip [px]
 GAP = 14               # between valves [px]
 AXIS_H = 22            # the time axis' labels [px]
 MAX_LANES = 3          # episode lanes per valve (overlapping episodes of different causes)
+TREND_VERTICES = 200   # at most this many points of a size-trend line
 
 _RANK = {"no data": 0, "healthy": 1, "undetermined": 2, "carried": 3, "error": 4, "faulty": 5}
 
@@ -260,7 +262,7 @@ def _bar_svg(b: _Bar, axis: Axis, y: float) -> str:
 
 
 def _trend_svg(c: Chain, axis: Axis, y: float, h: float) -> str:
-    pts = c.trend
+    pts = decimate(c.trend, TREND_VERTICES)
     top = max(abs(v) for _, v in pts) or 1.0
     xy = " ".join(f"{_px(x, axis):.1f},{y + h - 1 - (h - 2) * abs(v) / top:.1f}" for x, v in pts)
     return f'<polyline points="{xy}" class="trend"/>'
