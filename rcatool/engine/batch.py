@@ -60,7 +60,6 @@ import dataclasses
 import datetime as _dt
 import json
 import math
-import numbers
 import os
 import re
 import shutil
