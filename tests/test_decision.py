@@ -80,14 +80,24 @@ def test_variance_inflation_when_the_best_fit_leaves_more_than_noise():
 
 
 def test_dismissed_only_with_power_else_undetermined():
+    from rcatool.diagnosis.decision import POWER, required_evidence
+    from rcatool.diagnosis.detection import norm_isf
     Js = {c: 995.0 for c in CAUSE_IDS}
-    # a material change of 0.010025 dP = 601.5 Pa; curvature c gives 601.5^2 c of evidence
     eta = confirm_threshold(4 * 100)
+    # confirmed with probability POWER when sqrt(lambda) = sqrt(eta) + z_POWER
+    assert required_evidence(eta) == pytest.approx((math.sqrt(eta) + norm_isf(1 - POWER)) ** 2)
+    assert POWER == 0.95 and norm_isf(0.05) == pytest.approx(1.644854, rel=1e-6)
+    # a reference change of 0.010025 dP = 601.5 Pa gives 601.5^2 c of evidence at curvature c
     strong = decide(_fits(Js, J0=1000.0, curvature=1.0), VALVE, 600, 100, 0.005)
-    assert strong.kind == "dismissed" and strong.power > eta
-    weak = decide(_fits(Js, J0=1000.0, curvature=1e-8), VALVE, 600, 100, 0.005)
-    assert weak.kind == "undetermined" and weak.power < eta
-    assert "cannot tell" in weak.reason or "too little data" in weak.reason
+    assert strong.kind == "dismissed" and strong.power > required_evidence(eta)
+    # the weakest cause bounds the claim: with one curvature for all, the smallest reference
+    # (the spring: k (1/0.995 - 1) = 30.6 N/m; friction's is a doubling, 1500 N s/m)
+    ref2 = min(material_change(VALVE, c, 0.005) ** 2 for c in CAUSE_IDS if c != "stem_friction")
+    assert ref2 == pytest.approx(material_change(VALVE, "spring_stiffness", 0.005) ** 2)
+    edge = required_evidence(eta) / ref2
+    weak = decide(_fits(Js, J0=1000.0, curvature=0.9 * edge), VALVE, 600, 100, 0.005)
+    assert weak.kind == "undetermined" and eta < weak.power < required_evidence(eta)
+    assert "cannot tell" in weak.reason
 
 
 def test_named_checks_later_and_immaterial():
@@ -99,8 +109,8 @@ def test_named_checks_later_and_immaterial():
     assert tiny.kind == "dismissed" and "accuracy" in tiny.reason
     assert immaterial(VALVE, _fit("stem_friction", 0.05 * VALVE.mu, 0.0), 0.005)
     assert not immaterial(VALVE, _fit("stem_friction", 0.2 * VALVE.mu, 0.0), 0.005)
-    assert [name for name, _ in CHECKS] == ["started_after_alarm", "not_a_change_point",
-                                            "immaterial", "without_power"]
+    assert [name for name, _ in CHECKS] == ["started_after_alarm", "too_little_before",
+                                            "not_a_change_point", "immaterial", "without_power"]
     assert all(why for _, why in CHECKS)
 
 

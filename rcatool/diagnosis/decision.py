@@ -21,11 +21,14 @@ out under their prior (:mod:`rcatool.diagnosis.nuisance`). Then:
    F^-1_chi2(1)(1 - ALPHA)``: the best cannot rule it out at level ALPHA. The
    confidence is the posterior weight ``exp(-G'_c/2)`` normalised over causes.
 5. A window that confirms nothing is **dismissed** (examined, no change) only
-   when the test had the power to see a change that matters: some cause's
-   smallest material change would have given ``G >= eta``. Otherwise the
-   window is **undetermined**: too little data after the alarm, a model that
-   misfits so much that nothing can be confirmed or dismissed, or commands
-   that do not excite the cause.
+   when the test had the power to see a change the detectors look for: for
+   every cause the window can show (friction only when the command moves),
+   a change of the reference size (the output-error rule's tuned shift as a
+   flow change; a doubling of friction) would have been confirmed with
+   probability POWER (``G ~ chi2(1, lambda)``: ``sqrt(lambda) >= sqrt(eta) + z``).
+   Otherwise the window is **undetermined**: too little data after the
+   alarm, a model that misfits so much that nothing can be confirmed or
+   dismissed, or command moves too small or few.
 
 The named checks (one function each, the same list for every log):
 """
@@ -37,16 +40,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rcatool.diagnosis.detection import chi2_ppf
+from rcatool.diagnosis.detection import CONFIRM_ALPHA, chi2_ppf, norm_isf
 from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
 from rcatool.model.faults import CAUSE_IDS, CAUSES, steady_flow_fraction
 from rcatool.model.plant import ValveParams
 
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
-           "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index"]
+           "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
+           "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
-ALPHA = 1e-3
+ALPHA = CONFIRM_ALPHA
 #: Onsets closer than this [s] are one hypothesis for the threshold's multiplicity, and
 #: the onset a fit can place a change to (the fluid's response time).
 ONSET_RESOLUTION_S = 1.0
@@ -56,6 +60,11 @@ MIN_FRICTION_FRACTION = 0.10
 #: Block length of the correlation (batch-means) factor of the variance [s]: a few
 #: command moves' responses, longer than the fluid's response to one.
 CORRELATION_BLOCK_S = 10.0
+#: A dismissal needs the test to confirm a reference change with this probability.
+POWER = 0.95
+#: The friction change a dismissal must have been able to see, as a fraction of nominal
+#: mu: a doubling (model.md sec. 6), the smallest friction fault the tool promises.
+FRICTION_REFERENCE_FRACTION = 1.0
 #: Above this variance inflation the undetermined reason names a model misfit.
 MISFIT_INFLATION = 4.0
 
@@ -118,14 +127,12 @@ def immaterial(valve: ValveParams, fit: CandidateFit, floor_fraction: float) -> 
 
 def not_a_change_point(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: float) -> str:
     """A change is a change *point* only if the data before its onset contradict it: when
-    the same cause, present over the whole window, fits as well, the model was already
-    wrong before the onset (a misfit, or a change older than the window)."""
+    the same cause, present over the whole window, fits as well although the data
+    before the onset would have shown the difference, the model was already wrong
+    before the onset (a misfit, or a change older than the window)."""
     prob = fits.problem
     if prob is None:
         return ""
-    if fit.onset_index - prob.a < int(round(ONSET_RESOLUTION_S / prob.ctx.dt)):
-        return (f"the fitted {fit.cause} change starts with the stretch, so no data before it "
-                "tell a change from a model that did not fit")
     ci = CAUSE_IDS.index(fit.cause)
     _, J_all, _, _ = prob.fit_delta(ci, 1, 0.0, start=fit.delta)
     if (J_all - fit.J) / kappa < eta1:
@@ -135,15 +142,40 @@ def not_a_change_point(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: 
     return ""
 
 
+def too_little_before(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: float) -> bool:
+    """The change-point test needs data before the onset that could tell the change from the
+    same change present all along (for friction: command moves): the distance between
+    the two hypotheses' transformed residuals, ``||w(Delta, t0) - w(Delta, start)||^2 /
+    kappa``, must reach eta_1; else the window must reach further back."""
+    prob = fits.problem
+    if prob is None:
+        return False
+    ci = CAUSE_IDS.index(fit.cause)
+    k = fit.onset_index - prob.a
+    if k < int(round(ONSET_RESOLUTION_S / prob.ctx.dt)):
+        return True
+    rn = fit.ramp_s / prob.ctx.dt
+    w_k, _ = prob.wres(ci, fit.delta, k, rn)
+    w_1, _ = prob.wres(ci, fit.delta, 1, rn)
+    return float((w_k - w_1) @ (w_k - w_1)) / kappa < eta1
+
+
+def required_evidence(eta: float) -> float:
+    """The expected evidence (noncentrality) ``lambda`` at which a change is confirmed with
+    probability POWER: ``G ~ chi2(1, lambda)``, so ``sqrt(lambda) = sqrt(eta) + z_POWER``."""
+    return (math.sqrt(eta) + norm_isf(1.0 - POWER)) ** 2
+
+
 def without_power(power: float, eta: float) -> bool:
-    """A window that confirms nothing is only examined if a change that matters would have
-    been confirmed in it."""
-    return power < eta
+    """A window that confirms nothing is only examined if a change the detectors look for
+    would have been confirmed in it (with probability POWER)."""
+    return power < required_evidence(eta)
 
 
 #: The checks, with their one-line rationale, in the order they apply.
 CHECKS = (
     ("started_after_alarm", started_after_alarm.__doc__.split("\n")[0]),
+    ("too_little_before", too_little_before.__doc__.split("\n")[0]),
     ("not_a_change_point", not_a_change_point.__doc__.split("\n")[0]),
     ("immaterial", immaterial.__doc__.split("\n")[0]),
     ("without_power", without_power.__doc__.split("\n")[0]),
@@ -157,8 +189,9 @@ class Verdict:
     """What the decision rule concluded about one window.
 
     ``kind``: ``confirmed`` (a change of ``best.cause``), ``dismissed`` (examined:
-    no change that matters), ``undetermined`` (the data cannot tell) or ``later``
-    (the change found starts after the alarm). ``candidates`` are the causes'
+    no change that matters), ``undetermined`` (the data cannot tell), ``later``
+    (the change found starts after the alarm) or ``short`` (a change, but too
+    little data before it in the window to call it one: judge a longer window). ``candidates`` are the causes'
     chosen fits (abrupt or ramp), best first, with their posterior ``score``;
     ``ambiguous_with`` the rivals the best cannot rule out. ``statistic`` is
     ``G_best``, ``threshold`` ``eta``, ``inflation`` ``kappa``, ``power`` the
@@ -212,7 +245,8 @@ def _information(fits: WindowFits, ci: int, onset: int) -> float:
 
 def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float,
            floor_fraction: float, reference_fraction: float | None = None,
-           evidence_from: int | None = None, block_s: float = CORRELATION_BLOCK_S) -> Verdict:
+           evidence_from: int | None = None, friction_alarm: bool = False,
+           block_s: float = CORRELATION_BLOCK_S) -> Verdict:
     """The verdict on a window (module doc).
 
     Parameters
@@ -231,10 +265,14 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
     reference_fraction : float, optional
         The flow change the detectors are tuned to see, as a fraction [-] (at least
         ``floor_fraction``, its default): the power of the test is its evidence
-        for a change that large ...
+        for a change that large (a flow-gain cause; friction: a doubling) ...
     evidence_from : int, optional
-        ... starting where the detector's evidence starts (its onset estimate,
-        window-local; default the alarm).
+        ... starting anywhere from where the detector's evidence starts (its onset
+        estimate, window-local; default the alarm) to the alarm.
+    friction_alarm : bool
+        The alarm came from the friction (move) test: a dismissal must then also
+        have had the power to see a doubling of friction; the level rules answer
+        for the flow-gain causes.
     """
     dt = fits.problem.ctx.dt if fits.problem is not None else 1.0
     n = max(fits.n, 1)
@@ -261,8 +299,22 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
                    if g - float(stats[order[k]]) < eta1)
     ref = max(floor_fraction, reference_fraction or 0.0)
     k_ev = alarm_rel if evidence_from is None else min(evidence_from, alarm_rel)
-    power = max(material_change(valve, cid, ref) ** 2 * _information(fits, ci, k_ev)
-                for ci, cid in enumerate(CAUSE_IDS)) / kappa
+
+    def reference(cid):
+        if CAUSES[cid].parameter == "mu":
+            return FRICTION_REFERENCE_FRACTION * valve.mu
+        return material_change(valve, cid, ref)
+
+    # could a change of each cause the alarm asks about, of the size the detectors are
+    # tuned to, starting anywhere the detector's evidence spans (its start, middle, the
+    # alarm), have been confirmed? The weakest of them bounds what a dismissal claims.
+    onsets = sorted({k_ev, (k_ev + alarm_rel) // 2, alarm_rel})
+    seen = [(cid, ci) for ci, cid in enumerate(CAUSE_IDS)
+            if not CAUSES[cid].needs_moving_command or (friction_alarm and fits.commands_moved)]
+    per_cause = {cid: max(reference(cid) ** 2 * _information(fits, ci, k) for k in onsets)
+                 / kappa for cid, ci in seen}
+    weakest = min(per_cause, key=per_cause.get)
+    power = per_cause[weakest]
 
     def verdict(kind, reason):
         return Verdict(kind=kind, reason=reason, best=best, candidates=cands,
@@ -273,9 +325,13 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
         why = started_after_alarm(best, alarm_rel, dt)
         if why:
             return verdict("later", why)
-        why = not_a_change_point(fits, best, kappa, eta1) if n_onsets > 1 else ""
-        if why:
-            return verdict("undetermined", why)
+        if n_onsets > 1:
+            if too_little_before(fits, best, kappa, eta1):
+                return verdict("short", f"too little data before the fitted {best.cause} change "
+                                        f"to tell it from a model that did not fit")
+            why = not_a_change_point(fits, best, kappa, eta1)
+            if why:
+                return verdict("undetermined", why)
         why = immaterial(valve, best, floor_fraction)
         if why:
             return verdict("dismissed", why)
@@ -288,10 +344,33 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
             why = ("too little data after the alarm to confirm or dismiss a change "
                    f"({((fits.window[1] - fits.window[0]) - alarm_rel) * dt:.1f} s)")
         else:
-            why = "the data cannot tell a change that matters from none here"
+            why = (f"the data cannot tell a {CAUSES[weakest].title} of the size the detectors "
+                   "look for from none here")
         return verdict("undetermined", why)
     return verdict("dismissed", f"no change beyond the nuisances (evidence {g:.1f} below the "
                                 f"threshold {eta:.1f})")
+
+
+def confirmation_index(prob: FitProblem, fit: CandidateFit, eta: float, kappa: float) -> int:
+    """First window-local sample after ``fit``'s onset at which the data confirm it: the
+    first end of growing windows (0.5 s after the onset, then 25 % longer each) at which its
+    evidence against no change reaches ``eta`` (Delta refitted, onset and ramp kept);
+    the window's end when none does before."""
+    n = prob.b - prob.a
+    dt = prob.ctx.dt
+    ci = CAUSE_IDS.index(fit.cause)
+    k = fit.onset_index - prob.a
+    rn = fit.ramp_s / dt
+    t = 0.5
+    while True:
+        e = k + max(2, int(round(t / dt)))
+        if e >= n:
+            return n - 1
+        w0, _ = prob.wres(ci, 0.0, k, rn, stop=e)
+        _, J, _, _ = prob.fit_delta(ci, k, rn, stop=e, start=fit.delta)
+        if (float(w0 @ w0) - J) / kappa >= eta:
+            return e - 1
+        t *= 1.25
 
 
 def isolation_index(prob: FitProblem, cands: tuple[CandidateFit, ...], alarm_rel: int,

@@ -55,6 +55,9 @@ __all__ = ["DetectionSettings", "ScaleThreshold", "FlowThresholds", "CusumModel"
 #: move test and the slow-drift CUSUM.
 BUDGET = {"median": 0.20, "cusum": 0.20, "output_error": 0.25, "move_test": 0.25,
           "slow_drift": 0.10}
+#: Probability that the decision rule (rcatool.diagnosis.decision) confirms a change in a
+#: window without one: the stated false-alarm rate is the detectors' alarm rate times it.
+CONFIRM_ALPHA = 1e-3
 #: A scale is calibrated only when the baseline holds this many of its windows.
 MIN_WINDOWS = 20
 #: CUSUM reference value kappa (half the whitened shift it is tuned to) and clip.
@@ -105,8 +108,16 @@ class DetectionSettings:
     warmup_s: float = 5.0
 
     def rate(self, rule: str) -> float:
-        """False alarms per hour [1/h] given to ``rule`` (a key of :data:`BUDGET`)."""
-        return BUDGET[rule] * self.false_alarm_rate_per_h
+        """Alarms per hour on healthy data [1/h] given to ``rule`` (a key of :data:`BUDGET`).
+
+        A detector's alarm is only a reason to look: the decision rule confirms a
+        change where there is none with probability CONFIRM_ALPHA. The level rules
+        overlap (a flow-gain change moves the flow and the temperature residuals
+        at once) and keep their share of the stated rate; the move test is the only
+        witness of friction and may alarm 1 / CONFIRM_ALPHA times as often.
+        """
+        rate = BUDGET[rule] * self.false_alarm_rate_per_h
+        return rate / CONFIRM_ALPHA if rule == "move_test" else rate
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ WINDOW_S = 3.0
 #: Samples before a move whose median is the residual's local level.
 PRE_N = 10
 #: Baseline moves needed to calibrate the per-move scores.
-MIN_BASELINE_MOVES = 12
+MIN_BASELINE_MOVES = 5
 #: A command change larger than this fraction of the nominal command is a move.
 MOVE_FRACTION = 1e-3
 #: Per-move friction estimates within this fraction of the nominal friction are
@@ -144,6 +144,7 @@ class MoveTest:
     center: float = 0.0
     spread: float = 1.0
     moves: list = field(default_factory=list)     # (global move index, score) of every move
+    norms: list = field(default_factory=list)     # ||w(s_m)|| of every distinct move scored
     h: float = field(init=False)
     window_n: int = field(init=False)
 
@@ -154,6 +155,8 @@ class MoveTest:
                             / (self.rate_per_h / 2.0))
         self.next = 0                 # first global sample not yet searched for moves
         self.last = -self.window_n    # last accepted move
+        self._seen: set = set()
+        self.baseline_stop = 0
         self.reset(0)
 
     def reset(self, at: int) -> None:
@@ -183,6 +186,7 @@ class MoveTest:
         """Score the baseline's moves up to global sample ``stop`` and, when there are at
         least MIN_BASELINE_MOVES, set the scores' centre and spread from them (a
         systematic per-move misfit of the model is then not taken for friction)."""
+        self.baseline_stop = stop
         scored = self._scores(pc, g0, stop, window)
         base = np.array([z for _, z, _ in scored if math.isfinite(z)])
         if base.size >= MIN_BASELINE_MOVES:
@@ -195,6 +199,17 @@ class MoveTest:
             self.center, self.spread = center, spread
         self._pending = scored
 
+    def could_show(self, change: float) -> bool | None:
+        """Whether the moves after the baseline could have shown a friction change ``change``
+        [N s/m] present at all of them: the expected CUSUM increments of its per-move
+        scores (spread-normalised, beyond the dead zone, minus kappa) sum to the decision
+        interval. None when no move was scored (friction is then not observable)."""
+        if not self.norms:
+            return None
+        dead = DEAD_ZONE_FRACTION * self.valve.mu
+        z = (abs(change) - dead) * np.asarray(self.norms) / (self.sigma_w * self.spread)
+        return float(np.sum(np.minimum(z, CUSUM_CLIP) - CUSUM_KAPPA)) >= self.h
+
     def scan(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> Alarm | None:
         """Score the new moves whose windows end by global sample ``hi`` and run the
         CUSUM over them; the first alarm, or None."""
@@ -206,6 +221,9 @@ class MoveTest:
             zz = float(beyond_model_accuracy(np.array([zz]), np.array([nrm]), self.sigma_w,
                                              dead)[0]) if math.isfinite(zz) else math.nan
             self.moves.append((m, zz))
+            if math.isfinite(nrm) and nrm > 0 and m >= self.baseline_stop and m not in self._seen:
+                self._seen.add(m)
+                self.norms.append(nrm)
             if not math.isfinite(zz):
                 continue
             zz = max(-CUSUM_CLIP, min(CUSUM_CLIP, zz))

@@ -19,6 +19,7 @@ import numpy as np
 
 from rcatool.diagnosis.observers import design_observer, run_rca_bank
 from rcatool.diagnosis.result import Diagnosis, FrontEnd, ValveDiagnosis, ValveTraces
+from rcatool.diagnosis.decision import FRICTION_REFERENCE_FRACTION
 from rcatool.engine.episodes import detection_of, episode_result, root_cause_of
 from rcatool.engine.valve import MAX_ILL_FRACTION, Channel
 
@@ -62,6 +63,14 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
     if und:
         return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
                               notes=tuple(notes), **common)
+    friction = FRICTION_REFERENCE_FRACTION * ch.chain.model.mu
+    shown = ch.move.could_show(friction) if ch.move is not None else None
+    if shown is None:
+        notes.append("stem friction cannot be judged: the command did not move after the "
+                     "baseline")
+    elif not shown:
+        notes.append(f"stem friction cannot be judged: the command moves after the baseline "
+                     f"({len(ch.move.norms)}) are too small or few to show a doubling of it")
     if baseline_faulty:
         notes.append("the baseline looks faulty, so the thresholds may hide a fault that "
                      "started there: healthy cannot be claimed")

@@ -22,13 +22,14 @@ in arrays, so the verdicts do not depend on how the record was chunked.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
-from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, decide, isolation_index,
-                                        rank_threshold)
+from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
+                                        decide, isolation_index, rank_threshold)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          cusum_chunk, fit_cusum, fit_flow_thresholds,
                                          median_chunk)
@@ -195,7 +196,7 @@ class Channel:
         scan_from = lo
         if not self.calibrated and h.g0 + hi >= self.baseline_end:
             self._calibrate()
-            scan_from = max(0, self.warm_n - h.g0)
+            scan_from = max(0, self.baseline_end - h.g0)
         if self.calibrated:
             self._count(lo, hi)
             self._scan(scan_from, hi)
@@ -262,7 +263,9 @@ class Channel:
         if not self.flow.scales and self.oe is None:
             self.notes.append("baseline too short to set thresholds; not diagnosed")
         self.calibrated = True
-        self._reset_detectors(self.warm_n)
+        # the baseline is healthy by assumption (and checked for a change-point): the
+        # detectors watch what follows it
+        self._reset_detectors(self.baseline_end)
 
     def _reset_detectors(self, at: int) -> None:
         """Fresh detector states; the detectors look at global samples from ``at`` on."""
@@ -402,10 +405,39 @@ class Channel:
         ctx, pc = self._context(a, b)
         X = h.a["X:" + self.name]
         x0 = (float(X[a, 0]), float(X[a, 1]))
-        model = self.chain.model
         if al.rule == "slow_drift" or growing:
             self._confirm_slow(al, ctx, pc, x0, a, b, c, hi, growing)
             return
+        limit = max(self.floor_g - g0, al.index - g0 - self.n(FIT_MAX_BEFORE_S), 0)
+        while True:
+            prob, fits, v = self._judge(al, ctx, pc, x0, a, b)
+            if v.kind != "short":
+                break
+            # a change with too little before it: reach back twice as far (at least
+            # FIT_BEFORE_S more)
+            k0 = a + v.best.onset_index
+            a2 = max(limit, min(k0 - 2 * (k0 - a), a - self.n(FIT_BEFORE_S)))
+            if a2 >= a:
+                v = dataclasses.replace(v, kind="undetermined", reason=v.reason + (
+                    " (the record holds no earlier healthy stretch for it)"))
+                break
+            a = a2
+            ctx, pc = self._context(a, b)
+            x0 = (float(X[a, 0]), float(X[a, 1]))
+        self.last_fit_window = (float(t[a]), float(t[c]))
+        if v.kind == "confirmed":
+            self._confirmed(al, v, prob, ctx, pc, x0, a, b, c, hi)
+        elif v.kind == "undetermined":
+            # the stretch not judged: from where the detector's evidence starts
+            self._undetermined(max(a, (al.onset_index if al.onset_index is not None
+                                       else al.index) - g0), c, v.reason)
+        else:
+            self._dismissed(al, v)
+
+    def _judge(self, al: Alarm, ctx, pc, x0, a: int, b: int):
+        """Fit every cause over history rows [a, b) and apply the decision rule."""
+        g0 = self.hist.g0
+        model = self.chain.model
         prob = FitProblem(model, pc, ctx, x0, self.noise.phi, self.noise.sigma, 0, b - a,
                           self.prior)
         lo_on = max(1, self.baseline_end - g0 - a)
@@ -417,18 +449,12 @@ class Channel:
             near.append((k0 - self.n(ONSET_SEARCH_S), k0 + self.n(ONSET_SEARCH_S)))
         fits = fit_window(prob, (lo_on, hi_on), min(max(kd, lo_on), hi_on),
                           max_ramp_s=(b - a) * self.dt - ONSET_SEARCH_S, near=tuple(near))
-        v = decide(fits, model, ka - a, (hi_on - lo_on) * self.dt / ONSET_RESOLUTION_S,
+        v = decide(fits, model, al.alarm_index - g0 - a,
+                   (hi_on - lo_on) * self.dt / ONSET_RESOLUTION_S,
                    self.s.detection.floor_fraction, self.reference_fraction,
-                   evidence_from=None if al.onset_index is None else al.onset_index - g0 - a)
-        self.last_fit_window = (float(t[a]), float(t[c]))
-        if v.kind == "confirmed":
-            self._confirmed(al, v, prob, ctx, pc, x0, a, b, c, hi)
-        elif v.kind == "undetermined":
-            # the stretch not judged: from where the detector's evidence starts
-            self._undetermined(max(a, (al.onset_index if al.onset_index is not None
-                                       else al.index) - g0), c, v.reason)
-        else:
-            self._dismissed(al, v)
+                   evidence_from=None if al.onset_index is None else al.onset_index - g0 - a,
+                   friction_alarm=al.rule == "move_test")
+        return prob, fits, v
 
     def _times(self, a: int):
         t = self.hist.a["t"]
@@ -488,7 +514,12 @@ class Channel:
         t = self.hist.a["t"]
         times = self._times(a)
         best = v.best
-        det_s = float(t[al.index - self.hist.g0])
+        kd = al.index - self.hist.g0
+        if kd < a + best.onset_index:
+            # the detector fired just before the change it led to (noise): the change was
+            # detected when the data first confirmed it
+            kd = a + confirmation_index(prob, best, v.threshold, v.inflation)
+        det_s = float(t[kd])
         same = [e for e in self.active.values()
                 if e.cause == best.cause or e.cause in v.ambiguous_with]
         if same:
