@@ -96,7 +96,9 @@ def test_dismissed_only_with_power_else_undetermined():
     assert ref2 == pytest.approx(material_change(VALVE, "spring_stiffness", 0.005) ** 2)
     edge = required_evidence(eta) / ref2
     weak = decide(_fits(Js, J0=1000.0, curvature=0.9 * edge), VALVE, 600, 100, 0.005)
-    assert weak.kind == "undetermined" and eta < weak.power < required_evidence(eta)
+    # "weak": the engine judges a longer window, and calls the stretch undetermined when
+    # it cannot widen it
+    assert weak.kind == "weak" and eta < weak.power < required_evidence(eta)
     assert "cannot tell" in weak.reason
 
 

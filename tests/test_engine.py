@@ -96,3 +96,16 @@ def test_six_hour_record_with_a_friction_fault_in_the_middle(tmp_path):
     assert got.detection.time_s >= 3 * 3600.0 - 1.0
     assert abs(got.root_cause.onset_s - 3 * 3600.0) < 30.0
     assert whole.valve("process").status == "healthy"
+
+
+def test_ramp_onset_is_where_the_growth_line_meets_zero():
+    """Sizes of a ramp -2 Pa/s from 100 s, then held: the line through the growing ones
+    meets zero at 100 s; the held sizes after the ramp are not part of it."""
+    from rcatool.diagnosis.result import TrendPoint
+    from rcatool.engine.episodes import ramp_onset
+    pts = [TrendPoint(t, -2.0 * (t - 100.0), 1.0) for t in (400.0, 700.0, 1000.0)]
+    held = [TrendPoint(1300.0, -1800.0, 1.0), TrendPoint(1600.0, -1790.0, 1.0)]
+    assert ramp_onset(pts + held) == pytest.approx(100.0)
+    assert ramp_onset(pts[:1]) is None
+    shrinking = [TrendPoint(400.0, -600.0, 1.0), TrendPoint(700.0, -300.0, 1.0)]
+    assert ramp_onset(shrinking) is None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -170,7 +172,11 @@ def test_cusum_catches_a_small_persistent_shift_the_medians_miss():
 def test_siegmund_interval_grows_with_the_run_length():
     h1, h2 = siegmund_h(0.5, 1e4), siegmund_h(0.5, 1e8)
     assert 0 < h1 < h2
-    assert h2 == pytest.approx(siegmund_h(0.5, 1e8))
+    # h solves Siegmund's ARL0 = (exp(2 k b) - 2 k b - 1) / (2 k^2), b = h + 1.166
+    for kappa, arl0 in ((0.5, 1e4), (0.25, 3.6e7), (1.0, 1e3)):
+        b = siegmund_h(kappa, arl0) + 1.166
+        arl = (math.exp(2 * kappa * b) - 2 * kappa * b - 1) / (2 * kappa ** 2)
+        assert arl == pytest.approx(arl0, rel=1e-9)
 
 
 def test_trailing_median_is_causal_and_spike_proof():

@@ -190,9 +190,11 @@ class Verdict:
 
     ``kind``: ``confirmed`` (a change of ``best.cause``), ``dismissed`` (examined:
     no change that matters), ``undetermined`` (the data cannot tell), ``later``
-    (the change found starts after the alarm) or ``short`` (a change, but too
-    little data before it in the window to call it one: judge a longer window). ``candidates`` are the causes'
-    chosen fits (abrupt or ramp), best first, with their posterior ``score``;
+    (the change found starts after the alarm), ``short`` (a change, but too
+    little data before it in the window to call it one) or ``weak`` (no change,
+    but without the power to dismiss one); after ``short`` or ``weak`` the caller
+    judges a longer window if it can, else the window is undetermined.
+    ``candidates`` are the causes' chosen fits (abrupt or ramp), best first, with their posterior ``score``;
     ``ambiguous_with`` the rivals the best cannot rule out. ``statistic`` is
     ``G_best``, ``threshold`` ``eta``, ``inflation`` ``kappa``, ``power`` the
     largest evidence a material change would have given [chi-square units].
@@ -346,7 +348,8 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
         else:
             why = (f"the data cannot tell a {CAUSES[weakest].title} of the size the detectors "
                    "look for from none here")
-        return verdict("undetermined", why)
+        # weak: a longer window (more data to pin the nuisances) may still tell
+        return verdict("weak", why)
     return verdict("dismissed", f"no change beyond the nuisances (evidence {g:.1f} below the "
                                 f"threshold {eta:.1f})")
 

@@ -40,7 +40,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.optimize
 
 from rcatool.jit import njit
 from rcatool.signal.noise import fit_ar, robust_spread, whitened
@@ -207,6 +206,13 @@ def filtered(e: np.ndarray, window_n: int) -> np.ndarray:
     if window_n <= 1:
         return e.copy()
     nan = ~np.isfinite(e)
+    if nan.any() and window_n % 2 == 1:
+        fin = np.flatnonzero(~nan)
+        if fin.size and not nan[fin[0]:].any():
+            # missing samples only at the head (a warm-up): the fast path on the rest
+            out = np.full(e.size, np.nan)
+            out[fin[0]:] = filtered(e[fin[0]:], window_n)
+            return out
     if not nan.any() and window_n % 2 == 1:
         import scipy.ndimage
         med = scipy.ndimage.median_filter(e, size=window_n, mode="nearest",
@@ -328,9 +334,17 @@ def siegmund_h(kappa: float, arl0: float) -> float:
     (2 kappa^2)``, ``b = h + 1.166``, for a unit-variance Gaussian statistic
     (Siegmund 1985; Basseville & Nikiforov 1993, sec. 5.2).
     """
-    f = lambda h: (math.exp(2 * kappa * (h + 1.166)) - 2 * kappa * (h + 1.166) - 1) \
-        / (2 * kappa ** 2) - arl0
-    return float(scipy.optimize.brentq(f, 0.01, 500.0))
+    # with u = 2 kappa b: exp(u) - u - 1 = c, solved by the fixed point u = log(c + u + 1)
+    # (a contraction: its slope 1 / (c + u + 1) < 1 for c > 0)
+    c = 2.0 * kappa ** 2 * arl0
+    u = math.log1p(c)
+    for _ in range(200):
+        nxt = math.log(c + u + 1.0)
+        if abs(nxt - u) <= 1e-14 * max(1.0, u):
+            u = nxt
+            break
+        u = nxt
+    return u / (2.0 * kappa) - 1.166
 
 
 @njit(cache=True, nogil=True)

@@ -250,6 +250,7 @@ class FitProblem:
         F, T, S, V = ctx.replay_states(valve, pc, x0, a, b)
         self.c0 = flow_gain(valve)
         self.nom = (F / self.c0 if self.c0 else np.zeros_like(F), V, T, S)
+        self._w0 = None
         self.nuisance = None
         if prior is not None:
             Smat, P = sensitivities(valve, pc, ctx, x0, a, b, prior)
@@ -320,6 +321,26 @@ class FitProblem:
         return d, ssr, int(ok.sum()), jj
 
 
+    def linear_fit(self, ci: int, onset: int, ramp_n: float) -> tuple[float, float]:
+        """(J, Delta) of the best change of cause ``ci`` at a fixed onset, to first order in
+        Delta: ``J0 - (g'w0)^2 / g'g`` with ``g = dw/dDelta`` at Delta = 0 (one replay).
+
+        Screens onsets cheaply: the shape of a change's signature, which ranks the
+        onsets, is what the first order keeps.
+        """
+        if self._w0 is None:
+            self._w0 = self.wres(0, 0.0, 0, 0.0)[0]
+        w0 = self._w0
+        _, _, nominal = self.bounds[CAUSE_IDS[ci]]
+        h = 1e-3 * nominal
+        w1, _ = self.wres(ci, h, onset, ramp_n)
+        g = (w1 - w0) / h
+        gg = float(g @ g)
+        if gg <= 0:
+            return float(w0 @ w0), 0.0
+        gw = float(g @ w0)
+        return float(w0 @ w0) - gw * gw / gg, -gw / gg
+
     def correlation_factor(self, fit: "CandidateFit", block_n: int) -> float:
         """How much the residual's correlation inflates the variance of ``fit.delta`` [-].
 
@@ -362,56 +383,69 @@ def _refine_onset(prob: FitProblem, ci: int, lo: int, hi: int, ramp_n: float,
                   near: tuple[tuple[int, int], ...] = ()):
     """Best onset in [lo, hi] for one cause (returns (delta, onset, J, n, curvature)).
 
-    A coarse grid over the whole range and dense ones (every other sample) over
-    the ranges ``near`` (where the detectors say the change began), then finer grids around
-    each of the best REFINE_STARTS points: with little noise the objective's
-    minimum over the onset is a needle the coarse grid alone can miss.
+    Onsets are screened to first order (:meth:`FitProblem.linear_fit`, one replay
+    each): a coarse grid over the whole range and dense ones (every other sample)
+    over the ranges ``near`` (where the detectors say the change began), then finer
+    grids around each of the best REFINE_STARTS points, down to one sample (with
+    little noise the objective's minimum over the onset is a needle a coarse grid
+    alone misses). The best screened onsets are then fitted in full, and the full
+    fit refined by a sample either way.
     """
-    seen: dict[int, tuple] = {}
+    lin: dict[int, tuple] = {}
 
-    def at(k, start=None):
-        if k not in seen:
-            d, s, cnt, jj = prob.fit_delta(ci, k, ramp_n, start=start)
-            seen[k] = (d, k, s, cnt, jj)
-        return seen[k]
+    def screen(k):
+        if k not in lin:
+            lin[k] = prob.linear_fit(ci, k, ramp_n)
+        return lin[k][0]
 
     step0 = max(1, (hi - lo) // 24)
     for k in _onset_grid(lo, hi, step0):
-        at(k)
+        screen(k)
     for r_lo, r_hi in near:
         n_lo, n_hi = max(lo, r_lo), min(hi, r_hi)
         if n_hi >= n_lo:
             for k in _onset_grid(n_lo, n_hi, 2):
-                at(k)
-    starts = sorted(seen.values(), key=lambda f: f[2])[:REFINE_STARTS]
-    best = starts[0]
-    for first in starts:
-        cur, step = first, step0
+                screen(k)
+    starts = sorted(lin, key=lambda k: lin[k][0])[:REFINE_STARTS]
+    ends = []
+    for k in starts:
+        step = step0
         while step > 1:
             step = max(1, step // 4)
-            k = cur[1]
             for kk in _onset_grid(max(lo, k - 4 * step), min(hi, k + 4 * step), step):
-                f = at(kk, start=cur[0])
-                if f[2] < cur[2]:
-                    cur = f
-        for kk in (cur[1] - 1, cur[1] + 1):
+                screen(kk)
+            k = min((kk for kk in lin if abs(kk - k) <= 4 * step), key=lambda kk: lin[kk][0])
+        for kk in (k - 1, k + 1):
             if lo <= kk <= hi:
-                f = at(kk, start=cur[0])
-                if f[2] < cur[2]:
-                    cur = f
-        if cur[2] < best[2]:
-            best = cur
-    return best
+                screen(kk)
+        ends.append(min((kk for kk in lin if abs(kk - k) <= 1), key=lambda kk: lin[kk][0]))
+    full: dict[int, tuple] = {}
+
+    def at(k):
+        if k not in full:
+            d, s, cnt, jj = prob.fit_delta(ci, k, ramp_n, start=lin[k][1] if k in lin else None)
+            full[k] = (d, k, s, cnt, jj)
+        return full[k]
+
+    best = min((at(k) for k in dict.fromkeys(ends)), key=lambda f: f[2])
+    while True:
+        nxt = min((at(kk) for kk in (best[1] - 1, best[1] + 1) if lo <= kk <= hi),
+                  key=lambda f: f[2], default=best)
+        if nxt[2] >= best[2]:
+            return best
+        best = nxt
 
 
 def _polish_ramp(prob: FitProblem, ci: int, fit, lo: int, hi: int, dt: float,
                  max_ramp_s: float):
-    """Local search of onset and ramp length around a grid fit (pattern search).
+    """Local search of onset and ramp length around a grid fit (pattern search, screened
+    to first order), then the full fit at the point found.
 
     Onset steps start at 1/8 of the ramp and halve down to one sample; the
     ramp length moves by factors starting at 1.25 and shrinking to 1.02.
     """
     d, k, rn, s, cnt, jj = fit
+    cur = prob.linear_fit(ci, k, rn)[0]
     step = max(1, int(rn // 8))
     fac = 1.25
     while True:
@@ -419,15 +453,17 @@ def _polish_ramp(prob: FitProblem, ci: int, fit, lo: int, hi: int, dt: float,
         for kk, rr in ((k - step, rn), (k + step, rn), (k, rn * fac), (k, rn / fac)):
             if not (lo <= kk <= hi) or not (MIN_RAMP_S / dt <= rr <= max_ramp_s / dt):
                 continue
-            dd, ss, cc, jr = prob.fit_delta(ci, kk, rr, start=d)
-            if ss < s:
-                d, k, rn, s, cnt, jj = dd, kk, rr, ss, cc, jr
+            ss = prob.linear_fit(ci, kk, rr)[0]
+            if ss < cur:
+                k, rn, cur = kk, rr, ss
                 improved = True
         if not improved:
             if step == 1 and fac <= 1.02:
-                return (d, k, rn, s, cnt, jj)
+                break
             step = max(1, step // 2)
             fac = max(1.02, fac ** 0.5)
+    dd, ss, cc, jr = prob.fit_delta(ci, k, rn, start=d)
+    return (dd, k, rn, ss, cc, jr) if ss < s else fit
 
 
 def _search_cause(prob: FitProblem, ci: int, lo: int, hi: int, ramp_end: int, dt: float,
@@ -451,8 +487,8 @@ def _search_cause(prob: FitProblem, ci: int, lo: int, hi: int, ramp_end: int, dt
         r_hi = min(hi, ramp_end)
         if r_hi >= r_lo:
             onsets = _onset_grid(r_lo, r_hi, max(1, (r_hi - r_lo) // 8))
-            fits = [(prob.fit_delta(ci, kk, rn, start=d), kk) for kk in onsets]
-            (dr, sr, cr, jr), kr = min(fits, key=lambda t: t[0][1])
+            kr = min(onsets, key=lambda kk: prob.linear_fit(ci, kk, rn)[0])
+            dr, sr, cr, jr = prob.fit_delta(ci, kr, rn, start=d)
             ramps.append((dr, kr, rn, sr, cr, jr))
         T *= 2.5
     if not ramps:

@@ -34,10 +34,13 @@ from typing import Callable
 import numpy as np
 
 from rcatool.diagnosis.detection import CUSUM_CLIP, CUSUM_KAPPA, Alarm, siegmund_h
+from rcatool.jit import njit
+from rcatool.model.actuator import flow_gain
 from rcatool.model.plant import ValveParams
+from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import robust_spread, whitened
 
-__all__ = ["MoveTest", "MoveWindow", "move_score", "command_moves", "beyond_model_accuracy",
+__all__ = ["MoveTest", "MoveArrays", "move_scores", "command_moves", "beyond_model_accuracy",
            "WINDOW_S", "MOVE_FRACTION"]
 
 #: Length of the response window after each move [s] (the valve settles in ~1 s,
@@ -91,47 +94,95 @@ def command_moves(pc: np.ndarray, nominal: float, last: int, first: int = 1,
 
 
 @dataclass(frozen=True)
-class MoveWindow:
-    """What one move's score needs, window-local: the replay context from ``p`` samples
-    before the move to the end of its window, the command, valve states and residual."""
+class MoveArrays:
+    """What the scores of a stretch of moves need, over rows [a, b) of the record.
 
-    ctx: object            # rcatool.diagnosis.fits.FluidContext over the window
-    pc: np.ndarray         # command [Pa]
-    X: np.ndarray          # (n, 2) observer valve states
-    e_T: np.ndarray        # output-error residual [K]
-    move: int              # index of the move in the window
+    ``pc`` command [Pa], ``X`` (n, 2) observer valve states, ``T0`` and ``Tm0`` the
+    own fluid's (lag-inverted) temperature and reading [degC], ``To`` the other
+    fluid's temperature input [degC], ``Tin`` the inlet temperature [degC], ``e_T``
+    the output-error residual as the test judges it [K]; ``a`` the global index of
+    the first row. A move's friction signature hardly depends on the initial fluid
+    state, and both its replays share the other fluid's input, so the engine's
+    causal estimates serve.
+    """
+
+    a: int
+    pc: np.ndarray
+    X: np.ndarray
+    T0: np.ndarray
+    Tm0: np.ndarray
+    To: np.ndarray
+    Tin: np.ndarray
+    e_T: np.ndarray
 
 
-def move_score(valve: ValveParams, win: MoveWindow, phi: np.ndarray, sigma_w: float,
-               window_n: int) -> tuple[float, float]:
-    """(z, ||w(s)||) of one move (module doc); (NaN, NaN) when it cannot be scored."""
-    p = len(phi)
-    m = win.move
-    b = m + window_n
-    x0 = win.X[m]
-    if not np.all(np.isfinite(x0)) or b > win.pc.size:
-        return math.nan, math.nan
-    dmu = SIGNATURE_STEP * valve.mu
-    _, _, T0 = win.ctx.replay(valve, win.pc, x0, m, b)
-    _, _, T1 = win.ctx.replay(valve, win.pc, x0, m, b, 0, dmu, 0, 0.0)
-    s = np.concatenate([np.zeros(p), (T1 - T0) / dmu])
-    ws, oks = whitened(s, phi)
-    pre = win.e_T[max(0, m - PRE_N):m]
-    level = float(np.nanmedian(pre)) if np.isfinite(pre).any() else 0.0
-    we, oke = whitened(np.ascontiguousarray(win.e_T[m - p:b] - level), phi)
-    ok = oks & oke
-    nrm = math.sqrt(float(ws[ok] @ ws[ok]))
-    if nrm <= 0 or ok.sum() < window_n // 2:
-        return math.nan, math.nan
-    return float(we[ok] @ ws[ok]) / (sigma_w * nrm), nrm
+@njit(cache=True, nogil=True)
+def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, dt, nsub, V, a_hx,
+                tau, phi, window_n, dmu, sigma_w):
+    """(z, ||w(s)||) of each move (row indices ``moves`` of the arrays; module doc).
+
+    Per move m: the valve + fluid replayed over [m, m + window_n) from the observer's
+    state at m, nominal and with friction + ``dmu``
+    (:func:`rcatool.model.replay.replay_temperature`), the other fluid's rate by
+    central differences; the signature and the residual (minus its median over the
+    PRE_N samples before the move) AR-whitened with ``phi``. NaN where a move cannot
+    be scored.
+    """
+    nm = moves.shape[0]
+    p = phi.shape[0]
+    n = pc.shape[0]
+    zs = np.full(nm, np.nan)
+    norms = np.full(nm, np.nan)
+    for j in range(nm):
+        m = moves[j]
+        b = m + window_n
+        if b > n or m - p < 0 or not (np.isfinite(X[m, 0]) and np.isfinite(X[m, 1])):
+            continue
+        dTo = np.empty(window_n)
+        for i in range(window_n):
+            r = m + i
+            lo = r - 1 if r > 0 else r
+            hi = r + 1 if r + 1 < n else r
+            dTo[i] = (To[hi] - To[lo]) / ((hi - lo) * dt) if hi > lo else 0.0
+        seg_pc = np.ascontiguousarray(pc[m:b])
+        seg_To = np.ascontiguousarray(To[m:b])
+        seg_in = np.ascontiguousarray(Tin[m:b])
+        _, _, Tr0, _ = replay_temperature(0, m_, mu, k, Aa, c0, dP, dt, nsub, seg_pc, X[m, 0],
+                                          X[m, 1], 0.0, 0, 0.0, T0[m], Tm0[m], seg_To, dTo,
+                                          seg_in, V, a_hx, tau)
+        _, _, Tr1, _ = replay_temperature(0, m_, mu, k, Aa, c0, dP, dt, nsub, seg_pc, X[m, 0],
+                                          X[m, 1], dmu, 0, 0.0, T0[m], Tm0[m], seg_To, dTo,
+                                          seg_in, V, a_hx, tau)
+        sig = np.zeros(p + window_n)
+        for i in range(window_n):
+            sig[p + i] = (Tr1[i] - Tr0[i]) / dmu
+        pre = e_T[max(0, m - PRE_N):m]
+        fin = pre[np.isfinite(pre)]
+        level = np.median(fin) if fin.size > 0 else 0.0
+        ws, oks = whitened(sig, phi)
+        we, oke = whitened(np.ascontiguousarray(e_T[m - p:b]) - level, phi)
+        ss = 0.0
+        se = 0.0
+        cnt = 0
+        for i in range(p + window_n):
+            if oks[i] and oke[i]:
+                ss += ws[i] * ws[i]
+                se += we[i] * ws[i]
+                cnt += 1
+        if ss <= 0.0 or cnt < window_n // 2:
+            continue
+        nrm = np.sqrt(ss)
+        zs[j] = se / (sigma_w * nrm)
+        norms[j] = nrm
+    return zs, norms
 
 
 @dataclass
 class MoveTest:
     """The friction move test of one valve, fed sample ranges as the record arrives.
 
-    ``window(m)`` returns the :class:`MoveWindow` of the move at global sample m
-    (the engine reads it from its history). Call :meth:`calibrate` with the
+    ``window(a, b)`` returns the :class:`MoveArrays` of global rows [a, b) (the
+    engine reads them from its history). Call :meth:`calibrate` with the
     baseline's moves once, then :meth:`scan` on each new stretch.
     """
 
@@ -140,10 +191,14 @@ class MoveTest:
     phi: np.ndarray
     sigma_w: float
     rate_per_h: float
+    nsub: int           # integration sub-steps per sample of the replays
+    V: float            # fluid volume [m^3]
+    a_hx: float         # heat-exchange rate of the fluid [1/s]
+    tau: float          # sensor lag [s]
     window_s: float = WINDOW_S
     center: float = 0.0
     spread: float = 1.0
-    moves: list = field(default_factory=list)     # (global move index, score) of every move
+    moves: dict = field(default_factory=dict)     # global move index -> its score
     norms: list = field(default_factory=list)     # ||w(s_m)|| of every distinct move scored
     h: float = field(init=False)
     window_n: int = field(init=False)
@@ -153,20 +208,20 @@ class MoveTest:
         # one test per window at most: the largest number of moves an hour can hold
         self.h = siegmund_h(CUSUM_KAPPA, (3600.0 / (self.window_n * self.dt))
                             / (self.rate_per_h / 2.0))
-        self.next = 0                 # first global sample not yet searched for moves
-        self.last = -self.window_n    # last accepted move
         self._seen: set = set()
         self.baseline_stop = 0
         self.reset(0)
 
     def reset(self, at: int) -> None:
-        """Restart the CUSUM (and the move search) at global sample ``at``."""
+        """Restart the CUSUM and the move search at global sample ``at``."""
         self.gp = self.gm = 0.0
         self.zp = self.zm = None
-        self.next = max(self.next, at)
+        self.next = at
+        self.last = at - self.window_n
 
     def _scores(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> list:
-        """Scores of the moves in [self.next, hi - window) (``pc`` from global g0 to hi)."""
+        """Scores of the moves in [self.next, hi - window) (``pc`` from global g0 to hi;
+        ``window(a, b)`` gives the :class:`MoveArrays` of global rows [a, b))."""
         first = max(self.next, g0 + 1, len(self.phi) + 1)
         stop = hi - self.window_n
         if stop <= first:
@@ -174,13 +229,18 @@ class MoveTest:
         rel = command_moves(pc[first - 1 - g0:stop - g0], self.valve.pc_nominal,
                             self.last - (first - 1), 1, self.window_n) + first - 1
         self.next = stop
-        out = []
-        for m in rel:
-            z, nrm = move_score(self.valve, window(int(m)), self.phi, self.sigma_w,
-                                self.window_n)
-            out.append((int(m), z, nrm))
-            self.last = int(m)
-        return out
+        if not rel.size:
+            return []
+        self.last = int(rel[-1])
+        arr = window(max(g0, int(rel[0]) - len(self.phi) - PRE_N),
+                     int(rel[-1]) + self.window_n + 2)
+        v = self.valve
+        zs, norms = move_scores(
+            np.ascontiguousarray(rel - arr.a, dtype=np.int64), arr.pc, arr.X, arr.T0, arr.Tm0,
+            arr.To, arr.Tin, arr.e_T, v.m, v.mu, v.k, v.Aa, flow_gain(v), v.dP, self.dt,
+            self.nsub, self.V, self.a_hx, self.tau, self.phi, self.window_n,
+            SIGNATURE_STEP * v.mu, self.sigma_w)
+        return [(int(m), float(z), float(nr)) for m, z, nr in zip(rel, zs, norms)]
 
     def calibrate(self, pc: np.ndarray, g0: int, stop: int, window: Callable) -> None:
         """Score the baseline's moves up to global sample ``stop`` and, when there are at
@@ -220,7 +280,7 @@ class MoveTest:
             zz = (z - self.center) / self.spread if math.isfinite(z) else math.nan
             zz = float(beyond_model_accuracy(np.array([zz]), np.array([nrm]), self.sigma_w,
                                              dead)[0]) if math.isfinite(zz) else math.nan
-            self.moves.append((m, zz))
+            self.moves[m] = zz
             if math.isfinite(nrm) and nrm > 0 and m >= self.baseline_stop and m not in self._seen:
                 self._seen.add(m)
                 self.norms.append(nrm)

@@ -290,11 +290,12 @@ class Diagnosis:
         return any(v.status == "faulty" for v in self.valves)
 
     def timestamp(self, t_s: float | None) -> str | None:
-        """ISO timestamp of a time [s since the first sample], None without timestamps."""
+        """ISO timestamp of a time [s since the first sample] to the millisecond, None without
+        timestamps."""
         if t_s is None or self.log.t0 is None:
             return None
         import pandas as pd
-        return (self.log.t0 + pd.Timedelta(seconds=float(t_s))).isoformat()
+        return (self.log.t0 + pd.Timedelta(seconds=round(float(t_s), 3))).isoformat()
 
     # ------------------------------------------------------------------ report
     def to_report(self) -> dict[str, Any]:

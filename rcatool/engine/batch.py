@@ -264,7 +264,7 @@ def _stamp(t0, t_s):
     if t0 is None or t_s is None:
         return None
     import pandas as pd
-    return (t0 + pd.Timedelta(seconds=float(t_s))).isoformat()
+    return (t0 + pd.Timedelta(seconds=round(float(t_s), 3))).isoformat()
 
 
 def _base_row(spec: dict) -> dict:

@@ -17,8 +17,8 @@ from rcatool.diagnosis.result import (Candidate, Detection, Episode, EpisodeWind
 from rcatool.model.faults import CAUSES
 from rcatool.model.plant import ValveParams
 
-__all__ = ["OpenEpisode", "grow", "episode_result", "root_cause_of", "detection_of",
-           "nominal_of", "candidates_of", "REPAIR_FRACTION"]
+__all__ = ["OpenEpisode", "grow", "ramp_onset", "episode_result", "root_cause_of", "detection_of",
+           "nominal_of", "candidates_of", "refine_onset", "REPAIR_FRACTION"]
 
 #: A change that leaves less than this fraction of an episode's deviation ends it.
 REPAIR_FRACTION = 0.25
@@ -54,13 +54,17 @@ class OpenEpisode:
     trend: list = field(default_factory=list)
     end_s: float | None = None
     window: EpisodeWindow | None = None
+    #: the onset the first confirming window gave, and the earliest time an onset may
+    #: take (the end of the baseline the changes are relative to) [s]
+    sighted_onset_s: float | None = None
+    earliest_s: float = -math.inf
 
     @property
     def growth_s(self) -> float:
         """Ramp [s]: the fitted one, or for an incipient fault the time it was seen growing
-        (onset to its latest size estimate)."""
+        (onset to the last size of its growth run, :func:`growth_run`)."""
         if self.kind == "incipient" and self.trend:
-            return max(self.ramp_s, float(self.trend[-1].time_s) - self.onset_s)
+            return max(self.ramp_s, float(growth_run(self.trend)[-1].time_s) - self.onset_s)
         return self.ramp_s
 
 
@@ -80,7 +84,54 @@ def grow(ep: OpenEpisode, delta: float, std: float, det_s: float, onset_s: float
     ep.trend.append(TrendPoint(det_s, total, tot_std))
     if incipient:
         ep.kind = "incipient"
+    refine_onset(ep)
     return False
+
+
+def growth_run(trend) -> list:
+    """The leading trend points whose size keeps growing away from zero (one sign)."""
+    run = []
+    for p in trend:
+        if run and not (abs(p.estimated_change) > abs(run[-1].estimated_change)
+                        and math.copysign(1.0, p.estimated_change)
+                        == math.copysign(1.0, run[0].estimated_change)):
+            break
+        run.append(p)
+    return run
+
+
+def ramp_onset(trend) -> float | None:
+    """Where the line through an incipient episode's growing sizes meets zero [s].
+
+    An incipient fault is a linear degradation from its onset (model.md sec. 5),
+    so its sizes while it still grows lie on a line through zero at the onset:
+    the least-squares line through the leading trend points whose magnitude
+    keeps increasing, back-extrapolated to zero. None with fewer than two such
+    points, or a line that does not grow away from zero.
+    """
+    run = growth_run(trend)
+    if len(run) < 2:
+        return None
+    n = len(run)
+    tm = sum(p.time_s for p in run) / n
+    cm = sum(p.estimated_change for p in run) / n
+    stt = sum((p.time_s - tm) ** 2 for p in run)
+    slope = sum((p.time_s - tm) * (p.estimated_change - cm) for p in run) / stt if stt > 0 else 0.0
+    if slope == 0.0 or math.copysign(1.0, slope) != math.copysign(1.0, cm):
+        return None
+    return tm - cm / slope
+
+
+def refine_onset(ep: OpenEpisode) -> None:
+    """An incipient episode's onset from its growth line (:func:`ramp_onset`), no later than
+    the first confirming window placed it and no earlier than ``ep.earliest_s``."""
+    if ep.kind != "incipient":
+        return
+    if ep.sighted_onset_s is None:
+        ep.sighted_onset_s = ep.onset_s
+    t0 = ramp_onset(ep.trend)
+    if t0 is not None:
+        ep.onset_s = min(ep.sighted_onset_s, max(ep.earliest_s, t0))
 
 
 def episode_result(valve: str, nominal: ValveParams, ep: OpenEpisode) -> Episode:

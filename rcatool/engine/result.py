@@ -112,7 +112,7 @@ def _traces(engine, log) -> tuple[dict, FrontEnd]:
             F_tilde=F_s, F_hat=whole("Fh:" + ch.name), residual=whole("e:" + ch.name),
             ok=sm["ok"][ch.j], threshold=ch.flow, rca=rca,
             F_causal=whole("F" + ch.own[1] + "_c"), T_residual=whole("eT:" + ch.name),
-            move_test=tuple(ch.move.moves) if ch.move is not None else None,
+            move_test=tuple(sorted(ch.move.moves.items())) if ch.move is not None else None,
             fit_window=ch.last_fit_window)
     front = FrontEnd(Tp_smooth=sm["Tp"], Tu_smooth=sm["Tu"], Fp=sm["Fp"], Fu=sm["Fu"],
                      estimator=engine.estimator)

@@ -33,14 +33,17 @@ from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmatio
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          cusum_chunk, fit_cusum, fit_flow_thresholds,
                                          median_chunk)
-from rcatool.diagnosis.fits import ONSET_SEARCH_S, FitProblem, fit_quasi_static, fit_window
-from rcatool.diagnosis.movetest import MoveTest, MoveWindow
+from rcatool.diagnosis.fits import (ONSET_SEARCH_S, FitProblem, fit_quasi_static,
+                                    fit_window)
+from rcatool.diagnosis.movetest import MoveArrays, MoveTest
 from rcatool.diagnosis.nuisance import NuisancePrior
 from rcatool.diagnosis.result import EpisodeWindow, TrendPoint
 from rcatool.diagnosis.settings import DiagnoseSettings
 from rcatool.diagnosis.slowdrift import SlowDetector, fit_slow
 from rcatool.diagnosis.window import smoothed_other_input, stretch_context
-from rcatool.engine.episodes import REPAIR_FRACTION, OpenEpisode, candidates_of, grow
+from rcatool.engine.coverage import Coverage
+from rcatool.engine.episodes import (REPAIR_FRACTION, OpenEpisode, candidates_of, grow,
+                                     refine_onset)
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.plant import Plant
 from rcatool.model.process import flow_sensitivity
@@ -134,6 +137,7 @@ class Channel:
         # fit window can compare a change with (an alarm before it could not be judged)
         self.settle_n = warm_n + int(round(FIT_MARGIN_S / dt))
         self.baseline_end = baseline_end
+        self.baseline_end_s = -np.inf   # its time [s], once the baseline is in
         self.keep_traces = keep_traces
         self.hist = None                # set by the engine (rcatool.engine.history.History)
         self.flow: FlowThresholds | None = None
@@ -151,7 +155,7 @@ class Channel:
         self.floor_g = 0                # no fit window starts before this global sample
         self.episodes: list[OpenEpisode] = []
         self.active: dict[str, OpenEpisode] = {}
-        self.undetermined: list[tuple[float, float, str]] = []
+        self.coverage = Coverage(self.dt)
         self.dismissed = 0
         self.notes: list[str] = []
         self.examined = 0               # samples after the baseline seen by the detectors
@@ -228,6 +232,7 @@ class Channel:
         lo = self.warm_n - h.g0
         hi = self.baseline_end - h.g0
         A = h.a
+        self.baseline_end_s = float(A["t"][hi - 1])
         e = np.asarray(A["e:" + self.name][lo:hi])
         eT = np.asarray(A["eT:" + self.name][lo:hi])
         raw = np.asarray(A["eTr:" + self.name][lo:hi])
@@ -246,10 +251,13 @@ class Channel:
         if sm is not None:
             self.slow = SlowDetector(sm)
         if self.oe is not None:
+            proc = self.plant.process
             self.move = MoveTest(self.chain.model, self.dt, self.oe.phi, self.oe.sigma_w,
-                                 s.detection.rate("move_test"))
+                                 s.detection.rate("move_test"), self.chain.nsub,
+                                 proc.Vp if self.j == 0 else proc.Vu,
+                                 proc.a if self.j == 0 else proc.b, proc.sensor_tau)
             self.move.reset(self.warm_n)
-            self.move.calibrate(A[self.cmd], h.g0, self.baseline_end, self._move_window)
+            self.move.calibrate(A[self.cmd], h.g0, self.baseline_end, self._move_arrays)
         # the flow change the output-error rule is tuned to see [fraction of nominal]: a
         # window that could not confirm one that large cannot dismiss an alarm either
         proc = self.plant.process
@@ -336,22 +344,24 @@ class Channel:
             if a is not None:
                 found.append(a)
         if self.move is not None:
-            a = self.move.scan(A[self.cmd], g0, g0 + hi, self._move_window)
+            a = self.move.scan(A[self.cmd], g0, g0 + hi, self._move_arrays)
             if a is not None:
                 found.append(a)
         return min(found, key=lambda a: a.alarm_index) if found else None
 
-    def _move_window(self, m: int) -> MoveWindow:
-        """The move test's window around the move at global sample ``m``."""
+    def _move_arrays(self, a: int, b: int) -> MoveArrays:
+        """The move test's arrays over global rows [a, b) (clipped to the history)."""
         h = self.hist
-        p = len(self.move.phi) if self.move is not None else 0
-        i = m - h.g0
-        W = max(3, int(round(3.0 / self.dt)))
-        a = max(0, i - p - 10)
-        b = min(h.n, i + W + 2)
-        ctx, pc = self._context(a, b)
-        return MoveWindow(ctx=ctx, pc=pc, X=np.asarray(h.a["X:" + self.name][a:b]),
-                          e_T=np.asarray(h.a["eTm:" + self.name][a:b]), move=i - a)
+        A = h.a
+        lo, hi = max(0, a - h.g0), min(h.n, b - h.g0)
+
+        def col(key):
+            return np.ascontiguousarray(A[key][lo:hi])
+
+        return MoveArrays(a=h.g0 + lo, pc=np.ascontiguousarray(col(self.cmd) + self.chain.pc_offset),
+                          X=col("X:" + self.name), T0=col(self.own + "_c"),
+                          Tm0=col(self.own + "_kf0"), To=col("To:" + self.name),
+                          Tin=col("Tin:" + self.name), e_T=col("eTm:" + self.name))
 
     # the verdict ------------------------------------------------------------------------
     def _context(self, a: int, b: int):
@@ -411,15 +421,16 @@ class Channel:
         limit = max(self.floor_g - g0, al.index - g0 - self.n(FIT_MAX_BEFORE_S), 0)
         while True:
             prob, fits, v = self._judge(al, ctx, pc, x0, a, b)
-            if v.kind != "short":
+            if v.kind not in ("short", "weak"):
                 break
-            # a change with too little before it: reach back twice as far (at least
-            # FIT_BEFORE_S more)
-            k0 = a + v.best.onset_index
+            # a change with too little before it, or a test without the power to dismiss
+            # one: reach back twice as far (at least FIT_BEFORE_S more)
+            k0 = a + (v.best.onset_index if v.kind == "short" else ka - a)
             a2 = max(limit, min(k0 - 2 * (k0 - a), a - self.n(FIT_BEFORE_S)))
             if a2 >= a:
                 v = dataclasses.replace(v, kind="undetermined", reason=v.reason + (
-                    " (the record holds no earlier healthy stretch for it)"))
+                    " (the record holds no earlier healthy stretch for it)"
+                    if v.kind == "short" else ""))
                 break
             a = a2
             ctx, pc = self._context(a, b)
@@ -432,7 +443,8 @@ class Channel:
             self._undetermined(max(a, (al.onset_index if al.onset_index is not None
                                        else al.index) - g0), c, v.reason)
         else:
-            self._dismissed(al, v)
+            # dismissed: no change in the window; later: none up to the alarm
+            self._dismissed(al, v, a, c if v.kind == "dismissed" else ka)
 
     def _judge(self, al: Alarm, ctx, pc, x0, a: int, b: int):
         """Fit every cause over history rows [a, b) and apply the decision rule."""
@@ -461,14 +473,26 @@ class Channel:
         n = self.hist.n
         return lambda k: float(t[min(a + int(k), n - 1)])
 
-    def _dismissed(self, al: Alarm, v: Verdict) -> None:
+    @property
+    def undetermined(self) -> list[tuple[float, float, str]]:
+        """The stretches (start [s], end [s], reason) no decided window covers."""
+        return self.coverage.undetermined
+
+    def _decided(self, a: int, c: int) -> None:
+        """History rows [a, c] were judged (a change confirmed or an alarm dismissed)."""
+        t = self.hist.a["t"]
+        self.coverage.forget_before(float(t[0]))
+        self.coverage.decided(float(t[a]), float(t[c]))
+
+    def _dismissed(self, al: Alarm, v: Verdict, a: int, c: int) -> None:
         self.dismissed += 1
         self.unjudged_from = None
+        self._decided(a, c)
         self._reset_detectors(al.alarm_index + 1)
 
     def _undetermined(self, a: int, c: int, reason: str) -> None:
         t = self.hist.a["t"]
-        self.undetermined.append((float(t[a]), float(t[c]), reason))
+        self.coverage.undecided(float(t[a]), float(t[c]), reason)
         if self.unjudged_from is None:
             self.unjudged_from = self.hist.g0 + a
         self._reset_detectors(self.hist.g0 + c + 1)
@@ -511,6 +535,7 @@ class Channel:
 
     def _confirmed(self, al: Alarm, v: Verdict, prob: FitProblem, ctx, pc, x0, a: int, b: int,
                    c: int, hi: int) -> None:
+        self._decided(a, c)
         t = self.hist.a["t"]
         times = self._times(a)
         best = v.best
@@ -543,7 +568,8 @@ class Channel:
                 candidates=candidates_of(v.candidates, times, std_of),
                 isolation_s=None if iso is None else times(iso), moved=prob_moved(pc, self.nominal),
                 threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
-                scale_s=al.scale_s, window=self._episode_window(best, ctx, pc, x0, a, b))
+                scale_s=al.scale_s, window=self._episode_window(best, ctx, pc, x0, a, b),
+                earliest_s=self.baseline_end_s)
             ep.trend.append(TrendPoint(det_s, ep.deviation, ep.std))
             self.episodes.append(ep)
             self.active[best.cause] = ep
@@ -582,12 +608,13 @@ class Channel:
             fits = fit_quasi_static(prob)
         v = decide(fits, model, ka, 1.0, floor, self.reference_fraction)
         self.last_fit_window = (float(t[a]), float(t[c]))
-        if v.kind == "undetermined":
+        if v.kind in ("undetermined", "weak"):   # a drift window is already the longest
             self._undetermined(a, c, v.reason)
             return
         if v.kind != "confirmed" and not (growing and v.statistic >= v.threshold):
-            self._dismissed(al, v)
+            self._dismissed(al, v, a, c)
             return
+        self._decided(a, c)
         best = v.best
         if growing:
             cause = best.cause if best.cause != ep.cause and ep.cause not in v.ambiguous_with \
@@ -609,6 +636,7 @@ class Channel:
                     self.active[cause] = ep
                 ep.deviation, ep.std = total, std
                 ep.trend.append(TrendPoint(det_s, total, std))
+                refine_onset(ep)
                 self.chain.dev[cause] = total
             self._switch(c, hi)
             return
@@ -632,7 +660,7 @@ class Channel:
                 candidates=candidates_of(v.candidates, times, v.delta_std),
                 isolation_s=None, moved=prob_moved(pc, self.nominal),
                 threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
-                window=self._episode_window(best, ctx, pc, x0, a, b))
+                window=self._episode_window(best, ctx, pc, x0, a, b), earliest_s=self.baseline_end_s)
             ep.trend.append(TrendPoint(det_s, ep.deviation, ep.std))
             self.episodes.append(ep)
             self.active[best.cause] = ep

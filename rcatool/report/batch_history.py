@@ -339,7 +339,7 @@ def valve_history(placed: list[Placed], valve: str, axis: Axis) -> list[Chain]:
         u = p.unit
         v = u.valve(valve)
         touched: set[int] = set()
-        if v is not None and v.status != "undetermined":
+        if v is not None:   # a confirmed episode stands whatever else the unit could not judge
             for e in _episodes_of(u, valve):
                 xs = p.x(e.onset_s)
                 xe = p.x(e.end_s) if e.end_s is not None else p.x1

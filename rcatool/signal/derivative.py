@@ -72,7 +72,6 @@ import math
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 
 from rcatool.errors import ConfigError, InputError
 from rcatool.signal import kalman_kernels as _kk
@@ -775,6 +774,8 @@ def _tune_q(yc, miss, dt, model, r, x0, P0, tol_log10=0.02, min_bandwidth=None):
         vals = [negll(g) for g in grid]
     i = int(np.argmin(vals))
     a, b = max(lo, grid[i] - 2.0), min(hi, grid[i] + 2.0)
+    import scipy.optimize   # only here: the import costs a diagnosis ~0.3 s of start-up
+
     scipy.optimize.minimize_scalar(negll, bounds=(a, b), method="bounded",
                                          options={"xatol": tol_log10})
     best = min(cache, key=cache.get)
