@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from rcatool.diagnosis.result import (Candidate, Detection, Episode, EpisodeWindow, RootCause,
                                       TrendPoint)
 from rcatool.model.faults import CAUSES
@@ -88,14 +90,54 @@ def grow(ep: OpenEpisode, delta: float, std: float, det_s: float, onset_s: float
     return False
 
 
+#: A trend point continues an episode's linear growth when it lies within this many
+#: standard deviations of the line through the growth before it (the first step: when it
+#: exceeds the first size by this many standard deviations of the difference).
+GROWTH_Z = 2.0
+
+
+def _sd(p) -> float:
+    return p.change_std if math.isfinite(p.change_std) and p.change_std > 0 else 0.0
+
+
+def _line(run) -> tuple[float, float, np.ndarray, float]:
+    """Weighted least-squares line ``c = a + b (t - tm)`` through trend points: (a, b, cov, tm)."""
+    t = np.array([p.time_s for p in run])
+    c = np.array([p.estimated_change for p in run])
+    sd = np.array([_sd(p) for p in run])
+    w = 1.0 / np.maximum(sd, 1e-12 * max(1.0, float(np.max(np.abs(c))))) ** 2
+    tm = float(np.sum(w * t) / np.sum(w))
+    X = np.column_stack([np.ones_like(t), t - tm])
+    cov = np.linalg.inv(X.T @ (w[:, None] * X))
+    a, b = cov @ (X.T @ (w * c))
+    return float(a), float(b), cov, tm
+
+
 def growth_run(trend) -> list:
-    """The leading trend points whose size keeps growing away from zero (one sign)."""
+    """The leading trend points that grow linearly away from zero (one sign).
+
+    The second point must exceed the first by GROWTH_Z standard deviations of
+    their difference; each later one must lie within GROWTH_Z standard
+    deviations (its own and the line's) of the weighted line through the run
+    before it. A fault that stops growing (held, or grown more slowly) ends the run.
+    """
     run = []
     for p in trend:
-        if run and not (abs(p.estimated_change) > abs(run[-1].estimated_change)
-                        and math.copysign(1.0, p.estimated_change)
-                        == math.copysign(1.0, run[0].estimated_change)):
+        if run and math.copysign(1.0, p.estimated_change) != \
+                math.copysign(1.0, run[0].estimated_change):
             break
+        if len(run) == 1:
+            q = run[0]
+            if not abs(p.estimated_change) - abs(q.estimated_change) > \
+                    GROWTH_Z * math.hypot(_sd(q), _sd(p)):
+                break
+        elif len(run) >= 2:
+            a, b, cov, tm = _line(run)
+            x = np.array([1.0, p.time_s - tm])
+            pred = a + b * x[1]
+            sd = math.sqrt(_sd(p) ** 2 + float(x @ cov @ x))
+            if abs(p.estimated_change - pred) > GROWTH_Z * sd:
+                break
         run.append(p)
     return run
 
@@ -104,22 +146,18 @@ def ramp_onset(trend) -> float | None:
     """Where the line through an incipient episode's growing sizes meets zero [s].
 
     An incipient fault is a linear degradation from its onset (model.md sec. 5),
-    so its sizes while it still grows lie on a line through zero at the onset:
-    the least-squares line through the leading trend points whose magnitude
-    keeps increasing, back-extrapolated to zero. None with fewer than two such
-    points, or a line that does not grow away from zero.
+    so its sizes while it grows lie on a line through zero at the onset: the
+    weighted least-squares line through :func:`growth_run`, back-extrapolated
+    to zero. None with fewer than two such points, or a line that does not grow
+    away from zero.
     """
     run = growth_run(trend)
     if len(run) < 2:
         return None
-    n = len(run)
-    tm = sum(p.time_s for p in run) / n
-    cm = sum(p.estimated_change for p in run) / n
-    stt = sum((p.time_s - tm) ** 2 for p in run)
-    slope = sum((p.time_s - tm) * (p.estimated_change - cm) for p in run) / stt if stt > 0 else 0.0
-    if slope == 0.0 or math.copysign(1.0, slope) != math.copysign(1.0, cm):
+    a, b, _, tm = _line(run)
+    if b == 0.0 or math.copysign(1.0, b) != math.copysign(1.0, a):
         return None
-    return tm - cm / slope
+    return tm - a / b
 
 
 def refine_onset(ep: OpenEpisode) -> None:
