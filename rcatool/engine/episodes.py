@@ -56,10 +56,15 @@ class OpenEpisode:
     trend: list = field(default_factory=list)
     end_s: float | None = None
     window: EpisodeWindow | None = None
-    #: the onset the first confirming window gave, and the earliest time an onset may
-    #: take (the end of the baseline the changes are relative to) [s]
-    sighted_onset_s: float | None = None
+    #: the earliest time an onset may take (the end of the baseline the changes are
+    #: relative to) [s], and, for an episode that opened growing (incipient), the onset
+    #: its first confirming window gave [s]
     earliest_s: float = -math.inf
+    sighted_onset_s: float | None = None
+
+    def __post_init__(self):
+        if self.kind == "incipient" and self.sighted_onset_s is None:
+            self.sighted_onset_s = self.onset_s
 
     @property
     def growth_s(self) -> float:
@@ -161,12 +166,12 @@ def ramp_onset(trend) -> float | None:
 
 
 def refine_onset(ep: OpenEpisode) -> None:
-    """An incipient episode's onset from its growth line (:func:`ramp_onset`), no later than
-    the first confirming window placed it and no earlier than ``ep.earliest_s``."""
-    if ep.kind != "incipient":
-        return
+    """The onset of an episode first seen growing (``sighted_onset_s`` set when it opened
+    as incipient) from its growth line (:func:`ramp_onset`), no later than the first
+    confirming window placed it and no earlier than ``ep.earliest_s``. An episode that
+    opened as a step keeps the step's onset, however it grows later."""
     if ep.sighted_onset_s is None:
-        ep.sighted_onset_s = ep.onset_s
+        return
     t0 = ramp_onset(ep.trend)
     if t0 is not None:
         ep.onset_s = min(ep.sighted_onset_s, max(ep.earliest_s, t0))
