@@ -9,6 +9,7 @@ the end (the process valve's spring fault and the utility valve's leak).
 
 from __future__ import annotations
 
+import datetime
 import os
 import re
 import subprocess
@@ -49,7 +50,12 @@ def test_month_overview_shows_the_three_episodes_and_the_valves_still_faulty(mon
     kind, title = found[("process", "pressure_drop")]
     assert kind == "ended" and "since 2026-03-01 07:1" in title and "2026-03-01 14:" in title
     kind, title = found[("utility", "pneumatic_leak")]
-    assert kind == "open" and "since 2026-03-02 01:" in title
+    # the leak ramps from 0.35 D = 2026-03-02 01:12 over 0.10 D = 7.2 h: its onset, where
+    # the line through its growing sizes meets zero, within 5 % of the ramp either way
+    since = re.search(r"since (\d{4}-\d\d-\d\d \d\d:\d\d) UTC", title).group(1)
+    onset = datetime.datetime.fromisoformat(since + "+00:00")
+    truth = datetime.datetime(2026, 3, 2, 1, 12, tzinfo=datetime.timezone.utc)
+    assert kind == "open" and abs((onset - truth).total_seconds()) <= 0.05 * 0.10 * 3 * 86400
     kind, title = found[("process", "spring_stiffness")]
     assert kind == "open" and "since 2026-03-03 06:0" in title
     work = re.findall(r'<tr class="work" data-valve="(\w+)" data-cause="(\w*)"', page)

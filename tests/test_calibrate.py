@@ -42,7 +42,9 @@ RELATIVE = ("hA", "Cv_process", "Cv_utility")
 def _truth(true, sim) -> dict:
     return {"hA": true.process.hA, "Cv_process": true.valves[0].Cv,
             "Cv_utility": true.valves[1].Cv, "Tpi": float(sim.truth["Tpi"].mean()),
-            "Tui": float(sim.truth["Tui"].mean()), "sensor_tau": true.process.sensor_tau}
+            "Tui": float(sim.truth["Tui"].mean()), "sensor_tau": true.process.sensor_tau,
+            "pc_offset_process": true.valves[0].pc_offset,
+            "pc_offset_utility": true.valves[1].pc_offset}
 
 
 def _sim(seed, *, excitation="prbs", noise=0.03, kind="white", resolution=0.0, duration=600.0,
@@ -115,6 +117,14 @@ def test_calibration_recovers_mismatched_plant(case):
     truth = _truth(true, sim)
     for p in cal.parameters:
         name, err = p["name"], p["value"] - truth[p["name"]]
+        if name.startswith("pc_offset_"):
+            # the true plant has none: fitted near zero, or not identifiable on this log
+            if p["fitted"]:
+                assert abs(err) <= 3 * p["std"], (p, truth[name])
+                assert abs(err) < 0.02 * NOM.valve(name[10:]).pc_nominal, p
+            else:
+                assert p["status"] == "held" and p["value"] == 0.0
+            continue
         if name == "Tpi":
             if p["fitted"]:
                 assert abs(err) <= 3 * p["std"], (p, truth[name])

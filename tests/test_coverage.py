@@ -40,3 +40,13 @@ def test_decided_windows_merge_and_slivers_shorter_than_a_sample_are_dropped():
     assert c.undetermined == [(9.0, 20.0, "x")]
     c.forget_before(10.0)
     assert c.judged == [(20.0, 25.0)]
+
+
+def test_overlapping_undetermined_stretches_merge_and_keep_the_first_reason():
+    c = Coverage(0.1)
+    c.undecided(10.0, 20.0, "first")
+    c.undecided(15.0, 25.0, "second")
+    c.undecided(40.0, 50.0, "third")
+    assert c.undetermined == [(10.0, 25.0, "first"), (40.0, 50.0, "third")]
+    c.undecided(5.0, 12.0, "earlier")
+    assert c.undetermined[0] == (5.0, 25.0, "earlier")

@@ -109,3 +109,12 @@ def test_ramp_onset_is_where_the_growth_line_meets_zero():
     assert ramp_onset(pts[:1]) is None
     shrinking = [TrendPoint(400.0, -600.0, 1.0), TrendPoint(700.0, -300.0, 1.0)]
     assert ramp_onset(shrinking) is None
+
+
+def test_a_step_re_sized_later_keeps_its_onset():
+    """-1795 then -1814 N/m nine thousand seconds later: the line would meet zero days
+    before, much further back than the two points span, so it is not a ramp."""
+    from rcatool.diagnosis.result import TrendPoint
+    from rcatool.engine.episodes import ramp_onset
+    assert ramp_onset([TrendPoint(21600.0, -1795.0, 3.6), TrendPoint(30745.0, -1814.0, 5.0)]) \
+        is None

@@ -101,7 +101,9 @@ def test_three_episodes_repaired_incipient_active(tmp_path, seed):
     assert ep["pressure_drop"].end_s == pytest.approx(7000.0, abs=2.0)
     leak = ep["pneumatic_leak"]
     assert leak.kind == "incipient" and leak.end_s is None
-    assert 8000.0 - 60 <= leak.onset_s <= 8000.0 + 1200.0
+    # the onset of a ramp is where the line through its growing sizes meets zero: within
+    # 5 % of the 2400-s ramp either way
+    assert abs(leak.onset_s - 8000.0) <= 0.05 * 2400.0
     assert leak.estimated_change == pytest.approx(-150e3, rel=0.05)
     sizes = [p.estimated_change for p in leak.trend]
     assert len(sizes) >= 3 and abs(sizes[-1]) > abs(sizes[0])      # trended while growing

@@ -84,7 +84,7 @@ def baseline_residuals(log, plant: Plant, front: SmoothedFront, start: int, repl
         ctx = stretch_context(j, log.signals[own], To, T_in, est[own], plant.process, log.dt,
                               replay_step_s)
         F = arr["Fp_c" if j == 0 else "Fu_c"]
-        pc = log.signals[valve.command_column]
+        pc = log.signals[valve.command_column] + valve.pc_offset   # the acting command
         _, X, _ = run_detection_observer(design_observer(valve, log.dt), pc, F,
                                          initial_travel(valve, pc, F, log.dt))
         _, _, Tm = ctx.replay(valve, pc, X[start], start, n)

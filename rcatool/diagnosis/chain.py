@@ -138,10 +138,15 @@ class ValveChain:
         return dataclasses.replace(v, mu=v.mu + dev["stem_friction"], dP=v.dP + dev["pressure_drop"],
                                    k=v.k + dev["spring_stiffness"])
 
+    def offset_for(self, dev: dict) -> float:
+        """Command offset [Pa] the actuator adds with the changes ``dev``: the valve's own
+        (``ValveParams.pc_offset``) plus a pneumatic leak's."""
+        return self.nominal.pc_offset + dev["pneumatic_leak"]
+
     @property
     def pc_offset(self) -> float:
-        """Effective command offset of the current model [Pa] (a pneumatic leak)."""
-        return self.dev["pneumatic_leak"]
+        """Command offset of the current model [Pa] (:meth:`offset_for` its changes)."""
+        return self.offset_for(self.dev)
 
     def set_model(self) -> None:
         """Load the current model into the kernel's parameter vector."""

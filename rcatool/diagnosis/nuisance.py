@@ -2,8 +2,9 @@
 
 A valve's output-error replay (:mod:`rcatool.model.replay`) depends on model
 constants that are only known to some accuracy: the heat-transfer coefficient
-hA, the valve's flow coefficient Cv, the temperature sensor's lag, and, when
-they are not logged, the inlet temperatures, which also wander slowly. Over a
+hA, the valve's flow coefficient Cv and command offset, the temperature
+sensor's lag, and, when they are not logged, the inlet temperatures, which
+also wander slowly. Over a
 fit window their effect on the replayed reading is, to first order,
 
     y(theta + nu) = y(theta) + S nu,
@@ -48,7 +49,7 @@ __all__ = ["NuisancePrior", "NuisanceTransform", "sensitivities", "nuisance_prio
 
 #: The least uncertainty a calibrated constant keeps (the model's stated accuracy,
 #: and what a plant drifts by between calibrations): same units.
-ACCURACY_SD = {"hA": 0.01, "Cv": 0.01, "inlet": 0.1, "sensor_tau": 0.05}
+ACCURACY_SD = {"hA": 0.01, "Cv": 0.01, "inlet": 0.1, "sensor_tau": 0.05, "pc_offset": 0.001}
 #: Knot spacing of the inlet-offset nuisance [s]: an unlogged inlet wanders over
 #: minutes; a valve fault changes within seconds.
 INLET_KNOT_S = 60.0
@@ -70,7 +71,8 @@ class NuisancePrior:
 
     ``hA`` and ``Cv`` relative [-], ``inlet`` [K] (the constant part; None when
     the inlet is logged: no inlet nuisance), ``wander`` [K] (the wander's std,
-    correlation time INLET_WANDER_S), ``sensor_tau`` [s]. ``source`` says where
+    correlation time INLET_WANDER_S), ``sensor_tau`` [s], ``pc_offset`` the command
+    offset as a fraction of the valve's nominal command [-]. ``source`` says where
     they came from.
     """
 
@@ -80,6 +82,7 @@ class NuisancePrior:
     wander: float
     sensor_tau: float
     source: str
+    pc_offset: float = 0.0
 
 
 def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
@@ -94,7 +97,8 @@ def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
     """
     vname = plant.valves[valve_index].name
     inlet_name = "Tpi" if valve_index == 0 else "Tui"
-    names = {"hA": "hA", "Cv": f"Cv_{vname}", "inlet": inlet_name, "sensor_tau": "sensor_tau"}
+    names = {"hA": "hA", "Cv": f"Cv_{vname}", "inlet": inlet_name, "sensor_tau": "sensor_tau",
+             "pc_offset": f"pc_offset_{vname}"}
     rows = {p["name"]: p for p in (calibration or [])}
     sd = {}
     for key, cname in names.items():
@@ -104,11 +108,14 @@ def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
             v = float(p["std"])
             if key in ("hA", "Cv"):
                 v /= abs(float(p["nominal"])) or 1.0
+            elif key == "pc_offset":
+                v /= plant.valves[valve_index].pc_nominal
             sd[key] = max(v, ACCURACY_SD[key])
         else:
             sd[key] = DATASHEET_SD[key]
     return NuisancePrior(hA=sd["hA"], Cv=sd["Cv"], inlet=None if inlet_logged else sd["inlet"],
-                         wander=INLET_WANDER_K, sensor_tau=sd["sensor_tau"], source=source)
+                         wander=INLET_WANDER_K, sensor_tau=sd["sensor_tau"], source=source,
+                         pc_offset=sd["pc_offset"])
 
 
 def _hats(n: int, dt: float) -> list[np.ndarray]:
@@ -123,8 +130,8 @@ def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior):
     """Columns ``S`` (n, q) of the reading's response to each nuisance over [a, b), and
     their prior covariance ``P`` (q, q).
 
-    Order: ln hA, ln Cv, sensor lag [s], then (unlogged inlet) the inlet offset at
-    each knot [K]. Each column is a finite difference of the replay from the same
+    Order: ln hA, ln Cv, sensor lag [s], the command offset [fraction of the nominal
+    command], then (unlogged inlet) the inlet offset at each knot [K]. Each column is a finite difference of the replay from the same
     start (:meth:`rcatool.diagnosis.fits.FluidContext.replay`); the inlet columns
     are exact (the balance is linear in the inlet temperature). A lag makes the
     reading trail the fluid and the *other* fluid's measured temperature, an
@@ -141,6 +148,10 @@ def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior):
     var.append(prior.Cv ** 2)
     cols.append(ctx.lag_sensitivity(valve, pc, x0, a, b, TAU_STEP_S))
     var.append(prior.sensor_tau ** 2)
+    dpc = REL_STEP * valve.pc_nominal
+    _, _, y = ctx.replay(valve, np.ascontiguousarray(pc + dpc), x0, a, b)
+    cols.append((y - y0) / REL_STEP)
+    var.append(prior.pc_offset ** 2)
     q0 = len(cols)
     P = None
     if prior.inlet is not None:

@@ -326,7 +326,7 @@ class Diagnosis:
             "calibration": jsonable(self.extra.get("calibration", {"source": "none"})),
             "valves": [self._valve_report(v) for v in self.valves],
             "episodes": [self._episode_report(e) for e in self.episodes],
-            "undetermined": [{"valve": v.valve, "from_s": a, "to_s": b,
+            "undetermined": [{"valve": v.valve, "from_s": round(a, 3), "to_s": round(b, 3),
                               "from_at": self.timestamp(a), "to_at": self.timestamp(b),
                               "reason": why} for v in self.valves for a, b, why in v.undetermined],
         }

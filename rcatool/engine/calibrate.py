@@ -24,7 +24,15 @@ The parameters (``fit``): ``hA`` [W/K]; the flow gain of each valve, fitted as
 its ``Cv`` with dP held (``Cv_process``, ``Cv_utility``); the inlet temperatures
 ``Tpi``, ``Tui`` [degC] as constants, unless the log has Tpi/Tui columns (then
 they are inputs); the sensor time constant ``sensor_tau`` [s] (one for both
-sensors, as in :class:`rcatool.model.plant.ProcessParams`).
+sensors, as in :class:`rcatool.model.plant.ProcessParams`); each valve's command
+offset ``pc_offset_process``, ``pc_offset_utility`` [Pa] (the actuator acts on
+pc + pc_offset: a positioner zero error, or a pneumatic leak already present
+in the data). The offset is the one fault parameter the others cannot stand
+in for: a pressure-drop or spring change scales the flow as Cv does, a
+friction change lags the valve as the sensor lag does, but an offset moves the
+flow by the same amount at every command, which a moving command tells from a
+gain. Without it, a baseline that holds a leak is fitted as a wrong hA and Cv,
+and every later change is judged against that wrong model.
 
 Noise and uncertainty: a first fit weights each fluid by a difference-based
 noise level; the residual of that fit gives each fluid's noise model (AR
@@ -46,7 +54,8 @@ a time, worst first, while any is *not identifiable*:
 
 * its 1-sigma uncertainty exceeds ``max_rel_std`` (default 0.5) times its
   prior uncertainty :data:`PRIOR_SD` (10 % for hA and each Cv, 1 K for an
-  inlet temperature, 0.5 s for the sensor lag): the data would not even halve
+  inlet temperature, 0.5 s for the sensor lag, 2 % of the nominal command for
+  an offset): the data would not even halve
   what is known before calibration, so substituting the fit could make the
   model worse; or
 * it is correlated with another remaining parameter by ``|rho| > max_corr``
@@ -112,6 +121,10 @@ PARAMETERS: dict[str, tuple[str, str, str]] = {
     "Tpi": ("process.Tpi", "degC", "process inlet temperature (constant)"),
     "Tui": ("process.Tui", "degC", "utility inlet temperature (constant)"),
     "sensor_tau": ("process.sensor_tau", "s", "temperature-sensor time constant"),
+    "pc_offset_process": ("valves.process.pc_offset", "Pa",
+                          "process-valve command offset (positioner zero error, or a leak)"),
+    "pc_offset_utility": ("valves.utility.pc_offset", "Pa",
+                          "utility-valve command offset (positioner zero error, or a leak)"),
 }
 _NAMES = tuple(PARAMETERS)
 #: Names accepted in ``fit`` and the parameters they stand for.
@@ -120,14 +133,20 @@ FIT_GROUPS: dict[str, tuple[str, ...]] = {
     "flow_gain.process": ("Cv_process",), "flow_gain.utility": ("Cv_utility",),
     "Cv_process": ("Cv_process",), "Cv_utility": ("Cv_utility",),
     "inlet": ("Tpi", "Tui"), "Tpi": ("Tpi",), "Tui": ("Tui",), "sensor_tau": ("sensor_tau",),
+    "pc_offset": ("pc_offset_process", "pc_offset_utility"),
+    "pc_offset.process": ("pc_offset_process",), "pc_offset.utility": ("pc_offset_utility",),
+    "pc_offset_process": ("pc_offset_process",), "pc_offset_utility": ("pc_offset_utility",),
 }
-DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau")
+DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau", "pc_offset")
 
 #: Typical uncertainty of a nominal value before calibration: relative for hA (fouling) and
-#: Cv (data-sheet tolerance), K for the inlet temperatures, s for the sensor lag.
+#: Cv (data-sheet tolerance), K for the inlet temperatures, s for the sensor lag, a
+#: fraction of the valve's nominal command for a command offset.
 PRIOR_SD: dict[str, float] = {"hA": DATASHEET_SD["hA"], "Cv_process": DATASHEET_SD["Cv"],
                               "Cv_utility": DATASHEET_SD["Cv"], "Tpi": DATASHEET_SD["inlet"],
-                              "Tui": DATASHEET_SD["inlet"], "sensor_tau": DATASHEET_SD["sensor_tau"]}
+                              "Tui": DATASHEET_SD["inlet"], "sensor_tau": DATASHEET_SD["sensor_tau"],
+                              "pc_offset_process": DATASHEET_SD["pc_offset"],
+                              "pc_offset_utility": DATASHEET_SD["pc_offset"]}
 #: A parameter whose 1-sigma uncertainty from the data exceeds this fraction of its
 #: PRIOR_SD is not identifiable (the data would not even halve what is known already) ...
 MAX_REL_STD = 0.5
@@ -135,6 +154,9 @@ MAX_REL_STD = 0.5
 MAX_CORR = 0.9999
 #: A fitted hA or Cv further than this from nominal [%] raises a drift warning.
 DRIFT_WARN_PCT = 10.0
+#: A fitted command offset beyond this [% of the nominal command] raises a drift warning
+#: (a leak of the fault catalog's smallest size, model.md sec. 3).
+DRIFT_WARN_OFFSET_PCT = 3.0
 #: A fitted inlet temperature further than this from nominal [K] raises a drift warning.
 DRIFT_WARN_INLET_K = 2.0
 #: A fitted sensor lag above this [s] raises a warning.
@@ -238,7 +260,8 @@ class Calibration:
         """A table for a person: each parameter's nominal and fitted value, std, drift, status."""
         lines = [f"Calibration of plant {self.nominal.name!r} on {self.samples} samples "
                  f"({len(self.windows)} window(s) from {len(self.sources)} source(s))", ""]
-        head = f"{'parameter':<11} {'unit':<15} {'nominal':>12} {'value':>12} {'1-sigma':>10} " \
+        wn = max(11, *(len(p["name"]) for p in self.parameters))
+        head = f"{'parameter':<{wn}} {'unit':<15} {'nominal':>12} {'value':>12} {'1-sigma':>10} " \
                f"{'drift':>8}  status"
         lines += [head, "-" * len(head)]
         reasons = []
@@ -250,7 +273,7 @@ class Calibration:
                 drift = f"{p['drift']:+.3f}"
             else:
                 drift = "-"
-            lines.append(f"{p['name']:<11} {p['unit']:<15} {_fmt(p['nominal']):>12} "
+            lines.append(f"{p['name']:<{wn}} {p['unit']:<15} {_fmt(p['nominal']):>12} "
                          f"{_fmt(p['value']):>12} {std:>10} {drift:>8}  {p['status']}")
             if p["reason"] and not p["reason"].startswith("1-sigma includes"):
                 reasons.append(f"  {p['name']}: {p['reason']}")
@@ -385,14 +408,16 @@ def _make_windows(k: int, log, ranges: list[tuple[int, int]], burn_s: float,
 class _Problem:
     """Output-error residuals of all windows as a function of the 6-vector theta.
 
-    theta = [hA/hA0, Cv1/Cv1_0, Cv2/Cv2_0, Tpi, Tui, sensor_tau].
+    theta = [hA/hA0, Cv1/Cv1_0, Cv2/Cv2_0, Tpi, Tui, sensor_tau, off1, off2], off_i
+    valve i's command offset as a fraction of its nominal command.
     """
 
     def __init__(self, plant: Plant, windows: list[_Window]):
         self.plant = plant
         self.windows = windows
         proc = plant.process
-        self.theta0 = np.array([1.0, 1.0, 1.0, proc.Tpi, proc.Tui, proc.sensor_tau])
+        self.theta0 = np.array([1.0, 1.0, 1.0, proc.Tpi, proc.Tui, proc.sensor_tau,
+                                *(v.pc_offset / v.pc_nominal for v in plant.valves)])
         self.phi = [np.zeros(0), np.zeros(0)]
         self.sigma = np.array([_diff_noise(windows, 0), _diff_noise(windows, 1)])
         self.nfev = 0
@@ -403,7 +428,8 @@ class _Problem:
         proc = dataclasses.replace(p.process, hA=float(p.process.hA * theta[0]),
                                    Tpi=float(theta[3]), Tui=float(theta[4]),
                                    sensor_tau=_tau_eff(theta[5]))
-        valves = tuple(dataclasses.replace(v, Cv=float(v.Cv * theta[1 + i]))
+        valves = tuple(dataclasses.replace(v, Cv=float(v.Cv * theta[1 + i]),
+                                           pc_offset=float(v.pc_nominal * theta[6 + i]))
                        for i, v in enumerate(p.valves))
         return dataclasses.replace(p, process=proc, valves=valves)
 
@@ -432,13 +458,15 @@ class _Problem:
         for j in range(2):
             if not w.logged[j]:
                 tin[:, j] = theta[3 + j]
+        valves = self.plant.valves
         vpar = np.array([[v.m, v.mu, v.k, v.Aa, v.Cv * math.sqrt(v.dP / v.sg) * theta[1 + i]]
-                         for i, v in enumerate(self.plant.valves)])
-        x0 = np.array([self.plant.valves[0].Aa * w.pc[0, 0] / self.plant.valves[0].k, 0.0,
-                       self.plant.valves[1].Aa * w.pc[0, 1] / self.plant.valves[1].k, 0.0])
+                         for i, v in enumerate(valves)])
+        pc = w.pc + np.array([v.pc_nominal * theta[6 + i] for i, v in enumerate(valves)])
+        x0 = np.array([valves[0].Aa * pc[0, 0] / valves[0].k, 0.0,
+                       valves[1].Aa * pc[0, 1] / valves[1].k, 0.0])
         T0 = np.array([w.y0[0] + tau * w.dy0[0], w.y0[1] + tau * w.dy0[1], w.y0[0], w.y0[1]])
         self.nfev += 1
-        return replay_plant(vpar, w.dt, w.nsub, w.pc, tin, x0, T0, proc.Vp, proc.Vu,
+        return replay_plant(vpar, w.dt, w.nsub, pc, tin, x0, T0, proc.Vp, proc.Vu,
                             proc.a * theta[0], proc.b * theta[0], tau)
 
     def raw_residuals(self, theta) -> list[np.ndarray]:
@@ -510,7 +538,7 @@ def _tau_eff(tau: float) -> float:
 
 
 #: Finite-difference steps of theta's components.
-_STEP = np.array([1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3])
+_STEP = np.array([1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4])
 
 
 def _joined(raw: list[np.ndarray], j: int) -> np.ndarray:
@@ -638,26 +666,28 @@ def _select(J: np.ndarray, cand: list[int], scale: np.ndarray, s2: float, max_co
 
 
 #: Tie-break of the removal (first = removed first).
-_DROP_ORDER = [5, 0, 4, 3, 2, 1]
+_DROP_ORDER = [7, 6, 5, 0, 4, 3, 2, 1]
 
 
 def _std_text(i: int, v: float) -> str:
-    if i < 3:
-        return f"{100 * v:.0f} %" if math.isfinite(v) else "unbounded"
+    if i < 3 or i >= 6:
+        what = " of the nominal command" if i >= 6 else ""
+        return f"{100 * v:.0f} %{what}" if math.isfinite(v) else "unbounded"
     return f"{v:.3g} {'s' if i == 5 else 'K'}"
 
 
 # =========================================================================
 # Fitting
 # =========================================================================
-_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, 0.0])
-_HI = np.array([5.0, 5.0, 5.0, np.inf, np.inf, _TAU_MAX])
-_XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3])
+_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, 0.0, -0.5, -0.5])
+_HI = np.array([5.0, 5.0, 5.0, np.inf, np.inf, _TAU_MAX, 0.5, 0.5])
+_XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3, 0.05, 0.05])
 
 
-#: Weak prior of the first pass only (theta units: relative for hA and Cv, K, s): keeps the
-#: first fit finite along directions the data do not determine; the final fit has none.
-_PRIOR_SD = np.array([0.25, 0.25, 0.25, 2.0, 2.0, 1.0])
+#: Weak prior of the first pass only (theta units: relative for hA and Cv, K, s, fraction
+#: of the nominal command): keeps the first fit finite along directions the data do not
+#: determine; the final fit has none.
+_PRIOR_SD = np.array([0.25, 0.25, 0.25, 2.0, 2.0, 1.0, 0.25, 0.25])
 
 
 def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
@@ -765,7 +795,8 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
 # Public entry points
 # =========================================================================
 def _theta_sd(prior: np.ndarray) -> np.ndarray:
-    """The prior 1-sigma in theta's units (relative scale factors, K, s): the same numbers."""
+    """The prior 1-sigma in theta's units (relative scale factors, K, s, fractions of the
+    nominal command): the same numbers."""
     return np.asarray(prior, dtype=float)
 
 
@@ -1009,8 +1040,8 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
             plant, wins, kept2, max_rel_std=max_rel_std, max_corr=max_corr,
             max_nfev=max_nfev, rounds=1, prior=prior, map_fit=map_fit)
         dropped.update(dropped2)
-    std = np.full(6, np.nan)
-    std_given = np.full(6, np.nan)
+    std = np.full(len(_NAMES), np.nan)
+    std_given = np.full(len(_NAMES), np.nan)
     for c, i in enumerate(kept):
         std[i] = math.sqrt(max(cov[c, c], 0.0))
         std_given[i] = math.sqrt(max(cov_given[c, c], 0.0))
@@ -1035,11 +1066,14 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
         fitted_plant = dataclasses.replace(fitted_plant, process=dataclasses.replace(
             fitted_plant.process, sensor_tau=plant.process.sensor_tau))
     base = plant.process
-    nominal = [base.hA, plant.valves[0].Cv, plant.valves[1].Cv, base.Tpi, base.Tui,
-               base.sensor_tau]
-    value = [fitted_plant.process.hA, fitted_plant.valves[0].Cv, fitted_plant.valves[1].Cv,
-             fitted_plant.process.Tpi, fitted_plant.process.Tui, fitted_plant.process.sensor_tau]
-    scale = [base.hA, plant.valves[0].Cv, plant.valves[1].Cv, 1.0, 1.0, 1.0]
+    v0, v1 = plant.valves
+    f0, f1 = fitted_plant.valves
+    nominal = [base.hA, v0.Cv, v1.Cv, base.Tpi, base.Tui, base.sensor_tau, v0.pc_offset,
+               v1.pc_offset]
+    value = [fitted_plant.process.hA, f0.Cv, f1.Cv, fitted_plant.process.Tpi,
+             fitted_plant.process.Tui, fitted_plant.process.sensor_tau, f0.pc_offset,
+             f1.pc_offset]
+    scale = [base.hA, v0.Cv, v1.Cv, 1.0, 1.0, 1.0, v0.pc_nominal, v1.pc_nominal]
     params = []
     for i, nm in enumerate(_NAMES):
         key, unit, _ = PARAMETERS[nm]
@@ -1048,6 +1082,8 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
         pct = None
         if i < 3 or (i == 5 and nominal[i] > 0):
             pct = float(100.0 * drift / nominal[i])
+        elif i >= 6:    # an offset: in % of the valve's nominal command
+            pct = float(100.0 * drift / scale[i])
         params.append({
             "name": nm, "key": key, "unit": unit, "nominal": float(nominal[i]),
             "value": float(value[i]),
@@ -1085,6 +1121,12 @@ def _drift_warnings(params: list[dict], pct_limit: float) -> list[str]:
         elif nm in ("Tpi", "Tui") and abs(p["drift"]) > DRIFT_WARN_INLET_K and sig:
             out.append(f"{nm} {abs(p['drift']):.1f} K {'below' if p['drift'] < 0 else 'above'} "
                        "its design value - check the supply, or log the inlet temperature")
+        elif nm.startswith("pc_offset_") and abs(pct) > DRIFT_WARN_OFFSET_PCT and sig:
+            out.append(f"{nm[10:]} valve acts as if its command were {abs(p['drift']) / 1e3:.0f} kPa "
+                       f"({abs(pct):.0f} % of nominal) {'lower' if p['drift'] < 0 else 'higher'} "
+                       "than logged - " + ("a pneumatic leak already present in these data, or "
+                                           "a positioner zero error?" if p["drift"] < 0 else
+                                           "a positioner zero error?"))
         elif nm == "sensor_tau" and p["value"] > DRIFT_WARN_TAU_S:
             out.append(f"temperature sensors lag by {p['value']:.1f} s - fouled thermowell or "
                        "sensor mounted too far from the fluid?")

@@ -64,9 +64,18 @@ class Coverage:
                              for a, b in _minus(s0, s1, [(lo, hi)], self.min_len)]
 
     def undecided(self, t0: float, t1: float, reason: str) -> None:
-        """Window ``[t0, t1]`` could not be judged: keep what no decided window covers."""
-        self.undetermined.extend((a, b, reason)
-                                 for a, b in _minus(t0, t1, self.judged, self.min_len))
+        """Window ``[t0, t1]`` could not be judged: keep what no decided window covers,
+        merged with the undetermined stretches it overlaps (they keep their first reason)."""
+        for a, b in _minus(t0, t1, self.judged, self.min_len):
+            keep = []
+            for s0, s1, why in self.undetermined:
+                if s1 < a or s0 > b:
+                    keep.append((s0, s1, why))
+                else:
+                    a, b, reason = min(a, s0), max(b, s1), why if s0 <= a else reason
+            keep.append((a, b, reason))
+            keep.sort()
+            self.undetermined = keep
 
     def forget_before(self, t: float) -> None:
         """Drop decided windows ending before ``t`` [s] (no later window reaches back there)."""

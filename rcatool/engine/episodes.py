@@ -57,13 +57,12 @@ class OpenEpisode:
     end_s: float | None = None
     window: EpisodeWindow | None = None
     #: the earliest time an onset may take (the end of the baseline the changes are
-    #: relative to) [s], and, for an episode that opened growing (incipient), the onset
-    #: its first confirming window gave [s]
+    #: relative to) [s], and the onset the first confirming window gave [s]
     earliest_s: float = -math.inf
     sighted_onset_s: float | None = None
 
     def __post_init__(self):
-        if self.kind == "incipient" and self.sighted_onset_s is None:
+        if self.sighted_onset_s is None:
             self.sighted_onset_s = self.onset_s
 
     @property
@@ -153,8 +152,10 @@ def ramp_onset(trend) -> float | None:
     An incipient fault is a linear degradation from its onset (model.md sec. 5),
     so its sizes while it grows lie on a line through zero at the onset: the
     weighted least-squares line through :func:`growth_run`, back-extrapolated
-    to zero. None with fewer than two such points, or a line that does not grow
-    away from zero.
+    to zero, but no further before its first point than the run spans (a line is
+    not extrapolated beyond the length it was fitted on: a step re-sized slightly
+    later is not a ramp from long before). None with fewer than two such points,
+    a line that does not grow away from zero, or one that would reach further.
     """
     run = growth_run(trend)
     if len(run) < 2:
@@ -162,15 +163,16 @@ def ramp_onset(trend) -> float | None:
     a, b, _, tm = _line(run)
     if b == 0.0 or math.copysign(1.0, b) != math.copysign(1.0, a):
         return None
-    return tm - a / b
+    t0 = tm - a / b
+    if run[0].time_s - t0 > run[-1].time_s - run[0].time_s:
+        return None
+    return t0
 
 
 def refine_onset(ep: OpenEpisode) -> None:
-    """The onset of an episode first seen growing (``sighted_onset_s`` set when it opened
-    as incipient) from its growth line (:func:`ramp_onset`), no later than the first
-    confirming window placed it and no earlier than ``ep.earliest_s``. An episode that
-    opened as a step keeps the step's onset, however it grows later."""
-    if ep.sighted_onset_s is None:
+    """An incipient episode's onset from its growth line (:func:`ramp_onset`), no later
+    than the first confirming window placed it and no earlier than ``ep.earliest_s``."""
+    if ep.kind != "incipient" or ep.sighted_onset_s is None:
         return
     t0 = ramp_onset(ep.trend)
     if t0 is not None:

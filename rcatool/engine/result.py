@@ -106,7 +106,7 @@ def _traces(engine, log) -> tuple[dict, FrontEnd]:
             X = whole("X:" + ch.name, (2,))
             if 0 <= kd < n and np.all(np.isfinite(X[kd])):
                 design = design_observer(ch.nominal, log.dt, speedup=engine.s.observer_speedup)
-                rca = run_rca_bank(design, log.signals[ch.cmd], F_s, kd,
+                rca = run_rca_bank(design, log.signals[ch.cmd] + ch.nominal.pc_offset, F_s, kd,
                                    (float(X[kd, 0]), float(X[kd, 1])), gamma=engine.s.gamma)
         traces[ch.name] = ValveTraces(
             F_tilde=F_s, F_hat=whole("Fh:" + ch.name), residual=whole("e:" + ch.name),

@@ -3,7 +3,8 @@
 :func:`calibrate_on_baseline` fits, by output-error least squares with the
 data-sheet uncertainty as a prior (:func:`rcatool.engine.calibrate.self_calibrate`,
 a maximum a posteriori fit), what the baseline identifies: hA, the valves'
-flow gains, the inlet temperatures that are not logged, the sensor lag. Its
+flow gains and command offsets, the inlet temperatures that are not logged, the
+sensor lag. Its
 posterior covariance is then the prior of the decision rule's nuisance
 parameters (:func:`nuisance_rows`).
 
@@ -12,7 +13,10 @@ deviations and the model's stated accuracy away from nominal (an exact plant
 keeps its nominal model). A fit that would move a constant more than
 SELF_CAL_MAX_PRIOR prior standard deviations from its data sheet is a misfit
 of the model, not a calibration: it is refused, and the report says that the
-model does not fit this plant.
+model does not fit this plant. A command offset is exempt (FAULT_STATES): a
+pneumatic leak already present when the record begins moves it as far as the
+leak goes, and the record is then diagnosed relative to that leaking valve,
+with a drift warning that names it.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from rcatool.engine.calibrate import PRIOR_SD, self_calibrate
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.plant import Plant
 
-__all__ = ["BaselineCalibration", "calibrate_on_baseline", "SELF_CAL_SIGMA",
+__all__ = ["BaselineCalibration", "calibrate_on_baseline", "SELF_CAL_SIGMA", "FAULT_STATES",
            "SELF_CAL_MAX_PRIOR", "SELF_CAL_MAX_S"]
 
 #: Applied only when more than this many standard deviations from nominal ...
@@ -40,24 +44,37 @@ SELF_CAL_FLOOR_K = 0.1
 SELF_CAL_FLOOR_TAU_S = 0.05
 #: A fit further than this many data-sheet standard deviations from nominal is refused.
 SELF_CAL_MAX_PRIOR = 4.0
+#: Parameters a fault moves (a leak is a command offset), so no data sheet bounds them: a
+#: large fitted value is a fault the record begins with, reported by a drift warning, not
+#: a misfit of the model.
+FAULT_STATES = ("pc_offset_process", "pc_offset_utility")
 #: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
 #: the window; ten minutes identify what a baseline can).
 SELF_CAL_MAX_S = 600.0
 
 
-def _floor(p: dict) -> float:
+def _scale(p: dict, plant: Plant) -> float:
+    """What parameter ``p``'s relative uncertainties are fractions of, in its unit: its
+    nominal value (hA, Cv), the valve's nominal command (a command offset), else 1."""
+    if p["name"] in ("hA", "Cv_process", "Cv_utility"):
+        return abs(p["nominal"])
+    if p["name"].startswith("pc_offset_"):
+        return plant.valve(p["name"][len("pc_offset_"):]).pc_nominal
+    return 1.0
+
+
+def _floor(p: dict, plant: Plant) -> float:
     """Smallest deviation from nominal self-calibration applies for parameter ``p``."""
     if p["name"] in ("Tpi", "Tui"):
         return SELF_CAL_FLOOR_K
     if p["name"] == "sensor_tau":
         return SELF_CAL_FLOOR_TAU_S
-    return SELF_CAL_FLOOR_REL * abs(p["nominal"])
+    return SELF_CAL_FLOOR_REL * _scale(p, plant)
 
 
-def _prior_sd(p: dict) -> float:
+def _prior_sd(p: dict, plant: Plant) -> float:
     """The data-sheet 1-sigma of parameter ``p`` in its own unit."""
-    sd = PRIOR_SD[p["name"]]
-    return sd * abs(p["nominal"]) if p["name"] in ("hA", "Cv_process", "Cv_utility") else sd
+    return PRIOR_SD[p["name"]] * _scale(p, plant)
 
 
 def _apply(plant: Plant, params: list[dict]) -> Plant:
@@ -71,6 +88,8 @@ def _apply(plant: Plant, params: list[dict]) -> Plant:
             proc = dc.replace(proc, **{name: value})
         elif name.startswith("Cv_") and name[3:] in valves:
             valves[name[3:]] = dc.replace(valves[name[3:]], Cv=value)
+        elif name.startswith("pc_offset_") and name[10:] in valves:
+            valves[name[10:]] = dc.replace(valves[name[10:]], pc_offset=value)
     return dc.replace(plant, process=proc, valves=tuple(valves[v.name] for v in plant.valves))
 
 
@@ -131,16 +150,17 @@ def calibrate_on_baseline(log, plant: Plant, window: tuple[int, int], enabled: b
         warnings.append(f"self-calibration on the baseline skipped: {exc}")
         return BaselineCalibration(plant)
     fitted = [p for p in cal.parameters if p.get("status") == "fitted" and p.get("std")]
-    far = [p for p in fitted if abs(p["value"] - p["nominal"]) > SELF_CAL_MAX_PRIOR * _prior_sd(p)]
+    far = [p for p in fitted if p["name"] not in FAULT_STATES
+           and abs(p["value"] - p["nominal"]) > SELF_CAL_MAX_PRIOR * _prior_sd(p, plant)]
     if far:
         what = ", ".join(f"{p['name']} {p['value'] - p['nominal']:+.3g} {p['unit']} (data sheet "
-                         f"+-{_prior_sd(p):.3g})" for p in far)
+                         f"+-{_prior_sd(p, plant):.3g})" for p in far)
         warnings.append("the model does not fit this plant: the baseline asks " + what +
                         "; self-calibration refused, the nominal model kept (calibrate the "
                         "plant on a longer healthy log, or check the plant file)")
         return BaselineCalibration(plant, cal, (), refused=True)
     used = [p for p in fitted
-            if abs(p["value"] - p["nominal"]) > max(SELF_CAL_SIGMA * p["std"], _floor(p))]
+            if abs(p["value"] - p["nominal"]) > max(SELF_CAL_SIGMA * p["std"], _floor(p, plant))]
     if not used:
         return BaselineCalibration(plant, cal)
     warnings.extend(f"calibration: {w}" for w in cal.drift_warnings)

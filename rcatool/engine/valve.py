@@ -591,7 +591,7 @@ class Channel:
             dev0 = dict(self.chain.dev)
             dev0[ep.cause] = 0.0
             model = self.chain.model_for(dev0)
-            pc0 = np.ascontiguousarray(pc - self.chain.pc_offset + dev0["pneumatic_leak"])
+            pc0 = np.ascontiguousarray(pc - self.chain.pc_offset + self.chain.offset_for(dev0))
             prob = FitProblem(model, pc0, ctx, x0, self.noise.phi, self.noise.sigma, 0, b - a,
                               self.prior)
             fits = fit_quasi_static(prob, starts={ep.cause: ep.deviation})

@@ -144,7 +144,11 @@ def zoh_closed_form(m, mu, k, Aa, h):
 
 
 def steady_travel(pc, valve: ValveParams, *, dk: float = 0.0, dpc: float = 0.0):
-    """Steady-state travel ``X = Aa (pc + dpc) / (k + dk)`` [model units] (eq. 12, X'' = X' = 0)."""
+    """Steady-state travel ``X = Aa (pc + dpc) / (k + dk)`` [model units] (eq. 12, X'' = X' = 0).
+
+    ``pc`` is the command the actuator acts on: the logged command plus the valve's
+    ``pc_offset``, which the callers add (as for every ``pc`` of this module).
+    """
     return valve.Aa * (np.asarray(pc, dtype=float) + dpc) / (valve.k + dk)
 
 

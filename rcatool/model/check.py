@@ -67,7 +67,9 @@ def fault_signatures(plant: Plant, valve_name: str, excitation: str, *, duration
     valve = plant.valve(valve_name)
     n = int(round(duration / dt)) + 1
     rng = np.random.default_rng(seed)
-    pc = make_command(excitation, valve.pc_nominal, amp, period, n, dt, rng, phase=period / 2)
+    # the command the actuator acts on: the logged one plus the valve's offset
+    pc = make_command(excitation, valve.pc_nominal, amp, period, n, dt, rng,
+                      phase=period / 2) + valve.pc_offset
     x0 = (float(steady_travel(pc[0], valve)), 0.0)
     _, F0 = simulate_valve(pc, dt, valve, x0=x0)
     nominal = {"mu": valve.mu, "dP": valve.dP, "pc": valve.pc_nominal, "k": valve.k}

@@ -66,6 +66,8 @@ VALVE_KEYS: dict[str, tuple[str, str]] = {
     "pc_nominal": ("Pa", "nominal pneumatic pressure command"),
     "pc_min": ("Pa", "lowest valid pneumatic pressure command"),
     "pc_max": ("Pa", "highest valid pneumatic pressure command"),
+    "pc_offset": ("Pa", "command offset: the actuator acts on pc + pc_offset (a positioner zero "
+                        "error, or a leak found by calibration)"),
 }
 
 
@@ -102,8 +104,11 @@ class ProcessParams:
 class ValveParams:
     """One pneumatic control valve (model notes §2; Zhang et al. 2017, eq. 12).
 
-    ``m X'' + mu X' + k X = Aa pc`` and ``F = Cv sqrt(dP/sg) X``; attributes in SI
-    units, see :data:`VALVE_KEYS`.
+    ``m X'' + mu X' + k X = Aa (pc + pc_offset)`` and ``F = Cv sqrt(dP/sg) X``;
+    attributes in SI units, see :data:`VALVE_KEYS`. ``pc_offset`` (0 on a data
+    sheet) is the command the actuator adds to the logged one: a positioner zero
+    error, or a pneumatic leak already present when the plant was calibrated
+    (a leak is a command offset, model notes §3).
     """
 
     name: str
@@ -117,6 +122,7 @@ class ValveParams:
     mu: float = 1500.0
     k: float = 6089.0
     sg: float = 1.0
+    pc_offset: float = 0.0
 
     @property
     def flow_gain(self) -> float:
@@ -125,8 +131,9 @@ class ValveParams:
 
     @property
     def travel_nominal(self) -> float:
-        """Steady-state stem travel at the nominal command, X = Aa pc / k [model units]."""
-        return self.Aa * self.pc_nominal / self.k
+        """Steady-state stem travel at the nominal command, X = Aa (pc + pc_offset) / k
+        [model units]."""
+        return self.Aa * (self.pc_nominal + self.pc_offset) / self.k
 
     @property
     def flow_nominal(self) -> float:
@@ -177,10 +184,11 @@ class Plant:
 #: Nominal operating point of the paper (§5.3): flows [m^3/s] from which Cv is derived.
 #: Data-sheet uncertainty (1-sigma) of the model constants no calibration has seen:
 #: relative for hA (fouling) and each valve's Cv (data-sheet tolerance), K for an
-#: inlet temperature, s for the sensor lag. Calibration starts from it
-#: (identifiability, self-calibration's prior) and the decision rule uses it for the
-#: nuisance parameters a calibration did not determine.
-DATASHEET_SD = {"hA": 0.10, "Cv": 0.10, "inlet": 1.0, "sensor_tau": 0.5}
+#: inlet temperature, s for the sensor lag, and a fraction of the nominal command for a
+#: command offset (a positioner's zero, or a leak the record begins with). Calibration
+#: starts from it (identifiability, self-calibration's prior) and the decision rule uses
+#: it for the nuisance parameters a calibration did not determine.
+DATASHEET_SD = {"hA": 0.10, "Cv": 0.10, "inlet": 1.0, "sensor_tau": 0.5, "pc_offset": 0.02}
 
 _NOMINAL_FLOW = {"process": 4.17e-6, "utility": 4.22e-5}
 _NOMINAL = {"process": dict(pc_nominal=1.2e6, dP=60e3), "utility": dict(pc_nominal=1.0e6, dP=0.6e6)}

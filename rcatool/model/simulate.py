@@ -436,6 +436,12 @@ class Simulation:
                 "plant": plant_to_table(self.plant), **self.meta}
 
 
+def _acting(plant: Plant, commands: np.ndarray) -> np.ndarray:
+    """The commands the actuators act on: the logged ones plus each valve's ``pc_offset`` [Pa]."""
+    off = np.array([v.pc_offset for v in plant.valves])
+    return np.ascontiguousarray(commands + off) if off.any() else commands
+
+
 def _valve_array(plant: Plant) -> np.ndarray:
     """The kernel's valve table (2, 7): m [kg], Aa [m^2], mu [N s/m], k [N/m], Cv, sg [-], dP [Pa]."""
     return np.array([[v.m, v.Aa, v.mu, v.k, v.Cv, v.sg, v.dP] for v in plant.valves])
@@ -482,9 +488,10 @@ def simulate(scenario: Scenario, plant: Plant | None = None, *, commands: np.nda
     fpar_i = np.array([[VALVE_NAMES.index(f.valve), _CAUSE_INDEX[f.cause]] for f in faults],
                       dtype=np.int64).reshape(-1, 2)
     fpar_f = np.array([[f.t0, f.change, f.ramp_s] for f in faults], dtype=float).reshape(-1, 3)
-    state = _initial_state(plant, commands[0], inlet[0], faults)
+    acting = _acting(plant, commands)
+    state = _initial_state(plant, acting[0], inlet[0], faults)
     proc = plant.process
-    out = _plant_kernel(commands, inlet, dt, nsub, _valve_array(plant), fpar_i, fpar_f,
+    out = _plant_kernel(acting, inlet, dt, nsub, _valve_array(plant), fpar_i, fpar_f,
                         np.array([proc.Vp, proc.Vu, proc.a, proc.b, proc.sensor_tau]), state, 0)
     t = np.arange(n) * dt
     meas = out[:, 6:8].copy()
@@ -503,7 +510,8 @@ def simulate(scenario: Scenario, plant: Plant | None = None, *, commands: np.nda
 
 
 def _initial_state(plant: Plant, pc0, tin0, faults) -> np.ndarray:
-    """Steady state of the plant at the first command, with faults active at t <= 0."""
+    """Steady state of the plant at the first acting command ``pc0`` [Pa], with faults
+    active at t <= 0."""
     X, F = [], []
     for idx, v in enumerate(plant.valves):
         d = {c: 0.0 for c in CAUSE_IDS}
@@ -687,9 +695,10 @@ def simulate_chunks(scenario: Scenario, plant: Plant | None = None, *, chunk_row
             inlet = np.ascontiguousarray(inlet_fn(t), dtype=float)
             if inlet.shape != (m, 2):
                 raise ConfigError(f"inlet_fn must return shape ({m}, 2), got {inlet.shape}")
+        acting = _acting(plant, commands)
         if state is None:
-            state = _initial_state(plant, commands[0], inlet[0], faults)
-        out = _plant_kernel(commands, inlet, dt, nsub, vpar, fpar_i, fpar_f, proc_arr, state, i0)
+            state = _initial_state(plant, acting[0], inlet[0], faults)
+        out = _plant_kernel(acting, inlet, dt, nsub, vpar, fpar_i, fpar_f, proc_arr, state, i0)
         meas = out[:, 6:8].copy()
         for j in range(2):
             meas[:, j] += noise[j].draw(m)
@@ -870,11 +879,12 @@ def simulate_readings(plant: Plant, commands: np.ndarray, inlet: np.ndarray, dt:
 
     The simulator's kernel (exact valve ZOH sub-steps, RK4 on the temperatures
     and sensors) without faults, from ``state`` = [X1, X1', X2, X2', Tp, Tu,
-    Tpm, Tum] at the first sample, ``nsub`` sub-steps per sample; used as the
-    output-error model of :mod:`rcatool.engine.calibrate`. ``state`` is not modified.
+    Tpm, Tum] at the first sample, ``nsub`` sub-steps per sample, the valves acting
+    on ``commands`` plus their ``pc_offset``; used as the output-error model of
+    :mod:`rcatool.engine.calibrate`. ``state`` is not modified.
     """
     proc = plant.process
-    out = _plant_kernel(np.ascontiguousarray(commands, dtype=float),
+    out = _plant_kernel(_acting(plant, np.ascontiguousarray(commands, dtype=float)),
                         np.ascontiguousarray(inlet, dtype=float), float(dt), int(nsub),
                         _valve_array(plant), np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3)),
                         np.array([proc.Vp, proc.Vu, proc.a, proc.b, proc.sensor_tau]),
