@@ -120,8 +120,7 @@ drift_option = click.option(
          "and end), 'inlet' as trend, and takes the temperature residual's drift for an inlet "
          "offset whose effect follows the flow at every command move (move-test alarms are "
          "then judged beyond such a drift), 'level' only offsets (ramps stay visible; a "
-         "wander alarms); 'auto' = level when the log has both Tpi and Tui, else inlet "
-         "(trend when streaming).")
+         "wander alarms); 'auto' = level when the log has both Tpi and Tui, else inlet.")
 
 
 @cli.command()
@@ -232,13 +231,15 @@ def _mapping(maps) -> dict[str, str]:
 @plant_option
 @log_options
 @click.option("--stream/--no-stream", "stream", default=None,
-              help="Read the log in chunks in bounded memory and list every fault episode "
-                   "(default: on for records of more than 200 000 rows or several files).")
+              help="Read the log in chunks in bounded memory (default: on for records of more "
+                   "than 200 000 rows or several files). Memory only: the diagnosis is the "
+                   "same either way.")
 @click.option("--concat", is_flag=True,
               help="Treat the LOG files (or the log files under LOG directories, in name "
                    "order) as one continuous record; implies --stream.")
 @click.option("--chunk-rows", type=click.IntRange(min=1000), default=None, metavar="N",
-              help="Rows per chunk when streaming (default 500000; memory grows with it).")
+              help="Rows per chunk when streaming (default 500000; memory grows with it, the "
+                   "verdicts do not change).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar on stderr.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the JSON report on stdout (and nothing else there).")
@@ -270,9 +271,9 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
     """Diagnose both valves of one log: which valve, why, since when, how badly.
 
     LOG is a .csv, .csv.gz or .parquet file with the columns time, Tp, Tu, pc1,
-    pc2 (or mapped onto them with --map / the plant file's [log] table). A long
-    record (months of history) is streamed in chunks and every fault episode is
-    reported: onset, detection, return to healthy, cause, size and its trend.
+    pc2 (or mapped onto them with --map / the plant file's [log] table). Every
+    fault episode is reported: onset, detection, return to healthy, cause, size
+    and its trend. A long record (months of history) is read in chunks.
     """
     import dataclasses
 
@@ -332,8 +333,8 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
         sys.exit(EXIT_FAULT)
 
 
-#: Records with more rows than this are streamed by default (5.5 h at 10 Hz: the
-#: in-memory path reports one fault per valve, a long record can hold several) ...
+#: Records with more rows than this are read in chunks by default (5.5 h at 10 Hz:
+#: memory, not the diagnosis, is what changes) ...
 STREAM_AUTO_ROWS = 200_000
 #: ... and text logs larger than this [bytes] (about 200 000 rows of 6 columns).
 STREAM_AUTO_BYTES = 12_000_000
@@ -427,9 +428,8 @@ def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until,
               help="Skip units an earlier run into DIR completed with the same input, "
                    "version and settings.")
 @click.option("--stream", is_flag=True,
-              help="Use the streaming engine: each file whole in one pass in bounded memory "
-                   "with every fault episode (long histories), or with --window each window "
-                   "through the same kernels.")
+              help="Read each file (or window) in chunks in bounded memory, for long files; the "
+                   "diagnosis is the same as without it.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar and no final line.")
 @drift_option
 @handle_errors

@@ -134,6 +134,7 @@ def test_discovery_skips_truth_hidden_and_own_outputs(tmp_path):
 
 # =========================================================================== mixed inputs
 
+@pytest.mark.slow
 def test_mixed_good_and_broken_inputs(logs_dir, tmp_path):
     src = tmp_path / "in"
     src.mkdir()
@@ -221,6 +222,7 @@ def test_no_inputs_is_a_usage_error(tmp_path):
 
 # =========================================================================== windows
 
+@pytest.mark.slow
 def test_window_finds_a_fault_at_a_window_edge(tmp_path):
     # 900 s log, fault 10 s before the end of the first 600 s window
     log = _write_log(tmp_path / "long.parquet", FaultSpec("process", "pressure_drop", 590.0, 40e3),
@@ -251,6 +253,7 @@ def test_window_shorter_than_baseline_and_fit_is_refused(tmp_path):
 
 # =========================================================================== crash, resume
 
+@pytest.mark.slow
 def test_worker_crash_is_recorded_and_the_rest_continues(logs_dir, tmp_path):
     inputs = [logs_dir / "a_healthy.parquet", logs_dir / "c_healthy.csv",
               logs_dir / "sub" / "f_healthy.parquet", logs_dir / "sub" / "deeper" / "h_healthy.parquet"]
@@ -271,6 +274,7 @@ def test_worker_crash_is_recorded_and_the_rest_continues(logs_dir, tmp_path):
     assert (df.status == "healthy").all() and len(df) == 8
 
 
+@pytest.mark.slow
 def test_resume_reruns_changed_inputs(logs_dir, tmp_path):
     src = tmp_path / "in"
     src.mkdir()
@@ -312,6 +316,7 @@ def _records(units: Path) -> list[Path]:
     return [p for p in units.glob("*.json") if not p.name.startswith(".")]
 
 
+@pytest.mark.slow
 def test_kill9_then_resume_equals_an_uninterrupted_run(logs_dir, clean_run, tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "rcatool", "batch", str(logs_dir), "-o", str(out), "-j", "2",
@@ -342,6 +347,7 @@ def test_kill9_then_resume_equals_an_uninterrupted_run(logs_dir, clean_run, tmp_
 
 # =========================================================================== dask
 
+@pytest.mark.slow
 def test_dask_executor_matches_the_local_run(logs_dir, clean_run, tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -352,6 +358,7 @@ def test_dask_executor_matches_the_local_run(logs_dir, clean_run, tmp_path):
     pd.testing.assert_frame_equal(_rows(out), _rows(clean_run))
 
 
+@pytest.mark.slow
 def test_clean_run_summary(clean_run, logs_dir):
     df = pd.read_parquet(clean_run / "summary.parquet")
     assert len(df) == 16 and (df.error == "").all()

@@ -271,6 +271,7 @@ def test_errors_have_their_own_section_with_the_readers_message():
     assert [u.id for _, _, u in leak.carried] == ["date=2026-03-03__part-0.parquet"]
 
 
+@pytest.mark.slow
 def test_ten_thousand_units_stay_a_few_megabytes_and_a_bounded_figure():
     rows, ovs = [], {}
     for k in range(10_000):

@@ -41,6 +41,7 @@ def html_report(tmp_path_factory):
     return out / "report.html"
 
 
+@pytest.mark.slow
 def test_report_renders_offline(html_report, tmp_path):
     from PIL import Image
     url = html_report.resolve().as_uri()
@@ -170,6 +171,7 @@ def batch_page(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_batch_overview_in_chromium_filters_and_stays_offline(batch_page, tmp_path):
     found, netlog = probe_page(batch_page, tmp_path)
     print(f"\nbatch overview, {found['matching_before']} units: DOMContentLoaded "

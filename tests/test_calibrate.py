@@ -107,6 +107,7 @@ CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_calibration_recovers_mismatched_plant(case):
     _, seed, exc, noise, kind, res, dur, wander = case
@@ -160,6 +161,7 @@ def test_calibration_recovers_mismatched_plant(case):
         assert name in text
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed,noise", [(21, 0.0), (22, 0.03), (23, 0.03)])
 def test_ideal_sensor_is_fitted_as_one(seed, noise):
     """A plant whose sensors have no lag: tau may reach 0, so hA and Cv are not biased.
@@ -183,6 +185,7 @@ def test_ideal_sensor_is_fitted_as_one(seed, noise):
     assert cal.plant.process.sensor_tau == 0.0      # below 0.05 s a plant file has an ideal sensor
 
 
+@pytest.mark.slow
 def test_constant_commands_report_collinear_parameters_not_identifiable():
     true, _, sim = _sim(21, excitation="constant", noise=0.03, duration=600.0)
     cal = calibrate(sim.log, NOM)
@@ -269,6 +272,7 @@ def test_toml_round_trip_and_provenance(file_calibration):
     assert table["drift_warnings"] == cal.drift_warnings
 
 
+@pytest.mark.slow
 def test_calibrated_plant_file_runs_in_diagnose(file_calibration):
     import rcatool
     cal, path, _, _, tmp = file_calibration

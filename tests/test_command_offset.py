@@ -39,6 +39,7 @@ def test_the_plant_file_reads_and_writes_the_offset(tmp_path):
     assert load_plant(path).valve("utility").pc_offset == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 4])
 def test_a_leak_the_record_begins_with_is_calibrated_as_an_offset(seed):
     """The utility valve leaks -150 kPa from the start; the process spring fails (-1800 N/m) at

@@ -59,9 +59,17 @@ def _signal(n, seed, sigma=0.05, period=60.0):
 # agreement with filterpy
 # ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("model", ["cv", "ca"])
-@pytest.mark.parametrize("with_missing", [False, True])
-@pytest.mark.parametrize("log10_lambda", [-6.0, 0.0])
+def _filterpy_cases():
+    """Every combination; the fast tier keeps two that cover each value once."""
+    fast = {("cv", False, -6.0), ("ca", True, 0.0)}
+    for model in ("cv", "ca"):
+        for with_missing in (False, True):
+            for lam in (-6.0, 0.0):
+                case = (model, with_missing, lam)
+                yield case if case in fast else pytest.param(*case, marks=pytest.mark.slow)
+
+
+@pytest.mark.parametrize("model, with_missing, log10_lambda", list(_filterpy_cases()))
 def test_matches_filterpy(model, with_missing, log10_lambda):
     N = 1500
     _, y, _, _ = _signal(N, 7)

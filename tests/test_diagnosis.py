@@ -43,7 +43,7 @@ def test_case_a_noise_free_both_faults_named_with_sizes():
         assert v.root_cause.confidence > 0.9
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)])
 def test_case_b_ar2_noise_detected_within_5s_truth_in_candidates(seed):
     sim, d = run(scenario_preset("case-b", seed=seed))
     for f in sim.scenario.faults:
@@ -56,6 +56,7 @@ def test_case_b_ar2_noise_detected_within_5s_truth_in_candidates(seed):
 
 # --------------------------------------------------------------------------- healthy
 
+@pytest.mark.slow
 @pytest.mark.parametrize("excitation,kind,noise,seed", [
     ("constant", "white", 0.1, 3), ("steps", "ar2", 0.05, 4), ("prbs", "white", 0.02, 5),
     ("sine", "ar2", 0.1, 6), ("steps", "white", 0.0, 7),
@@ -80,6 +81,7 @@ def moderate_fault(valve_name, cause, t0, sign=1.0):
     return FaultSpec(valve_name, cause, t0, frac * getattr(v, attr))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("valve", ["process", "utility"])
 @pytest.mark.parametrize("cause", CAUSE_IDS)
 def test_moving_commands_each_cause_detected_and_isolated(valve, cause):
@@ -131,8 +133,9 @@ def test_friction_under_constant_command_is_invisible_by_design():
 # --------------------------------------------------------------------------- incipient
 
 @pytest.mark.parametrize("valve,cause,seed", [
-    ("process", "pressure_drop", 31), ("utility", "pneumatic_leak", 32),
-    ("process", "spring_stiffness", 33),
+    ("utility", "pneumatic_leak", 32),
+    pytest.param("process", "pressure_drop", 31, marks=pytest.mark.slow),
+    pytest.param("process", "spring_stiffness", 33, marks=pytest.mark.slow),
 ])
 def test_incipient_ramp_detected_before_it_ends(valve, cause, seed):
     f = moderate_fault(valve, cause, 100.0)

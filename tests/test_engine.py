@@ -57,8 +57,10 @@ def _case(stratum_case: str):
                     seed=44)
 
 
-@pytest.mark.parametrize("case", ["moving-friction", "constant-leak", "incipient-spring",
-                                  "healthy"])
+@pytest.mark.parametrize("case", ["moving-friction",
+                                  pytest.param("constant-leak", marks=pytest.mark.slow),
+                                  pytest.param("incipient-spring", marks=pytest.mark.slow),
+                                  pytest.param("healthy", marks=pytest.mark.slow)])
 def test_any_chunking_gives_the_same_verdicts(case):
     log = load_log(simulate(_case(case)).log, PLANT)
     ref = _verdicts(diagnose_log_streamed(log))
@@ -69,6 +71,7 @@ def test_any_chunking_gives_the_same_verdicts(case):
     assert _verdicts(diagnose(log)) == ref
 
 
+@pytest.mark.slow
 def test_file_streamed_equals_memory(tmp_path):
     scen = _case("moving-friction")
     path = tmp_path / "m.parquet"

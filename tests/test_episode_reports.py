@@ -168,6 +168,7 @@ def test_extended_schema_only_adds_fields():
     jsonschema.Draft202012Validator.check_schema(ext)
 
 
+@pytest.mark.slow
 def test_streamed_report_validates(streamed, streamed_dir):
     d, _ = streamed
     rep = d.to_report()
@@ -183,6 +184,7 @@ def test_streamed_report_validates(streamed, streamed_dir):
     assert rep["estimator"] == [] and rep["source"]["t_end_s"] == T_END
 
 
+@pytest.mark.slow
 def test_schema_checks_episodes_and_stays_compatible(streamed, case_b):
     schema = load_schema()
     rep = streamed[0].to_report()
@@ -214,6 +216,7 @@ def test_schema_checks_episodes_and_stays_compatible(streamed, case_b):
 
 # --------------------------------------------------------------------------- figures
 
+@pytest.mark.slow
 def test_streamed_figures(streamed):
     d, figs = streamed
     ids = [f.id for f in figs]
@@ -393,6 +396,7 @@ def test_thresholds_from_the_valve_baseline_without_traces(streamed):
 
 # --------------------------------------------------------------------------- short log
 
+@pytest.mark.slow
 def test_short_log_report_validates_and_shows_its_episodes(case_b):
     from rcatool.report.html import render_html
     from rcatool.report.markdown import render_markdown
@@ -422,6 +426,7 @@ def test_short_log_report_validates_and_shows_its_episodes(case_b):
     assert "episodes:" not in summary_text(rep)                    # verdicts say it all
 
 
+@pytest.mark.slow
 def test_real_streamed_record_renders(tmp_path):
     """The streaming engine's own Diagnosis (short record, no episode) passes every writer."""
     stream = pytest.importorskip("rcatool.engine.api")

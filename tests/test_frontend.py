@@ -135,8 +135,10 @@ def _step_fault(valve: str, t0: float) -> FaultSpec:
     return FaultSpec(valve, "pressure_drop", t0, (STEP ** 2 - 1.0) * dP)
 
 
-@pytest.mark.parametrize("excitation", ["constant", "steps"])
-@pytest.mark.parametrize("valve,name", [("process", "Fp"), ("utility", "Fu")])
+@pytest.mark.parametrize("valve,name,excitation", [
+    ("process", "Fp", "steps"), ("utility", "Fu", "constant"),
+    pytest.param("process", "Fp", "constant", marks=pytest.mark.slow),
+    pytest.param("utility", "Fu", "steps", marks=pytest.mark.slow)])
 def test_flow_step_tracked_within_one_second(valve, name, excitation):
     """After a 35 % flow step the reconstruction is within 5 % of the new value 1 s later.
 
@@ -235,7 +237,8 @@ def _shifted_inlet_sim(seed: int):
     return simulate(scen, PLANT, inlet=inlet), inlet
 
 
-@pytest.mark.parametrize("seed", SEEDS[:3])
+@pytest.mark.parametrize("seed", [SEEDS[0], *(pytest.param(s, marks=pytest.mark.slow)
+                                             for s in SEEDS[1:3])])
 def test_logged_inlet_temperatures_are_used(seed, tmp_path):
     sim, inlet = _shifted_inlet_sim(seed)
     log = sim.log.assign(Tpi=inlet[:, 0], Tui=inlet[:, 1])

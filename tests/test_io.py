@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pandas as pd
@@ -173,7 +172,9 @@ def test_skip_rows(tmp_path):
     assert log.rows == 200
 
 
-def test_large_file_is_fast(tmp_path):
+@pytest.mark.slow
+def test_a_day_at_10_hz_reads_whole_and_clean(tmp_path):
+    """864 000 rows as CSV and Parquet (its speed is measured in benchmarks/, not here)."""
     n = 864_000
     rng = np.random.default_rng(1)
     table = pa.table({"time": np.arange(n) * 0.1,
@@ -184,10 +185,9 @@ def test_large_file_is_fast(tmp_path):
     pacsv.write_csv(table, tmp_path / "big.csv")
     pq.write_table(table, tmp_path / "big.parquet")
     for name in ("big.csv", "big.parquet"):
-        start = time.perf_counter()
         log = read_log(tmp_path / name, pc_limits=LIMITS)
-        assert time.perf_counter() - start < 5.0
         assert len(log) == n and log.warnings == []
+        np.testing.assert_allclose(log.signals["Tp"], table["Tp"].to_numpy(), rtol=1e-12)
 
 
 # =========================================================================

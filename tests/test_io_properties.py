@@ -228,6 +228,7 @@ def test_arbitrary_numbers(times, values, unit):
     read_or_refuse(frame, config=LogConfig(units={"Tu": unit}))
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(data=st.data(), n=st.integers(20, 60),
        ops=st.lists(st.sampled_from([op_delete, op_duplicate, op_shuffle,

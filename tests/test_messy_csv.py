@@ -166,6 +166,7 @@ def cases(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_clean_logs_find_both_faults(cases):
     for name, (_, _, rep) in cases.items():
         assert {v[0] for v in verdict(rep).values()} == {"faulty"}, (name, verdict(rep))
@@ -190,7 +191,8 @@ def _assert_repairs_listed(rep: dict, *, long: bool):
 # --------------------------------------------------------------------------- same verdict
 
 @pytest.mark.parametrize("name,variant", [
-    ("case-b", "wide-K-toml"), ("case-a", "wide-degF-map"), ("case-b", "long-K-map"),
+    ("case-b", "wide-K-toml"), pytest.param("case-a", "wide-degF-map", marks=pytest.mark.slow),
+    pytest.param("case-b", "long-K-map", marks=pytest.mark.slow),
 ])
 def test_messy_export_gives_the_clean_verdict(cases, tmp_path, name, variant):
     log, _, clean = cases[name]

@@ -40,6 +40,7 @@ def _calibrated(seed):
     return true, calibrate(_log(true, healthy, 40 + seed).log).plant
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2, 3])
 @pytest.mark.parametrize("excitation", ["constant", "steps", "prbs"])
 def test_healthy_mismatched_plant_raises_no_alarm(seed, excitation):
@@ -54,6 +55,7 @@ def test_healthy_mismatched_plant_raises_no_alarm(seed, excitation):
     assert d.settings.drift_model == "inlet"        # inlets not logged: wander is tracked
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed,valve,cause,rel", [
     (1, "process", "pressure_drop", -0.3),
     (2, "utility", "spring_stiffness", 0.3),
@@ -153,6 +155,7 @@ def _inlet_offset_fits(fault=None, seed=11, window=(1000, 2400), det=2300):
     return out[0][0], out[1][0], out[1][1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_inlet_nuisance_absorbs_an_inlet_offset_but_not_a_fault(seed):
     """An unlogged inlet offset scales the response to every move with the flow; with the
@@ -171,6 +174,7 @@ def test_inlet_nuisance_absorbs_an_inlet_offset_but_not_a_fault(seed):
     assert abs(best.onset_index - 1800) <= 10
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 def test_two_faults_are_both_found_beyond_the_coupling(seed):
     """The second fault moves the operating point, where an hA known only roughly misfits

@@ -90,6 +90,7 @@ def _use_cached(monkeypatch, run):
 
 # --------------------------------------------------------------------------- content
 
+@pytest.mark.slow
 def test_case_a_reports_are_complete(case_a_run, case_a_dir):
     _, d, figs = case_a_run
     files = _files(case_a_dir)
@@ -127,6 +128,7 @@ def test_case_a_reports_are_complete(case_a_run, case_a_dir):
     assert len(ids) == len(set(ids))
 
 
+@pytest.mark.slow
 def test_report_json_is_the_json_report_and_validates(case_a_run, case_a_dir, healthy_dir):
     import jsonschema
     _, d, _ = case_a_run
@@ -148,6 +150,7 @@ def test_markdown_has_the_same_content_and_existing_figures(case_a_run, case_a_d
         assert text in md, text
 
 
+@pytest.mark.slow
 def test_healthy_report(healthy_run, healthy_dir):
     files = _files(healthy_dir)
     assert {"report.json", "report.md", "report.html"} <= files
@@ -162,7 +165,7 @@ def test_healthy_report(healthy_run, healthy_dir):
     assert all((healthy_dir / r).is_file() for r in FIG_REF.findall(md))
 
 
-@pytest.mark.parametrize("which", ["case_a_dir", "healthy_dir"])
+@pytest.mark.parametrize("which", ["case_a_dir", pytest.param("healthy_dir", marks=pytest.mark.slow)])
 def test_html_has_no_external_references(which, request):
     html = (request.getfixturevalue(which) / "report.html").read_text("utf-8")
     assert not re.search(r'\b(?:src|href)\s*=\s*["\']?\s*(?:https?:)?//', html, re.I)
@@ -314,6 +317,7 @@ def test_cli_bad_format_exit_2(case_a_run, tmp_path, monkeypatch, args):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("existing", [False, True])
 def test_cli_failed_figure_leaves_nothing(case_a_run, tmp_path, monkeypatch, existing):
     _, d, _ = case_a_run

@@ -39,6 +39,7 @@ def _reference_for(sim, **kw):
 
 # =========================================================================== accuracy
 
+@pytest.mark.slow
 def test_case_a_matches_reference(case_a):
     sim, ref = case_a
     assert sim.meta["substep_s"] == pytest.approx(0.002)

@@ -46,6 +46,7 @@ def two_hour(tmp_path_factory):
     return _record(tmp, "two_hour", duration=7200.0, faults=faults, seed=5)
 
 
+@pytest.mark.slow
 def test_same_report_for_any_chunk_size(two_hour):
     """One chunk holding the whole record (the in-memory run) = any chunking."""
     whole = diagnose_stream(two_hour, stream=StreamSettings(chunk_rows=10**9))
@@ -57,6 +58,7 @@ def test_same_report_for_any_chunk_size(two_hour):
     assert _comparable(diagnose_stream(two_hour, stream=StreamSettings(threads=1))) == ref
 
 
+@pytest.mark.slow
 def test_repair_ends_the_episode_and_rearms(two_hour):
     d = diagnose_stream(two_hour)
     eps = {(e.valve, e.cause): e for e in d.episodes}
@@ -73,6 +75,7 @@ def test_repair_ends_the_episode_and_rearms(two_hour):
     assert d.valve("utility").root_cause.cause == "pneumatic_leak"
 
 
+@pytest.mark.slow
 def test_report_validates_with_episodes(two_hour):
     import jsonschema
 
@@ -85,6 +88,7 @@ def test_report_validates_with_episodes(two_hour):
 
 # ----------------------------------------------------------------------------- episodes
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [11, 12])
 def test_three_episodes_repaired_incipient_active(tmp_path, seed):
     """A 4-h record with one repaired, one incipient and one still-active fault."""
@@ -112,6 +116,7 @@ def test_three_episodes_repaired_incipient_active(tmp_path, seed):
     assert spring.estimated_change == pytest.approx(-1800.0, rel=0.05)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [21, 22])
 def test_healthy_long_record_has_no_episode(tmp_path, seed):
     path = _record(tmp_path, f"healthy{seed}", duration=4 * 3600.0, faults=[], seed=seed)
@@ -120,6 +125,7 @@ def test_healthy_long_record_has_no_episode(tmp_path, seed):
     assert all(v.status == "healthy" for v in d.valves)
 
 
+@pytest.mark.slow
 def test_agrees_with_the_in_memory_path(tmp_path):
     """On a short log both engines find the same fault (times and sizes close)."""
     from rcatool.engine.api import diagnose
@@ -138,6 +144,7 @@ def test_agrees_with_the_in_memory_path(tmp_path):
 
 # ----------------------------------------------------------------------------- reader
 
+@pytest.mark.slow
 def test_csv_and_concatenated_files_equal_one_parquet(tmp_path, two_hour):
     frame = pd.read_parquet(two_hour)
     ref = _comparable(diagnose_stream(two_hour))
@@ -152,6 +159,7 @@ def test_csv_and_concatenated_files_equal_one_parquet(tmp_path, two_hour):
     assert json.loads(_comparable(joined))["episodes"] == json.loads(ref)["episodes"]
 
 
+@pytest.mark.slow
 def test_gap_between_files_starts_a_new_segment(tmp_path):
     scen = Scenario(duration=1800.0, noise=0.02, excitation="steps", seed=4, substep_s=0.01)
     frame = simulate(scen).log
@@ -177,6 +185,7 @@ def test_bad_row_in_a_later_chunk_names_file_and_row(tmp_path, two_hour):
     assert "bad.csv" in msg and "Tp" in msg
 
 
+@pytest.mark.slow
 def test_time_going_back_between_files_is_an_error(tmp_path, two_hour):
     from rcatool.errors import InputError
     frame = pd.read_parquet(two_hour)
@@ -188,6 +197,7 @@ def test_time_going_back_between_files_is_an_error(tmp_path, two_hour):
 
 # ----------------------------------------------------------------------------- command line
 
+@pytest.mark.slow
 def test_cli_stream_writes_reports_and_json(tmp_path, two_hour):
     import jsonschema
     from click.testing import CliRunner
@@ -205,6 +215,7 @@ def test_cli_stream_writes_reports_and_json(tmp_path, two_hour):
     assert "Episodes" in html
 
 
+@pytest.mark.slow
 def test_cli_concat_directory_and_refusals(tmp_path, two_hour):
     from click.testing import CliRunner
 
@@ -242,6 +253,7 @@ def test_progress_bar_counts_rows():
     assert not quiet.enabled
 
 
+@pytest.mark.slow
 def test_batch_stream_counts_episodes(tmp_path, two_hour):
     from rcatool.engine.batch import run_batch
     res = run_batch([two_hour], tmp_path / "out", stream=True, jobs=1, quiet=True)
@@ -363,6 +375,7 @@ def test_reconstruct_kernel_equals_reconstruct_flows():
     np.testing.assert_array_equal(Fu, ref.Fu)
 
 
+@pytest.mark.slow
 def test_in_memory_log_through_the_stream_engine_matches_the_file(two_hour):
     from rcatool.engine.logs import load_log
     from rcatool.model.plant import default_plant

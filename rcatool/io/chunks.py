@@ -5,7 +5,7 @@ on a frame: column mapping, units, time parsing, grid, quality checks), and
 is placed on the record's time axis: seconds since the record's first
 sample. Consecutive files (``--concat``) are one record; a jump in time
 between chunks larger than the sampling period starts a new segment (the
-engine restarts its states there, as the in-memory path does at a gap).
+engine restarts its states there, as at a gap inside one chunk).
 
 Only the wide layout is streamed (one column per signal); a long
 (historian tag/value) layout needs the whole file to pivot, so it is read in
