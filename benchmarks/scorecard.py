@@ -11,7 +11,9 @@ settings, and scored:
   its onset), median detection delay [s] (from the onset; for stem friction
   from the first command change after the onset), top-1 accuracy (root cause
   = truth), candidate-set accuracy (truth in cause + ambiguous_with), median
-  and 95th-percentile size error [% of the true change].
+  and 95th-percentile size error [% of the true change], and how often the true
+  size lies within 2 standard deviations of the estimate (the reported
+  ``change_std``; about 95 % when the uncertainty is honest).
 
 Strata: ``case-a`` (noise-free), ``case-b`` (AR(2) 0.05 degC), ``healthy``
 (30 min, noise 0-0.1 degC white/AR(2), every excitation), ``moving`` (each
@@ -40,9 +42,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from rcatool.model.faults import CAUSE_IDS
-from rcatool.engine.api import diagnose
-from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
+# score this checkout's package, not an installed copy of another version
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from rcatool.model.faults import CAUSE_IDS  # noqa: E402
+from rcatool.engine.api import diagnose  # noqa: E402
+from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate  # noqa: E402
 
 NOISE_KINDS = ("white", "ar2")
 EXCITATIONS = ("constant", "steps", "prbs", "sine")
@@ -202,6 +207,8 @@ def score_one(item):
             row["confidence"] = rc.confidence if rc else None
             if rc is not None and rc.cause == f.cause:
                 row["size_err_pct"] = 100.0 * abs(rc.estimated_change - f.change) / abs(f.change)
+                if rc.change_std and np.isfinite(rc.change_std):
+                    row["size_within_2sd"] = abs(rc.estimated_change - f.change) <= 2.0 * rc.change_std
         rows.append(row)
     return rows
 
@@ -228,6 +235,7 @@ def summarise(rows):
         top = [r["top1"] for r in faulty if "top1" in r and r.get("detected")]
         inset = [r["in_set"] for r in faulty if "in_set" in r and r.get("detected")]
         sizes = [r["size_err_pct"] for r in faulty if r.get("size_err_pct") is not None]
+        covered = [r["size_within_2sd"] for r in faulty if "size_within_2sd" in r]
         out.append({
             "stratum": s, "valve-runs": len(rs),
             "detection": f"{np.mean([r['detected'] for r in faulty]):.1%}" if faulty else "-",
@@ -237,6 +245,7 @@ def summarise(rows):
             "in set": f"{np.mean(inset):.1%}" if inset else "-",
             "size err median %": f"{np.median(sizes):.1f}" if sizes else "-",
             "size err p95 %": f"{np.percentile(sizes, 95):.1f}" if sizes else "-",
+            "size within 2 sd": f"{np.mean(covered):.0%}" if covered else "-",
             "missed reported healthy": (str(sum(bool(r.get("missed_healthy")) for r in faulty))
                                         if faulty else "-"),
             "undetermined": f"{np.mean([bool(r.get('undetermined')) for r in rs]):.1%}",

@@ -100,12 +100,27 @@ def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> fl
 
 # ---------------------------------------------------------------------- named checks
 
-def started_after_alarm(fit: CandidateFit, alarm_rel: int, dt: float) -> str:
-    """A change that starts after the alarm (beyond the onset resolution) did not raise
-    it: the detectors, re-armed after the alarm, will raise its own."""
-    if fit.onset_index > alarm_rel + int(round(ONSET_RESOLUTION_S / dt)):
+def started_after_alarm(fits: WindowFits, fit: CandidateFit, alarm_rel: int, dt: float,
+                        kappa: float, eta1: float) -> str:
+    """A change the data cannot place before the alarm (beyond the onset resolution) did
+    not raise it: the detectors, re-armed after the alarm, will raise its own.
+
+    Either its fitted onset is after the alarm, or the same change starting just after
+    the alarm fits within eta_1 of it (a ramp's onset is its least determined
+    parameter: a ramp that is still negligible at the alarm could as well start later).
+    """
+    late = alarm_rel + int(round(ONSET_RESOLUTION_S / dt))
+    if fit.onset_index > late:
         return (f"the best-fitting change starts {(fit.onset_index - alarm_rel) * dt:.1f} s "
                 "after the alarm (a later change, left to the re-armed detectors)")
+    prob = fits.problem
+    if prob is None or late - prob.a >= prob.b - prob.a - 1:
+        return ""
+    ci = CAUSE_IDS.index(fit.cause)
+    _, J_late, _, _ = prob.fit_delta(ci, late - prob.a, fit.ramp_s / dt, start=fit.delta)
+    if (J_late - fit.J) / kappa < eta1:
+        return (f"the fitted {fit.cause} change could as well start after the alarm (a later "
+                "change, left to the re-armed detectors)")
     return ""
 
 
@@ -324,7 +339,7 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
                        threshold=eta, inflation=kappa, power=float(power))
 
     if g >= eta:
-        why = started_after_alarm(best, alarm_rel, dt)
+        why = started_after_alarm(fits, best, alarm_rel, dt, kappa, eta1)
         if why:
             return verdict("later", why)
         if n_onsets > 1:
