@@ -11,12 +11,19 @@ baseline's blocks (robust spread with the 99 % tolerance factor, at least a
 
 It cannot tell a slowly wandering unlogged inlet from a valve drift; the
 decision rule's inlet nuisance does (:mod:`rcatool.diagnosis.decision`).
+After a confirmed change the valve's model is new, and so is the level its
+residual sits at: the detector learns it again on its first blocks, as on the
+baseline. When the rule dismisses its alarm, the level that raised it has been examined
+and explained (by the nuisances, or as a change too small to matter), so the
+detector re-centres there (:meth:`SlowDetector.recentre`): only a further
+drift is new evidence. Without that it would re-fire on the same explained
+offset every few blocks.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -87,12 +94,27 @@ class SlowDetector:
 
     def __init__(self, model: SlowModel):
         self.model = model
+        self.learning: list[float] | None = None
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, relearn: bool = False) -> None:
+        """A fresh CUSUM from the next sample. ``relearn``: the valve's model changed, so
+        the residual's level under it is learned again, like the baseline's, on the
+        first SLOW_MIN_BLOCKS blocks before the CUSUM watches (a level left by a model
+        that is right up to its operating point is not a new drift)."""
         self.st = np.zeros(5)
         self.hist = np.zeros(1)
         self.acc = [0.0, 0, 0]          # sum, finite count, samples of the open block
+        if relearn:
+            self.learning = []
+
+    def recentre(self, raw: np.ndarray) -> None:
+        """Take the block-mean level of ``raw`` [K] (the examined evidence of a dismissed
+        alarm) as the centre; keep the centre when ``raw`` holds no complete block."""
+        blocks = _block_means(raw, self.model.block_n)
+        blocks = blocks[np.isfinite(blocks)]
+        if blocks.size:
+            self.model = replace(self.model, center=float(np.median(blocks)))
 
     def scan(self, raw: np.ndarray, g0: int) -> Alarm | None:
         """Feed the next samples ``raw`` (the first at global index ``g0``)."""
@@ -122,6 +144,17 @@ class SlowDetector:
         rest = raw[i:]
         fin = np.isfinite(rest)
         acc[:] = [float(rest[fin].sum()), int(fin.sum()), n - i]
+        if self.learning is not None and means:
+            take = SLOW_MIN_BLOCKS - len(self.learning)
+            self.learning.extend(means[:take])
+            means, ends = means[take:], ends[take:]
+            if len(self.learning) >= SLOW_MIN_BLOCKS:
+                fin = np.asarray(self.learning)
+                fin = fin[np.isfinite(fin)]
+                if fin.size:
+                    self.model = replace(m, center=float(np.median(fin)))
+                    m = self.model
+                self.learning = None
         if not means:
             return None
         k, z = cusum_chunk(np.asarray(means, dtype=float), m.center, np.zeros(0), m.sigma,

@@ -275,8 +275,9 @@ class Channel:
         # detectors watch what follows it
         self._reset_detectors(self.baseline_end)
 
-    def _reset_detectors(self, at: int) -> None:
-        """Fresh detector states; the detectors look at global samples from ``at`` on."""
+    def _reset_detectors(self, at: int, model_changed: bool = False) -> None:
+        """Fresh detector states; the detectors look at global samples from ``at`` on
+        (``model_changed``: the slow detector learns its centre again)."""
         self.begin = at
         sc = self.flow.scales if self.flow is not None else ()
         wmax = max((x.window_n for x in sc), default=1)
@@ -290,7 +291,7 @@ class Channel:
             if m is not None:
                 self.cus[key] = (m, np.zeros(5), np.zeros(max(1, len(m.phi))))
         if self.slow is not None:
-            self.slow.reset()
+            self.slow.reset(relearn=model_changed)
         if self.move is not None:
             self.move.reset(at)
 
@@ -489,6 +490,10 @@ class Channel:
         self.unjudged_from = None
         self._decided(a, c)
         self._reset_detectors(al.alarm_index + 1)
+        if al.rule == "slow_drift" and self.slow is not None:
+            g0 = self.hist.g0
+            lo = max(0, (al.onset_index if al.onset_index is not None else al.index) - g0)
+            self.slow.recentre(np.asarray(self.hist.a["eTr:" + self.name][lo:al.index - g0 + 1]))
 
     def _undetermined(self, a: int, c: int, reason: str) -> None:
         t = self.hist.a["t"]
@@ -506,7 +511,7 @@ class Channel:
         self.chain.run(self.hist.a, c, hi)
         g = self.hist.g0 + c
         self.unjudged_from = None
-        self._reset_detectors(g + self.settle_n)
+        self._reset_detectors(g + self.settle_n, model_changed=True)
 
     def _peak(self, al: Alarm, b: int) -> float:
         """Largest deviation of the firing rule's residual from its centre after the alarm."""
@@ -545,12 +550,20 @@ class Channel:
             # detected when the data first confirmed it
             kd = a + confirmation_index(prob, best, v.threshold, v.inflation)
         det_s = float(t[kd])
+
+        def sized_at(fit) -> float:
+            """The time a fitted size describes: a ramp reaches it at its end (or the
+            window's), a step at once (its detection)."""
+            if fit.ramp_s <= 0:
+                return det_s
+            return min(times(fit.onset_index) + fit.ramp_s, float(t[c]))
+
         same = [e for e in self.active.values()
                 if e.cause == best.cause or e.cause in v.ambiguous_with]
         if same:
             ep = same[0]
             fit = next(cf for cf in v.candidates if cf.cause == ep.cause)
-            if grow(ep, fit.delta, v.delta_std(fit), det_s, times(fit.onset_index),
+            if grow(ep, fit.delta, v.delta_std(fit), sized_at(fit), times(fit.onset_index),
                     fit.ramp_s > 0):
                 del self.active[ep.cause]
                 self.chain.dev[ep.cause] = 0.0
@@ -570,7 +583,7 @@ class Channel:
                 threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
                 scale_s=al.scale_s, window=self._episode_window(best, ctx, pc, x0, a, b),
                 earliest_s=self.baseline_end_s)
-            ep.trend.append(TrendPoint(det_s, ep.deviation, ep.std))
+            ep.trend.append(TrendPoint(sized_at(best), ep.deviation, ep.std))
             self.episodes.append(ep)
             self.active[best.cause] = ep
             self.chain.dev[best.cause] = ep.deviation
@@ -582,6 +595,9 @@ class Channel:
         the whole window (quasi-static), judged by the same rule with one onset."""
         t = self.hist.a["t"]
         det_s = float(t[al.index - self.hist.g0])
+        # a change fitted as present over the window is its mean there: the size at the
+        # window's middle (for a linear growth), the time its trend point describes
+        mid_s = 0.5 * (float(t[a]) + float(t[c]))
         ka = al.alarm_index - self.hist.g0 - a
         floor = self.s.detection.floor_fraction
         ep = None
@@ -635,7 +651,7 @@ class Channel:
                     ep.trend = []
                     self.active[cause] = ep
                 ep.deviation, ep.std = total, std
-                ep.trend.append(TrendPoint(det_s, total, std))
+                ep.trend.append(TrendPoint(mid_s, total, std))
                 refine_onset(ep)
                 self.chain.dev[cause] = total
             self._switch(c, hi)
@@ -646,7 +662,7 @@ class Channel:
         if same:
             e0 = same[0]
             fit = next(cf for cf in v.candidates if cf.cause == e0.cause)
-            if grow(e0, fit.delta, v.delta_std(fit), det_s, float(t[a]), True):
+            if grow(e0, fit.delta, v.delta_std(fit), mid_s, float(t[a]), True):
                 del self.active[e0.cause]
                 self.chain.dev[e0.cause] = 0.0
             else:
@@ -661,7 +677,7 @@ class Channel:
                 isolation_s=None, moved=prob_moved(pc, self.nominal),
                 threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
                 window=self._episode_window(best, ctx, pc, x0, a, b), earliest_s=self.baseline_end_s)
-            ep.trend.append(TrendPoint(det_s, ep.deviation, ep.std))
+            ep.trend.append(TrendPoint(mid_s, ep.deviation, ep.std))
             self.episodes.append(ep)
             self.active[best.cause] = ep
             self.chain.dev[best.cause] = ep.deviation
