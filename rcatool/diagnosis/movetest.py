@@ -276,10 +276,14 @@ class MoveTest:
         scored = getattr(self, "_pending", []) + self._scores(pc, g0, hi, window)
         self._pending = []
         dead = DEAD_ZONE_FRACTION * self.valve.mu
+        if scored:
+            zs = np.array([z for _, z, _ in scored])
+            nrms = np.array([nrm for _, _, nrm in scored])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                shrunk = beyond_model_accuracy((zs - self.center) / self.spread, nrms,
+                                               self.sigma_w, dead)
         for k, (m, z, nrm) in enumerate(scored):
-            zz = (z - self.center) / self.spread if math.isfinite(z) else math.nan
-            zz = float(beyond_model_accuracy(np.array([zz]), np.array([nrm]), self.sigma_w,
-                                             dead)[0]) if math.isfinite(zz) else math.nan
+            zz = float(shrunk[k])
             self.moves[m] = zz
             if math.isfinite(nrm) and nrm > 0 and m >= self.baseline_stop and m not in self._seen:
                 self._seen.add(m)
