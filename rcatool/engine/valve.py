@@ -146,6 +146,7 @@ class Channel:
         self.slow = None
         self.move: MoveTest | None = None
         self.calibrated = False
+        self.cond_ref: float | None = None
         self.reference_fraction = settings.detection.floor_fraction
         self.pending: Pending | None = None
         self.begin = 0                  # first global sample the detectors may look at
@@ -233,7 +234,10 @@ class Channel:
         hi = self.baseline_end - h.g0
         A = h.a
         self.baseline_end_s = float(A["t"][hi - 1])
-        e = np.asarray(A["e:" + self.name][lo:hi])
+        cond = self._conditioning(lo, hi)
+        fin = cond[np.isfinite(cond)]
+        self.cond_ref = float(np.median(fin)) if fin.size else None
+        e = self._flow_residual(lo, hi)
         eT = np.asarray(A["eT:" + self.name][lo:hi])
         raw = np.asarray(A["eTr:" + self.name][lo:hi])
         floor = s.detection.floor_fraction * self.nominal.flow_nominal
@@ -320,7 +324,7 @@ class Channel:
         A = self.hist.a
         g0 = self.hist.g0
         found = []
-        e = A["e:" + self.name][lo:hi]
+        e = self._flow_residual(lo, hi)
         centers, thr, win, ring, counts, run = self.med
         if win.size:
             j, i = median_chunk(np.ascontiguousarray(e), centers, thr, win,
@@ -349,6 +353,24 @@ class Channel:
             if a is not None:
                 found.append(a)
         return min(found, key=lambda a: a.alarm_index) if found else None
+
+    def _conditioning(self, lo: int, hi: int) -> np.ndarray:
+        """``|T_in - T|`` [K] over history rows [lo, hi): the flow inverse divides the
+        temperature derivative's noise by it (``F~ = V (dT/dt - a (T_o - T)) / (T_in -
+        T)``, model.md sec. 2), so the flow residual's noise grows as it shrinks."""
+        A = self.hist.a
+        return np.abs(np.asarray(A["Tin:" + self.name][lo:hi])
+                      - np.asarray(A[self.own + "_c"][lo:hi]))
+
+    def _flow_residual(self, lo: int, hi: int) -> np.ndarray:
+        """The flow residual [m^3/s] at the baseline's conditioning: ``e |T_in - T|`` over
+        its baseline median, so that its noise, and the thresholds learned on the
+        baseline, hold at every operating point (a fault that moves the operating point
+        would otherwise make the flow rules fire on noise)."""
+        e = np.asarray(self.hist.a["e:" + self.name][lo:hi])
+        if not self.cond_ref:
+            return np.ascontiguousarray(e)
+        return np.ascontiguousarray(e * (self._conditioning(lo, hi) / self.cond_ref))
 
     def _move_arrays(self, a: int, b: int) -> MoveArrays:
         """The move test's arrays over global rows [a, b) (clipped to the history)."""
