@@ -441,8 +441,10 @@ def _polish_ramp(prob: FitProblem, ci: int, fit, lo: int, hi: int, dt: float,
     """Local search of onset and ramp length around a grid fit (pattern search, screened
     to first order), then the full fit at the point found.
 
-    Onset steps start at 1/8 of the ramp and halve down to one sample; the
-    ramp length moves by factors starting at 1.25 and shrinking to 1.02.
+    Onset steps start at 1/8 of the ramp and halve down to one sample, moving the
+    whole ramp or its start only (its end held: the data after a ramp pin its end
+    and slope, so its start is the direction a misplaced onset must move along);
+    the ramp length moves by factors starting at 1.25 and shrinking to 1.02.
     """
     d, k, rn, s, cnt, jj = fit
     cur = prob.linear_fit(ci, k, rn)[0]
@@ -450,7 +452,8 @@ def _polish_ramp(prob: FitProblem, ci: int, fit, lo: int, hi: int, dt: float,
     fac = 1.25
     while True:
         improved = False
-        for kk, rr in ((k - step, rn), (k + step, rn), (k, rn * fac), (k, rn / fac)):
+        for kk, rr in ((k - step, rn), (k + step, rn), (k, rn * fac), (k, rn / fac),
+                       (k - step, rn + step), (k + step, rn - step)):
             if not (lo <= kk <= hi) or not (MIN_RAMP_S / dt <= rr <= max_ramp_s / dt):
                 continue
             ss = prob.linear_fit(ci, kk, rr)[0]
