@@ -141,3 +141,44 @@ def test_nuisance_transform_is_the_marginal_likelihood():
     assert np.allclose(wide, proj, atol=1e-5)
     narrow = NuisanceTransform(S, P * 1e-14, np.zeros(0), sigma).apply(r, ok)
     assert np.allclose(narrow, r, atol=1e-6)
+
+
+class _Problem:
+    """A stand-in fit problem whose objective for a change starting at ``onset`` is
+    ``J_best + slope * max(0, onset - best_onset)`` (what started_after_alarm asks)."""
+
+    def __init__(self, best_onset, J_best, slope, n=1200):
+        self.a, self.b = 0, n
+        self.best_onset, self.J_best, self.slope = best_onset, J_best, slope
+        self.calls = []
+
+    def fit_delta(self, ci, onset, ramp_n, stop=None, start=None):
+        self.calls.append((ci, onset, ramp_n))
+        return start, self.J_best + self.slope * max(0, onset - self.best_onset), 1000, 1.0
+
+
+@pytest.mark.parametrize("slope, later", [(0.01, True), (1.0, False)])
+def test_started_after_alarm_when_the_data_cannot_place_the_change_before_it(slope, later):
+    from rcatool.diagnosis.decision import ONSET_RESOLUTION_S, started_after_alarm
+    dt = 0.1
+    alarm = 600
+    best = _fit("pneumatic_leak", 5e4, 900.0, onset=590, ramp=90.0)
+    prob = _Problem(590, 900.0, slope)
+    fits = WindowFits(candidates=(best,), ramps=(None,), J0=2000.0, n=1000, window=(0, 1200),
+                      commands_moved=True, problem=prob)
+    why = started_after_alarm(fits, best, alarm, dt, 1.0, rank_threshold())
+    # the same ramp starting one onset resolution after the alarm: J rises by slope * 20
+    late = alarm + int(round(ONSET_RESOLUTION_S / dt))
+    assert prob.calls == [(CAUSE_IDS.index("pneumatic_leak"), late, 900.0)]
+    assert bool(why) is later
+    assert (slope * (late - 590) < rank_threshold()) is later
+
+
+def test_started_after_alarm_by_the_fitted_onset_alone():
+    from rcatool.diagnosis.decision import started_after_alarm
+    best = _fit("pressure_drop", 1e4, 900.0, onset=650)
+    fits = WindowFits(candidates=(best,), ramps=(None,), J0=2000.0, n=1000, window=(0, 1200),
+                      commands_moved=True, problem=None)
+    assert "after the alarm" in started_after_alarm(fits, best, 600, 0.1, 1.0, rank_threshold())
+    assert started_after_alarm(fits, _fit("pressure_drop", 1e4, 900.0, onset=605), 600, 0.1,
+                               1.0, rank_threshold()) == ""
