@@ -260,6 +260,7 @@ def test_time_axis_units():
     assert figmod.time_axis(30 * 86_400.0) == ("d", 86_400.0)
 
 
+@pytest.mark.slow
 def test_streamed_diagnosis_with_no_episode_or_timeline_series(streamed):
     """Nothing crashes on a streamed record that found nothing (or lost a series)."""
     from rcatool.report.writer import render_reports
@@ -291,6 +292,7 @@ def _table_rows(md: str, head: str) -> list[list[str]]:
     return rows
 
 
+@pytest.mark.slow
 def test_markdown_episodes_table(streamed, streamed_dir):
     md = (streamed_dir / "report.md").read_text("utf-8")
     assert md.index("## Verdicts") < md.index("## Episodes") < md.index("## Signals")
@@ -322,6 +324,7 @@ def test_markdown_episodes_table(streamed, streamed_dir):
     assert "Sampling gaps" in md and "60000.0 s to 60600.0 s" in md
 
 
+@pytest.mark.slow
 def test_html_episodes_section(streamed, streamed_dir):
     html = (streamed_dir / "report.html").read_text("utf-8")
     assert '<a href="#episodes">Episodes</a>' in html
@@ -352,6 +355,7 @@ def test_html_episodes_section(streamed, streamed_dir):
     assert "0.0 s to 300000.0 s (3.47 d), sampled every 0.1 s" in html
 
 
+@pytest.mark.slow
 def test_valve_healthy_after_an_ended_episode(streamed):
     """valves[] is the latest state: a repaired valve is healthy, its history in Episodes."""
     from rcatool.report.html import render_html
@@ -373,6 +377,7 @@ def test_valve_healthy_after_an_ended_episode(streamed):
            "50000.0 s (2026-03-01T13:53:20+00:00), ended 120000.0 s" in text
 
 
+@pytest.mark.slow
 def test_text_summary_of_streamed_report(streamed):
     from rcatool.report.text import summary_text
     text = summary_text(streamed[0].to_report())
@@ -380,6 +385,7 @@ def test_text_summary_of_streamed_report(streamed):
     assert "episodes: 3 in the record" in text and "still active" in text
 
 
+@pytest.mark.slow
 def test_thresholds_from_the_valve_baseline_without_traces(streamed):
     from rcatool.diagnosis.detection import FlowThresholds, ScaleThreshold
     from rcatool.report.content import valve_views
