@@ -107,6 +107,7 @@ import numpy as np
 
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.plant import DATASHEET_SD, Plant, default_plant, load_plant, plant_to_toml
+from rcatool.signal.noise import robust_spread
 
 __all__ = ["Calibration", "calibrate", "self_calibrate", "PARAMETERS", "FIT_GROUPS",
            "DEFAULT_FIT", "PRIOR_SD", "MAX_REL_STD", "MAX_CORR", "DRIFT_WARN_PCT"]
@@ -557,7 +558,7 @@ def _diff_noise(windows: list[_Window], j: int) -> float:
     d = d[np.isfinite(d)]
     if d.size < 10:
         return 0.05
-    s = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2.0)
+    s = robust_spread(d) / math.sqrt(2.0)
     if s <= 0:
         s = float(np.std(d)) / math.sqrt(2.0)
     return max(s, 1e-4)

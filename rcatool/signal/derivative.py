@@ -75,6 +75,7 @@ import scipy.linalg
 
 from rcatool.errors import ConfigError, InputError
 from rcatool.signal import kalman_kernels as _kk
+from rcatool.signal.noise import robust_spread
 
 __all__ = [
     "DerivativeEstimate", "FilterResult", "estimate", "estimate_noise_variance",
@@ -367,9 +368,8 @@ def estimate_noise_variance(y: np.ndarray, *, order: int = 4,
     d = d[np.isfinite(d)]
     if d.size == 0:
         return float("nan")
-    mad = np.median(np.abs(d - np.median(d))) / 0.6744897501960817
-    from math import comb
-    return float(mad * mad / comb(2 * order, order))
+    sd = robust_spread(d)
+    return float(sd * sd / math.comb(2 * order, order))
 
 
 def _quantisation_step(yv: np.ndarray) -> float:
