@@ -114,7 +114,7 @@ def started_after_alarm(fits: WindowFits, fit: CandidateFit, alarm_rel: int, dt:
         return (f"the best-fitting change starts {(fit.onset_index - alarm_rel) * dt:.1f} s "
                 "after the alarm (a later change, left to the re-armed detectors)")
     prob = fits.problem
-    if prob is None or late - prob.a >= prob.b - prob.a - 1:
+    if prob is None or late >= prob.b - 1:
         return ""
     ci = CAUSE_IDS.index(fit.cause)
     _, J_late, _, _ = prob.fit_delta(ci, late - prob.a, fit.ramp_s / dt, start=fit.delta)

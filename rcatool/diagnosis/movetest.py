@@ -276,12 +276,11 @@ class MoveTest:
         scored = getattr(self, "_pending", []) + self._scores(pc, g0, hi, window)
         self._pending = []
         dead = DEAD_ZONE_FRACTION * self.valve.mu
-        if scored:
-            zs = np.array([z for _, z, _ in scored])
-            nrms = np.array([nrm for _, _, nrm in scored])
-            with np.errstate(invalid="ignore", divide="ignore"):
-                shrunk = beyond_model_accuracy((zs - self.center) / self.spread, nrms,
-                                               self.sigma_w, dead)
+        zs = np.array([z for _, z, _ in scored], dtype=float)
+        nrms = np.array([nrm for _, _, nrm in scored], dtype=float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            shrunk = beyond_model_accuracy((zs - self.center) / self.spread, nrms,
+                                           self.sigma_w, dead)
         for k, (m, z, nrm) in enumerate(scored):
             zz = float(shrunk[k])
             self.moves[m] = zz

@@ -111,7 +111,12 @@ class SlowDetector:
     def recentre(self, raw: np.ndarray) -> None:
         """Take the block-mean level of ``raw`` [K] (the examined evidence of a dismissed
         alarm) as the centre; keep the centre when ``raw`` holds no complete block."""
-        blocks = _block_means(raw, self.model.block_n)
+        self._centre_on(_block_means(raw, self.model.block_n))
+
+    def _centre_on(self, blocks) -> None:
+        """The median of the finite block means ``blocks`` [K] becomes the centre (as on
+        the baseline, :func:`fit_slow`); none: the centre stays."""
+        blocks = np.asarray(blocks, dtype=float)
         blocks = blocks[np.isfinite(blocks)]
         if blocks.size:
             self.model = replace(self.model, center=float(np.median(blocks)))
@@ -149,11 +154,8 @@ class SlowDetector:
             self.learning.extend(means[:take])
             means, ends = means[take:], ends[take:]
             if len(self.learning) >= SLOW_MIN_BLOCKS:
-                fin = np.asarray(self.learning)
-                fin = fin[np.isfinite(fin)]
-                if fin.size:
-                    self.model = replace(m, center=float(np.median(fin)))
-                    m = self.model
+                self._centre_on(self.learning)
+                m = self.model
                 self.learning = None
         if not means:
             return None

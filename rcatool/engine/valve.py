@@ -327,7 +327,7 @@ class Channel:
         e = self._flow_residual(lo, hi)
         centers, thr, win, ring, counts, run = self.med
         if win.size:
-            j, i = median_chunk(np.ascontiguousarray(e), centers, thr, win,
+            j, i = median_chunk(e, centers, thr, win,
                                 self.s.detection.persist, ring, counts, run)
             if j >= 0:
                 sc = self.flow.scales[j]
@@ -543,7 +543,10 @@ class Channel:
                                  else 0.0),
                        "output_error": ("eT:", self.oe.center if self.oe else 0.0)}.get(
             al.rule, ("eTr:", 0.0))
-        x = np.asarray(self.hist.a[key + self.name][al.index - self.hist.g0:b])
+        lo = al.index - self.hist.g0
+        # the flow rules see the residual at the baseline's conditioning (_flow_residual)
+        x = self._flow_residual(lo, b) if key == "e:" else \
+            np.asarray(self.hist.a[key + self.name][lo:b])
         x = x[np.isfinite(x)]
         return float(np.max(np.abs(x - center))) if x.size else float("nan")
 
