@@ -17,4 +17,11 @@ if os.environ.get("RCATOOL_NO_JIT") == "1":  # pragma: no cover - debugging aid
             return args[0]
         return lambda f: f
 else:
-    from numba import njit  # noqa: F401
+    import numba
+
+    def njit(*args, **kwargs):
+        """``numba.njit`` releasing the GIL (``nogil=True`` unless told otherwise): the
+        kernels touch no Python object, so the engine's per-valve threads run them in
+        parallel."""
+        kwargs.setdefault("nogil", True)
+        return numba.njit(*args, **kwargs)
