@@ -347,7 +347,7 @@ def siegmund_h(kappa: float, arl0: float) -> float:
     return u / (2.0 * kappa) - 1.166
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def cusum_chunk(e, center, phi, sigma, kappa, clip, h, st, hist):
     """Two-sided clipped CUSUM over a chunk, resumable (see the module doc).
 
@@ -399,7 +399,7 @@ def cusum_chunk(e, center, phi, sigma, kappa, clip, h, st, hist):
     return -1, 0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def median_chunk(e, centers, thresholds, windows, persist, ring, counts, run):
     """The multi-scale running-median rule over a chunk, resumable.
 

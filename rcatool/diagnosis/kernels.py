@@ -63,7 +63,7 @@ S_SIZE = 19
 D_COUNT, D_POS, D_FILL, D_LEVEL = 0, 1, 2, 3
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def drift_chunk(x, out, blk, ring, srt, meta, block_n, nb):
     """``out[i] = x[i] - level``: the running median of the last ``nb`` block means.
 
@@ -138,7 +138,7 @@ def drift_chunk(x, out, blk, ring, srt, meta, block_n, nb):
     meta[D_FILL] = fill
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_Fh,
                 out_sens):
     """One valve's detection chain over a chunk (see module doc); state updated in place.
@@ -240,7 +240,7 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     S[S_SENS], S[S_SENSM] = sens, sensm
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def reconstruct_chunk(Tp, Tu, dTp, dTu, Tpi, Tui, Vp, Vu, a, b, min_drive, fp_max, fu_max,
                       Fp, Fu):
     """:func:`rcatool.model.process.reconstruct_flows` in one pass (same flags), into Fp, Fu.

@@ -73,7 +73,7 @@ def _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h):
     return Tn, (Sn if tau > 0.0 else Tn)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, inline="always")
 def _substep(T, S, x1, x2, u, c, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h):
     """One sub-step h [s]: valve state (x1, x2) by its exact ZOH response to the command
     u [Pa] (``A``, ``Ah``: :func:`rcatool.model.actuator.zoh_closed_form` for h and h/2),
@@ -89,7 +89,7 @@ def _substep(T, S, x1, x2, u, c, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h):
     return T, S, nx1, nx2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, delta, k_on,
                        ramp_n, T0, Tm0, T_other, dT_other, T_in, V, a_hx, tau):
     """Replay valve + one fluid temperature; returns (F, T, Tm, X') at the samples.
@@ -160,7 +160,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, del
     return F, Tf, Tm, Vs
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, inline="always")
 def advance_period(T, S, x1, x2, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx, tau, dt, nsub,
                    linear):
     """One sample period of valve + fluid, without fault; returns (T, S, x1, x2) at its end.

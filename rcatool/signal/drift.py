@@ -64,7 +64,7 @@ def new_trend_state(block_s: float, tau_s: float) -> np.ndarray:
     return st
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def trend_chunk(x, out, block_n, st):
     """``out[i] = x[i] - forecast``, block by block; ``st`` (see module) updated in place.
 
