@@ -116,7 +116,7 @@ class MoveArrays:
     e_T: np.ndarray
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, dt, nsub, V, a_hx,
                 tau, phi, window_n, dmu, sigma_w):
     """(z, ||w(s)||) of each move (row indices ``moves`` of the arrays; module doc).

@@ -353,7 +353,7 @@ def _frames(path: str, chunk_rows: int, cfg: LogConfig) -> Iterator[pa.Table]:
                      path=path)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def copy_checked(v, out, lo, hi):
     """Copy ``v`` into ``out`` (as float); True if every value is finite and in [lo, hi].
 
@@ -369,7 +369,7 @@ def copy_checked(v, out, lo, hi):
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def step_deviation(t, scale, dt):
     """Largest deviation ``|(t[i+1] - t[i]) - dt|`` of the times ``t * scale`` from the
     period ``dt``, as NumPy's ``abs(diff(t * scale) - dt).max()``; inf if a time is not
