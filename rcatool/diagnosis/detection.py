@@ -8,7 +8,7 @@ these rules watch them, each with its share of the stated false-alarm rate
   each scale ``w`` (default 0.3 s, 1 s, 5 s, 30 s) the running median of ``e``
   over ``w`` is compared with
 
-      thr_w = max( z * k_tol * sigma_w,  1.25 * max|baseline excursion|,  floor )
+      thr_w = max( z * k_tol * sigma_w,  PEAK_MARGIN * max|baseline excursion|,  floor )
 
   where ``sigma_w`` is the robust std of the filtered residual over the
   baseline, ``z`` the two-sided normal quantile for the scale's share of the
@@ -20,6 +20,9 @@ these rules watch them, each with its share of the stated false-alarm rate
   so the rule is evaluated on exceedance counts (:func:`median_chunk`, O(1) per
   sample and resumable) instead of a sorted window. An alarm needs
   ``persist`` consecutive samples; its detection time is the first of them.
+  A threshold covers every excursion of data judged healthy: the baseline's
+  and, later, a dismissed alarm's (:func:`covering_threshold`); a short
+  baseline cannot show the tails months of the same residual will.
 * **CUSUM** (Page 1954) on ``e`` and, separately, on the temperature residual
   ``e_T`` [K]: the residual is whitened with an AR model fitted on the
   baseline, clipped to +-``CUSUM_CLIP`` and accumulated two-sided,
@@ -47,7 +50,7 @@ from rcatool.signal.noise import fit_ar, robust_spread, whitened
 __all__ = ["DetectionSettings", "ScaleThreshold", "FlowThresholds", "CusumModel", "Alarm",
            "BUDGET", "fit_flow_thresholds", "fit_cusum", "siegmund_h", "cusum_chunk",
            "median_chunk", "filtered", "chi2_ppf", "norm_isf", "CUSUM_KAPPA", "CUSUM_CLIP",
-           "MIN_WINDOWS"]
+           "MIN_WINDOWS", "PEAK_MARGIN", "covering_threshold"]
 
 #: Shares of the false-alarm budget per rule (they sum to 1): the flow residual's
 #: multi-scale median and CUSUM, the temperature residual's CUSUM, the friction
@@ -59,6 +62,9 @@ BUDGET = {"median": 0.20, "cusum": 0.20, "output_error": 0.25, "move_test": 0.25
 CONFIRM_ALPHA = 1e-3
 #: A scale is calibrated only when the baseline holds this many of its windows.
 MIN_WINDOWS = 20
+#: A threshold lies this factor beyond the largest excursion of data judged healthy (the
+#: next stretch of the same residual reaches a little further than the last).
+PEAK_MARGIN = 1.25
 #: CUSUM reference value kappa (half the whitened shift it is tuned to) and clip.
 CUSUM_KAPPA = 0.5
 CUSUM_CLIP = 4.0
@@ -195,6 +201,16 @@ class Alarm:
     scale_s: float = 0.0
 
 
+def covering_threshold(threshold: float, e: np.ndarray, center: float, window_n: int) -> float:
+    """A median-rule threshold [m^3/s] raised, if need be, to PEAK_MARGIN times the largest
+    excursion of the running median of ``e`` (data judged healthy) from ``center``."""
+    f = filtered(np.ascontiguousarray(e, dtype=float), window_n)
+    f = f[np.isfinite(f)]
+    if not f.size:
+        return threshold
+    return max(threshold, PEAK_MARGIN * float(np.max(np.abs(f - center))))
+
+
 def filtered(e: np.ndarray, window_n: int) -> np.ndarray:
     """Trailing running median of ``e`` over ``window_n`` samples (NaN-aware).
 
@@ -281,7 +297,7 @@ def fit_flow_thresholds(base: np.ndarray, start: int, dt: float, floor: float,
         n_eff = max(2.0, dur / spacing)
         k_tol = _tolerance(n_eff)
         peak = float(np.max(np.abs(f - center)))
-        thr = max(z * k_tol * sigma, 1.25 * peak, floor)
+        thr = max(z * k_tol * sigma, PEAK_MARGIN * peak, floor)
         scales.append(ScaleThreshold(window_s=wn * dt, window_n=wn, center=center, sigma=sigma,
                                      threshold=thr, z=z, k_tol=k_tol, n_eff=n_eff))
     if not scales:

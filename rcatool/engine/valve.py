@@ -31,8 +31,8 @@ from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
 from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
                                         decide, isolation_index, rank_threshold)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
-                                         cusum_chunk, fit_cusum, fit_flow_thresholds,
-                                         median_chunk)
+                                         covering_threshold, cusum_chunk, fit_cusum,
+                                         fit_flow_thresholds, median_chunk)
 from rcatool.diagnosis.fits import (ONSET_SEARCH_S, FitProblem, fit_quasi_static,
                                     fit_window)
 from rcatool.diagnosis.movetest import MoveArrays, MoveTest
@@ -141,6 +141,9 @@ class Channel:
         self.keep_traces = keep_traces
         self.hist = None                # set by the engine (rcatool.engine.history.History)
         self.flow: FlowThresholds | None = None
+        # the median rule's thresholds now [m^3/s]: the baseline's, raised to cover the
+        # excursions of dismissed alarms
+        self.med_thr = np.zeros(0)
         self.oe: CusumModel | None = None
         self.noise: NoiseModel | None = None
         self.slow = None
@@ -242,6 +245,7 @@ class Channel:
         raw = np.asarray(A["eTr:" + self.name][lo:hi])
         floor = s.detection.floor_fraction * self.nominal.flow_nominal
         self.flow = fit_flow_thresholds(e, self.warm_n, self.dt, floor, s.detection)
+        self.med_thr = np.array([x.threshold for x in self.flow.scales])
         spread = robust_spread(eT)
         self.oe = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread),
                             s.detection.rate("output_error"))
@@ -285,7 +289,7 @@ class Channel:
         self.begin = at
         sc = self.flow.scales if self.flow is not None else ()
         wmax = max((x.window_n for x in sc), default=1)
-        self.med = (np.array([x.center for x in sc]), np.array([x.threshold for x in sc]),
+        self.med = (np.array([x.center for x in sc]), self.med_thr.copy(),
                     np.array([x.window_n for x in sc], dtype=np.int64),
                     np.zeros((len(sc), wmax), dtype=np.int64),
                     np.zeros((len(sc), 5), dtype=np.int64), np.zeros(len(sc), dtype=np.int64))
@@ -333,7 +337,7 @@ class Channel:
                 sc = self.flow.scales[j]
                 found.append(Alarm(index=g0 + lo + i,
                                    alarm_index=g0 + lo + i + self.s.detection.persist - 1,
-                                   rule="median", threshold=sc.threshold, unit="m^3/s",
+                                   rule="median", threshold=float(self.med_thr[j]), unit="m^3/s",
                                    scale_s=sc.window_s))
         for key, (m, st, hist) in self.cus.items():
             x = e if key == "cusum" else A["eT:" + self.name][lo:hi]
@@ -511,6 +515,13 @@ class Channel:
         self.dismissed += 1
         self.unjudged_from = None
         self._decided(a, c)
+        if al.rule == "median":
+            # the window was judged healthy: the firing scale's threshold covers it, as the
+            # baseline's covers the baseline (otherwise the same excursion alarms again)
+            j = next(i for i, x in enumerate(self.flow.scales) if x.window_s == al.scale_s)
+            sc = self.flow.scales[j]
+            self.med_thr[j] = covering_threshold(self.med_thr[j], self._flow_residual(a, c + 1),
+                                                 sc.center, sc.window_n)
         self._reset_detectors(al.alarm_index + 1)
         if al.rule == "slow_drift" and self.slow is not None:
             g0 = self.hist.g0
