@@ -5,6 +5,22 @@ Model (Zhang et al. 2017, eq. 12; Bartys et al. 2006; model notes §2)::
     m X'' + mu X' + k X = Aa (pc + dpc)          stem travel X [model units]
     F = Cv sqrt((dP + ddP) / sg) X               flow [m^3/s], linear characteristic
 
+Valve characteristic (model notes §7): with the full travel ``X_full = Aa pc_max / k``
+(nominal k) and the travel fraction ``x = clip(X / X_full, 0, 1)``::
+
+    F = Cv sqrt((dP + ddP) / sg) X_full f(x)
+    linear: f = x      equal_percentage: f = R^(x - 1)      quick_opening: f = sqrt(x)
+
+so ``Cv sqrt(dP/sg) X_full`` is the full-open flow of every characteristic (f(1) = 1)
+and ``Cv`` is the coefficient of the linear valve with the same full-open flow; only
+for the linear valve is ``Cv sqrt(dP/sg)`` also the flow per unit travel everywhere.
+The linear case is computed as the paper's ``Cv sqrt(dP/sg) X``, without the clip
+(:func:`travel_flow`, the numba-callable scalar form, defined in
+:mod:`rcatool.model.characteristic` so that :mod:`rcatool.model.plant` can use it
+without an import cycle, and re-exported here; :func:`valve_flow` is the array form
+for a valve, :func:`valve_flow_slope` the local gain dF/dX). Dry stem friction is in
+:mod:`rcatool.model.friction`.
+
 State ``x = [X, X']``, input ``pc`` [Pa]. The valve is stiff (poles -4.08 and
 -745.9 1/s at nominal), so it is never integrated with an explicit scheme at the
 log rate: it is discretised exactly under a zero-order hold (the command is held
@@ -22,12 +38,18 @@ import numpy as np
 import scipy.linalg
 
 from rcatool.jit import njit
-from rcatool.model.plant import ValveParams
+from rcatool.model.characteristic import (CHAR_EQUAL_PERCENTAGE, CHAR_LINEAR, CHAR_QUICK_OPENING,
+                                          travel_flow, travel_flow_slope)
+from rcatool.model.plant import CHARACTERISTICS, ValveParams
 
 __all__ = [
     "valve_state_space", "zoh_expm", "zoh_closed_form", "steady_travel", "valve_flow",
-    "simulate_valve", "flow_gain", "valve_poles",
+    "simulate_valve", "flow_gain", "valve_poles", "characteristic_code", "travel_flow",
+    "travel_flow_slope", "valve_flow_slope", "relative_gain", "CHAR_LINEAR",
+    "CHAR_EQUAL_PERCENTAGE", "CHAR_QUICK_OPENING",
 ]
+
+
 
 
 def valve_state_space(valve: ValveParams, *, dmu: float = 0.0, dk: float = 0.0,
@@ -152,9 +174,55 @@ def steady_travel(pc, valve: ValveParams, *, dk: float = 0.0, dpc: float = 0.0):
     return valve.Aa * (np.asarray(pc, dtype=float) + dpc) / (valve.k + dk)
 
 
+def characteristic_code(valve: ValveParams) -> int:
+    """The kernel code of ``valve.characteristic``: 0 linear, 1 equal percentage, 2 quick opening."""
+    return CHARACTERISTICS.index(valve.characteristic)
+
+
+@njit(cache=True)
+def _flow_array(X, g, X_full, code, R, slope):
+    out = np.empty(X.shape[0])
+    for i in range(X.shape[0]):
+        out[i] = (travel_flow_slope(X[i], g, X_full, code, R) if slope
+                  else travel_flow(X[i], g, X_full, code, R))
+    return out
+
+
 def valve_flow(X, valve: ValveParams, *, ddP: float = 0.0):
-    """Flow through the valve ``F = Cv sqrt((dP+ddP)/sg) X`` [m^3/s] (eq. 12, linear f(X) = X)."""
-    return flow_gain(valve, ddP) * np.asarray(X, dtype=float)
+    """Flow through the valve [m^3/s] at travel ``X`` [model units] (eq. 12, model notes §7).
+
+    Linear characteristic: ``F = Cv sqrt((dP+ddP)/sg) X``, as the paper; otherwise
+    :func:`travel_flow` element by element (the same arithmetic as the kernels).
+    """
+    if valve.characteristic == "linear":
+        return flow_gain(valve, ddP) * np.asarray(X, dtype=float)
+    Xa = np.asarray(X, dtype=float)
+    out = _flow_array(np.ascontiguousarray(Xa.ravel()), flow_gain(valve, ddP), valve.travel_full,
+                      characteristic_code(valve), float(valve.rangeability), False)
+    return out.reshape(Xa.shape) if Xa.ndim else float(out[0])
+
+
+def valve_flow_slope(X, valve: ValveParams, *, ddP: float = 0.0):
+    """Local flow gain ``dF/dX`` [m^3/s per unit travel] at travel ``X`` (:func:`travel_flow_slope`)."""
+    Xa = np.asarray(X, dtype=float)
+    out = _flow_array(np.ascontiguousarray(Xa.ravel()), flow_gain(valve, ddP), valve.travel_full,
+                      characteristic_code(valve), float(valve.rangeability), True)
+    return out.reshape(Xa.shape) if Xa.ndim else float(out[0])
+
+
+def relative_gain(valve: ValveParams, X: float | None = None) -> float:
+    """Relative gain ``(dF/F) / (dX/X) = x f'(x) / f(x)`` [-] of the characteristic at travel
+    ``X`` [model units] (default the nominal travel), i.e. the local gain relative to a linear
+    valve passing the same flow at the same travel (model notes §7).
+
+    Linear 1; equal percentage ``x ln R`` (``0.5 ln R`` = 1.96 at x = 0.5 for R = 50);
+    quick opening 0.5; 0 where the travel fraction is clipped at 0 or 1 (nonlinear only).
+    """
+    X = valve.travel_nominal if X is None else float(X)
+    F = float(valve_flow(X, valve))
+    if F == 0.0:
+        return 0.0
+    return float(valve_flow_slope(X, valve)) * X / F
 
 
 def simulate_valve(pc, dt: float, valve: ValveParams, *, x0=None, dmu: float = 0.0,

@@ -16,6 +16,17 @@ control valves). ``--plant FILE.toml`` overrides any subset of it::
 
 Units are SI throughout, temperatures in degC; each key's unit is listed in
 :data:`PROCESS_KEYS` and :data:`VALVE_KEYS` and printed by ``rcatool plant show``.
+
+Beyond the paper's ideal valve (model notes §7), each valve may have an inherent
+flow characteristic (``characteristic``, ``rangeability``) and dry stem friction
+(``coulomb_friction``, ``static_friction``, Karnopp 1985); their defaults
+(linear, no dry friction) are the paper's valve::
+
+    [valves.utility]
+    characteristic = "equal_percentage"   # or "linear" (default), "quick_opening"
+    rangeability = 50.0                   # R of f(x) = R^(x - 1) [-], > 1
+    coulomb_friction = 60.0               # Fc [N]: dead band 2 Fc / k of travel
+    static_friction = 90.0                # Fs [N] >= Fc (default Fc): stick-slip jump (Fs - Fc) / k
 """
 
 from __future__ import annotations
@@ -31,10 +42,10 @@ from typing import Any, Mapping
 
 from rcatool.errors import ConfigError
 
-__all__ = ["DATASHEET_SD", 
+__all__ = ["DATASHEET_SD",
     "ProcessParams", "ValveParams", "Plant", "VALVE_NAMES", "PROCESS_KEYS",
-    "VALVE_KEYS", "default_plant", "load_plant", "plant_from_table", "plant_to_toml",
-    "plant_to_table",
+    "VALVE_KEYS", "CHARACTERISTICS", "default_plant", "load_plant", "plant_from_table",
+    "plant_to_toml", "plant_to_table",
 ]
 
 #: Valve names in paper order: valve 1 feeds the process fluid, valve 2 the utility fluid.
@@ -68,7 +79,21 @@ VALVE_KEYS: dict[str, tuple[str, str]] = {
     "pc_max": ("Pa", "highest valid pneumatic pressure command"),
     "pc_offset": ("Pa", "command offset: the actuator acts on pc + pc_offset (a positioner zero "
                         "error, or a leak found by calibration)"),
+    "characteristic": ("-", "inherent flow characteristic: \"linear\" (f = x), "
+                            "\"equal_percentage\" (f = R^(x-1)) or \"quick_opening\" "
+                            "(f = sqrt(x)) of the travel fraction x = X k / (Aa pc_max)"),
+    "rangeability": ("-", "rangeability R of the equal-percentage characteristic (> 1)"),
+    "coulomb_friction": ("N", "Coulomb (sliding) dry stem friction Fc: dead band 2 Fc / k of "
+                              "travel (0 = none)"),
+    "static_friction": ("N", "static (breakaway) stem friction Fs >= Fc (default Fc): "
+                             "stick-slip jump (Fs - Fc) / k"),
 }
+
+#: Inherent valve characteristics (model notes §7), in kernel-code order (0, 1, 2).
+CHARACTERISTICS: tuple[str, str, str] = ("linear", "equal_percentage", "quick_opening")
+
+#: Valve keys whose values are strings (all others are numbers).
+_STRING_VALVE_KEYS = ("characteristic",)
 
 
 @dataclass(frozen=True)
@@ -102,13 +127,22 @@ class ProcessParams:
 
 @dataclass(frozen=True)
 class ValveParams:
-    """One pneumatic control valve (model notes §2; Zhang et al. 2017, eq. 12).
+    """One pneumatic control valve (model notes §2, §7; Zhang et al. 2017, eq. 12).
 
-    ``m X'' + mu X' + k X = Aa (pc + pc_offset)`` and ``F = Cv sqrt(dP/sg) X``;
-    attributes in SI units, see :data:`VALVE_KEYS`. ``pc_offset`` (0 on a data
-    sheet) is the command the actuator adds to the logged one: a positioner zero
-    error, or a pneumatic leak already present when the plant was calibrated
-    (a leak is a command offset, model notes §3).
+    ``m X'' + mu X' + k X = Aa (pc + pc_offset)`` (minus the dry friction force when
+    ``coulomb_friction`` / ``static_friction`` are set, see
+    :mod:`rcatool.model.friction`) and ``F = Cv sqrt(dP/sg) X_full f(x)``, ``x = X /
+    X_full`` (linear: ``F = Cv sqrt(dP/sg) X``, the paper's valve, see
+    :func:`rcatool.model.actuator.travel_flow`); attributes in SI units, see
+    :data:`VALVE_KEYS`. ``pc_offset`` (0 on a data sheet) is the command the
+    actuator adds to the logged one: a positioner zero error, or a pneumatic leak
+    already present when the plant was calibrated (a leak is a command offset,
+    model notes §3).
+
+    ``static_friction`` left at None means "equal to ``coulomb_friction``" (no
+    stick-slip); it is resolved on construction, so the attribute is always a
+    float afterwards. The new keys (characteristic, rangeability, frictions) are
+    validated here, with the key, value and what is allowed in the message.
     """
 
     name: str
@@ -123,11 +157,28 @@ class ValveParams:
     k: float = 6089.0
     sg: float = 1.0
     pc_offset: float = 0.0
+    characteristic: str = "linear"
+    rangeability: float = 50.0
+    coulomb_friction: float = 0.0
+    static_friction: float | None = None
+
+    def __post_init__(self):
+        if self.static_friction is None:
+            object.__setattr__(self, "static_friction", self.coulomb_friction)
+        _check_valve_extras(self, f"valves.{self.name}")
 
     @property
     def flow_gain(self) -> float:
-        """Flow per unit stem travel, Cv sqrt(dP/sg) [m^3/s] (eq. 12)."""
+        """Cv sqrt(dP/sg) [m^3/s per unit travel] (eq. 12): the flow per unit stem travel
+        of a linear valve, and for every characteristic the full-open flow divided by
+        ``travel_full`` (model notes §7)."""
         return self.Cv * math.sqrt(self.dP / self.sg)
+
+    @property
+    def travel_full(self) -> float:
+        """Full travel ``X_full = Aa pc_max / k`` [model units] (model notes §7; nominal k,
+        so the travel fraction is x = 0.5 at the nominal command when pc_max = 2 pc_nominal)."""
+        return self.Aa * self.pc_max / self.k
 
     @property
     def travel_nominal(self) -> float:
@@ -137,13 +188,46 @@ class ValveParams:
 
     @property
     def flow_nominal(self) -> float:
-        """Steady-state flow at the nominal command [m^3/s]."""
-        return self.flow_gain * self.travel_nominal
+        """Steady-state flow at the nominal command [m^3/s], through the valve's
+        characteristic (linear: ``Cv sqrt(dP/sg) X``, bit for bit the paper's value)."""
+        if self.characteristic == "linear":
+            return self.flow_gain * self.travel_nominal
+        from rcatool.model.characteristic import travel_flow  # numba: loaded when needed
+        return float(travel_flow(self.travel_nominal, self.flow_gain, self.travel_full,
+                                 CHARACTERISTICS.index(self.characteristic),
+                                 float(self.rangeability)))
 
     @property
     def command_column(self) -> str:
         """Log column holding this valve's command: ``pc1`` (process) or ``pc2`` (utility)."""
         return "pc1" if self.name == "process" else "pc2"
+
+
+def _check_valve_extras(valve: "ValveParams", where: str) -> None:
+    """Validate the characteristic and dry-friction keys of a valve (model notes §7)."""
+    if not isinstance(valve.characteristic, str) or valve.characteristic not in CHARACTERISTICS:
+        hint = ""
+        if isinstance(valve.characteristic, str):
+            close = difflib.get_close_matches(valve.characteristic, CHARACTERISTICS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(f"{where}.characteristic = {valve.characteristic!r}{hint}: expected "
+                          f"one of {', '.join(repr(c) for c in CHARACTERISTICS)}")
+    for key in ("rangeability", "coulomb_friction", "static_friction"):
+        value = getattr(valve, key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            raise ConfigError(f"{where}.{key} = {value!r}: expected a finite number")
+    if not valve.rangeability > 1:
+        raise ConfigError(f"{where}.rangeability = {valve.rangeability!r}: must be > 1 [-] "
+                          "(the ratio of the largest to the smallest controllable flow; "
+                          "30-50 is typical)")
+    if valve.coulomb_friction < 0:
+        raise ConfigError(f"{where}.coulomb_friction = {valve.coulomb_friction!r}: must be "
+                          ">= 0 [N]")
+    if valve.static_friction < valve.coulomb_friction:
+        raise ConfigError(f"{where}.static_friction = {valve.static_friction!r}: must be >= "
+                          f"coulomb_friction = {valve.coulomb_friction!r} [N] (breakaway "
+                          "friction is never below sliding friction)")
 
 
 @dataclass(frozen=True)
@@ -268,7 +352,15 @@ def _valve_from(name: str, table: Mapping[str, Any], base: ValveParams) -> Valve
     for key, value in table.items():
         if key not in VALVE_KEYS:
             raise _unknown(key, VALVE_KEYS, f"[{where}]")
-        vals[key] = _number(value, f"{where}.{key}")
+        if key in _STRING_VALVE_KEYS:
+            if not isinstance(value, str):
+                raise ConfigError(f"{where}.{key} = {value!r}: expected a string, one of "
+                                  f"{', '.join(repr(c) for c in CHARACTERISTICS)}")
+            vals[key] = value
+        else:
+            vals[key] = _number(value, f"{where}.{key}")
+    if "coulomb_friction" in vals and "static_friction" not in vals:
+        vals["static_friction"] = vals["coulomb_friction"]  # Fs defaults to Fc: no stick-slip
     valve = dataclasses.replace(base, **vals)
     for key in ("m", "Aa", "k", "sg", "dP", "Cv", "pc_nominal"):
         _positive(getattr(valve, key), f"{where}.{key}")
