@@ -1,10 +1,24 @@
-"""The fault catalog: the four root causes of a control-valve fault.
+"""The fault catalog: the four root causes of a control-valve fault, and stiction.
 
 Each root cause is an additive change of one actuator parameter of the valve
 model ``m X'' + mu X' + k X = Aa pc``, ``F = Cv sqrt(dP/sg) X`` (Zhang et al.
 2017, §5.1.2, V = [k, mu, pc, dP]; model notes §3). Causes are named by the
 parameter they change, not by the paper's f1..f4 labels, which its own text
 mixes up.
+
+Two catalogs:
+
+* :data:`CAUSES` / :data:`CAUSE_IDS`: the four causes the diagnoser fits
+  (observers, fits, decision rule and scorecard iterate over them, and index
+  their kernels by the position in :data:`CAUSE_IDS`: 0 mu, 1 dP, 2 pc, 3 k);
+* :data:`SIMULATED_CAUSES` / :data:`SIMULATED_CAUSE_IDS`: those four plus
+  ``stiction`` (dry friction, an additive change of the Coulomb friction Fc [N],
+  model notes §7), which the simulator can inject but the diagnoser does not yet
+  fit. ``stiction`` is kept out of :data:`CAUSES` on purpose: adding it there
+  would make every consumer of the diagnosis cause list (the adaptive-observer
+  bank, the fits, the Bonferroni count of the decision rule) try to fit it and
+  change the diagnosis of every log. Its :attr:`Cause.diagnosable` is False;
+  when the diagnosis layer learns to fit it, it moves into :data:`CAUSES`.
 """
 
 from __future__ import annotations
@@ -13,7 +27,8 @@ from dataclasses import dataclass
 
 from rcatool.errors import ConfigError
 
-__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction", "change_bounds"]
+__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction", "change_bounds",
+           "STICTION", "SIMULATED_CAUSES", "SIMULATED_CAUSE_IDS", "get_simulated_cause"]
 
 
 @dataclass(frozen=True)
@@ -42,6 +57,9 @@ class Cause:
         Recommended maintenance action.
     needs_moving_command : bool
         True when the fault is invisible while the command is constant.
+    diagnosable : bool
+        True for the causes the diagnoser fits (those of :data:`CAUSES`); False for
+        a cause only the simulator injects (``stiction``).
     """
 
     id: str
@@ -54,6 +72,7 @@ class Cause:
     effect: str
     action: str
     needs_moving_command: bool = False
+    diagnosable: bool = True
 
 
 CAUSES: dict[str, Cause] = {c.id: c for c in (
@@ -101,6 +120,30 @@ CAUSES: dict[str, Cause] = {c.id: c for c in (
 #: Cause ids in catalog order.
 CAUSE_IDS: tuple[str, ...] = tuple(CAUSES)
 
+#: Dry stem friction (model notes §7): an additive change ``dFc`` [N] of the Coulomb
+#: friction, the static friction keeping its ratio Fs/Fc of the healthy valve (1 when the
+#: healthy valve has no Coulomb friction: ``Fs' = Fs + dFc``; see
+#: :func:`rcatool.model.friction.faulty_friction`). Simulated, not yet diagnosed.
+STICTION = Cause(
+    id="stiction", parameter="Fc", unit="N", paper_label="-",
+    title="dry stem friction (stiction)",
+    description="The stem sticks: dry (Coulomb and static) friction in the packing or "
+                "bushing swallows small command changes (a dead band of 2 Fc / k of travel) "
+                "and makes larger ones jump when the stem breaks away; under a controller it "
+                "causes a slow limit cycle (hunting).",
+    damadics="f4 increased bushing friction (its dry part); not the paper's viscous f1",
+    effect="command changes inside the dead band do not move the valve; a move beyond it "
+           "jumps by about (Fs - Fc) / k (stick-slip); no effect while the command is constant",
+    action="Stroke-test the valve (dead band and stick-slip in % of travel); check the "
+           "packing and stem, lubricate or repack.",
+    needs_moving_command=True, diagnosable=False)
+
+#: Every cause the simulator can inject: :data:`CAUSES` plus :data:`STICTION`, in kernel
+#: order (0 mu, 1 dP, 2 pc, 3 k, 4 Fc).
+SIMULATED_CAUSES: dict[str, Cause] = {**CAUSES, STICTION.id: STICTION}
+#: Ids of :data:`SIMULATED_CAUSES`, in that order.
+SIMULATED_CAUSE_IDS: tuple[str, ...] = tuple(SIMULATED_CAUSES)
+
 
 def get_cause(cause_id: str) -> Cause:
     """The :class:`Cause` called ``cause_id``; ConfigError naming the allowed ids otherwise."""
@@ -112,6 +155,19 @@ def get_cause(cause_id: str) -> Cause:
         extra = f" (did you mean {hint[0]!r}?)" if hint else ""
         raise ConfigError(f"unknown cause {cause_id!r}{extra}; expected one of "
                           f"{', '.join(CAUSE_IDS)}") from None
+
+
+def get_simulated_cause(cause_id: str) -> Cause:
+    """The :class:`Cause` of :data:`SIMULATED_CAUSES` called ``cause_id`` (the diagnosed
+    causes and ``stiction``); ConfigError naming the allowed ids otherwise."""
+    try:
+        return SIMULATED_CAUSES[cause_id]
+    except KeyError:
+        import difflib
+        hint = difflib.get_close_matches(cause_id, SIMULATED_CAUSE_IDS, n=1)
+        extra = f" (did you mean {hint[0]!r}?)" if hint else ""
+        raise ConfigError(f"unknown cause {cause_id!r}{extra}; expected one of "
+                          f"{', '.join(SIMULATED_CAUSE_IDS)}") from None
 
 
 def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
