@@ -129,8 +129,11 @@ drift_option = click.option(
               help="Preset: healthy, the paper's case (a) or (b), or custom (faults from --fault).")
 @click.option("--fault", "faults", multiple=True, metavar="VALVE:CAUSE:T0:CHANGE[:RAMP_S]",
               help="Inject a fault, e.g. process:pressure_drop:80:50e3 or "
-                   "utility:spring_stiffness:60:1000:30 (30 s ramp). CHANGE is in the "
-                   "parameter's SI unit (N s/m, Pa, Pa, N/m). Repeatable; added to the preset's.")
+                   "utility:spring_stiffness:60:1000:30 (30 s ramp). CAUSE is stem_friction, "
+                   "pressure_drop, pneumatic_leak, spring_stiffness or stiction (dry friction: "
+                   "a change of the Coulomb friction Fc, simulated only, not yet diagnosed). "
+                   "CHANGE is in the parameter's SI unit (N s/m, Pa, Pa, N/m, N). Repeatable; "
+                   "added to the preset's.")
 @click.option("--duration", type=float, default=None, help="Log length [s].")
 @click.option("--rate", type=float, default=None, help="Sample rate [Hz] (default 10).")
 @click.option("--noise", type=float, default=None, help="Temperature noise std [degC].")
@@ -155,6 +158,29 @@ drift_option = click.option(
               help="Slow wander of the true inlet temperatures, peak amplitude [degC].")
 @click.option("--inlet-wander-period", type=float, default=600.0, show_default=True,
               metavar="S", help="Main period of the inlet wander [s].")
+@click.option("--controller", type=click.Choice(["none", "pi"]), default="none",
+              show_default=True,
+              help="none: open loop (both commands from the excitation); pi: a discrete PI "
+                   "controller holds the measured Tp (the logged reading: sensor lag, noise "
+                   "and resolution included) at --setpoint by moving pc2, the logged pc2 "
+                   "being its output; direct acting (Tp above the set-point opens the cooling "
+                   "valve), output clipped to the utility valve's [pc_min, pc_max] with "
+                   "anti-windup.")
+@click.option("--setpoint", default=None, metavar="T0:DEGC,T1:DEGC",
+              help="Tp set-point schedule with --controller pi, piecewise constant, e.g. "
+                   "'100:24.0,400:24.5' [s:degC] (default: the initial steady Tp).")
+@click.option("--kp", type=float, default=None, metavar="PA_PER_K",
+              help="Controller gain [Pa/K], > 0 (default: SIMC tuning from the plant's "
+                   "linearised model, 4.0e5 Pa/K on the default pilot; recorded in the truth "
+                   "file).")
+@click.option("--ti", type=float, default=None, metavar="S",
+              help="Controller integral time [s] (default: SIMC, 3.26 s on the default pilot).")
+@click.option("--controller-period", type=float, default=1.0, show_default=True, metavar="S",
+              help="Controller sample period [s], a multiple of 1/rate.")
+@click.option("--operator-steps", default=None, metavar="T0:PA,T1:PA",
+              help="Process-valve command pc1 as a piecewise-constant schedule, e.g. "
+                   "'120:1.3e6,300:1.1e6' [s:Pa], the nominal command before the first "
+                   "entry (replaces the excitation of pc1).")
 @click.option("--timestamps", type=click.Choice(["seconds", "datetime"]), default="seconds",
               show_default=True, help="Write time as float seconds or ISO timestamps (UTC).")
 @click.option("--start", default=None, metavar="ISO",
@@ -165,15 +191,22 @@ drift_option = click.option(
 @handle_errors
 def simulate(scenario, faults, duration, rate, noise, noise_kind, excitation, excitation_amp,
              excitation_period, resolution, seed, mismatch, sensor_tau, inlet_wander,
-             inlet_wander_period, timestamps, start, output, plant_path):
-    """Simulate a log of the plant with injected valve faults.
+             inlet_wander_period, controller, setpoint, kp, ti, controller_period,
+             operator_steps, timestamps, start, output, plant_path):
+    """Simulate a log of the plant with injected valve faults, open or closed loop.
 
     Writes the log with the canonical columns and its ground truth (faults,
-    true flows and valve travel) as F.truth.json and F.truth.parquet.
+    true flows and valve travel, the controller's set-point and gains) as
+    F.truth.json and F.truth.parquet.
     """
     import dataclasses
 
     from rcatool.model import simulate as sim_mod
+    from rcatool.model.control import parse_schedule
+    if controller == "none":
+        for name, value in (("--setpoint", setpoint), ("--kp", kp), ("--ti", ti)):
+            if value is not None:
+                raise click.BadParameter("needs --controller pi", param_hint=name)
     plant_cfg = _load_plant(plant_path)
     base = sim_mod.Scenario() if scenario == "custom" else sim_mod.scenario_preset(scenario)
     over = {k: v for k, v in dict(duration=duration, rate=rate, noise=noise, noise_kind=noise_kind,
@@ -181,7 +214,12 @@ def simulate(scenario, faults, duration, rate, noise, noise_kind, excitation, ex
                                   excitation_period=excitation_period, resolution=resolution).items()
             if v is not None}
     extra = tuple(sim_mod.parse_fault(f) for f in faults)
-    scen = dataclasses.replace(base, seed=seed, faults=base.faults + extra, **over)
+    loop = dict(controller=controller, kp=kp, ti=ti, controller_period=controller_period)
+    if setpoint is not None:
+        loop["setpoint"] = parse_schedule(setpoint, "--setpoint", "degC")
+    if operator_steps is not None:
+        loop["operator_steps"] = parse_schedule(operator_steps, "--operator-steps", "Pa")
+    scen = dataclasses.replace(base, seed=seed, faults=base.faults + extra, **over, **loop)
     true_plant, info = plant_cfg, {}
     if mismatch is not None:
         true_plant, info = sim_mod.mismatched_plant(plant_cfg, mismatch)
@@ -204,8 +242,12 @@ def simulate(scenario, faults, duration, rate, noise, noise_kind, excitation, ex
     paths = sim_mod.write_simulation(result, output, timestamps=timestamps,
                                      start=start or sim_mod.DEFAULT_START)
     n = len(result.log)
+    loop_text = "" if not scen.closed_loop else (
+        f", closed loop: PI kp = {result.meta['controller']['kp_Pa_per_K']:.4g} Pa/K, "
+        f"ti = {result.meta['controller']['ti_s']:.4g} s")
     click.echo(f"wrote {paths[0]} ({n} rows, {scen.duration:g} s at {scen.rate:g} Hz, "
-               f"{len(scen.faults)} fault(s)); truth: {paths[1]}, {paths[2]}", err=True)
+               f"{len(scen.faults)} fault(s){loop_text}); truth: {paths[1]}, {paths[2]}",
+               err=True)
 
 
 # --------------------------------------------------------------------------- diagnose

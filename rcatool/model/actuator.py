@@ -229,8 +229,11 @@ def simulate_valve(pc, dt: float, valve: ValveParams, *, x0=None, dmu: float = 0
                    dk: float = 0.0, dpc: float = 0.0, ddP: float = 0.0):
     """Exact response of one valve to a sampled command held between samples (ZOH).
 
-    ``x[n+1] = Ad x[n] + Bd (pc[n] + dpc)``, ``F[n] = C x[n]`` with constant
-    parameters. The command sample ``pc[n]`` acts over ``[t_n, t_n + dt)``.
+    ``x[n+1] = Ad x[n] + Bd (pc[n] + dpc)``, ``F[n]`` from ``X[n]`` through the valve's
+    characteristic (:func:`valve_flow`), with constant parameters. The command sample
+    ``pc[n]`` acts over ``[t_n, t_n + dt)``. Viscous friction only: the valve's dry
+    friction, if any, is ignored here (:func:`rcatool.model.friction.simulate_valve_friction`
+    integrates it).
 
     Parameters
     ----------
