@@ -92,16 +92,21 @@ def plant_show(plant_path):
 @plant.command("check")
 @plant_option
 @click.option("--json", "as_json", is_flag=True, help="Print the analysis as JSON.")
+@click.option("--excitation-amp", type=float, default=0.1, show_default=True, metavar="FRACTION",
+              help="Amplitude of the moving (PRBS) command of the analysis, a fraction of the "
+                   "nominal command; also the move compared with each valve's dead band.")
 @handle_errors
-def plant_check(plant_path, as_json):
+def plant_check(plant_path, as_json, excitation_amp):
     """Invertibility analysis of the paper's §3 for this plant.
 
     Relative degrees, decoupling matrix and its conditioning at the nominal
-    point, left-invertibility of both subsystems, time scales, and which fault
-    causes are distinguishable under constant vs. moving commands.
+    point, left-invertibility of both subsystems, time scales, each valve's
+    characteristic (local and relative gain) and dry friction (dead band,
+    stick-slip jump, whether the command moves exceed the dead band), and which
+    fault causes are distinguishable under constant vs. moving commands.
     """
     from rcatool.model.check import check_plant, format_check
-    chk = check_plant(_load_plant(plant_path))
+    chk = check_plant(_load_plant(plant_path), excitation_amp=excitation_amp)
     if as_json:
         import json
         click.echo(json.dumps(chk.to_dict(), indent=2))

@@ -5,23 +5,31 @@ degrees and decoupling matrix of the process subsystem (eq. 11), left
 invertibility of both subsystems (Theorem 1: differential output rank equal to
 the number of inputs), the time scales, and — beyond the paper — which fault
 causes leave distinguishable signatures in the flow under constant and moving
-commands (model notes §3).
+commands (model notes §3), and what each valve's characteristic and dry friction
+do to that (model notes §7): the local gain of the characteristic at the operating
+point (which the invertibility and the signatures are linearised with), and the dead
+band, which swallows command moves smaller than it.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass, field
 from itertools import combinations
 
 import numpy as np
 
-from rcatool.model.actuator import simulate_valve, steady_travel, valve_poles
+from rcatool.model.actuator import (flow_gain, relative_gain, simulate_valve, steady_travel,
+                                    valve_flow_slope, valve_poles)
 from rcatool.model.faults import CAUSE_IDS, CAUSES
-from rcatool.model.plant import Plant
+from rcatool.model.friction import dead_band_percent, has_dry_friction, stick_slip_jump_percent
+from rcatool.model.plant import Plant, ValveParams
 from rcatool.model.process import decoupling_matrix, process_jacobian, steady_state
 from rcatool.model.simulate import make_command
 
-__all__ = ["PlantCheck", "check_plant", "format_check", "fault_signatures", "DISTINGUISH_LIMIT"]
+__all__ = ["PlantCheck", "check_plant", "format_check", "fault_signatures", "DISTINGUISH_LIMIT",
+           "actuator_analysis", "DEAD_BAND_HEALTHY_PERCENT"]
 
 #: A pair of causes counts as distinguishable when the best fit of one cause's
 #: flow signature by the other leaves more than this fraction of it unexplained.
@@ -33,6 +41,10 @@ _TRANSIENT_S = 2.0
 
 #: Relative parameter perturbation used for the (linearised) fault signatures.
 _REL_STEP = 1e-3
+
+#: Dead band [% of travel] a healthy valve should stay below (ISA-75.25 / EnTech-style
+#: specifications ask for < 1 %; model notes §7).
+DEAD_BAND_HEALTHY_PERCENT = 1.0
 
 
 @dataclass(frozen=True)
@@ -49,6 +61,9 @@ class PlantCheck:
     valve_poles: dict
     process_poles: list[float]
     distinguishability: dict = field(default_factory=dict)
+    actuators: dict = field(default_factory=dict)
+    excitation_amp: float = 0.1
+    warnings: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -62,9 +77,12 @@ def fault_signatures(plant: Plant, valve_name: str, excitation: str, *, duration
     For each cause, the valve is simulated (exact ZOH) from its nominal steady
     state with the parameter raised by ``_REL_STEP`` times its nominal value from
     t = 0 on, under a command ``excitation`` (``constant`` or a moving one), and
-    the flow difference to the nominal run is divided by ``_REL_STEP``.
+    the flow difference to the nominal run is divided by ``_REL_STEP``. The flow goes
+    through the valve's characteristic, so the signatures carry its local gain; dry
+    friction is left out (a dead band has no linearisation: it swallows a small
+    parameter change whole), and is analysed apart (:func:`actuator_analysis`).
     """
-    valve = plant.valve(valve_name)
+    valve = _without_dry_friction(plant.valve(valve_name))
     n = int(round(duration / dt)) + 1
     rng = np.random.default_rng(seed)
     # the command the actuator acts on: the logged one plus the valve's offset
@@ -82,6 +100,74 @@ def fault_signatures(plant: Plant, valve_name: str, excitation: str, *, duration
     return sigs
 
 
+def _without_dry_friction(valve: ValveParams) -> ValveParams:
+    if not has_dry_friction(valve):
+        return valve
+    return dataclasses.replace(valve, coulomb_friction=0.0, static_friction=0.0)
+
+
+def actuator_analysis(valve: ValveParams, excitation_amp: float = 0.1) -> dict:
+    """Characteristic and dry friction of one valve at its nominal operating point (§7).
+
+    Returns a dict (SI units, % of the full travel ``X_full = Aa pc_max / k``):
+
+    * ``characteristic``, ``rangeability`` [-];
+    * ``travel_fraction`` x = X_nominal / X_full [-];
+    * ``flow_slope_m3_s_per_travel``: the local gain dF/dX at the nominal travel
+      (:func:`rcatool.model.actuator.valve_flow_slope`) and ``slope_vs_linear``, that
+      gain over the linear valve's ``Cv sqrt(dP/sg)`` [-];
+    * ``relative_gain``: ``(dF/F) / (dX/X) = x f'(x) / f(x)`` [-], 1 for a linear valve,
+      ``0.5 ln R`` for an equal-percentage one at x = 0.5 (model notes §7): a model with
+      the wrong characteristic misfits every move by this factor;
+    * ``coulomb_friction_N``, ``static_friction_N``; ``dead_band_percent`` ``100 (2 Fc / k)
+      / X_full``; ``stick_slip_jump_percent`` ``100 ((Fs - Fc) / k) / X_full``;
+    * ``move_percent``: the travel a switch of the check's PRBS (command from
+      ``(1 - amp)`` to ``(1 + amp)`` times nominal) asks for, ``100 * 2 amp pc_nominal /
+      pc_max``; ``move_reaching_stem``: the fraction of it left after the dead band,
+      ``max(0, 1 - dead band / move)`` (0: every move is swallowed);
+    * ``warnings``: plain-language findings (moves swallowed or mostly swallowed, a dead
+      band beyond :data:`DEAD_BAND_HEALTHY_PERCENT`, a travel at an end stop).
+    """
+    X0 = valve.travel_nominal
+    x0 = X0 / valve.travel_full
+    slope = float(valve_flow_slope(X0, valve))
+    g = flow_gain(valve)
+    db = dead_band_percent(valve)
+    jump = stick_slip_jump_percent(valve)
+    move = 100.0 * 2.0 * excitation_amp * valve.pc_nominal / valve.pc_max
+    reach = max(0.0, 1.0 - db / move) if move > 0 else 0.0
+    warnings = []
+    name = valve.name
+    if not (math.isfinite(slope) and slope != 0.0):
+        warnings.append(f"{name} valve: at the nominal command its travel is at an end stop "
+                        f"(x = {x0:.3g}): the flow does not respond to travel there (local gain "
+                        f"{slope:.3g}), the valve is not invertible at this operating point")
+    if db > 0 and move > 0:
+        if db >= move:
+            warnings.append(f"{name} valve: dead band {db:.3g} % of travel >= the {move:.3g} % "
+                            f"move of a +-{excitation_amp:.0%} command: every such move is "
+                            "swallowed (the stem does not move), so no cause shows under this "
+                            "excitation; the moving-command analysis below assumes the stem "
+                            "follows")
+        elif db >= 0.5 * move:
+            warnings.append(f"{name} valve: dead band {db:.3g} % of travel swallows "
+                            f"{db / move:.0%} of each {move:.3g} % move of a "
+                            f"+-{excitation_amp:.0%} command (the stem moves by the rest, "
+                            f"with a stick-slip jump of {jump:.3g} %)")
+    if db > DEAD_BAND_HEALTHY_PERCENT:
+        warnings.append(f"{name} valve: dead band {db:.3g} % of travel exceeds the "
+                        f"< {DEAD_BAND_HEALTHY_PERCENT:g} % of a healthy valve (stiction: under a "
+                        "controller, expect a slow limit cycle)")
+    return {"characteristic": valve.characteristic, "rangeability": valve.rangeability,
+            "travel_fraction": x0, "flow_slope_m3_s_per_travel": slope,
+            "slope_vs_linear": slope / g if g > 0 else float("nan"),
+            "relative_gain": relative_gain(valve),
+            "coulomb_friction_N": valve.coulomb_friction,
+            "static_friction_N": valve.static_friction,
+            "dead_band_percent": db, "stick_slip_jump_percent": jump,
+            "move_percent": move, "move_reaching_stem": reach, "warnings": warnings}
+
+
 def _unexplained(a: np.ndarray, b: np.ndarray) -> float:
     """Fraction of signature a left after the least-squares fit c*b (0 = identical shape)."""
     na = float(np.linalg.norm(a))
@@ -94,8 +180,8 @@ def _unexplained(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - c * b)) / na
 
 
-def _distinguishability(plant: Plant, valve_name: str, excitation: str) -> dict:
-    sigs = fault_signatures(plant, valve_name, excitation)
+def _distinguishability(plant: Plant, valve_name: str, excitation: str, amp: float) -> dict:
+    sigs = fault_signatures(plant, valve_name, excitation, amp=amp)
     tail = slice(int(_TRANSIENT_S / _SIG_DT), None)
     scale = max(float(np.linalg.norm(s)) for s in sigs.values())
     visible = {c: float(np.linalg.norm(s)) > 1e-6 * scale for c, s in sigs.items()}
@@ -114,7 +200,7 @@ def _distinguishability(plant: Plant, valve_name: str, excitation: str) -> dict:
     return {"visible": visible, "pairs": pairs}
 
 
-def check_plant(plant: Plant) -> PlantCheck:
+def check_plant(plant: Plant, *, excitation_amp: float = 0.1) -> PlantCheck:
     """Invertibility analysis of §3 at the plant's nominal operating point.
 
     * relative degrees r1 = r2 = 1: ``L_g h_i != 0`` for eq. 11 (dTp/dt depends
@@ -125,12 +211,21 @@ def check_plant(plant: Plant) -> PlantCheck:
     * the process is left-invertible iff D is non-singular (differential output
       rank 2 = number of inputs, Theorem 1);
     * each valve (single input pc, single output F) is left-invertible: its
-      transfer function ``Cv sqrt(dP/sg) Aa / (m s^2 + mu s + k)`` is not
-      identically zero (relative degree 2);
+      linearised transfer function ``(dF/dX) Aa / (m s^2 + mu s + k)`` is not
+      identically zero (relative degree 2), ``dF/dX`` the local gain of its
+      characteristic at the nominal travel (``Cv sqrt(dP/sg)`` for a linear valve; 0 at
+      an end stop of a nonlinear one);
     * valve and process poles [1/s];
-    * fault-cause distinguishability per valve under constant and PRBS (+-10 %)
-      commands (:func:`fault_signatures`).
+    * fault-cause distinguishability per valve under constant and PRBS
+      (+-``excitation_amp`` of the nominal command) commands (:func:`fault_signatures`);
+    * per valve, the characteristic's local and relative gain, the dead band and the
+      stick-slip jump, and whether the PRBS moves exceed the dead band
+      (:func:`actuator_analysis`; ``warnings`` collects its findings).
     """
+    if not 0 < excitation_amp < 1:
+        from rcatool.errors import ConfigError
+        raise ConfigError(f"excitation amplitude = {excitation_amp!r}: must be in (0, 1) "
+                          "(a fraction of the nominal command)")
     proc = plant.process
     vp, vu = plant.valves
     Fp, Fu = vp.flow_nominal, vu.flow_nominal
@@ -142,11 +237,15 @@ def check_plant(plant: Plant) -> PlantCheck:
     invertible = bool(abs(np.linalg.det(D)) > 0 and np.isfinite(cond))
     act = {}
     vpoles = {}
+    actuators = {}
     for v in plant.valves:
-        act[v.name] = bool(v.flow_gain * v.Aa != 0)
+        actuators[v.name] = actuator_analysis(v, excitation_amp)
+        slope = actuators[v.name]["flow_slope_m3_s_per_travel"]
+        act[v.name] = bool(math.isfinite(slope) and slope * v.Aa != 0)
         vpoles[v.name] = [float(p.real) for p in valve_poles(v)]
     ppoles = sorted(float(e.real) for e in np.linalg.eigvals(process_jacobian(Tp, Tu, Fp, Fu, proc)))
-    dist = {v.name: {ex: _distinguishability(plant, v.name, ex) for ex in ("constant", "prbs")}
+    dist = {v.name: {ex: _distinguishability(plant, v.name, ex, excitation_amp)
+                     for ex in ("constant", "prbs")}
             for v in plant.valves}
     return PlantCheck(
         operating_point={"Tp_degC": Tp, "Tu_degC": Tu, "Fp_m3_s": Fp, "Fu_m3_s": Fu,
@@ -154,7 +253,8 @@ def check_plant(plant: Plant) -> PlantCheck:
         relative_degrees=(1, 1), decoupling_matrix=D.tolist(), decoupling_condition=cond,
         decoupling_condition_scaled=cond_s, process_left_invertible=invertible,
         actuator_left_invertible=act, valve_poles=vpoles, process_poles=ppoles,
-        distinguishability=dist)
+        distinguishability=dist, actuators=actuators, excitation_amp=excitation_amp,
+        warnings=[w for a in actuators.values() for w in a["warnings"]])
 
 
 def format_check(chk: PlantCheck) -> str:
@@ -175,7 +275,8 @@ def format_check(chk: PlantCheck) -> str:
     ]
     for name, ok in chk.actuator_left_invertible.items():
         lines.append(f"  {name} valve left-invertible: {'yes' if ok else 'NO'} "
-                     "(SISO, relative degree 2, non-zero gain)")
+                     "(SISO, relative degree 2, " + ("non-zero gain)" if ok else
+                                                     "zero local gain at the operating point)"))
     lines.append("  the cascade valve -> process is left-invertible: "
                  + ("yes" if chk.process_left_invertible and all(chk.actuator_left_invertible.values())
                     else "NO"))
@@ -186,12 +287,32 @@ def format_check(chk: PlantCheck) -> str:
                      + ", ".join(f"{-1 / p:.3g} s" for p in poles) + ")")
     lines.append("  process poles: " + ", ".join(f"{p:.4g}" for p in chk.process_poles)
                  + " 1/s (time constants " + ", ".join(f"{-1 / p:.3g} s" for p in chk.process_poles) + ")")
-    lines.append(f"Fault-cause distinguishability (linearised flow signatures over 40 s; a pair "
-                 f"is distinguishable when > {DISTINGUISH_LIMIT:.0%} of one is unexplained by the "
-                 "best-scaled other)")
+    lines.append("Valve characteristics and dry friction (model notes §7)")
+    for name, a in chk.actuators.items():
+        char = a["characteristic"] + (f" (R = {a['rangeability']:g})"
+                                      if a["characteristic"] == "equal_percentage" else "")
+        lines.append(f"  {name} valve: {char} characteristic, travel {a['travel_fraction']:.1%} "
+                     f"at the nominal command; local gain dF/dX {a['slope_vs_linear']:.3g} x the "
+                     f"linear valve's, relative gain (dF/F)/(dX/X) {a['relative_gain']:.3g}"
+                     + ("" if a["characteristic"] == "linear" else
+                        " (a linear-valve model would misfit every move)"))
+        if a["static_friction_N"] > 0:
+            lines.append(f"    dry friction Fc = {a['coulomb_friction_N']:.4g} N, Fs = "
+                         f"{a['static_friction_N']:.4g} N: dead band {a['dead_band_percent']:.3g} % "
+                         f"of travel, stick-slip jump {a['stick_slip_jump_percent']:.3g} %; a "
+                         f"+-{chk.excitation_amp:.0%} command move asks for {a['move_percent']:.3g} % "
+                         f"of travel, {a['move_reaching_stem']:.0%} of it reaches the stem")
+        else:
+            lines.append("    no dry friction (dead band 0 %)")
+    for w in chk.warnings:
+        lines.append(f"  WARNING: {w}")
+    lines.append(f"Fault-cause distinguishability (linearised flow signatures over 40 s, dry "
+                 f"friction left out; a pair is distinguishable when > {DISTINGUISH_LIMIT:.0%} of "
+                 "one is unexplained by the best-scaled other)")
     for vname, by_ex in chk.distinguishability.items():
         for ex, res in by_ex.items():
-            label = "constant command" if ex == "constant" else "moving command (PRBS +-10 %)"
+            label = ("constant command" if ex == "constant"
+                     else f"moving command (PRBS +-{chk.excitation_amp:.0%})")
             lines.append(f"  {vname} valve, {label}:")
             for cid, vis in res["visible"].items():
                 if not vis:
