@@ -1,0 +1,251 @@
+"""Dry stem friction (Karnopp model, model notes §7) and the simulated stiction fault.
+
+Hand-derived expectations: a stem at rest at travel X0 breaks away when the net
+actuator force ``|Aa u - k X0|`` exceeds Fs; sliding quasi-statically it lags the
+frictionless travel by Fc / k (so a command reversal must cover a dead band of
+travel 2 Fc / k before it moves); breaking away from Fs it jumps by (Fs - Fc) / k.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pandas as pd
+import pytest
+from numpy.testing import assert_allclose
+
+from rcatool.errors import ConfigError
+from rcatool.model.actuator import simulate_valve
+from rcatool.model.check import check_plant, format_check
+from rcatool.model.faults import (CAUSE_IDS, CAUSES, SIMULATED_CAUSE_IDS, get_cause,
+                                  get_simulated_cause)
+from rcatool.model.friction import (coulomb_from_dead_band, dead_band_percent, faulty_friction,
+                                    friction_ratio, friction_travel, simulate_valve_friction,
+                                    stick_slip_jump_percent, velocity_window)
+from rcatool.model.plant import default_plant
+from rcatool.model.simulate import FaultSpec, Scenario, parse_fault, simulate, simulate_chunks
+
+PLANT = default_plant()
+V1 = PLANT.valve("process")
+AA, K = 0.029, 6089.0
+
+
+def _valve(Fc, Fs=None):
+    return dataclasses.replace(V1, coulomb_friction=Fc, static_friction=Fs)
+
+
+# --------------------------------------------------------------------------- helpers
+
+def test_dead_band_percent_and_inverse():
+    v = _valve(100.0)
+    # 2 Fc / k over X_full = Aa pc_max / k: 200 Fc / (Aa pc_max) = 2e4 / (0.029 * 2.4e6) %
+    assert dead_band_percent(v) == pytest.approx(2e4 / (0.029 * 2.4e6), rel=1e-14)
+    assert coulomb_from_dead_band(v, dead_band_percent(v)) == pytest.approx(100.0, rel=1e-14)
+    assert dead_band_percent(v, dFc=-300.0) == 0.0
+    assert stick_slip_jump_percent(_valve(100.0, 160.0)) == pytest.approx(
+        100 * 60.0 / K / v.travel_full, rel=1e-14)
+    assert velocity_window(v) == pytest.approx(1e-6 * v.travel_full)
+    with pytest.raises(ConfigError, match="must be >= 0"):
+        coulomb_from_dead_band(v, -1.0)
+
+
+@pytest.mark.parametrize("Fc, Fs, dFc, want", [
+    (100.0, 150.0, 50.0, (150.0, 225.0)),     # Fs keeps its ratio 1.5 to Fc
+    (0.0, 0.0, 80.0, (80.0, 80.0)),           # frictionless valve: ratio 1
+    (0.0, 50.0, 80.0, (80.0, 130.0)),         # Fc = 0: ratio 1 on top of the static friction
+    (100.0, 150.0, -200.0, (0.0, 0.0)),       # a repair beyond the healthy friction floors at 0
+])
+def test_stiction_fault_rule(Fc, Fs, dFc, want):
+    ratio = Fs / Fc if Fc > 0 else 1.0
+    assert faulty_friction(Fc, Fs, ratio, dFc) == pytest.approx(want)
+    assert friction_ratio(_valve(Fc, Fs)) == ratio
+
+
+# --------------------------------------------------------------------------- single valve
+
+def test_frictionless_kernel_is_bit_identical_to_the_linear_valve():
+    rng = np.random.default_rng(11)
+    pc = 1.2e6 * (1 + 0.1 * rng.standard_normal(3000))
+    for dt in (0.01, 0.1):
+        X0, F0 = simulate_valve(pc, dt, V1, x0=(5.6, 0.01))
+        state = np.array([5.6, 0.01, 0.0])
+        X, F, stuck = simulate_valve_friction(pc, dt, V1, state=state, substep_s=dt)
+        assert np.array_equal(X, X0) and np.array_equal(F, F0) and not stuck.any()
+
+
+def test_slow_ramp_stem_holds_until_the_force_exceeds_static_friction():
+    v = _valve(100.0, 150.0)
+    dt, rate = 0.01, 200.0                       # command ramp 200 Pa/s
+    pc0 = 1.2e6
+    pc = pc0 + rate * dt * np.arange(6000)
+    X, _, stuck = simulate_valve_friction(pc, dt, v)
+    X0 = AA * pc0 / K                            # stuck at the frictionless travel
+    first = int(np.argmax(X != X0))
+    # breakaway when Aa pc - k X0 > Fs: pc > pc0 + Fs / Aa, i.e. after Fs / (Aa rate) s
+    t_break = 150.0 / (AA * rate)
+    assert first * dt == pytest.approx(t_break, abs=2 * dt)
+    assert np.all(X[:first] == X0) and stuck[:first].all()
+    force = AA * pc[:first] - K * X0
+    assert force.max() <= 150.0 + AA * rate * dt
+    # afterwards it slides, lagging the frictionless travel by Fc / k (+ the viscous mu X' / k)
+    lag = AA * pc[-1] / K - X[-1]
+    assert lag == pytest.approx((100.0 + V1.mu * AA * rate / K) / K, rel=1e-3)
+
+
+@pytest.mark.parametrize("Fc, Fs", [(100.0, 160.0), (300.0, 600.0), (50.0, 50.0)])
+def test_stick_slip_jump(Fc, Fs):
+    """From rest, a command just beyond breakaway makes the stem jump by (Fs - Fc) / k."""
+    v = _valve(Fc, Fs)
+    dt = 0.01
+    pc0 = 1.2e6
+    X0 = AA * pc0 / K
+    pc = np.full(1500, pc0)
+    pc[100:] = pc0 + (Fs + 0.5) / AA             # |F_a| = Fs + 0.5 N > Fs
+    X, _, stuck = simulate_valve_friction(pc, dt, v)
+    jump = X[-1] - X0
+    # the stem creeps to its slip equilibrium with the slow pole p = -4.08 1/s and sticks when
+    # its speed falls below v_eps: at most v_eps / |p| short of it (friction module doc)
+    assert jump == pytest.approx((Fs + 0.5 - Fc) / K, abs=velocity_window(v) / 4.0)
+    assert jump <= (Fs + 0.5 - Fc) / K
+    assert stuck[-1] and not stuck[101:110].all()
+
+
+def _triangle(center, amp, period, n, dt, phase):
+    t = np.arange(n) * dt
+    s = ((t + phase) / period) % 1.0
+    return center + amp * (4 * np.abs(s - 0.5) - 1)
+
+
+def _resting_widths(pc, stuck):
+    """Command change [Pa] over each interval the stem rests between two slides."""
+    s = stuck.astype(int)
+    starts = np.nonzero(np.diff(s) == 1)[0] + 1
+    ends = np.nonzero(np.diff(s) == -1)[0] + 1
+    return np.array([abs(pc[e] - pc[st]) for st in starts for e in ends[ends > st][:1]])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_dead_band_from_a_triangle_sweep(seed):
+    """A slow triangle command (Fs = Fc, no stick-slip): at each reversal the stem rests
+    while the command covers 2 Fc / Aa, a dead band of travel 2 Fc / k; the two sliding
+    branches of the hysteresis loop are 2 Fc / k (+ the viscous 2 mu X' / k) apart."""
+    rng = np.random.default_rng(seed)
+    Fc = float(rng.uniform(30.0, 300.0))
+    v = _valve(Fc)
+    band_pc = 2 * Fc / AA                        # command dead band [Pa]
+    amp = band_pc * rng.uniform(1.5, 4.0)        # several amplitudes, beyond the dead band
+    dt, rate = 0.1, 100.0                        # [s], [Pa/s]
+    period = 4 * amp / rate
+    n = int(2.2 * period / dt)
+    pc = _triangle(1.2e6, amp, period, n, dt, phase=rng.uniform(0, period))
+    X, _, stuck = simulate_valve_friction(pc, dt, v, substep_s=0.002)
+    widths = _resting_widths(pc, stuck)
+    assert widths.size >= 2
+    dead_travel = AA * widths / K                # the command's travel equivalent Aa pc / k
+    assert_allclose(dead_travel, 2 * Fc / K, rtol=0.005)
+    assert 100 * dead_travel.mean() / v.travel_full == pytest.approx(dead_band_percent(v),
+                                                                     rel=0.005)
+    # hysteresis: sliding up X = Aa pc / k - (Fc + mu V) / k, down + (Fc + mu V) / k
+    Xcmd = AA * pc / K
+    up = ~stuck & (np.gradient(pc) > 0)
+    down = ~stuck & (np.gradient(pc) < 0)
+    sep = np.median(X[down] - Xcmd[down]) - np.median(X[up] - Xcmd[up])
+    assert sep == pytest.approx(2 * (Fc + V1.mu * AA * rate / K) / K, rel=0.005)
+
+
+def test_friction_kernel_chunked_equals_one_shot():
+    v = _valve(150.0, 250.0)
+    rng = np.random.default_rng(5)
+    # moves around the dead band: some swallowed, some not, reversals
+    pc = 1.2e6 + np.repeat(rng.normal(0, 8000.0, 200), 25)
+    args = (0.1, 20, v.m, v.mu, v.k, v.Aa, 150.0, 250.0, velocity_window(v))
+    whole_state = np.array([AA * 1.2e6 / K, 0.0, 1.0])
+    Xw, sw = friction_travel(pc, *args, whole_state)
+    state = np.array([AA * 1.2e6 / K, 0.0, 1.0])
+    parts = [friction_travel(pc[a:b], *args, state) for a, b in
+             ((0, 1), (1, 777), (777, 1234), (1234, 5000))]
+    assert np.array_equal(np.concatenate([p[0] for p in parts]), Xw)
+    assert np.array_equal(np.concatenate([p[1] for p in parts]), sw)
+    assert np.array_equal(state, whole_state)
+    assert 0.05 < sw.mean() < 0.95             # both sticking and sliding happened
+
+
+# --------------------------------------------------------------------------- in the simulator
+
+def test_simulator_with_friction_chunked_equals_one_shot():
+    plant = PLANT.replace_valve(dataclasses.replace(PLANT.valve("utility"), coulomb_friction=80.0,
+                                                    static_friction=120.0))
+    sc = Scenario(duration=300.0, excitation="prbs", excitation_amp=0.02, seed=3,
+                  faults=(FaultSpec("process", "stiction", 100.05, 200.0, 50.0),))
+    runs = {}
+    for c in (400, 1111, 5000):
+        logs, truths = zip(*simulate_chunks(sc, plant, chunk_rows=c))
+        runs[c] = (pd.concat(logs), pd.concat(truths))
+    for c in (400, 1111):
+        pd.testing.assert_frame_equal(runs[c][0], runs[5000][0], check_exact=True)
+        pd.testing.assert_frame_equal(runs[c][1], runs[5000][1], check_exact=True)
+    log, truth = runs[5000]
+    one = simulate(sc, plant, commands=log[["pc1", "pc2"]].to_numpy())
+    for col in ("X1", "X2", "Fp", "Fu", "Tp_sensor", "stuck1", "stuck2"):
+        assert np.array_equal(one.truth[col].to_numpy(), truth[col].to_numpy()), col
+    assert truth.stuck2.mean() > 0.3 and not truth.stuck1[truth.time < 100].any()
+    assert 0.05 < truth.stuck1[truth.time > 160].mean() < 0.95
+
+
+def test_stiction_fault_widens_the_dead_band_in_the_simulator():
+    """A stiction fault of dFc [N] on a frictionless valve: reversals then need 2 dFc / Aa."""
+    dFc = 250.0
+    dt = 0.1
+    amp = 2.5 * 2 * dFc / AA
+    period = 4 * amp / 100.0
+    n = int(2.3 * period / dt)
+    pc1 = _triangle(1.2e6, amp, period, n, dt, phase=0.1 * period)
+    sc = Scenario(duration=(n - 1) * dt, faults=(FaultSpec("process", "stiction", 0.0, dFc),))
+    sim = simulate(sc, commands=np.column_stack([pc1, np.full(n, 1e6)]))
+    widths = _resting_widths(pc1, sim.truth.stuck1.to_numpy())
+    assert widths.size >= 2
+    assert_allclose(AA * widths / K, 2 * dFc / K, rtol=0.01)
+    assert not sim.truth.stuck2.any()
+
+
+def test_frictionless_truth_has_no_stuck_columns():
+    assert "stuck1" not in simulate(Scenario(duration=2.0)).truth.columns
+
+
+def test_stiction_is_simulated_but_not_in_the_diagnosis_cause_list():
+    assert CAUSE_IDS == ("stem_friction", "pressure_drop", "pneumatic_leak", "spring_stiffness")
+    assert "stiction" not in CAUSES and SIMULATED_CAUSE_IDS[-1] == "stiction"
+    c = get_simulated_cause("stiction")
+    assert (c.parameter, c.unit, c.diagnosable, c.needs_moving_command) == ("Fc", "N", False, True)
+    assert all(CAUSES[cid].diagnosable for cid in CAUSE_IDS)
+    with pytest.raises(ConfigError, match="unknown cause 'stiction'"):
+        get_cause("stiction")
+    f = parse_fault("utility:stiction:60:150:30")
+    assert f.to_dict() == {"valve": "utility", "cause": "stiction", "parameter": "Fc", "unit": "N",
+                           "t0_s": 60.0, "change": 150.0, "ramp_s": 30.0}
+    with pytest.raises(ConfigError, match=r"did you mean 'stiction'"):
+        parse_fault("utility:stictoin:60:150")
+
+
+# --------------------------------------------------------------------------- plant check
+
+def test_plant_check_reports_the_dead_band_and_swallowed_moves():
+    v = dataclasses.replace(PLANT.valve("utility"), coulomb_friction=200.0, static_friction=300.0)
+    plant = PLANT.replace_valve(v)
+    db = 100 * 2 * 200.0 / (AA * 2.0e6)          # 0.69 % of travel
+    # +-0.3 % of the nominal command asks for 2 * 0.003 * 1e6 / 2e6 = 0.3 % of travel < db
+    chk = check_plant(plant, excitation_amp=0.003)
+    a = chk.actuators["utility"]
+    assert a["dead_band_percent"] == pytest.approx(db, rel=1e-12)
+    assert a["stick_slip_jump_percent"] == pytest.approx(100 * 100.0 / (AA * 2.0e6), rel=1e-12)
+    assert a["move_percent"] == pytest.approx(0.3, rel=1e-12) and a["move_reaching_stem"] == 0.0
+    assert any("every such move is swallowed" in w for w in chk.warnings)
+    assert chk.to_dict()["actuators"]["process"]["dead_band_percent"] == 0.0
+    text = format_check(chk)
+    assert "dead band 0.69 % of travel" in text and "WARNING: utility valve" in text
+    # +-1 % asks for 1 % of travel: 69 % swallowed, said; +-10 %: no warning
+    assert any("swallows 69%" in w for w in check_plant(plant, excitation_amp=0.01).warnings)
+    assert check_plant(plant).warnings == []
+    big = PLANT.replace_valve(dataclasses.replace(v, coulomb_friction=400.0, static_friction=400.0))
+    assert any("exceeds the < 1 %" in w for w in check_plant(big).warnings)
