@@ -33,10 +33,10 @@ towards its equilibrium never reverses; it sticks when its speed drops below
 ``v_eps``, at most ``v_eps / |p_slow|`` (p_slow = -4.08 1/s: 2.5e-7 of the full travel,
 2.5e-5 %) short of where the frictionless slide would end, far below any dead band
 of interest (0.01 % and up) and below what a flow measurement resolves; yet it is
-about 1e9 times the velocity round-off of the ZOH step (~1e-16 X / h). Slower
-commanded motion (a ramp of the command below ``v_eps k / Aa`` [Pa/s], 2.1 Pa/s on the
-pilot) proceeds by micro stick-slip whose steps are of the size of one sub-step's
-force increment.
+some 1e7 times the velocity round-off of a ZOH step (~1e-16 X / h = 3e-13 model
+units/s at X = 5.7, h = 2 ms). Slower commanded motion (a command ramp below
+``v_eps k / Aa`` [Pa/s], about 2 Pa/s on the pilot) proceeds by micro stick-slip whose
+steps are of the size of one sub-step's force increment.
 
 State layout, carried across calls so that a record can be simulated in chunks:
 ``state = [X, X', stuck]`` ([model units], [model units/s], 0.0 or 1.0).
