@@ -28,6 +28,8 @@ calibrated plant, as below), ``mismatch-self`` (the
 ``moving`` faults, diagnosed with ``--self-calibrate`` on the log's own baseline)
 and ``mismatch-cal`` (the same faults, diagnosed with a plant calibrated by
 ``rcatool.engine.calibrate`` on a separate healthy 15-minute log of the same plant).
+The ``real-*`` strata (closed loop, dry friction, stiction, valve characteristics,
+thermowell lags; each also ``-cal``) are described in ``benchmarks/real_family.py``.
 """
 
 from __future__ import annotations
@@ -48,6 +50,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from rcatool.model.faults import CAUSE_IDS  # noqa: E402
 from rcatool.engine.api import diagnose  # noqa: E402
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate  # noqa: E402
+
+import real_family  # noqa: E402  (benchmarks/ is on the path when this script runs)
 
 NOISE_KINDS = ("white", "ar2")
 EXCITATIONS = ("constant", "steps", "prbs", "sine")
@@ -71,6 +75,9 @@ def draw_fault(rng, valve: str, cause: str, t0: float, plant=None) -> FaultSpec:
 
 def cases(stratum: str, seeds: int, quick: bool):
     """Yield (stratum, label, scenario[, options]) items."""
+    if stratum.startswith("real-"):
+        yield from real_family.cases(stratum, seeds, draw_fault)
+        return
     for seed in range(seeds):
         rng = np.random.default_rng(1000 + seed)
         if stratum.startswith("mismatch-healthy"):
@@ -160,7 +167,9 @@ def score_one(item):
     stratum, label, scen = item[:3]
     opts = item[3] if len(item) > 3 else {}
     plant_used = None
-    if "mismatch" in opts:
+    if "real" in opts:
+        sim, plant_used, _ = real_family.simulate_case(scen, opts)
+    elif "mismatch" in opts:
         true_plant, inlet = _mismatched(scen, opts["mismatch"])
         sim = simulate(scen, true_plant, inlet=inlet)
         if opts.get("calibrate_first"):
@@ -188,7 +197,7 @@ def score_one(item):
             row["false_alarm"] = v.status == "faulty"
         else:
             start = f.t0
-            if f.cause == "stem_friction":
+            if f.cause in ("stem_friction", "stiction"):
                 pc = sim.log["pc1" if v.valve == "process" else "pc2"].to_numpy()
                 start = first_move_after(pc, t, f.t0)
             if not math.isfinite(start):
@@ -223,7 +232,8 @@ def summarise(rows):
     out = []
     order = ["case-a", "case-b", "healthy", "moving", "constant", "incipient",
              "mismatch-healthy", "mismatch-healthy-self", "mismatch-healthy-cal",
-             "mismatch-self", "mismatch-cal"]
+             "mismatch-self", "mismatch-cal"] + [
+                 s + c for s in real_family.STRATA for c in ("", "-cal")]
     strata = sorted({r["stratum"] for r in rows},
                     key=lambda s: order.index(s) if s in order else 99)
     for s in strata:
