@@ -124,10 +124,17 @@ def test_constant_commands_truth_always_in_candidate_set(valve, cause, seed):
             0 if valve == "process" else 1]["root_cause"]["explanation"])
 
 
-def test_friction_under_constant_command_is_invisible_by_design():
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_friction_under_constant_command_is_not_reported_healthy(seed):
+    """Friction is invisible while the command stands still: the valve was not examined
+    for it, so it is undetermined (with the reason and the range), never healthy."""
     f = moderate_fault("process", "stem_friction", 100.0)
-    sim, d = run(Scenario(duration=200.0, noise=0.03, excitation="constant", faults=(f,), seed=5))
-    assert d.valve("process").status == "healthy"
+    sim, d = run(Scenario(duration=200.0, noise=0.03, excitation="constant", faults=(f,),
+                          seed=seed))
+    v = d.valve("process")
+    assert v.status == "undetermined"
+    assert any("stem friction not examined" in n for n in v.notes)
+    assert any("stem friction not examined" in why for _, _, why in v.undetermined)
 
 
 # --------------------------------------------------------------------------- incipient

@@ -185,8 +185,10 @@ def test_guard_plant_inlet_close_to_operating_temperature(tmp_path):
     d = diagnose(sim.log, plant)
     _assert_undetermined_by_guard(d.valve("process"))
     assert np.isnan(d.front.Fp[50:]).mean() > 0.9
-    # the utility side is unaffected and still reconstructed
-    assert d.valve("utility").status != "undetermined"
+    # the utility side is unaffected and still reconstructed (its status may only be
+    # undetermined for friction, which a constant command cannot show)
+    assert not any("ill-conditioned" in n for n in d.valve("utility").notes)
+    assert d.valve("utility").status != "faulty"
     assert _err_std(d, sim, "Fu") <= 0.02
     rep = d.to_report()
     pv = next(v for v in rep["valves"] if v["valve"] == "process")
@@ -201,7 +203,8 @@ def test_guard_logged_inlet_within_min_drive():
     log["Tui"] = sim.truth["Tu_true"] - 0.4 * DEFAULT_MIN_DRIVE_K
     d = diagnose(log)
     _assert_undetermined_by_guard(d.valve("utility"))
-    assert d.valve("process").status != "undetermined"
+    assert not any("ill-conditioned" in n for n in d.valve("process").notes)
+    assert d.valve("process").status != "faulty"
     assert _err_std(d, sim, "Fp") <= 0.01
 
 

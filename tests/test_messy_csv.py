@@ -32,6 +32,7 @@ from click.testing import CliRunner
 
 from rcatool.cli import cli
 from rcatool.model.simulate import scenario_preset, simulate
+from rcatool.engine.api import diagnose
 
 TAGS = {"Tp": "TI-101.PV", "Tu": "TI-102.PV", "pc1": "PV-101.OUT", "pc2": "PV-102.OUT"}
 SPAN2 = (20e3, 2.02e6)                    # pc2: Pa at 0 % and at 100 %
@@ -223,7 +224,9 @@ def test_map_only_naive_local_time(tmp_path):
     path = tmp_path / "naive.csv"
     frame.to_csv(path, index=False, float_format="%.10g")
     rep = diagnose_json(path, *MAP_OPTS, "--map", "time=Zeit", "--tz", "Europe/Paris")
-    assert verdict(rep) == {"process": ("healthy", None), "utility": ("healthy", None)}
+    # the verdict of the log read directly (a constant command: friction not examined)
+    assert verdict(rep) == verdict(diagnose(log).to_report())
+    assert {s for s, _ in verdict(rep).values()} <= {"healthy", "undetermined"}
     assert rep["source"]["t_start_at"] == "2026-03-01T09:00:00+01:00"
     assert rep["source"]["rows"] == len(log)
 

@@ -5,9 +5,12 @@ A valve's status is honest (docs/decision.md):
 * ``faulty`` when an episode is active at the end (its latest state);
 * ``undetermined`` when any stretch could not be judged (the reasons and
   time ranges are listed), when the thresholds could not be set, when the
-  flow reconstruction is ill-conditioned on most of the record, or when the
-  baseline itself looked faulty;
-* ``healthy`` only when all of it was examined and no change was found.
+  flow reconstruction is ill-conditioned on most of the record, when the
+  baseline itself looked faulty, or when a cause could not be examined (stem
+  friction shows only in command moves large and many enough to reveal a
+  doubling of it: a constant command examines it not at all);
+* ``healthy`` only when all of it was examined, for every cause, and no change
+  was found.
 
 For a record held in memory the whole-record traces the report draws are
 computed here, after the verdicts, from the same rows (figures only).
@@ -65,12 +68,18 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
                               notes=tuple(notes), **common)
     friction = FRICTION_REFERENCE_FRACTION * ch.chain.model.mu
     shown = ch.move.could_show(friction) if ch.move is not None else None
-    if shown is None:
-        notes.append("stem friction cannot be judged: the command did not move after the "
-                     "baseline")
-    elif not shown:
-        notes.append(f"stem friction cannot be judged: the command moves after the baseline "
-                     f"({len(ch.move.norms)}) are too small or few to show a doubling of it")
+    if not shown:
+        # a cause the data could not show was not examined: healthy cannot be claimed
+        why = ("stem friction not examined: the command did not move after the baseline"
+               if shown is None else
+               f"stem friction not examined: the command moves after the baseline "
+               f"({len(ch.move.norms)}) are too small or few to show a doubling of it")
+        t = ch.hist.a["t"]
+        span = (ch.baseline_end_s, float(t[ch.hist.n - 1])) if ch.hist.n else (0.0, 0.0)
+        notes.append(f"{why} ({_fmt_range(*span)}); no change of the other causes was found")
+        return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
+                              notes=tuple(notes), **{**common, "undetermined": und + (
+                                  (span[0], span[1], why),)})
     if baseline_faulty:
         notes.append("the baseline looks faulty, so the thresholds may hide a fault that "
                      "started there: healthy cannot be claimed")
