@@ -29,7 +29,9 @@ import numpy as np
 
 from rcatool.diagnosis import kernels as K
 from rcatool.diagnosis.observers import design_observer
-from rcatool.model.actuator import flow_gain, steady_travel
+from rcatool.model.actuator import (characteristic_args, flow_gain, flow_travel, steady_travel,
+                                    travel_flow)
+from rcatool.model.friction import friction_args, initially_stuck
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.plant import ProcessParams, ValveParams
 from rcatool.signal import derivative
@@ -65,13 +67,15 @@ def resolve_drift_modes(model: str, inlets_logged: bool) -> DriftModes:
 
 
 def initial_travel(valve: ValveParams, pc: np.ndarray, F: np.ndarray, dt: float) -> tuple:
-    """Observer start (X, X'): travel from the median reconstructed flow of the first second,
-    else the steady travel of the first command."""
+    """Observer start (X, X'): travel from the median reconstructed flow of the first second
+    through the inverse of the valve's characteristic (:func:`flow_travel`; linear
+    ``F / (Cv sqrt(dP/sg))``), else the steady travel of the first command."""
     k = max(1, int(round(1.0 / dt)))
     f = F[:k]
     f = f[np.isfinite(f)]
     if f.size:
-        return (float(np.median(f)) / flow_gain(valve), 0.0)
+        X_full, code, R = characteristic_args(valve)
+        return (float(flow_travel(float(np.median(f)), flow_gain(valve), X_full, code, R)), 0.0)
     return (float(steady_travel(pc[0], valve)), 0.0)
 
 
@@ -133,10 +137,11 @@ class ValveChain:
 
     def model_for(self, dev: dict) -> ValveParams:
         """The nominal valve with the parameter changes ``dev`` (the leak is a command offset,
-        :attr:`pc_offset`, not a valve parameter)."""
+        :attr:`pc_offset`, not a valve parameter; a spring fault keeps the nominal full
+        travel of the characteristic, ``x_full``)."""
         v = self.nominal
         return dataclasses.replace(v, mu=v.mu + dev["stem_friction"], dP=v.dP + dev["pressure_drop"],
-                                   k=v.k + dev["spring_stiffness"])
+                                   k=v.k + dev["spring_stiffness"], x_full=v.travel_full)
 
     def offset_for(self, dev: dict) -> float:
         """Command offset [Pa] the actuator adds with the changes ``dev``: the valve's own
@@ -151,11 +156,16 @@ class ValveChain:
     def set_model(self) -> None:
         """Load the current model into the kernel's parameter vector."""
         m = self.model
-        d = design_observer(m, self.dt, speedup=self.speedup)
+        # the observer's output gain is the characteristic's slope at the steady travel of
+        # the nominal command with the model's offset (its leak included)
+        d = design_observer(m, self.dt, speedup=self.speedup,
+                            X_op=float(steady_travel(m.pc_nominal + self.pc_offset, m)))
         proc = self.process
         P = self.P
         P[K.P_M], P[K.P_MU], P[K.P_K], P[K.P_AA] = m.m, m.mu, m.k, m.Aa
         P[K.P_C0], P[K.P_PCOFF] = flow_gain(m), self.pc_offset
+        P[K.P_XFULL], P[K.P_CODE], P[K.P_R] = characteristic_args(m)
+        P[K.P_FC], P[K.P_FS], P[K.P_VEPS] = friction_args(m)
         P[K.P_AD:K.P_AD + 4] = np.asarray(d.Ad, dtype=float).ravel()
         P[K.P_BD:K.P_BD + 2] = np.asarray(d.Bd, dtype=float).ravel()
         P[K.P_L:K.P_L + 2] = np.asarray(d.L, dtype=float).ravel()
@@ -197,7 +207,9 @@ class ValveChain:
         S[K.S_MT] = S[K.S_OT] = T
         S[K.S_MS] = S[K.S_OS] = kf[0]
         S[K.S_KF:K.S_KF + 3] = kf
-        g = self.P[K.P_C0] * float(x[0]) / self.P[K.P_V]
+        S[K.S_OSTUCK] = 1.0 if initially_stuck(self.nominal, x[1]) else 0.0
+        P = self.P
+        g = travel_flow(float(x[0]), P[K.P_C0], P[K.P_XFULL], int(P[K.P_CODE]), P[K.P_R]) / P[K.P_V]
         s0 = g / (g + self.P[K.P_AHX]) if g + self.P[K.P_AHX] > 0 else 0.0
         S[K.S_SENS] = S[K.S_SENSM] = s0
         S[K.S_HAVE] = 0.0

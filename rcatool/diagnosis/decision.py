@@ -42,6 +42,7 @@ import numpy as np
 
 from rcatool.diagnosis.detection import CONFIRM_ALPHA, chi2_ppf, norm_isf
 from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
+from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, steady_flow_fraction
 from rcatool.model.plant import ValveParams
 
@@ -85,7 +86,9 @@ def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> fl
     A flow-gain cause matters when it moves the steady-state flow by the model's
     stated accuracy ``floor_fraction`` (:func:`rcatool.model.faults.steady_flow_fraction`
     inverted: dP by ``dP ((1 + f)^2 - 1)``, the leak by ``f pc_nominal``, k by
-    ``k (1 / (1 - f) - 1)``); friction when it changes by MIN_FRICTION_FRACTION.
+    ``k (1 / (1 - f) - 1)``; through a nonlinear characteristic the leak and k that move
+    the flow by ``f``, :func:`_characteristic_material_change`); friction when it changes
+    by MIN_FRICTION_FRACTION.
     """
     f = floor_fraction
     param = CAUSES[cause].parameter
@@ -93,9 +96,32 @@ def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> fl
         return MIN_FRICTION_FRACTION * valve.mu
     if param == "dP":
         return valve.dP * ((1.0 + f) ** 2 - 1.0)
+    if valve.characteristic != "linear":
+        change = _characteristic_material_change(valve, param, f)
+        if change is not None:
+            return change
     if param == "pc":
         return f * valve.pc_nominal
     return valve.k * (1.0 / (1.0 - f) - 1.0)
+
+
+def _characteristic_material_change(valve: ValveParams, param: str, f: float) -> float | None:
+    """Through a nonlinear characteristic (model notes §7): the leak that raises the steady
+    flow by the fraction ``f``, ``Aa (pc0 + pc_offset + delta) / k = X'`` with ``X'`` the
+    travel passing ``(1 + f) F0`` (:func:`rcatool.model.actuator.valve_travel`), or the
+    spring change that lowers it by ``f``, ``Aa (pc0 + pc_offset) / (k + delta) = X'`` at
+    ``(1 - f) F0``; None where the characteristic cannot reach that flow (an end stop)."""
+    u = valve.pc_nominal + valve.pc_offset
+    F0 = float(valve_flow(valve.travel_nominal, valve))
+    if param == "pc":
+        X1 = valve_travel((1.0 + f) * F0, valve)
+        change = X1 * valve.k / valve.Aa - u
+    else:
+        X1 = valve_travel((1.0 - f) * F0, valve)
+        if X1 <= 0.0:
+            return None
+        change = valve.Aa * u / X1 - valve.k
+    return change if math.isfinite(change) and change > 0.0 else None
 
 
 # ---------------------------------------------------------------------- named checks

@@ -8,7 +8,11 @@ driven by the logged command, feeds the fluid's heat balance (eq. 11) with the
 other fluid's measured temperature as a known input, and the replayed reading
 is compared with the *measured* one. No derivative of noisy data enters, so
 the shape of a fast transient (which separates an instant pressure-drop step
-from a leak's second-order response) is not smoothed away.
+from a leak's second-order response) is not smoothed away. The replay has the valve's
+characteristic and, when it has dry friction, the Karnopp stick-slip (model notes §7):
+a window starts from the observer's travel and rate, stuck when the rate is below the
+velocity window (:func:`rcatool.model.friction.initially_stuck`), and a faulty replay
+restarts at its onset from the nominal replay's travel, rate and stuck flag there.
 
 The residual ``T_meas - T_i`` is AR-whitened with the baseline's noise model
 and divided by its whitened noise std, so its sum of squares is ``-2 ln L``
@@ -35,7 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcatool.diagnosis.nuisance import NuisancePrior, NuisanceTransform, sensitivities
-from rcatool.model.actuator import flow_gain
+from rcatool.model.actuator import characteristic_args, flow_gain
+from rcatool.model.friction import friction_args, initially_stuck
 from rcatool.model.faults import CAUSE_IDS, change_bounds
 from rcatool.model.plant import ValveParams
 from rcatool.model.replay import replay_temperature
@@ -59,8 +64,6 @@ FIT_THREADS = 2
 #: A sensor lag is replayed only when it spans this many integration sub-steps (RK4's
 #: stability and accuracy); shorter lags enter to first order.
 LAG_REPLAY_STEPS = 3.0
-
-
 @dataclass(frozen=True)
 class FluidContext:
     """Everything the output-error replay of one valve needs, over a stretch of samples.
@@ -108,6 +111,8 @@ class FluidContext:
                inlet_offset: float = 0.0, hx_scale: float = 1.0):
         """Replay over samples [a, b): returns (F, T, Tm) (see :mod:`rcatool.model.replay`).
 
+        ``x0`` = (X, X') [model units, model units/s] at sample a, or (X, X', stuck) with
+        the dry friction's stuck flag (default :func:`initially_stuck`, the rate's rule);
         ``fluid0`` = (T, Tm) at sample a overrides the smoothed temperatures;
         ``inlet_offset`` [K] is added to the inlet temperature and ``hx_scale``
         multiplies the heat-exchange rate (the model perturbed, for sensitivities).
@@ -120,14 +125,19 @@ class FluidContext:
                       delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None,
                       inlet_offset: float = 0.0, hx_scale: float = 1.0, tau=None,
                       T_other=None):
-        """As :meth:`replay`, also returning the valve velocity X' per sample."""
+        """As :meth:`replay`, also returning the valve velocity X', travel X and stuck flag
+        per sample: (F, T, Tm, X', X, stuck)."""
         T0, S0 = (self.T0[a], self.Tm0[a]) if fluid0 is None else fluid0
         T_in = self.T_in[a:b] + inlet_offset if inlet_offset else self.T_in[a:b]
         To = self.T_other[a:b] if T_other is None else T_other
+        stuck = bool(x0[2]) if len(x0) > 2 else initially_stuck(valve, x0[1])
+        X_full, code, R = characteristic_args(valve)
+        Fc, Fs, v_eps = friction_args(valve)
         return replay_temperature(
             cause_idx, valve.m, valve.mu, valve.k, valve.Aa, flow_gain(valve), valve.dP,
+            X_full, code, R, Fc, Fs, v_eps,
             self.dt, self.nsub, np.ascontiguousarray(pc[a:b]), float(x0[0]), float(x0[1]),
-            float(delta), int(onset), float(ramp_n), float(T0), float(S0),
+            stuck, float(delta), int(onset), float(ramp_n), float(T0), float(S0),
             np.ascontiguousarray(To), np.ascontiguousarray(self.dT_other[a:b]),
             np.ascontiguousarray(T_in), self.V, self.a_hx * hx_scale,
             self.tau if tau is None else float(tau))
@@ -247,9 +257,13 @@ class FitProblem:
         self.bounds = change_bounds(valve)
         self.evals = 0
         # nominal replay of the whole window: states to restart faulty replays at the onset
-        F, T, S, V = ctx.replay_states(valve, pc, x0, a, b)
+        F, T, S, V, X, stuck = ctx.replay_states(valve, pc, x0, a, b)
         self.c0 = flow_gain(valve)
-        self.nom = (F / self.c0 if self.c0 else np.zeros_like(F), V, T, S)
+        if valve.characteristic == "linear":
+            # the travel as F / c0, the arithmetic of the linear valve before the replay
+            # returned its travel (bit for bit the same fits)
+            X = F / self.c0 if self.c0 else np.zeros_like(F)
+        self.nom = (X, V, T, S, stuck)
         self._w0 = None
         self.nuisance = None
         if prior is not None:
@@ -261,11 +275,11 @@ class FitProblem:
         b = self.b if stop is None else self.a + stop
         k = int(min(max(onset, 0), b - self.a - 1))
         self.evals += 1
-        X1, X2, T, S = self.nom
+        X1, X2, T, S, st = self.nom
         if delta == 0.0:
             return self.y[: b - self.a] - S[: b - self.a]
-        _, _, Tm = self.ctx.replay(self.valve, self.pc, (X1[k], X2[k]), self.a + k, b, ci, delta,
-                                   onset - k, ramp_n, fluid0=(T[k], S[k]))
+        _, _, Tm = self.ctx.replay(self.valve, self.pc, (X1[k], X2[k], st[k]), self.a + k, b,
+                                   ci, delta, onset - k, ramp_n, fluid0=(T[k], S[k]))
         return self.y[: b - self.a] - np.concatenate([S[:k], Tm])
 
     def wres(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):

@@ -26,10 +26,20 @@ from rcatool.model.plant import Plant
 from rcatool.model.process import reconstruct_flows, sensor_inverse
 from rcatool.signal import derivative
 
-__all__ = ["CausalFront", "SmoothedFront", "smoothed_front", "smooth_record", "FLOW_BOUND"]
+__all__ = ["CausalFront", "SmoothedFront", "smoothed_front", "smooth_record", "FLOW_BOUND",
+           "flow_bound"]
 
-#: Reconstructed flows above this multiple of the nominal flow are implausible.
+#: Reconstructed flows above this multiple of the nominal flow are implausible (but see
+#: :func:`flow_bound`).
 FLOW_BOUND = 20.0
+
+
+def flow_bound(valve) -> float:
+    """Largest plausible reconstructed flow of a valve [m^3/s]: FLOW_BOUND times its nominal
+    flow, and at least twice its full-open flow ``Cv sqrt(dP/sg) X_full`` (model notes §7:
+    ``f(1) = 1`` for every characteristic; an equal-percentage valve at its nominal travel
+    passes only ``R^(x - 1)`` of it, 1/7 at x = 0.5 for R = 50)."""
+    return max(FLOW_BOUND * valve.flow_nominal, 2.0 * valve.flow_gain * valve.travel_full)
 
 
 @dataclass
@@ -73,7 +83,7 @@ def smoothed_front(log, plant: Plant, settings, segs, r_fixed: dict | None = Non
     ok = np.zeros((2, n), dtype=bool)
     info = []
     tin = {k: (log.signals[k] if k in log.signals else None) for k in ("Tpi", "Tui")}
-    fmax = tuple(FLOW_BOUND * v.flow_nominal for v in plant.valves)
+    fmax = tuple(flow_bound(v) for v in plant.valves)
     for a, b in segs:
         seg_info = {}
         for name in ("Tp", "Tu"):
@@ -147,7 +157,7 @@ class CausalFront:
             T, dT = sensor_inverse(xf[:, 0], xf[:, 1], acc, proc.sensor_tau)
             out[name + "_c"], out["d" + name + "_c"] = T, dT
             out[name + "_kf0"], out[name + "_kf1"], out[name + "_kf2"] = xf[:, 0], xf[:, 1], acc
-        fmax = tuple(FLOW_BOUND * v.flow_nominal for v in self.plant.valves)
+        fmax = tuple(flow_bound(v) for v in self.plant.valves)
         n = len(piece["Tp"])
         tin = [piece[k] if k in piece else np.full(n, c) for k, c in (("Tpi", proc.Tpi),
                                                                       ("Tui", proc.Tui))]
@@ -171,7 +181,7 @@ def smooth_record(log, plant: Plant, estimator: dict, min_drive_K: float) -> dic
     out = {k: np.full(n, np.nan) for k in ("Tp", "Tu", "dTp", "dTu", "Fp", "Fu")}
     ok = np.zeros((2, n), dtype=bool)
     tin = {k: (log.signals[k] if k in log.signals else None) for k in ("Tpi", "Tui")}
-    fmax = tuple(FLOW_BOUND * v.flow_nominal for v in plant.valves)
+    fmax = tuple(flow_bound(v) for v in plant.valves)
     for a, b in (log.segments or [(0, n)]):
         if b - a < derivative.MIN_SAMPLES:
             continue

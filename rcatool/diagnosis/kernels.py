@@ -7,15 +7,24 @@ over the whole record (the equivalence :mod:`rcatool.engine.engine` relies on).
 ``valve_chunk`` runs one valve's detection chain sample by sample:
 
 * detection observer (eq. 14 of Zhang et al. 2017): ``x[n+1] = Ad x[n] + Bd pc[n]
-  + L (F~[n] - c0 x1[n])``, with ``F^ = c0 x1``;
+  + L (F~[n] - F^[n])``, with ``F^ = f_c(x1)`` the flow through the valve's
+  characteristic (``travel_flow(x1, c0, X_full, code, R)``, model notes §7; ``c0 x1``
+  for the linear valve) and L designed on the characteristic's local slope at the
+  operating point (:func:`rcatool.diagnosis.observers.design_observer`);
 * matched flow: the fluid heat balance (eq. 11, one row) integrated over each
   period with the valve reset to the observer's state (exact ZOH sub-steps,
   RK4 on the temperature and sensor), read through the same steady-state
   Kalman filter, sensor inverse and inversion ``F = V (dT - a_hx (T_o - T)) /
   (T_in - T)`` as the log (model.md sec. 5); residual ``e = F~ - F_matched``
-  [m^3/s];
+  [m^3/s]. The observer and this matched replay are frictionless even on a valve with
+  dry friction: they are a detector, and what their residual raises is judged by the
+  decision rule, whose output-error replays model the dry friction
+  (:mod:`rcatool.model.replay`); an observer corrected by the flow every sample has no
+  use for a stuck flag;
 * output-error replay: the valve model run open loop from the commands and the
-  same heat balance; residual ``e_T = T_measured - T_replay`` [K];
+  same heat balance, with the characteristic and, when the valve has it, the Karnopp
+  dry friction (stuck flag carried in the state); residual ``e_T = T_measured -
+  T_replay`` [K];
 * the replayed reading's sensitivity to the inlet temperature ``s = dT_replay /
   dT_in`` [K/K]: the balance is linear in ``T_in`` for a given flow, so ``s`` obeys
   ``s' = F/V (1 - s) - a_hx s`` (and the sensor's first-order lag), integrated
@@ -36,7 +45,7 @@ import math
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.model.actuator import zoh_closed_form
+from rcatool.model.actuator import travel_flow, zoh_closed_form
 from rcatool.model.replay import advance_period
 
 # layout of the parameter vector P of valve_chunk
@@ -48,7 +57,9 @@ P_V, P_AHX, P_TAU, P_DT, P_NSUB = 14, 15, 16, 17, 18
 P_KF_ORDER = 19   # 2 or 3
 P_KF_F = 20       # 9 entries, row-major 3x3
 P_KF_K = 29       # 3 entries
-P_SIZE = 32
+P_XFULL, P_CODE, P_R = 32, 33, 34   # characteristic: full travel, kernel code, rangeability
+P_FC, P_FS, P_VEPS = 35, 36, 37     # dry friction of the open-loop replay (Fs = 0: none)
+P_SIZE = 38
 
 # layout of the state vector S
 S_X1, S_X2 = 0, 1                 # observer
@@ -57,7 +68,8 @@ S_KF = 4                          # matched Kalman state (3)
 S_OX1, S_OX2, S_OT, S_OS = 7, 8, 9, 10   # open-loop replay: valve, fluid, sensor
 S_PREV_PC, S_PREV_TO, S_PREV_TIN, S_PREV_X1, S_PREV_X2, S_HAVE = 11, 12, 13, 14, 15, 16
 S_SENS, S_SENSM = 17, 18          # inlet sensitivity of the open-loop replay: fluid, sensor [K/K]
-S_SIZE = 19
+S_OSTUCK = 19                     # open-loop replay's stuck flag (dry friction), 0 or 1
+S_SIZE = 20
 
 # drift tracker meta columns: [samples in block, ring position, values in ring, level]
 D_COUNT, D_POS, D_FILL, D_LEVEL = 0, 1, 2, 3
@@ -143,7 +155,10 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
                 out_sens):
     """One valve's detection chain over a chunk (see module doc); state updated in place.
 
-    P: parameters (layout P_*); S: state (layout S_*). Inputs per sample: ``pc`` command
+    P: parameters (layout P_*: valve ``m, mu, k, Aa``, flow gain ``c0``, command offset,
+    observer ``Ad, Bd, L``, fluid ``V, a_hx, tau``, ``dt``, ``nsub``, the Kalman model, the
+    characteristic ``X_full, code, R`` and the dry friction ``Fc, Fs, v_eps``); S: state
+    (layout S_*). Inputs per sample: ``pc`` command
     [Pa], ``Fc`` causal reconstructed flow [m^3/s] (NaN = unavailable),
     ``Tmeas`` raw reading of this fluid [degC], ``To`` other fluid's
     temperature [degC] (raw reading, gaps filled), ``Toc`` its causal estimate
@@ -169,6 +184,9 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     ppc, pTo, pTin, px1, px2 = S[S_PREV_PC], S[S_PREV_TO], S[S_PREV_TIN], S[S_PREV_X1], S[S_PREV_X2]
     sens, sensm = S[S_SENS], S[S_SENSM]
     lag = math.exp(-dt / tau) if tau > 0.0 else 0.0
+    X_full, code, R = P[P_XFULL], int(P[P_CODE]), P[P_R]
+    Fcf, Fsf, veps = P[P_FC], P[P_FS], P[P_VEPS]
+    ost = S[S_OSTUCK] != 0.0
     for i in range(n):
         to_i = To[i]
         if have:
@@ -177,20 +195,28 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
             # (the default kernel step at 10 Hz) is passed as a literal, so that the
             # sub-step fractions and length are compile-time constants: the same
             # numbers (x/1, 0.5/1 are exact), ~20 % less time for the whole kernel
+            # (the matched replay is frictionless, Fs = 0: module doc)
             if nsub == 1:
-                mT, mS, _a, _b = advance_period(mT, mS, px1, px2, ppc, c0, A, Ah, pTo, 0.0,
-                                                to_i, 0.0, pTin, V, a_hx, tau, dt, 1, True)
-                oT, oS, ox1, ox2 = advance_period(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah,
-                                                  pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
-                                                  1, True)
+                mT, mS, _a, _b, _c = advance_period(mT, mS, px1, px2, False, ppc, c0, A, Ah,
+                                                    pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
+                                                    1, True, kk, Aa, X_full, code, R, 0.0, 0.0,
+                                                    veps)
+                oT, oS, ox1, ox2, ost = advance_period(oT, oS, ox1, ox2, ost, ppc + pcoff, c0,
+                                                       A, Ah, pTo, 0.0, to_i, 0.0, pTin, V,
+                                                       a_hx, tau, dt, 1, True, kk, Aa, X_full,
+                                                       code, R, Fcf, Fsf, veps)
             else:
-                mT, mS, _a, _b = advance_period(mT, mS, px1, px2, ppc, c0, A, Ah, pTo, 0.0,
-                                                to_i, 0.0, pTin, V, a_hx, tau, dt, nsub, True)
-                oT, oS, ox1, ox2 = advance_period(oT, oS, ox1, ox2, ppc + pcoff, c0, A, Ah,
-                                                  pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
-                                                  nsub, True)
-            # inlet sensitivity over the period: exact for the period's mean flow
-            g = c0 * 0.5 * (ox1_prev + ox1) / V
+                mT, mS, _a, _b, _c = advance_period(mT, mS, px1, px2, False, ppc, c0, A, Ah,
+                                                    pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
+                                                    nsub, True, kk, Aa, X_full, code, R, 0.0,
+                                                    0.0, veps)
+                oT, oS, ox1, ox2, ost = advance_period(oT, oS, ox1, ox2, ost, ppc + pcoff, c0,
+                                                       A, Ah, pTo, 0.0, to_i, 0.0, pTin, V,
+                                                       a_hx, tau, dt, nsub, True, kk, Aa,
+                                                       X_full, code, R, Fcf, Fsf, veps)
+            # inlet sensitivity over the period: exact for the period's mean flow (through
+            # the characteristic at the mean travel)
+            g = travel_flow(0.5 * (ox1_prev + ox1), c0, X_full, code, R) / V
             rate = g + a_hx
             if rate > 0.0:
                 s_inf = g / rate
@@ -209,7 +235,7 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
             k0 = p0 + Kk[0] * nu
             k1 = p1 + Kk[1] * nu
             k2 = p2 + Kk[2] * nu
-        Fh = c0 * x1
+        Fh = travel_flow(x1, c0, X_full, code, R)
         out_Fh[i] = Fh
         out_X[i, 0] = x1
         out_X[i, 1] = x2
@@ -238,6 +264,7 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     S[S_PREV_PC], S[S_PREV_TO], S[S_PREV_TIN], S[S_PREV_X1], S[S_PREV_X2] = ppc, pTo, pTin, px1, px2
     S[S_HAVE] = 1.0 if have else 0.0
     S[S_SENS], S[S_SENSM] = sens, sensm
+    S[S_OSTUCK] = 1.0 if ost else 0.0
 
 
 @njit(cache=True)

@@ -35,7 +35,8 @@ import numpy as np
 
 from rcatool.diagnosis.detection import CUSUM_CLIP, CUSUM_KAPPA, Alarm, siegmund_h
 from rcatool.jit import njit
-from rcatool.model.actuator import flow_gain
+from rcatool.model.actuator import characteristic_args, flow_gain
+from rcatool.model.friction import friction_args
 from rcatool.model.plant import ValveParams
 from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import robust_spread, whitened
@@ -117,13 +118,16 @@ class MoveArrays:
 
 
 @njit(cache=True)
-def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, dt, nsub, V, a_hx,
-                tau, phi, window_n, dmu, sigma_w):
+def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_full, code, R,
+                Fc, Fs, v_eps, dt, nsub, V, a_hx, tau, phi, window_n, dmu, sigma_w):
     """(z, ||w(s)||) of each move (row indices ``moves`` of the arrays; module doc).
 
     Per move m: the valve + fluid replayed over [m, m + window_n) from the observer's
     state at m, nominal and with friction + ``dmu``
-    (:func:`rcatool.model.replay.replay_temperature`), the other fluid's rate by
+    (:func:`rcatool.model.replay.replay_temperature`, with the valve's characteristic
+    ``X_full, code, R`` and dry friction ``Fc, Fs, v_eps``; a valve with dry friction
+    starts stuck when the observer's rate is below ``v_eps``,
+    :func:`rcatool.model.friction.initially_stuck`), the other fluid's rate by
     central differences; the signature and the residual (minus its median over the
     PRE_N samples before the move) AR-whitened with ``phi``. NaN where a move cannot
     be scored.
@@ -147,12 +151,15 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, dt, 
         seg_pc = np.ascontiguousarray(pc[m:b])
         seg_To = np.ascontiguousarray(To[m:b])
         seg_in = np.ascontiguousarray(Tin[m:b])
-        _, _, Tr0, _ = replay_temperature(0, m_, mu, k, Aa, c0, dP, dt, nsub, seg_pc, X[m, 0],
-                                          X[m, 1], 0.0, 0, 0.0, T0[m], Tm0[m], seg_To, dTo,
-                                          seg_in, V, a_hx, tau)
-        _, _, Tr1, _ = replay_temperature(0, m_, mu, k, Aa, c0, dP, dt, nsub, seg_pc, X[m, 0],
-                                          X[m, 1], dmu, 0, 0.0, T0[m], Tm0[m], seg_To, dTo,
-                                          seg_in, V, a_hx, tau)
+        st0 = Fs > 0.0 and abs(X[m, 1]) < v_eps
+        _, _, Tr0, _, _, _ = replay_temperature(0, m_, mu, k, Aa, c0, dP, X_full, code, R, Fc,
+                                                Fs, v_eps, dt, nsub, seg_pc, X[m, 0], X[m, 1],
+                                                st0, 0.0, 0, 0.0, T0[m], Tm0[m], seg_To, dTo,
+                                                seg_in, V, a_hx, tau)
+        _, _, Tr1, _, _, _ = replay_temperature(0, m_, mu, k, Aa, c0, dP, X_full, code, R, Fc,
+                                                Fs, v_eps, dt, nsub, seg_pc, X[m, 0], X[m, 1],
+                                                st0, dmu, 0, 0.0, T0[m], Tm0[m], seg_To, dTo,
+                                                seg_in, V, a_hx, tau)
         sig = np.zeros(p + window_n)
         for i in range(window_n):
             sig[p + i] = (Tr1[i] - Tr0[i]) / dmu
@@ -235,11 +242,13 @@ class MoveTest:
         arr = window(max(g0, int(rel[0]) - len(self.phi) - PRE_N),
                      int(rel[-1]) + self.window_n + 2)
         v = self.valve
+        X_full, code, R = characteristic_args(v)
+        Fc, Fs, v_eps = friction_args(v)
         zs, norms = move_scores(
             np.ascontiguousarray(rel - arr.a, dtype=np.int64), arr.pc, arr.X, arr.T0, arr.Tm0,
-            arr.To, arr.Tin, arr.e_T, v.m, v.mu, v.k, v.Aa, flow_gain(v), v.dP, self.dt,
-            self.nsub, self.V, self.a_hx, self.tau, self.phi, self.window_n,
-            SIGNATURE_STEP * v.mu, self.sigma_w)
+            arr.To, arr.Tin, arr.e_T, v.m, v.mu, v.k, v.Aa, flow_gain(v), v.dP, X_full, code, R,
+            Fc, Fs, v_eps, self.dt, self.nsub, self.V, self.a_hx, self.tau, self.phi,
+            self.window_n, SIGNATURE_STEP * v.mu, self.sigma_w)
         return [(int(m), float(z), float(nr)) for m, z, nr in zip(rel, zs, norms)]
 
     def calibrate(self, pc: np.ndarray, g0: int, stop: int, window: Callable) -> None:

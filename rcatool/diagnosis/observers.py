@@ -9,7 +9,12 @@ Detection observer (eqs. 6, 7, 14), per valve::
     x^[n+1] = Ad x^[n] + Bd pc[n] + L (F~[n] - C x^[n]),    F^[n] = C x^[n]
     r[n]    = |F~[n] - F^[n]|
 
-with ``C = [Cv sqrt(dP/sg), 0]``. The gain L places the observer's error
+with ``F^ = f_c(x^_1)`` the flow through the valve's characteristic (model notes §7:
+``travel_flow(X, Cv sqrt(dP/sg), X_full, code, R)``; ``Cv sqrt(dP/sg) X`` for the
+paper's linear valve) and, for the design, its linearisation ``C = [dF/dX, 0]`` at the
+operating point (``travel_flow_slope``; ``[Cv sqrt(dP/sg), 0]`` for the linear valve).
+The observer stays frictionless on a valve with dry friction (a detector; its alarms are
+judged by the decision rule's replays, which model it). The gain L places the observer's error
 dynamics ``H = Ad - L C`` at ``exp(-lambda dt)``: the fast valve pole is kept and
 the slow one is moved from -4.08 1/s to ``-speedup * 4.08`` 1/s (default
 ``speedup = 2``). This is the paper's noise/sensitivity trade-off made explicit:
@@ -36,6 +41,10 @@ normalised-gradient form::
     v^[n+1] = v^[n] + gamma psi e / (delta + psi^2)
     x^[n+1] = Ad(v^) x^[n] + Bd(v^) (pc + v^_pc) + L e + Y[n+1] (v^[n+1] - v^[n])
 
+With a nonlinear characteristic C is its local slope at the current state x^_1 (the
+output equation linearised along the trajectory) and ``D = dF/d(dP) = F^ / (2 (dP +
+v))`` (the flow gain scales as sqrt(dP) for every characteristic).
+
 ``H_i = Ad - L C`` is Schur (the discrete Hurwitz), and P_i from the Lyapunov
 equation ``H_c^T P_i + P_i H_c = -Q_i`` of its continuous-time equivalent is
 computed as the stability certificate (:class:`ObserverDesign`). ``gamma``
@@ -59,7 +68,9 @@ import numpy as np
 import scipy.linalg
 
 from rcatool.jit import njit
-from rcatool.model.actuator import flow_gain, steady_travel, valve_state_space, zoh_closed_form
+from rcatool.model.actuator import (characteristic_args, flow_gain, steady_travel, travel_flow,
+                                    travel_flow_slope, valve_flow_slope, valve_state_space,
+                                    zoh_closed_form)
 from rcatool.model.faults import CAUSE_IDS, change_bounds
 from rcatool.model.plant import ValveParams
 
@@ -72,6 +83,9 @@ __all__ = [
 DEFAULT_SPEEDUP = 2.0
 #: Default adaptation gain of the RCA observers (fraction of the error per sample).
 DEFAULT_GAMMA = 0.05
+#: A nonlinear characteristic's observer is designed at a travel at least this fraction of
+#: the full travel away from its end stops (where its slope is 0 or infinite).
+DESIGN_TRAVEL_MARGIN = 0.02
 
 
 @dataclass(frozen=True)
@@ -85,7 +99,13 @@ class ObserverDesign:
     Ad, Bd : ndarray
         Exact ZOH valve model (2x2, 2) at nominal parameters.
     c0 : float
-        Nominal flow gain Cv sqrt(dP/sg) [m^3/s per unit travel].
+        Nominal flow gain Cv sqrt(dP/sg) [m^3/s per unit travel] (the ``g`` of the
+        characteristic's ``F = g X_full f(X / X_full)``).
+    slope : float
+        Local flow gain dF/dX at the design travel [m^3/s per unit travel] (the C of the
+        design; ``c0`` for a linear valve).
+    characteristic : (float, int, float)
+        ``(X_full, code, R)`` of the valve's characteristic (:func:`characteristic_args`).
     L : ndarray (2,)
         Output-injection gain [travel units per m^3/s].
     poles : ndarray (2,)
@@ -109,10 +129,17 @@ class ObserverDesign:
     Q: np.ndarray
     residual_dc_fraction: float
     valve: ValveParams
+    slope: float = 0.0
+    characteristic: tuple = (1.0, 0, 50.0)
 
 
-def design_observer(valve: ValveParams, dt: float, *, speedup: float = DEFAULT_SPEEDUP) -> ObserverDesign:
+def design_observer(valve: ValveParams, dt: float, *, speedup: float = DEFAULT_SPEEDUP,
+                    X_op: float | None = None) -> ObserverDesign:
     """Pole-placement design of the detection (and RCA) observer gain for one valve.
+
+    The output matrix is ``C = [dF/dX, 0]``, the characteristic's local slope at the
+    travel ``X_op`` [model units] (default the steady travel at the nominal command,
+    ``valve.travel_nominal``; model notes §7), ``[Cv sqrt(dP/sg), 0]`` for a linear valve.
 
     The valve's continuous poles p1 (slow), p2 (fast) become ``speedup*p1`` and
     ``p2``; their discrete images ``exp(p dt)`` are placed by Ackermann's formula
@@ -122,8 +149,17 @@ def design_observer(valve: ValveParams, dt: float, *, speedup: float = DEFAULT_S
     continuous-time error matrix ``H_c = A - K C`` with the same poles
     (``scipy.linalg.solve_continuous_lyapunov``, Q = I scaled to the states).
     """
-    A, B, Cm = valve_state_space(valve)
+    A, B, _ = valve_state_space(valve)
     c0 = flow_gain(valve)
+    X_op = valve.travel_nominal if X_op is None else float(X_op)
+    if valve.characteristic == "linear":
+        slope = c0
+    else:
+        # at (or beyond) an end stop the slope is 0 or infinite: design just inside it
+        X_full = valve.travel_full
+        X_op = min(max(X_op, DESIGN_TRAVEL_MARGIN * X_full), (1.0 - DESIGN_TRAVEL_MARGIN) * X_full)
+        slope = float(valve_flow_slope(X_op, valve))
+    Cm = np.array([[slope, 0.0]])
     a11, a12, a21, a22, b1, b2 = zoh_closed_form(valve.m, valve.mu, valve.k, valve.Aa, dt)
     Ad = np.array([[a11, a12], [a21, a22]])
     Bd = np.array([b1, b2])
@@ -131,7 +167,7 @@ def design_observer(valve: ValveParams, dt: float, *, speedup: float = DEFAULT_S
     ev = ev[np.argsort(-ev.real)]
     target_ct = np.array([speedup * ev[0].real, ev[1].real])
     target = np.exp(target_ct * dt)
-    C = np.array([[c0, 0.0]])
+    C = np.array([[slope, 0.0]])
     O = np.vstack([C, C @ Ad])
     phi = Ad @ Ad - (target[0] + target[1]) * Ad + target[0] * target[1] * np.eye(2)
     L = (phi @ np.linalg.solve(O, np.array([0.0, 1.0]))).ravel()
@@ -150,16 +186,18 @@ def design_observer(valve: ValveParams, dt: float, *, speedup: float = DEFAULT_S
     with np.errstate(divide="ignore"):   # a deadbeat (zero) pole is -inf 1/s in continuous time
         poles_ct = np.log(poles.astype(complex)).real / dt
     return ObserverDesign(dt=dt, Ad=Ad, Bd=Bd, c0=c0, L=L, poles=poles, poles_ct=poles_ct,
-                          P=P, Q=Q, residual_dc_fraction=dc, valve=valve)
+                          P=P, Q=Q, residual_dc_fraction=dc, valve=valve, slope=slope,
+                          characteristic=characteristic_args(valve))
 
 
 @njit(cache=True)
-def _detection_kernel(Ad, Bd, c0, L, pc, Ft, x1, x2):
+def _detection_kernel(Ad, Bd, c0, X_full, code, R, L, pc, Ft, x1, x2):
+    """eq. 14 with the output through the characteristic (``travel_flow``; module doc)."""
     n = pc.shape[0]
     Fh = np.empty(n)
     X = np.empty((n, 2))
     for i in range(n):
-        y = c0 * x1
+        y = travel_flow(x1, c0, X_full, code, R)
         Fh[i] = y
         X[i, 0] = x1
         X[i, 1] = x2
@@ -200,8 +238,9 @@ def run_detection_observer(design: ObserverDesign, pc: np.ndarray, F_tilde: np.n
     Ft = np.ascontiguousarray(F_tilde, dtype=float)
     if x0 is None:
         x0 = (float(steady_travel(pc[0], design.valve)), 0.0)
-    Fh, X, s1, s2 = _detection_kernel(design.Ad, design.Bd, design.c0, design.L, pc, Ft,
-                                      float(x0[0]), float(x0[1]))
+    X_full, code, R = design.characteristic
+    Fh, X, s1, s2 = _detection_kernel(design.Ad, design.Bd, design.c0, X_full, code, R,
+                                      design.L, pc, Ft, float(x0[0]), float(x0[1]))
     return Fh, X, (s1, s2)
 
 
@@ -231,9 +270,12 @@ class RcaBank:
 
 
 @njit(cache=True)
-def _rca_step_kernel(cause, m, mu0, k0, Aa, c0, dP0, dt, L, pc, Ft, x1, x2, gamma, delta,
-                     vmin, vmax):
-    """Adaptive observer of one cause (see module doc); returns F^_i, v^_i and the state."""
+def _rca_step_kernel(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, dt, L, pc, Ft, x1, x2,
+                     gamma, delta, vmin, vmax):
+    """Adaptive observer of one cause (see module doc); returns F^_i, v^_i and the state.
+
+    The output is the flow through the characteristic ``travel_flow(x1, c, X_full, code,
+    R)`` and the regressor filter's C its local slope at x1 (linear: ``c x1`` and ``c``)."""
     n = pc.shape[0]
     Fh = np.empty(n)
     vh = np.empty(n)
@@ -261,8 +303,9 @@ def _rca_step_kernel(cause, m, mu0, k0, Aa, c0, dP0, dt, L, pc, Ft, x1, x2, gamm
             if ratio < 1e-6:
                 ratio = 1e-6
             c = c0 * math.sqrt(ratio)
-            D = c0 * x1 / (2.0 * dP0 * math.sqrt(ratio))
-        y = c * x1
+            D = travel_flow(x1, c0, X_full, code, R) / (2.0 * dP0 * math.sqrt(ratio))
+        y = travel_flow(x1, c, X_full, code, R)
+        cs = travel_flow_slope(x1, c, X_full, code, R)
         Fh[i] = y
         vh[i] = v
         e = Ft[i] - y
@@ -282,12 +325,12 @@ def _rca_step_kernel(cause, m, mu0, k0, Aa, c0, dP0, dt, L, pc, Ft, x1, x2, gamm
         # A^-1 = [[-cc/w2, -1/w2], [1, 0]]; (Ad - I) [0, g2] = [a12 g2, (a22 - 1) g2]
         p1 = (-cc / w2) * (a12 * g2) + (-1.0 / w2) * ((a22 - 1.0) * g2)
         p2 = a12 * g2
-        # regressor filter with H = Ad - L C (C = [c, 0])
-        h11 = a11 - L[0] * c
-        h21 = a21 - L[1] * c
+        # regressor filter with H = Ad - L C (C = [dF/dX, 0] at x1; [c, 0] for a linear valve)
+        h11 = a11 - L[0] * cs
+        h21 = a21 - L[1] * cs
         n1 = h11 * u1 + a12 * u2 + p1 - L[0] * D
         n2 = h21 * u1 + a22 * u2 + p2 - L[1] * D
-        psi = c * u1 + D
+        psi = cs * u1 + D
         dv = 0.0
         if valid:
             dv = gamma * psi * e / (delta + psi * psi)
@@ -339,13 +382,15 @@ def run_rca_bank(design: ObserverDesign, pc: np.ndarray, F_tilde: np.ndarray, st
     Fh = np.full((len(CAUSE_IDS), n), np.nan)
     vh = np.full((len(CAUSE_IDS), n), np.nan)
     bounds = change_bounds(valve)
-    F0 = design.c0 * valve.travel_nominal
+    X_full, code, R = design.characteristic
+    F0 = travel_flow(valve.travel_nominal, design.c0, X_full, code, R)
     for idx, cid in enumerate(CAUSE_IDS):
         lo, hi, nominal = bounds[cid]
         delta = (1e-2 * F0 / nominal) ** 2  # regulariser: sensitivity of 1 % of F0 per 100 %
         f, v, _, _ = _rca_step_kernel(idx, valve.m, valve.mu, valve.k, valve.Aa, design.c0,
-                                      valve.dP, design.dt, design.L, pc[start:], Ft[start:],
-                                      float(x_start[0]), float(x_start[1]), gamma, delta, lo, hi)
+                                      valve.dP, X_full, code, R, design.dt, design.L, pc[start:],
+                                      Ft[start:], float(x_start[0]), float(x_start[1]), gamma,
+                                      delta, lo, hi)
         Fh[idx, start:] = f
         vh[idx, start:] = v
     return RcaBank(causes=CAUSE_IDS, start=start, F_hat=Fh, v_hat=vh)

@@ -453,6 +453,8 @@ class _Problem:
         return self._readings(theta, w, max(tau, 0.0))
 
     def _readings(self, theta, w: _Window, tau: float) -> np.ndarray:
+        from rcatool.model.actuator import characteristic_args
+        from rcatool.model.friction import friction_args, initially_stuck
         from rcatool.model.replay import replay_plant
         proc = self.plant.process
         tin = w.tin.copy()
@@ -460,11 +462,17 @@ class _Problem:
             if not w.logged[j]:
                 tin[:, j] = theta[3 + j]
         valves = self.plant.valves
-        vpar = np.array([[v.m, v.mu, v.k, v.Aa, v.Cv * math.sqrt(v.dP / v.sg) * theta[1 + i]]
+        # per valve [m, mu, k, Aa, flow gain, X_full, code, R, Fc, Fs, v_eps]
+        # (replay.VPAR_COLUMNS): the characteristic and the dry friction as the plant has them
+        vpar = np.array([[v.m, v.mu, v.k, v.Aa, v.Cv * math.sqrt(v.dP / v.sg) * theta[1 + i],
+                          *characteristic_args(v), *friction_args(v)]
                          for i, v in enumerate(valves)])
         pc = w.pc + np.array([v.pc_nominal * theta[6 + i] for i, v in enumerate(valves)])
+        # steady travel of the first command, at rest: a valve with dry friction starts stuck
         x0 = np.array([valves[0].Aa * pc[0, 0] / valves[0].k, 0.0,
-                       valves[1].Aa * pc[0, 1] / valves[1].k, 0.0])
+                       valves[1].Aa * pc[0, 1] / valves[1].k, 0.0,
+                       float(initially_stuck(valves[0], 0.0)),
+                       float(initially_stuck(valves[1], 0.0))])
         T0 = np.array([w.y0[0] + tau * w.dy0[0], w.y0[1] + tau * w.dy0[1], w.y0[0], w.y0[1]])
         self.nfev += 1
         return replay_plant(vpar, w.dt, w.nsub, pc, tin, x0, T0, proc.Vp, proc.Vu,

@@ -17,9 +17,10 @@ for the linear valve is ``Cv sqrt(dP/sg)`` also the flow per unit travel everywh
 The linear case is computed as the paper's ``Cv sqrt(dP/sg) X``, without the clip
 (:func:`travel_flow`, the numba-callable scalar form, defined in
 :mod:`rcatool.model.characteristic` so that :mod:`rcatool.model.plant` can use it
-without an import cycle, and re-exported here; :func:`valve_flow` is the array form
-for a valve, :func:`valve_flow_slope` the local gain dF/dX). Dry stem friction is in
-:mod:`rcatool.model.friction`.
+without an import cycle, and re-exported here with its inverse :func:`flow_travel`;
+:func:`valve_flow` is the array form for a valve, :func:`valve_flow_slope` the local gain
+dF/dX, :func:`valve_travel` the inverse, :func:`characteristic_args` the scalars every
+kernel takes). Dry stem friction is in :mod:`rcatool.model.friction`.
 
 State ``x = [X, X']``, input ``pc`` [Pa]. The valve is stiff (poles -4.08 and
 -745.9 1/s at nominal), so it is never integrated with an explicit scheme at the
@@ -39,14 +40,15 @@ import scipy.linalg
 
 from rcatool.jit import njit
 from rcatool.model.characteristic import (CHAR_EQUAL_PERCENTAGE, CHAR_LINEAR, CHAR_QUICK_OPENING,
-                                          travel_flow, travel_flow_slope)
+                                          flow_travel, travel_flow, travel_flow_slope)
 from rcatool.model.plant import CHARACTERISTICS, ValveParams
 
 __all__ = [
     "valve_state_space", "zoh_expm", "zoh_closed_form", "steady_travel", "valve_flow",
     "simulate_valve", "flow_gain", "valve_poles", "characteristic_code", "travel_flow",
     "travel_flow_slope", "valve_flow_slope", "relative_gain", "CHAR_LINEAR",
-    "CHAR_EQUAL_PERCENTAGE", "CHAR_QUICK_OPENING",
+    "CHAR_EQUAL_PERCENTAGE", "CHAR_QUICK_OPENING", "flow_travel", "characteristic_args",
+    "valve_travel",
 ]
 
 
@@ -179,6 +181,15 @@ def characteristic_code(valve: ValveParams) -> int:
     return CHARACTERISTICS.index(valve.characteristic)
 
 
+def characteristic_args(valve: ValveParams) -> tuple[float, int, float]:
+    """``(X_full, code, R)``: the characteristic's scalars as every kernel takes them after
+    the flow gain (``travel_flow(X, g, X_full, code, R)``, model notes §7): the full travel
+    ``valve.travel_full`` [model units] (the nominal spring's, also on a model whose k a
+    spring fault changed: :attr:`~rcatool.model.plant.ValveParams.x_full`), the kernel code
+    (:func:`characteristic_code`) and the rangeability [-]."""
+    return float(valve.travel_full), characteristic_code(valve), float(valve.rangeability)
+
+
 @njit(cache=True)
 def _flow_array(X, g, X_full, code, R, slope):
     out = np.empty(X.shape[0])
@@ -208,6 +219,13 @@ def valve_flow_slope(X, valve: ValveParams, *, ddP: float = 0.0):
     out = _flow_array(np.ascontiguousarray(Xa.ravel()), flow_gain(valve, ddP), valve.travel_full,
                       characteristic_code(valve), float(valve.rangeability), True)
     return out.reshape(Xa.shape) if Xa.ndim else float(out[0])
+
+
+def valve_travel(F, valve: ValveParams, *, ddP: float = 0.0) -> float:
+    """Travel [model units] at which the valve passes the flow ``F`` [m^3/s] (scalar): the
+    characteristic inverted (:func:`flow_travel`; linear ``F / (Cv sqrt((dP+ddP)/sg))``)."""
+    X_full, code, R = characteristic_args(valve)
+    return float(flow_travel(float(F), flow_gain(valve, ddP), X_full, code, R))
 
 
 def relative_gain(valve: ValveParams, X: float | None = None) -> float:

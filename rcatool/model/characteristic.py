@@ -13,6 +13,9 @@ fraction ``x = clip(X / X_full, 0, 1)``::
 the same full-open flow; only for the linear valve is ``Cv sqrt(dP/sg)`` the flow per
 unit travel at every travel. The paper's valve (eq. 12) is the linear one.
 
+:func:`flow_travel` is the inverse (the travel that passes a flow), which the diagnosis
+uses to start its valve state from a reconstructed flow.
+
 Scalar, numba-callable kernels; :mod:`rcatool.model.actuator` re-exports them and adds
 the array forms for a :class:`~rcatool.model.plant.ValveParams`. This module imports
 nothing of the plant, so that :mod:`rcatool.model.plant` can use it.
@@ -25,7 +28,7 @@ import math
 from rcatool.jit import njit
 
 __all__ = ["CHAR_LINEAR", "CHAR_EQUAL_PERCENTAGE", "CHAR_QUICK_OPENING", "travel_flow",
-           "travel_flow_slope"]
+           "travel_flow_slope", "flow_travel"]
 
 #: Kernel codes of the characteristics, in :data:`rcatool.model.plant.CHARACTERISTICS` order.
 CHAR_LINEAR, CHAR_EQUAL_PERCENTAGE, CHAR_QUICK_OPENING = 0, 1, 2
@@ -78,3 +81,34 @@ def travel_flow_slope(X, g, X_full, code, R):
     if x == 0.0:
         return math.inf
     return 0.5 * g / math.sqrt(x)
+
+
+@njit(cache=True, inline="always")
+def flow_travel(F, g, X_full, code, R):
+    """Stem travel [model units] at which :func:`travel_flow` passes the flow ``F`` [m^3/s]
+    (its inverse; model notes §7), with ``phi = F / (g X_full)`` the fraction of the
+    full-open flow:
+
+    * 0 linear: ``X = F / g`` exactly (the paper's eq. 12 inverted; no clip, as
+      :func:`travel_flow`);
+    * 1 equal percentage: ``x = 1 + ln(phi) / ln(R)``;
+    * 2 quick opening: ``x = phi^2``;
+
+    ``X = X_full clip(x, 0, 1)`` for the nonlinear characteristics (a flow below
+    ``g X_full / R`` (equal percentage) or 0 (quick opening) gives the closed travel 0,
+    a flow above the full-open one the full travel). ``g = 0`` gives 0.
+    """
+    if g == 0.0:
+        return 0.0
+    if code == 0:
+        return F / g
+    phi = F / (g * X_full)
+    if phi >= 1.0:
+        return X_full
+    if code == 1:
+        if phi * R <= 1.0:
+            return 0.0
+        return X_full * (1.0 + math.log(phi) / math.log(R))
+    if phi <= 0.0:
+        return 0.0
+    return X_full * phi * phi

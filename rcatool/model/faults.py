@@ -182,12 +182,21 @@ def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
     * ``k``: ``F'/F = k / (k + delta)``;
     * ``mu``: no steady-state effect (0).
 
+    With a nonlinear characteristic (model notes §7) the leak and the spring move the
+    travel, and the flow follows the characteristic: ``F'/F = f(x') / f(x)`` with the
+    steady travels ``X = Aa (pc0 + pc_offset) / k`` before and ``Aa (pc0 + pc_offset +
+    delta) / k`` (leak) or ``Aa (pc0 + pc_offset) / (k + delta)`` (spring) after
+    (:func:`rcatool.model.actuator.valve_flow`); dP scales every characteristic's flow
+    alike.
+
     Returns ``|F'/F - 1|`` (inf when the change drives the flow to a
     non-physical value). ``valve`` is a :class:`rcatool.model.plant.ValveParams`.
     """
     cause = get_cause(cause_id)
     if cause.parameter == "mu":
         return 0.0
+    if cause.parameter in ("pc", "k") and valve.characteristic != "linear":
+        return _characteristic_flow_fraction(valve, cause.parameter, delta)
     if cause.parameter == "dP":
         r = 1.0 + delta / valve.dP
         return abs(r ** 0.5 - 1.0) if r >= 0 else float("inf")
@@ -195,6 +204,23 @@ def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
         return abs(delta / valve.pc_nominal)
     r = valve.k + delta
     return abs(valve.k / r - 1.0) if r > 0 else float("inf")
+
+
+def _characteristic_flow_fraction(valve, parameter: str, delta: float) -> float:
+    """``|F'/F - 1|`` of a leak (``parameter`` "pc") or spring ("k") change ``delta`` through
+    a nonlinear characteristic (:func:`steady_flow_fraction`)."""
+    from rcatool.model.actuator import valve_flow  # numba kernels: loaded when needed
+    u = valve.pc_nominal + valve.pc_offset
+    if parameter == "pc":
+        X1 = valve.Aa * (u + delta) / valve.k
+    else:
+        if valve.k + delta <= 0:
+            return float("inf")
+        X1 = valve.Aa * u / (valve.k + delta)
+    F0 = float(valve_flow(valve.travel_nominal, valve))
+    if F0 <= 0:
+        return float("inf")
+    return abs(float(valve_flow(X1, valve)) / F0 - 1.0)
 
 
 def change_bounds(valve) -> dict[str, tuple[float, float, float]]:

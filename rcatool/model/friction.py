@@ -55,7 +55,8 @@ from rcatool.model.plant import ValveParams
 __all__ = [
     "V_EPS_REL", "velocity_window", "dead_band_percent", "coulomb_from_dead_band",
     "stick_slip_jump_percent", "faulty_friction", "friction_ratio", "karnopp_substep",
-    "friction_travel", "simulate_valve_friction", "has_dry_friction",
+    "friction_travel", "simulate_valve_friction", "has_dry_friction", "friction_args",
+    "initially_stuck",
 ]
 
 #: Karnopp velocity window relative to the full travel [1/s]: v_eps = V_EPS_REL * X_full.
@@ -65,6 +66,24 @@ V_EPS_REL = 1e-6
 def has_dry_friction(valve: ValveParams) -> bool:
     """True when the valve has dry friction (``static_friction > 0``, hence possibly Fc > 0)."""
     return valve.static_friction > 0.0
+
+
+def friction_args(valve: ValveParams) -> tuple[float, float, float]:
+    """``(Fc, Fs, v_eps)``: the dry-friction scalars :func:`karnopp_substep` takes, Coulomb and
+    static friction [N] and the velocity window [model units/s] (:func:`velocity_window`);
+    ``Fs = 0`` (and Fc = 0) for a valve without dry friction, which every kernel then steps
+    with the plain linear ZOH, bit for bit the paper's valve."""
+    return float(valve.coulomb_friction), float(valve.static_friction), velocity_window(valve)
+
+
+def initially_stuck(valve: ValveParams, V: float) -> bool:
+    """Stuck flag of a replay started at stem rate ``V`` [model units/s] (the diagnosis's
+    replays start from a travel and rate, not a stuck flag): a valve with dry friction whose
+    stem is at rest, ``|V| < v_eps`` (Karnopp's own criterion, module doc), starts stuck;
+    otherwise it starts sliding, and the first sub-step decides (friction opposing the
+    motion stops a nearly resting stem within a sub-step, which then sticks). The simplest
+    honest choice: the rate is all the state a start has."""
+    return has_dry_friction(valve) and abs(float(V)) < velocity_window(valve)
 
 
 def velocity_window(valve: ValveParams) -> float:

@@ -143,6 +143,12 @@ class ValveParams:
     stick-slip); it is resolved on construction, so the attribute is always a
     float afterwards. The new keys (characteristic, rangeability, frictions) are
     validated here, with the key, value and what is allowed in the message.
+
+    ``x_full`` is not a plant-file key: None (always, for a plant's valve) means the full
+    travel is ``Aa pc_max / k``. The diagnosis models a spring fault as a valve with another
+    k; the trim's travel, hence the characteristic's ``X_full``, does not change with the
+    spring, so such a model carries its nominal valve's full travel here (model notes §7:
+    ``X_full`` from the nominal k).
     """
 
     name: str
@@ -161,6 +167,7 @@ class ValveParams:
     rangeability: float = 50.0
     coulomb_friction: float = 0.0
     static_friction: float | None = None
+    x_full: float | None = None
 
     def __post_init__(self):
         if self.static_friction is None:
@@ -177,7 +184,10 @@ class ValveParams:
     @property
     def travel_full(self) -> float:
         """Full travel ``X_full = Aa pc_max / k`` [model units] (model notes §7; nominal k,
-        so the travel fraction is x = 0.5 at the nominal command when pc_max = 2 pc_nominal)."""
+        so the travel fraction is x = 0.5 at the nominal command when pc_max = 2 pc_nominal);
+        ``x_full`` when set (a diagnosis model whose k a spring fault changed)."""
+        if self.x_full is not None:
+            return self.x_full
         return self.Aa * self.pc_max / self.k
 
     @property

@@ -11,6 +11,19 @@ into the reading. No derivative of noisy data is involved.
 Integration as in :mod:`rcatool.model.simulate`: exact valve sub-steps, RK4 on the
 temperatures with the exact sub-step flows, ``nsub`` sub-steps per sample.
 
+Real valves (model notes §7), as the simulator has them:
+
+* the flow goes through the valve's inherent characteristic,
+  ``F = g X_full f(X / X_full)`` (:func:`rcatool.model.actuator.travel_flow`, with the
+  kernel scalars ``X_full, code, R`` of :func:`rcatool.model.actuator.characteristic_args`;
+  ``code = 0`` is ``F = g X`` exactly);
+* a valve with dry friction (``Fs > 0``) is stepped by the Karnopp model
+  (:func:`rcatool.model.friction.karnopp_substep`: linear part exact, friction force frozen
+  over each sub-step), and the replay carries the stem's stuck flag; a start state needs
+  one, :func:`rcatool.model.friction.initially_stuck` is the rule the diagnosis uses (a
+  stem at rest, ``|X'| < v_eps``, starts stuck). ``Fs = 0`` takes the plain ZOH step, the
+  same arithmetic as the frictionless valve, bit for bit.
+
 Fault trajectory: the parameter of cause ``cause`` (0 mu, 1 dP, 2 pc, 3 k,
 catalog order) changes by ``delta * clip((t - t_on)/T_r, 0, 1)`` from sample
 ``k_on`` (``ramp_n = T_r/dt``; 0 = abrupt), evaluated at each sub-step's
@@ -24,9 +37,10 @@ import math
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.model.actuator import zoh_closed_form
+from rcatool.model.actuator import travel_flow, zoh_closed_form
+from rcatool.model.friction import karnopp_substep
 
-__all__ = ["replay_temperature", "advance_period", "replay_plant"]
+__all__ = ["replay_temperature", "advance_period", "replay_plant", "VPAR_COLUMNS"]
 
 
 @njit(cache=True)
@@ -74,43 +88,56 @@ def _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h):
 
 
 @njit(cache=True, inline="always")
-def _substep(T, S, x1, x2, u, c, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h):
-    """One sub-step h [s]: valve state (x1, x2) by its exact ZOH response to the command
-    u [Pa] (``A``, ``Ah``: :func:`rcatool.model.actuator.zoh_closed_form` for h and h/2),
-    flow ``c x1`` [m^3/s] at the start, middle and end, fluid T and sensor S [degC]
-    by RK4 (:func:`_rk4_fluid`) with the other fluid at o0, om, o1 [degC].
-    Returns (T, S, x1, x2) at the end of the step."""
-    f0 = c * x1
-    fmid = c * (Ah[0] * x1 + Ah[1] * x2 + Ah[4] * u)
-    nx1 = A[0] * x1 + A[1] * x2 + A[4] * u
-    nx2 = A[2] * x1 + A[3] * x2 + A[5] * u
-    f1 = c * nx1
+def _substep(T, S, x1, x2, st, u, c, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h, k, Aa, X_full,
+             code, R, Fc, Fs, v_eps):
+    """One sub-step h [s]: valve state (x1, x2, stuck flag st) by its exact ZOH response to
+    the command u [Pa], with Karnopp dry friction when ``Fs > 0``
+    (:func:`rcatool.model.friction.karnopp_substep`; ``A``, ``Ah``:
+    :func:`rcatool.model.actuator.zoh_closed_form` for h and h/2; ``k`` [N/m], ``Aa`` [m^2],
+    ``Fc``, ``Fs`` [N], ``v_eps`` [model units/s]); flow through the characteristic
+    ``travel_flow(X, c, X_full, code, R)`` [m^3/s] at the start, middle and end (``c`` the
+    flow gain ``Cv sqrt(dP/sg)``), fluid T and sensor S [degC] by RK4 (:func:`_rk4_fluid`)
+    with the other fluid at o0, om, o1 [degC]. Returns (T, S, x1, x2, st) at the end."""
+    f0 = travel_flow(x1, c, X_full, code, R)
+    nx1, nx2, nst, xm = karnopp_substep(x1, x2, st, u, Fc, Fs, k, Aa, A, Ah, v_eps)
+    fmid = travel_flow(xm, c, X_full, code, R)
+    f1 = travel_flow(nx1, c, X_full, code, R)
     T, S = _rk4_fluid(T, S, f0, fmid, f1, o0, om, o1, Tin, V, a_hx, tau, h)
-    return T, S, nx1, nx2
+    return T, S, nx1, nx2, nst
 
 
 @njit(cache=True)
-def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, delta, k_on,
-                       ramp_n, T0, Tm0, T_other, dT_other, T_in, V, a_hx, tau):
-    """Replay valve + one fluid temperature; returns (F, T, Tm, X') at the samples.
+def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, v_eps, dt, nsub,
+                       pc, x1, x2, stuck, delta, k_on, ramp_n, T0, Tm0, T_other, dT_other, T_in,
+                       V, a_hx, tau):
+    """Replay valve + one fluid temperature; returns (F, T, Tm, X', X, stuck) at the samples.
 
     Parameters (SI): valve ``m, mu0, k0, Aa``, nominal flow gain ``c0`` and
-    pressure drop ``dP0``; ``dt`` sample period [s]; ``pc`` command [Pa];
-    ``x1, x2`` valve state at the first sample; ``T0``, ``Tm0`` fluid and sensor
-    temperature at the first sample [degC]; ``T_other`` the other fluid's
+    pressure drop ``dP0``; the characteristic ``X_full`` [model units], ``code``, ``R``
+    (:func:`rcatool.model.actuator.characteristic_args`) and the dry friction ``Fc``,
+    ``Fs`` [N], ``v_eps`` [model units/s] (:func:`rcatool.model.friction.friction_args`;
+    ``Fs = 0``: none); ``dt`` sample period [s]; ``pc`` command [Pa];
+    ``x1, x2`` valve state and ``stuck`` its stuck flag at the first sample; ``T0``, ``Tm0``
+    fluid and sensor temperature at the first sample [degC]; ``T_other`` the other fluid's
     temperature per sample [degC] and ``dT_other`` its rate [K/s] (cubic
     Hermite interpolation within a period); ``T_in`` this fluid's inlet temperature per
     sample [degC]; ``V`` fluid volume [m^3]; ``a_hx`` heat-exchange rate (a or
     b of eq. 11) [1/s]; ``tau`` sensor time constant [s] (0 = none).
+
+    The returned travel X [model units] and stuck flag at each sample (before its step)
+    restart the replay there exactly (the fits restart a faulty replay at its onset).
     """
     n = pc.shape[0]
     F = np.empty(n)
     Tf = np.empty(n)
     Tm = np.empty(n)
     Vs = np.empty(n)
+    Xs = np.empty(n)
+    Ss = np.empty(n, dtype=np.bool_)
     h = dt / nsub
     T = T0
     S = Tm0 if tau > 0.0 else T0
+    st = stuck
     mu = mu0
     kk = k0
     A = zoh_closed_form(m, mu, kk, Aa, h)
@@ -121,10 +148,12 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, del
         if cause == 1:
             r = 1.0 + delta * fo / dP0
             c = c0 * math.sqrt(r) if r > 0.0 else 0.0
-        F[i] = c * x1
+        F[i] = travel_flow(x1, c, X_full, code, R)
         Tf[i] = T
         Tm[i] = S
         Vs[i] = x2
+        Xs[i] = x1
+        Ss[i] = st
         if i == n - 1:
             break
         To0 = T_other[i]
@@ -156,18 +185,22 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, dt, nsub, pc, x1, x2, del
             o0 = _hermite(To0, Do0, To1, Do1, dt, s / nsub)
             om = _hermite(To0, Do0, To1, Do1, dt, (s + 0.5) / nsub)
             o1 = _hermite(To0, Do0, To1, Do1, dt, (s + 1.0) / nsub)
-            T, S, x1, x2 = _substep(T, S, x1, x2, u, cg, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h)
-    return F, Tf, Tm, Vs
+            T, S, x1, x2, st = _substep(T, S, x1, x2, st, u, cg, A, Ah, o0, om, o1, Tin, V, a_hx,
+                                        tau, h, kk, Aa, X_full, code, R, Fc, Fs, v_eps)
+    return F, Tf, Tm, Vs, Xs, Ss
 
 
 @njit(cache=True, inline="always")
-def advance_period(T, S, x1, x2, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx, tau, dt, nsub,
-                   linear):
-    """One sample period of valve + fluid, without fault; returns (T, S, x1, x2) at its end.
+def advance_period(T, S, x1, x2, st, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx, tau, dt,
+                   nsub, linear, k, Aa, X_full, code, R, Fc, Fs, v_eps):
+    """One sample period of valve + fluid, without fault; returns (T, S, x1, x2, st) at its end.
 
-    The valve state (x1, x2) follows the constant command ``u`` [Pa] by exact ZOH
-    sub-steps (``A``, ``Ah``: :func:`rcatool.model.actuator.zoh_closed_form` for the
-    sub-step and its half), the flow is ``c0 x1`` [m^3/s]; the fluid temperature
+    The valve state (x1, x2) and stuck flag ``st`` follow the constant command ``u`` [Pa]
+    by exact ZOH sub-steps (``A``, ``Ah``: :func:`rcatool.model.actuator.zoh_closed_form`
+    for the sub-step and its half), with Karnopp dry friction when ``Fs > 0`` (``k`` [N/m],
+    ``Aa`` [m^2], ``Fc``, ``Fs`` [N], ``v_eps`` [model units/s]; ``Fs = 0`` is the plain ZOH
+    step, bit for bit); the flow is ``travel_flow(x1, c0, X_full, code, R)`` [m^3/s] (the
+    characteristic, model notes §7; ``code = 0``: ``c0 x1``); the fluid temperature
     T and sensor S [degC] by RK4 (:func:`_rk4_fluid`, eq. 11 of Zhang et al. 2017,
     one row). The other fluid's temperature within the period is the cubic
     Hermite interpolant of its values To0, To1 [degC] and rates Do0, Do1 [K/s] at
@@ -186,8 +219,9 @@ def advance_period(T, S, x1, x2, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx,
             o0 = _hermite(To0, Do0, To1, Do1, dt, w0)
             om = _hermite(To0, Do0, To1, Do1, dt, wm)
             o1 = _hermite(To0, Do0, To1, Do1, dt, w1)
-        T, S, x1, x2 = _substep(T, S, x1, x2, u, c0, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h)
-    return T, S, x1, x2
+        T, S, x1, x2, st = _substep(T, S, x1, x2, st, u, c0, A, Ah, o0, om, o1, Tin, V, a_hx,
+                                    tau, h, k, Aa, X_full, code, R, Fc, Fs, v_eps)
+    return T, S, x1, x2, st
 
 
 @njit(cache=True)
@@ -200,6 +234,10 @@ def _coupled_rhs(Tp, Tu, Sp, Su, Fp, Fu, Tpi, Tui, Vp, Vu, a, b, tau):
     return dTp, dTu, dTp, dTu
 
 
+#: Columns of :func:`replay_plant`'s valve table ``vpar`` (one row per valve).
+VPAR_COLUMNS = ("m", "mu", "k", "Aa", "flow_gain", "X_full", "code", "R", "Fc", "Fs", "v_eps")
+
+
 @njit(cache=True)
 def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
     """Replay both valves and both (coupled) fluid temperatures from the commands, no fault.
@@ -208,15 +246,18 @@ def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
     :func:`replay_temperature` neither fluid's measured temperature is an
     input. Same integration as :mod:`rcatool.model.simulate`: per sample ``nsub``
     sub-steps, each valve advanced exactly (ZOH, command held over the
-    sample), RK4 on Tp, Tu and the sensor states with the exact flows at the
-    sub-step's start, middle and end.
+    sample; Karnopp dry friction when its ``Fs > 0``, :func:`karnopp_substep`), RK4 on
+    Tp, Tu and the sensor states with the flows through each valve's characteristic
+    (:func:`travel_flow`) at the sub-step's start, middle and end.
 
-    Parameters (SI, temperatures degC): ``vpar`` (2, 5) per valve
-    ``[m, mu, k, Aa, flow_gain]``; ``dt`` sample period [s]; ``pc`` (n, 2)
+    Parameters (SI, temperatures degC): ``vpar`` (2, 11) per valve
+    ``[m, mu, k, Aa, flow_gain, X_full, code, R, Fc, Fs, v_eps]`` (:data:`VPAR_COLUMNS`:
+    kg, N s/m, N/m, m^2, m^3/s per unit travel, model units, characteristic code, -, N, N,
+    model units/s); ``dt`` sample period [s]; ``pc`` (n, 2)
     commands [Pa]; ``tin`` (n, 2) inlet temperatures Tpi, Tui per sample;
-    ``x0`` = [X1, X1', X2, X2'] and ``T0`` = [Tp, Tu, Tpm, Tum] at the first
-    sample; ``Vp, Vu`` [m^3]; ``a, b`` heat-exchange rates of eq. 11 [1/s];
-    ``tau`` sensor time constant [s] (0 = ideal sensor; keep ``dt/nsub``
+    ``x0`` = [X1, X1', X2, X2', stuck1, stuck2] (stuck flags 0 or 1) and ``T0`` = [Tp, Tu,
+    Tpm, Tum] at the first sample; ``Vp, Vu`` [m^3]; ``a, b`` heat-exchange rates of eq. 11
+    [1/s]; ``tau`` sensor time constant [s] (0 = ideal sensor; keep ``dt/nsub``
     below about ``2.5 tau``, RK4's stability limit).
 
     Returns
@@ -233,7 +274,15 @@ def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
     H2 = zoh_closed_form(vpar[1, 0], vpar[1, 1], vpar[1, 2], vpar[1, 3], 0.5 * h)
     g1 = vpar[0, 4]
     g2 = vpar[1, 4]
+    k1v, aa1, xf1, cd1, r1, fc1, fs1, ve1 = (vpar[0, 2], vpar[0, 3], vpar[0, 5],
+                                              int(vpar[0, 6]), vpar[0, 7], vpar[0, 8],
+                                              vpar[0, 9], vpar[0, 10])
+    k2v, aa2, xf2, cd2, r2, fc2, fs2, ve2 = (vpar[1, 2], vpar[1, 3], vpar[1, 5],
+                                              int(vpar[1, 6]), vpar[1, 7], vpar[1, 8],
+                                              vpar[1, 9], vpar[1, 10])
     x1, v1, x2, v2 = x0[0], x0[1], x0[2], x0[3]
+    st1 = x0[4] != 0.0
+    st2 = x0[5] != 0.0
     Tp, Tu, Sp, Su = T0[0], T0[1], T0[2], T0[3]
     if tau <= 0.0:
         Sp = Tp
@@ -248,16 +297,14 @@ def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
         Tpi = tin[i, 0]
         Tui = tin[i, 1]
         for s in range(nsub):
-            f10 = g1 * x1
-            f20 = g2 * x2
-            f1m = g1 * (H1[0] * x1 + H1[1] * v1 + H1[4] * u1)
-            f2m = g2 * (H2[0] * x2 + H2[1] * v2 + H2[4] * u2)
-            nx1 = A1[0] * x1 + A1[1] * v1 + A1[4] * u1
-            nv1 = A1[2] * x1 + A1[3] * v1 + A1[5] * u1
-            nx2 = A2[0] * x2 + A2[1] * v2 + A2[4] * u2
-            nv2 = A2[2] * x2 + A2[3] * v2 + A2[5] * u2
-            f1e = g1 * nx1
-            f2e = g2 * nx2
+            f10 = travel_flow(x1, g1, xf1, cd1, r1)
+            f20 = travel_flow(x2, g2, xf2, cd2, r2)
+            nx1, nv1, st1, xm1 = karnopp_substep(x1, v1, st1, u1, fc1, fs1, k1v, aa1, A1, H1, ve1)
+            nx2, nv2, st2, xm2 = karnopp_substep(x2, v2, st2, u2, fc2, fs2, k2v, aa2, A2, H2, ve2)
+            f1m = travel_flow(xm1, g1, xf1, cd1, r1)
+            f2m = travel_flow(xm2, g2, xf2, cd2, r2)
+            f1e = travel_flow(nx1, g1, xf1, cd1, r1)
+            f2e = travel_flow(nx2, g2, xf2, cd2, r2)
             k1p, k1u, l1p, l1u = _coupled_rhs(Tp, Tu, Sp, Su, f10, f20, Tpi, Tui, Vp, Vu, a, b, tau)
             k2p, k2u, l2p, l2u = _coupled_rhs(Tp + 0.5 * h * k1p, Tu + 0.5 * h * k1u,
                                               Sp + 0.5 * h * l1p, Su + 0.5 * h * l1u,
