@@ -10,9 +10,10 @@ is compared with the *measured* one. No derivative of noisy data enters, so
 the shape of a fast transient (which separates an instant pressure-drop step
 from a leak's second-order response) is not smoothed away. The replay has the valve's
 characteristic and, when it has dry friction, the Karnopp stick-slip (model notes §7):
-a window starts from the observer's travel and rate, stuck when the rate is below the
-velocity window (:func:`rcatool.model.friction.initially_stuck`), and a faulty replay
-restarts at its onset from the nominal replay's travel, rate and stuck flag there.
+a window starts from the valve model replayed over the minute before it
+(:func:`window_start_state`: a dead band's position is set by the command history, which
+the frictionless observer does not track), and a faulty replay restarts at its onset
+from the nominal replay's travel, rate and stuck flag there.
 
 The residual ``T_meas - T_i`` is AR-whitened with the baseline's noise model
 and divided by its whitened noise std, so its sum of squares is ``-2 ln L``
@@ -40,14 +41,16 @@ import numpy as np
 
 from rcatool.diagnosis.nuisance import NuisancePrior, NuisanceTransform, sensitivities
 from rcatool.model.actuator import characteristic_args, flow_gain
-from rcatool.model.friction import friction_args, initially_stuck
+from rcatool.model.friction import (friction_args, friction_travel, has_dry_friction,
+                                    initially_stuck)
 from rcatool.model.faults import CAUSE_IDS, change_bounds
 from rcatool.model.plant import ValveParams
 from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import whitened
 
 __all__ = ["FluidContext", "FitProblem", "CandidateFit", "WindowFits", "fit_window",
-           "fit_quasi_static", "ONSET_SEARCH_S", "MIN_RAMP_S"]
+           "fit_quasi_static", "window_start_state", "ONSET_SEARCH_S", "MIN_RAMP_S",
+           "PREROLL_S"]
 
 #: Ramp onsets are searched this long before the ramp's end at the detection [s].
 ONSET_SEARCH_S = 5.0
@@ -64,6 +67,42 @@ FIT_THREADS = 2
 #: A sensor lag is replayed only when it spans this many integration sub-steps (RK4's
 #: stability and accuracy); shorter lags enter to first order.
 LAG_REPLAY_STEPS = 3.0
+#: The valve of a window with dry friction starts from its model replayed over (at most)
+#: this long before the window [s] (:func:`window_start_state`).
+PREROLL_S = 60.0
+
+
+def window_start_state(valve: ValveParams, pc: np.ndarray, X: np.ndarray, dt: float,
+                       nsub: int) -> tuple:
+    """The valve state a fit window replays from, at the last of the rows given.
+
+    ``X`` (n, 2) is the detection observer's state over the rows [lo, a] (travel [model
+    units], rate [model units/s]) and ``pc`` the acting command [Pa] over the same rows;
+    the window starts at the last one, ``a``. A frictionless valve starts from the
+    observer's state at ``a``, ``(X, X')``. A valve with dry friction holds a position
+    anywhere in its dead band, set by the command history (a hysteresis), which the
+    frictionless observer does not know (it sits part of the way between the flow's travel
+    and its own frictionless model). So its start is its own model's: the valve alone
+    (Karnopp, :func:`rcatool.model.friction.friction_travel`, ``nsub`` sub-steps per period
+    ``dt`` [s], as the replay integrates it) replayed over the commands of rows [lo, a)
+    from the observer's state at ``lo`` (stuck by :func:`initially_stuck`); after the first
+    move there that breaks the stem away, its position no longer depends on that start.
+    Returns ``(X, X', stuck)`` (a single row: the observer's state with
+    :func:`initially_stuck`).
+    """
+    x0 = (float(X[-1, 0]), float(X[-1, 1]))
+    if not has_dry_friction(valve):
+        return x0
+    if X.shape[0] < 2:
+        return (*x0, initially_stuck(valve, x0[1]))
+    Fc, Fs, v_eps = friction_args(valve)
+    state = np.array([float(X[0, 0]), float(X[0, 1]),
+                      1.0 if initially_stuck(valve, X[0, 1]) else 0.0])
+    friction_travel(np.ascontiguousarray(pc[:-1], dtype=float), float(dt), int(nsub), valve.m,
+                    valve.mu, valve.k, valve.Aa, Fc, Fs, v_eps, state)
+    return (float(state[0]), float(state[1]), bool(state[2] != 0.0))
+
+
 @dataclass(frozen=True)
 class FluidContext:
     """Everything the output-error replay of one valve needs, over a stretch of samples.

@@ -33,8 +33,8 @@ from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmatio
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          covering_threshold, cusum_chunk, fit_cusum,
                                          fit_flow_thresholds, median_chunk)
-from rcatool.diagnosis.fits import (ONSET_SEARCH_S, FitProblem, fit_quasi_static,
-                                    fit_window)
+from rcatool.diagnosis.fits import (ONSET_SEARCH_S, PREROLL_S, FitProblem, fit_quasi_static,
+                                    fit_window, window_start_state)
 from rcatool.diagnosis.movetest import MoveArrays, MoveTest
 from rcatool.diagnosis.nuisance import NuisancePrior
 from rcatool.diagnosis.result import EpisodeWindow, TrendPoint
@@ -403,6 +403,16 @@ class Channel:
         pc = np.ascontiguousarray(A[self.cmd][a:b] + self.chain.pc_offset)
         return ctx, pc
 
+    def _start_state(self, a: int, nsub: int) -> tuple:
+        """The valve state a fit window starting at history row ``a`` replays from: the
+        observer's, or with dry friction the valve model's over the PREROLL_S before
+        (:func:`rcatool.diagnosis.fits.window_start_state`; never before a chain restart)."""
+        A = self.hist.a
+        # back to the chain's last restart at most (floor_g is warm_n after it)
+        lo = min(a, max(a - self.n(PREROLL_S), self.floor_g - self.warm_n - self.hist.g0, 0))
+        return window_start_state(self.chain.model, A[self.cmd][lo:a + 1] + self.chain.pc_offset,
+                                  A["X:" + self.name][lo:a + 1], self.dt, nsub)
+
     def _window_start(self, al: Alarm, growing: bool) -> int:
         """First history row of the fit window of alarm ``al``.
 
@@ -440,8 +450,7 @@ class Channel:
             self._undetermined(a, c, "too little data around the alarm to judge it")
             return
         ctx, pc = self._context(a, b)
-        X = h.a["X:" + self.name]
-        x0 = (float(X[a, 0]), float(X[a, 1]))
+        x0 = self._start_state(a, ctx.nsub)
         if al.rule == "slow_drift" or growing:
             self._confirm_slow(al, ctx, pc, x0, a, b, c, hi, growing)
             return
@@ -461,7 +470,7 @@ class Channel:
                 break
             a = a2
             ctx, pc = self._context(a, b)
-            x0 = (float(X[a, 0]), float(X[a, 1]))
+            x0 = self._start_state(a, ctx.nsub)
         self.last_fit_window = (float(t[a]), float(t[c]))
         if v.kind == "confirmed":
             self._confirmed(al, v, prob, ctx, pc, x0, a, b, c, hi)
