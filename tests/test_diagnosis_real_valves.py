@@ -1,0 +1,359 @@
+"""The diagnosis on real valves: an inherent characteristic and dry friction (model notes §7).
+
+The plants here declare the plant-file keys ``characteristic`` and ``coulomb_friction``
+(the simulator's valves, :mod:`rcatool.model.simulate`); the diagnosis is given the same
+plant. Where a plant has a nonlinear characteristic its ``Cv`` is set so that the nominal
+flow is the paper's (a valve sized for its operating point; the default ``Cv`` is that of
+the linear valve with the same full-open flow, which an equal-percentage valve passes only
+``R^-0.5`` = 14 % of at half travel).
+
+Expected values: the simulator's noise-free truth (same model, finer or equal integration
+step), hand-derived formulas of the model notes, and, for the end-to-end tests, the
+injected faults.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from rcatool.diagnosis.chain import ValveChain, initial_travel
+from rcatool.diagnosis.decision import material_change
+from rcatool.diagnosis.fits import FluidContext, window_start_state
+from rcatool.diagnosis.observers import design_observer, run_rca_bank
+from rcatool.model.actuator import (characteristic_args, flow_gain, flow_travel, simulate_valve,
+                                    travel_flow, valve_flow, valve_flow_slope)
+from rcatool.model.faults import CAUSE_IDS, steady_flow_fraction
+from rcatool.model.friction import (coulomb_from_dead_band, friction_args, initially_stuck,
+                                    simulate_valve_friction)
+from rcatool.model.plant import default_plant, plant_from_table, plant_to_toml
+from rcatool.model.replay import replay_plant
+from rcatool.model.simulate import FaultSpec, Scenario, make_command, simulate
+
+BASE = default_plant()
+DT = 0.1
+NONLINEAR = ("equal_percentage", "quick_opening")
+#: The simulator's sub-steps per sample at 10 Hz (2 ms); the replays below use the same.
+NSUB = 50
+
+
+def real_plant(characteristic: str | None = None, dead_band: float | None = None):
+    """The pilot with both valves of ``characteristic`` (Cv scaled to keep the paper's nominal
+    flow) and a dry-friction dead band of ``dead_band`` % of travel (Fc from
+    :func:`coulomb_from_dead_band`, Fs = Fc)."""
+    table = {}
+    for v in BASE.valves:
+        t = {}
+        if characteristic and characteristic != "linear":
+            t["characteristic"] = characteristic
+            raw = plant_from_table({"valves": {v.name: dict(t)}}).valve(v.name)
+            t["Cv"] = v.Cv * v.flow_nominal / raw.flow_nominal
+        if dead_band is not None:
+            t["coulomb_friction"] = coulomb_from_dead_band(v, dead_band)
+        table[v.name] = t
+    return plant_from_table({"valves": table})
+
+
+def _linear_frictionless(valve):
+    return dataclasses.replace(valve, characteristic="linear", coulomb_friction=0.0,
+                               static_friction=0.0)
+
+
+def _context(sim, j: int, valve):
+    """The fits' replay context of valve j of a noise-free simulation, with the other fluid's
+    true temperature and its exact rate (eq. 11) as the input; (ctx, acting command, start
+    state of the simulator: at rest, stuck)."""
+    tr = sim.truth
+    proc = sim.plant.process
+    own, oth = ("Tp", "Tu") if j == 0 else ("Tu", "Tp")
+    To = tr[oth + "_true"].to_numpy()
+    T = tr[own + "_true"].to_numpy()
+    if j == 0:   # the utility fluid's rate (eq. 11, second row)
+        dTo = tr["Fu"].to_numpy() / proc.Vu * (proc.Tui - To) + proc.b * (T - To)
+    else:
+        dTo = tr["Fp"].to_numpy() / proc.Vp * (proc.Tpi - To) + proc.a * (T - To)
+    n = len(tr)
+    ctx = FluidContext(T_meas=T, T0=T, Tm0=T, T_other=np.ascontiguousarray(To),
+                       dT_other=np.ascontiguousarray(dTo),
+                       T_in=np.full(n, proc.Tpi if j == 0 else proc.Tui),
+                       V=proc.Vp if j == 0 else proc.Vu, a_hx=proc.a if j == 0 else proc.b,
+                       tau=0.0, nsub=NSUB, dt=DT)
+    pc = np.ascontiguousarray(sim.log[valve.command_column].to_numpy() + valve.pc_offset)
+    return ctx, pc, (float(tr[f"X{j + 1}"].iloc[0]), 0.0, True)
+
+
+def _replay_truth(sim, j: int, valve, *, cause: int = 0, delta: float = 0.0, onset: int = 0):
+    """Replay valve j of a noise-free simulation (:func:`_context`): (F, T, Tm, X', X, stuck)."""
+    ctx, pc, x0 = _context(sim, j, valve)
+    return ctx.replay_states(valve, pc, x0, 0, len(pc), cause, delta, onset)
+
+
+# ------------------------------------------------------------------ characteristic, model layer
+
+@pytest.mark.parametrize("char", ["linear", *NONLINEAR])
+def test_flow_travel_inverts_the_characteristic(char):
+    v = real_plant(char).valve("process")
+    X_full, code, R = characteristic_args(v)
+    g = flow_gain(v)
+    for x in (0.05, 0.3, 0.5, 0.77, 0.99):
+        X = x * X_full
+        assert flow_travel(travel_flow(X, g, X_full, code, R), g, X_full, code, R) == \
+            pytest.approx(X, rel=1e-12)
+    # the linear valve is the paper's F / (Cv sqrt(dP/sg)), bit for bit
+    if char == "linear":
+        assert flow_travel(4.17e-6, g, X_full, code, R) == 4.17e-6 / g
+
+
+def test_a_spring_fault_model_keeps_the_nominal_full_travel():
+    """X_full = Aa pc_max / k with the *nominal* k (model notes §7): the chain's model of a
+    spring fault has another k and the same characteristic scale, not written to plant files."""
+    v = real_plant("equal_percentage").valve("utility")
+    chain = ValveChain(1, v, BASE.process, DT, {"model": "cv", "q": 1e-4, "r": 1e-4}, 0.1, 2.0,
+                       _drift_modes(), 10, 60.0)
+    dev = {c: 0.0 for c in CAUSE_IDS}
+    dev["spring_stiffness"] = 1500.0
+    m = chain.model_for(dev)
+    assert m.k == v.k + 1500.0
+    assert m.travel_full == v.travel_full == pytest.approx(v.Aa * v.pc_max / v.k, rel=1e-15)
+    assert dataclasses.replace(m, Cv=2 * m.Cv).travel_full == v.travel_full
+    assert "x_full" not in plant_to_toml(BASE.replace_valve(m))
+
+
+def _drift_modes():
+    from rcatool.diagnosis.chain import resolve_drift_modes
+    return resolve_drift_modes("level", True)
+
+
+@pytest.mark.parametrize("char", NONLINEAR)
+def test_steady_flow_fraction_goes_through_the_characteristic(char):
+    """Leak and spring move the travel; the flow follows f (hand-derived: equal percentage
+    F'/F = R^(dx), quick opening sqrt(x'/x)); materiality inverts it."""
+    v = real_plant(char).valve("process")
+    X_full, R = v.travel_full, v.rangeability
+    x0 = v.travel_nominal / X_full
+    dpc = 0.05 * v.pc_nominal
+    x1 = x0 + v.Aa * dpc / v.k / X_full
+    want = R ** (x1 - x0) - 1 if char == "equal_percentage" else math.sqrt(x1 / x0) - 1
+    assert steady_flow_fraction(v, "pneumatic_leak", dpc) == pytest.approx(want, rel=1e-12)
+    dk = 0.2 * v.k
+    x2 = x0 * v.k / (v.k + dk)
+    want = abs((R ** (x2 - x0) if char == "equal_percentage" else math.sqrt(x2 / x0)) - 1)
+    assert steady_flow_fraction(v, "spring_stiffness", dk) == pytest.approx(want, rel=1e-12)
+    for cause in ("pneumatic_leak", "spring_stiffness", "pressure_drop"):
+        d = material_change(v, cause, 0.02)
+        assert steady_flow_fraction(v, cause, d) == pytest.approx(0.02, rel=1e-9)
+
+
+# ------------------------------------------------------------------ replays against the simulator
+
+@pytest.mark.parametrize("char", ["linear", *NONLINEAR])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_replay_with_characteristic_reproduces_the_simulator(char, seed):
+    """Noise-free, moving commands and a spring fault (whose model keeps X_full): the replay's
+    flow is the simulator's bit for bit (same arithmetic), its temperature within the Hermite
+    interpolation of the other fluid's input (measured 1-4e-6 K); a linear model of the same
+    valve misfits by kelvins."""
+    plant = real_plant(char)
+    faults = (FaultSpec("utility", "spring_stiffness", 60.0, 1500.0),)
+    sim = simulate(Scenario(duration=120.0, noise=0.0, excitation="steps", seed=seed,
+                            faults=faults), plant)
+    for j, v in enumerate(plant.valves):
+        cause, delta = (3, 1500.0) if j == 1 else (0, 0.0)
+        F, T, Tm, _, X, _ = _replay_truth(sim, j, v, cause=cause, delta=delta, onset=600)
+        own = ("Tp", "Tu")[j]
+        assert_allclose(F, sim.truth[("Fp", "Fu")[j]], rtol=1e-12, atol=0)
+        assert_allclose(X, sim.truth[f"X{j + 1}"], rtol=1e-12, atol=0)
+        assert np.max(np.abs(Tm - sim.truth[own + "_sensor"])) < 2e-5
+        if char != "linear":
+            _, _, Tlin, _, _, _ = _replay_truth(sim, j, _linear_frictionless(v), cause=cause,
+                                                delta=delta, onset=600)
+            assert np.max(np.abs(Tlin - sim.truth[own + "_sensor"])) > 0.1
+
+
+@pytest.mark.parametrize("dead_band", [0.5, 3.0])
+@pytest.mark.parametrize("char", ["linear", "equal_percentage"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_replay_with_dry_friction_reproduces_the_simulator(dead_band, char, seed):
+    """Karnopp dry friction in the replay: the same travels and stuck flags as the simulator,
+    the temperature within 2e-5 K (measured 1-3e-6 K); a frictionless replay misfits by the
+    dead band's flow error (measured 0.013-0.12 K)."""
+    plant = real_plant(char, dead_band)
+    sim = simulate(Scenario(duration=120.0, noise=0.0, excitation="steps", seed=seed), plant)
+    for j, v in enumerate(plant.valves):
+        F, T, Tm, _, X, stuck = _replay_truth(sim, j, v)
+        own = ("Tp", "Tu")[j]
+        assert_allclose(X, sim.truth[f"X{j + 1}"], rtol=1e-12, atol=0)
+        assert np.array_equal(stuck, sim.truth[f"stuck{j + 1}"].to_numpy())
+        assert 0.05 < stuck.mean() < 0.95          # the stem does stick, and moves
+        assert np.max(np.abs(Tm - sim.truth[own + "_sensor"])) < 2e-5
+        no_friction = dataclasses.replace(v, coulomb_friction=0.0, static_friction=0.0)
+        _, _, Tf, _, _, _ = _replay_truth(sim, j, no_friction)
+        assert np.max(np.abs(Tf - sim.truth[own + "_sensor"])) > 5e-3
+
+
+def test_replay_restarts_exactly_from_its_own_state():
+    """The fits restart a faulty replay at its onset from the nominal replay's travel, rate and
+    stuck flag there: the continuation is the same, bit for bit."""
+    plant = real_plant("equal_percentage", 1.0)
+    sim = simulate(Scenario(duration=60.0, noise=0.0, excitation="prbs", seed=4), plant)
+    v = plant.valve("process")
+    ctx, pc, x0 = _context(sim, 0, v)
+    n = len(pc)
+    F, T, Tm, V, X, stuck = ctx.replay_states(v, pc, x0, 0, n)
+    for k in (37, 251, 400):
+        F2, T2, Tm2, V2, X2, s2 = ctx.replay_states(v, pc, (X[k], V[k], stuck[k]), k, n,
+                                                    fluid0=(T[k], Tm[k]))
+        assert np.array_equal(X2, X[k:]) and np.array_equal(s2, stuck[k:])
+        assert np.array_equal(Tm2, Tm[k:])
+
+
+@pytest.mark.parametrize("char, dead_band", [("linear", None), ("equal_percentage", None),
+                                             ("quick_opening", 0.5), ("linear", 3.0)])
+def test_coupled_replay_of_calibration_is_the_simulator(char, dead_band):
+    """replay_plant (calibration's output-error model) integrates as the simulator does: the
+    same readings to round-off, characteristic and dry friction included."""
+    plant = real_plant(char, dead_band)
+    sim = simulate(Scenario(duration=60.0, noise=0.0, excitation="prbs", seed=3), plant)
+    tr = sim.truth
+    proc = plant.process
+    vpar = np.array([[v.m, v.mu, v.k, v.Aa, flow_gain(v), *characteristic_args(v),
+                      *friction_args(v)] for v in plant.valves])
+    x0 = np.array([tr.X1[0], 0.0, tr.X2[0], 0.0, *(float(initially_stuck(v, 0.0))
+                                                    for v in plant.valves)])
+    T0 = np.array([tr.Tp_true[0], tr.Tu_true[0], tr.Tp_true[0], tr.Tu_true[0]])
+    out = replay_plant(vpar, DT, NSUB, np.ascontiguousarray(sim.log[["pc1", "pc2"]].to_numpy()),
+                       np.tile([proc.Tpi, proc.Tui], (len(tr), 1)), x0, T0, proc.Vp, proc.Vu,
+                       proc.a, proc.b, 0.0)
+    assert_allclose(out[:, 0], tr.Tp_sensor, atol=1e-10, rtol=0)
+    assert_allclose(out[:, 1], tr.Tu_sensor, atol=1e-10, rtol=0)
+
+
+def test_window_start_state_follows_the_command_history_through_the_dead_band():
+    """A window of a valve with dry friction starts from its model replayed over the commands
+    before it: after a breakaway the start no longer depends on the (observer's) guess."""
+    v = dataclasses.replace(BASE.valve("process"), static_friction=None,
+                            coulomb_friction=coulomb_from_dead_band(BASE.valve("process"), 2.0))
+    n = 400
+    pc = make_command("steps", v.pc_nominal, 0.1, 10.0, n, DT, np.random.default_rng(0))
+    X, _, stuck = simulate_valve_friction(pc, DT, v, substep_s=DT)
+    wrong = np.column_stack([X + 0.01 * v.travel_full, np.full(n, 0.3)])   # off in the band
+    a = 350
+    Xs, Vs, st = window_start_state(v, pc[:a + 1], wrong[:a + 1], DT, 1)
+    # (two slides from different starts converge exponentially and stick within one
+    # velocity window of each other)
+    assert Xs == pytest.approx(X[a], rel=1e-6) and st == bool(stuck[a])
+    assert abs(wrong[a, 0] - X[a]) > 0.005 * v.travel_full
+    # frictionless: the observer's state, as it was
+    v0 = BASE.valve("process")
+    assert window_start_state(v0, pc[:a + 1], wrong[:a + 1], DT, 1) == (wrong[a, 0], wrong[a, 1])
+
+
+# ------------------------------------------------------------------ observers
+
+@pytest.mark.parametrize("char", NONLINEAR)
+@pytest.mark.parametrize("name", ["process", "utility"])
+def test_observer_is_designed_on_the_local_slope(char, name):
+    v = real_plant(char).valve(name)
+    d = design_observer(v, DT)
+    assert d.slope == pytest.approx(float(valve_flow_slope(v.travel_nominal, v)), rel=1e-12)
+    assert np.all(np.abs(d.poles) < 1)
+    assert d.poles_ct.max() == pytest.approx(-4.0815 * 2.0, rel=1e-3)
+    F = float(valve_flow(v.travel_nominal, v))
+    assert initial_travel(v, np.array([v.pc_nominal]), np.full(10, F), DT)[0] == \
+        pytest.approx(v.travel_nominal, rel=1e-12)
+
+
+@pytest.mark.parametrize("char", NONLINEAR)
+@pytest.mark.parametrize("cause,rel", [("stem_friction", 1.0), ("pressure_drop", 0.3),
+                                       ("pneumatic_leak", 0.08), ("spring_stiffness", -0.25)])
+def test_matched_rca_observer_converges_through_the_characteristic(char, cause, rel):
+    """As tests/test_observers.py's linear case: the adaptive observer of the true cause
+    converges to its size with the flow through the characteristic."""
+    v = real_plant(char).valve("process")
+    n = 3000
+    pc = make_command("prbs", v.pc_nominal, 0.1, 5.0, n, DT, np.random.default_rng(1))
+    nominal = {"stem_friction": v.mu, "pressure_drop": v.dP, "pneumatic_leak": v.pc_nominal,
+               "spring_stiffness": v.k}[cause]
+    kw = {"stem_friction": "dmu", "pressure_drop": "ddP", "pneumatic_leak": "dpc",
+          "spring_stiffness": "dk"}[cause]
+    _, F = simulate_valve(pc, DT, v, **{kw: rel * nominal})
+    bank = run_rca_bank(design_observer(v, DT), pc, F, 0)
+    i = CAUSE_IDS.index(cause)
+    assert bank.v_hat[i, -1] == pytest.approx(rel * nominal, rel=0.05)
+    rms = np.sqrt(np.mean(bank.residual(F)[:, -500:] ** 2, axis=1))
+    assert np.argmin(rms) == i
+
+
+# ------------------------------------------------------------------ end to end
+
+def _fault(rng, plant, valve: str, cause: str) -> FaultSpec:
+    """The scorecard's moderate faults: dP, k +-20-40 %, leak +-5-10 % pc, mu +100-200 %."""
+    v = plant.valve(valve)
+    sign = rng.choice([-1.0, 1.0])
+    change = {"pressure_drop": sign * rng.uniform(0.2, 0.4) * v.dP,
+              "spring_stiffness": sign * rng.uniform(0.2, 0.4) * v.k,
+              "pneumatic_leak": sign * rng.uniform(0.05, 0.10) * v.pc_nominal,
+              "stem_friction": rng.uniform(1.0, 2.0) * v.mu}[cause]
+    return FaultSpec(valve, cause, 150.0, float(change))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("char", NONLINEAR)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_healthy_nonlinear_valves_raise_no_alarm(char, seed):
+    import rcatool
+    plant = real_plant(char)
+    sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed), plant)
+    d = rcatool.diagnose(sim.log, plant)
+    assert [v.status for v in d.valves if v.status == "faulty"] == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("char", NONLINEAR)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("valve", ["process", "utility"])
+def test_faults_of_nonlinear_valves_are_found_named_and_sized(char, seed, valve):
+    """Each cause on the valve under +-10 % steps (noise 0.02 degC, onset 150 s of 300 s):
+    detected after its onset, the true cause named or in the candidate set, the other valve not
+    flagged; the true cause's size within 10 % for dP, leak and k (measured at most 7.2 %) and
+    within 3 reported sigma for friction (measured at most 1.9 sigma: +27 % +- 14 % on a
+    quick-opening utility valve, whose local gain is half a linear valve's)."""
+    import rcatool
+    plant = real_plant(char)
+    rng = np.random.default_rng(100 + seed)
+    drawn = [_fault(rng, plant, vn, c) for vn in ("process", "utility") for c in CAUSE_IDS]
+    for f in (f for f in drawn if f.valve == valve):
+        cause = f.cause
+        sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed,
+                                faults=(f,)), plant)
+        d = rcatool.diagnose(sim.log, plant)
+        got = {v.valve: v for v in d.valves}
+        res, other = got[valve], got["utility" if valve == "process" else "process"]
+        where = f"{char} {valve} {cause} {f.change:+.4g} seed {seed}"
+        assert res.status == "faulty", where
+        assert other.status != "faulty", where
+        assert res.detection.time_s >= f.t0 - 1.0, where
+        rc = res.root_cause
+        assert rc.cause == cause or cause in rc.ambiguous_with, where
+        cand = next(c for c in res.candidates if c.cause == cause)
+        err = abs(cand.estimated_change - f.change)
+        if cause == "stem_friction":
+            assert rc.cause == cause and err <= 3.0 * rc.change_std, where
+        else:
+            assert err <= 0.10 * abs(f.change), where
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_healthy_valves_with_a_half_percent_dead_band_raise_no_alarm(seed):
+    """A healthy valve's dry friction (dead band 0.5 % of travel, Fc from
+    coulomb_from_dead_band), open loop, moving commands: no valve flagged."""
+    import rcatool
+    plant = real_plant("linear", 0.5)
+    sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed), plant)
+    d = rcatool.diagnose(sim.log, plant)
+    assert [v.valve for v in d.valves if v.status == "faulty"] == []
