@@ -357,3 +357,23 @@ def test_healthy_valves_with_a_half_percent_dead_band_raise_no_alarm(seed):
     sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed), plant)
     d = rcatool.diagnose(sim.log, plant)
     assert [v.valve for v in d.valves if v.status == "faulty"] == []
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_real_valves_give_the_same_verdicts_for_any_chunking():
+    """The open-loop replay's stuck flag is carried across chunks like the rest of the chain's
+    state: chunks of 1 000 and 7 777 rows and one chunk give the same verdicts (the
+    equivalence criterion of tests/test_engine.py)."""
+    from rcatool.engine.api import StreamSettings, diagnose_log_streamed
+    from rcatool.engine.logs import load_log
+    from test_engine import _verdicts
+    plant = real_plant("equal_percentage", 1.0)
+    f = FaultSpec("process", "spring_stiffness", 400.0, 0.3 * plant.valve("process").k)
+    log = load_log(simulate(Scenario(duration=900.0, noise=0.03, excitation="prbs", seed=45,
+                                     faults=(f,)), plant).log, plant)
+    ref = _verdicts(diagnose_log_streamed(log, plant))
+    assert ref[0][0][1] == "faulty"
+    for rows in (1000, 7777):
+        assert _verdicts(diagnose_log_streamed(log, plant,
+                                               stream=StreamSettings(chunk_rows=rows))) == ref

@@ -19,8 +19,9 @@ over the whole record (the equivalence :mod:`rcatool.engine.engine` relies on).
   [m^3/s]. The observer and this matched replay are frictionless even on a valve with
   dry friction: they are a detector, and what their residual raises is judged by the
   decision rule, whose output-error replays model the dry friction
-  (:mod:`rcatool.model.replay`); an observer corrected by the flow every sample has no
-  use for a stuck flag;
+  (:mod:`rcatool.model.replay`). The cost: with a dead band beyond a healthy valve's
+  the flow residual fires at many command moves (measured with 3 % under +-10 % steps),
+  and each alarm takes a fit to dismiss;
 * output-error replay: the valve model run open loop from the commands and the
   same heat balance, with the characteristic and, when the valve has it, the Karnopp
   dry friction (stuck flag carried in the state); residual ``e_T = T_measured -
