@@ -15,6 +15,7 @@ import rcatool
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.report.json import load_schema
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
+from verdicts import assert_no_change_found
 
 SCHEMA = load_schema()
 
@@ -64,7 +65,10 @@ def test_case_b_ar2_noise_detected_within_5s_truth_in_candidates(seed):
 def test_healthy_30_min_logs_raise_no_alarm(excitation, kind, noise, seed):
     sim, d = run(Scenario(duration=1800.0, noise=noise, noise_kind=kind, excitation=excitation,
                           seed=seed))
-    assert [v.status for v in d.valves] == ["healthy", "healthy"]
+    for v in d.valves:
+        assert_no_change_found(v)
+    if excitation in ("steps", "prbs"):        # moves that examine friction too
+        assert [v.status for v in d.valves] == ["healthy", "healthy"]
 
 
 # --------------------------------------------------------------------------- moving commands

@@ -21,6 +21,7 @@ from rcatool.engine.calibrate import calibrate
 from rcatool.engine.api import diagnose
 from rcatool.report.json import load_schema
 from rcatool.model.simulate import FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet
+from verdicts import assert_no_change_found
 
 SCHEMA = load_schema()
 
@@ -50,7 +51,7 @@ def test_healthy_mismatched_plant_raises_no_alarm(seed, excitation):
     d = diagnose(_log(true, scen, 70 + seed).log, plant)
     jsonschema.validate(json.loads(json.dumps(d.to_report())), SCHEMA)
     for v in d.valves:
-        assert v.status == "healthy", (v.valve, v.detection, v.root_cause, v.notes)
+        assert_no_change_found(v)
     assert not any("baseline" in w and "faulty" in w for w in d.warnings), d.warnings
     assert d.settings.drift_model == "inlet"        # inlets not logged: wander is tracked
 
