@@ -189,3 +189,19 @@ def test_fault_inside_the_default_baseline_is_not_silently_absorbed():
         v = d.valve(f.valve)
         assert v.status == "faulty"
         assert f.cause == v.root_cause.cause or f.cause in v.root_cause.ambiguous_with
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_a_healthy_verdict_states_the_change_it_could_have_seen(seed):
+    """"healthy" covers the changes the detectors were tuned to: the note gives that size,
+    never below the model-accuracy floor (0.5 % of the nominal flow), and on the exact
+    plant a few per cent at most."""
+    import re
+    sim, d = run(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed))
+    for v in d.valves:
+        assert v.status == "healthy", (v.valve, v.notes)
+        m = [re.search(r"no change of more than ([0-9.]+) % of the nominal flow", n)
+             for n in v.notes]
+        sizes = [float(x.group(1)) for x in m if x]
+        assert len(sizes) == 1, v.notes
+        assert 0.5 <= sizes[0] <= 5.0

@@ -85,6 +85,11 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
                      "started there: healthy cannot be claimed")
         return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
                               notes=tuple(notes), **common)
+    # what "healthy" covers: changes the detectors are tuned to see (a model that fits the
+    # plant poorly widens the thresholds, and a smaller fault would pass unseen)
+    notes.append(f"examined for every cause: no change of more than "
+                 f"{100.0 * ch.reference_fraction:.1f} % of the nominal flow, the smallest the "
+                 "detectors are tuned to here")
     return ValveDiagnosis(status="healthy", detection=None, root_cause=None,
                           notes=tuple(notes), **common)
 
