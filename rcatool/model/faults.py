@@ -147,27 +147,24 @@ SIMULATED_CAUSE_IDS: tuple[str, ...] = tuple(SIMULATED_CAUSES)
 
 def get_cause(cause_id: str) -> Cause:
     """The :class:`Cause` called ``cause_id``; ConfigError naming the allowed ids otherwise."""
-    try:
-        return CAUSES[cause_id]
-    except KeyError:
-        import difflib
-        hint = difflib.get_close_matches(cause_id, CAUSE_IDS, n=1)
-        extra = f" (did you mean {hint[0]!r}?)" if hint else ""
-        raise ConfigError(f"unknown cause {cause_id!r}{extra}; expected one of "
-                          f"{', '.join(CAUSE_IDS)}") from None
+    return _lookup(CAUSES, cause_id)
 
 
 def get_simulated_cause(cause_id: str) -> Cause:
     """The :class:`Cause` of :data:`SIMULATED_CAUSES` called ``cause_id`` (the diagnosed
     causes and ``stiction``); ConfigError naming the allowed ids otherwise."""
+    return _lookup(SIMULATED_CAUSES, cause_id)
+
+
+def _lookup(table: dict[str, Cause], cause_id: str) -> Cause:
     try:
-        return SIMULATED_CAUSES[cause_id]
+        return table[cause_id]
     except KeyError:
         import difflib
-        hint = difflib.get_close_matches(cause_id, SIMULATED_CAUSE_IDS, n=1)
+        hint = difflib.get_close_matches(cause_id, list(table), n=1)
         extra = f" (did you mean {hint[0]!r}?)" if hint else ""
         raise ConfigError(f"unknown cause {cause_id!r}{extra}; expected one of "
-                          f"{', '.join(SIMULATED_CAUSE_IDS)}") from None
+                          f"{', '.join(table)}") from None
 
 
 def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:

@@ -786,17 +786,22 @@ def simulate(scenario: Scenario, plant: Plant | None = None, *, commands: np.nda
     out = _plant_kernel(acting, inlet, dt, nsub, _valve_array(plant), fpar_i, fpar_f,
                         _process_array(plant), state, 0, aux, loop.ctrl, sp,
                         drawn if loop.closed else np.zeros((0, 2)))
-    if loop.closed:
-        meas = out[:, 8:10].copy()
-    else:
-        meas = out[:, 6:8].copy()
-        for j in range(2):
-            meas[:, j] += drawn[:, j]
-        if scenario.resolution > 0:
-            meas = np.round(meas / scenario.resolution) * scenario.resolution
+    meas = _readings(out, drawn, loop.closed, scenario.resolution)
     log, truth = _frames(t, commands, meas, out, inlet, loop, sp, _has_friction(plant, faults))
     return Simulation(log=log, truth=truth, scenario=scenario, plant=plant,
                       meta={"substeps": nsub, "substep_s": dt / nsub, **loop.meta()})
+
+
+def _readings(out: np.ndarray, drawn: np.ndarray, closed: bool, resolution: float) -> np.ndarray:
+    """The logged Tp, Tu [degC] of a kernel output: in closed loop the readings the kernel
+    made (noise and resolution applied there, where the controller reads them), else the
+    sensor temperatures plus the drawn noise, rounded to ``resolution`` [degC]."""
+    if closed:
+        return out[:, 8:10].copy()
+    meas = out[:, 6:8] + drawn
+    if resolution > 0:
+        meas = np.round(meas / resolution) * resolution
+    return meas
 
 
 def _initial_state(plant: Plant, pc0, tin0, faults, loop: "_Loop | None" = None):
@@ -1017,14 +1022,7 @@ def simulate_chunks(scenario: Scenario, plant: Plant | None = None, *, chunk_row
         sp = loop.setpoints(t)
         out = _plant_kernel(acting, inlet, dt, nsub, vpar, fpar_i, fpar_f, proc_arr, state, i0,
                             aux, loop.ctrl, sp, drawn if loop.closed else np.zeros((0, 2)))
-        if loop.closed:
-            meas = out[:, 8:10].copy()
-        else:
-            meas = out[:, 6:8].copy()
-            for j in range(2):
-                meas[:, j] += drawn[:, j]
-            if scenario.resolution > 0:
-                meas = np.round(meas / scenario.resolution) * scenario.resolution
+        meas = _readings(out, drawn, loop.closed, scenario.resolution)
         yield _frames(t, commands, meas, out, inlet, loop, sp, friction,
                       index=pd.RangeIndex(i0, i0 + m))
 
