@@ -68,6 +68,7 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
                               notes=tuple(notes), **common)
     friction = FRICTION_REFERENCE_FRACTION * ch.chain.model.mu
     shown = ch.move.could_show(friction) if ch.move is not None else None
+    unexamined = ()
     if not shown:
         # a cause the data could not show was not examined: healthy cannot be claimed
         why = ("stem friction not examined: the command did not move after the baseline"
@@ -77,14 +78,13 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
         t = ch.hist.a["t"]
         span = (ch.baseline_end_s, float(t[ch.hist.n - 1])) if ch.hist.n else (0.0, 0.0)
         notes.append(f"{why} ({_fmt_range(*span)}); no change of the other causes was found")
-        return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
-                              notes=tuple(notes), **{**common, "undetermined": und + (
-                                  (span[0], span[1], why),)})
+        unexamined = ((span[0], span[1], why),)
     if baseline_faulty:
         notes.append("the baseline looks faulty, so the thresholds may hide a fault that "
                      "started there: healthy cannot be claimed")
+    if unexamined or baseline_faulty:
         return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
-                              notes=tuple(notes), **common)
+                              notes=tuple(notes), **{**common, "undetermined": und + unexamined})
     # what "healthy" covers: changes the detectors are tuned to see (a model that fits the
     # plant poorly widens the thresholds, and a smaller fault would pass unseen)
     notes.append(f"examined for every cause: no change of more than "
