@@ -37,6 +37,10 @@ from rcatool.model.process import steady_state
 from rcatool.model.simulate import (FaultSpec, Scenario, mismatched_plant, simulate,
                                     wandering_inlet)
 
+#: The paper's four causes (mu, dP, pc, k), which the strata other than ``real-stiction``
+#: inject; stiction has its own stratum (and leaving it out here keeps their draws, hence
+#: their figures, comparable with scorecards from before it was a diagnosed cause).
+PAPER_CAUSES = tuple(c for c in CAUSE_IDS if c != "stiction")
 STRATA = ("real-healthy", "real-closed", "real-stiction", "real-char", "real-lag")
 #: Healthy dead band [% of travel] and Fs / Fc of the true valves.
 DEAD_BAND_PCT = (0.3, 1.0)
@@ -118,7 +122,7 @@ def cases(stratum: str, seeds: int, draw_fault):
         items = []
         if base == "real-closed":
             for valve in ("process", "utility"):
-                for cause in CAUSE_IDS:
+                for cause in PAPER_CAUSES:
                     items.append(("linear", (0.3, 1.5), True, valve, cause, 0.0))
         elif base == "real-stiction":
             for valve in ("process", "utility"):
@@ -128,11 +132,11 @@ def cases(stratum: str, seeds: int, draw_fault):
                                   else 0.0))
         elif base == "real-char":
             for char in ("equal_percentage", "quick_opening"):
-                for i, cause in enumerate(CAUSE_IDS):
+                for i, cause in enumerate(PAPER_CAUSES):
                     items.append((char, (0.3, 1.5), False, ("process", "utility")[(seed + i) % 2],
                                   cause, 0.0))
         elif base == "real-lag":
-            for i, cause in enumerate(CAUSE_IDS):
+            for i, cause in enumerate(PAPER_CAUSES):
                 items.append(("linear", (1.0, 5.0), False, ("process", "utility")[(seed + i) % 2],
                               cause, 0.0))
         for n, (char, lag, loop, valve, cause, ramp) in enumerate(items):

@@ -47,11 +47,11 @@ import numpy as np
 # score this checkout's package, not an installed copy of another version
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from rcatool.model.faults import CAUSE_IDS  # noqa: E402
 from rcatool.engine.api import diagnose  # noqa: E402
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate  # noqa: E402
 
 import real_family  # noqa: E402  (benchmarks/ is on the path when this script runs)
+from real_family import PAPER_CAUSES  # noqa: E402
 
 NOISE_KINDS = ("white", "ar2")
 EXCITATIONS = ("constant", "steps", "prbs", "sine")
@@ -89,7 +89,7 @@ def cases(stratum: str, seeds: int, quick: bool):
                     {"mismatch": 7000 + seed, "calibrate_first": stratum.endswith("-cal")}
         elif stratum in ("mismatch-self", "mismatch-cal"):
             for valve in ("process", "utility"):
-                for cause in CAUSE_IDS:
+                for cause in PAPER_CAUSES:
                     ex = ("steps", "prbs")[seed % 2]
                     f = draw_fault(rng, valve, cause, float(rng.uniform(290, 310)))
                     yield stratum, f"{stratum}/{valve}/{cause}/{ex}/{seed}", Scenario(
@@ -113,7 +113,7 @@ def cases(stratum: str, seeds: int, quick: bool):
                             excitation=ex, seed=seed)
         elif stratum == "moving":
             for valve in ("process", "utility"):
-                for cause in CAUSE_IDS:
+                for cause in PAPER_CAUSES:
                     ex = ("steps", "prbs")[seed % 2]
                     noise = float(rng.uniform(0.02, 0.05))
                     kind = NOISE_KINDS[int(rng.integers(2))]

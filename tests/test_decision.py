@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -37,6 +38,18 @@ def test_material_change_inverts_the_steady_flow_fraction():
     assert material_change(VALVE, "spring_stiffness", f) == pytest.approx(0.00502513 * VALVE.k)
 
 
+def test_stiction_matters_beyond_a_healthy_dead_band():
+    # frictionless data-sheet valve: the change to a 1 % dead band, Fc = k X_full / 200 =
+    # Aa pc_max / 200 (X_full = Aa pc_max / k), hand-derived from 2 Fc / k = 1 % of X_full
+    fc1 = VALVE.Aa * VALVE.pc_max / 200.0
+    assert material_change(VALVE, "stiction", 0.005) == pytest.approx(fc1)
+    assert immaterial(VALVE, _fit("stiction", 0.6 * fc1, 0.0), 0.005)      # 0.6 %: healthy
+    assert not immaterial(VALVE, _fit("stiction", 3.0 * fc1, 0.0), 0.005)  # 3 %: stiction
+    sticky = dataclasses.replace(VALVE, coulomb_friction=2 * fc1, static_friction=2 * fc1)
+    # already beyond the healthy band: a tenth of its Fc matters
+    assert material_change(sticky, "stiction", 0.005) == pytest.approx(0.2 * fc1)
+
+
 def _fit(cause, delta, J, onset=500, curvature=1.0, ramp=0.0):
     return CandidateFit(cause=cause, delta=delta, onset_index=onset, ramp_s=ramp, J=J, n=1000,
                         curvature=curvature, residual_rms=0.02)
@@ -45,14 +58,16 @@ def _fit(cause, delta, J, onset=500, curvature=1.0, ramp=0.0):
 def _fits(Js, deltas=None, onsets=None, curvature=1.0, J0=1400.0, n=1000):
     deltas = deltas or {}
     onsets = onsets or {}
-    cands = tuple(_fit(c, deltas.get(c, 0.1 * VALVE.dP), Js[c], onsets.get(c, 500), curvature)
-                  for c in CAUSE_IDS)
-    return WindowFits(candidates=cands, ramps=(None,) * 4, J0=J0, n=n, window=(0, 1200),
+    # a cause the test leaves out of Js is given no evidence (J = J0)
+    cands = tuple(_fit(c, deltas.get(c, 0.1 * VALVE.dP), Js.get(c, J0), onsets.get(c, 500),
+                       curvature) for c in CAUSE_IDS)
+    return WindowFits(candidates=cands, ramps=(None,) * len(CAUSE_IDS), J0=J0, n=n,
+                      window=(0, 1200),
                       commands_moved=True, problem=None)
 
 
 def test_confirmed_with_the_candidate_set_and_posterior_confidence():
-    eta = confirm_threshold(4 * 100)
+    eta = confirm_threshold(len(CAUSE_IDS) * 100)
     Js = {"stem_friction": 1390.0, "pressure_drop": 990.0, "pneumatic_leak": 995.0,
           "spring_stiffness": 1100.0}
     v = decide(_fits(Js), VALVE, 600, 100, 0.005)
@@ -83,7 +98,7 @@ def test_dismissed_only_with_power_else_undetermined():
     from rcatool.diagnosis.decision import POWER, required_evidence
     from rcatool.diagnosis.detection import norm_isf
     Js = {c: 995.0 for c in CAUSE_IDS}
-    eta = confirm_threshold(4 * 100)
+    eta = confirm_threshold(len(CAUSE_IDS) * 100)
     # confirmed with probability POWER when sqrt(lambda) = sqrt(eta) + z_POWER
     assert required_evidence(eta) == pytest.approx((math.sqrt(eta) + norm_isf(1 - POWER)) ** 2)
     assert POWER == 0.95 and norm_isf(0.05) == pytest.approx(1.644854, rel=1e-6)
@@ -92,7 +107,8 @@ def test_dismissed_only_with_power_else_undetermined():
     assert strong.kind == "dismissed" and strong.power > required_evidence(eta)
     # the weakest cause bounds the claim: with one curvature for all, the smallest reference
     # (the spring: k (1/0.995 - 1) = 30.6 N/m; friction's is a doubling, 1500 N s/m)
-    ref2 = min(material_change(VALVE, c, 0.005) ** 2 for c in CAUSE_IDS if c != "stem_friction")
+    ref2 = min(material_change(VALVE, c, 0.005) ** 2 for c in CAUSE_IDS
+               if c not in ("stem_friction", "stiction"))
     assert ref2 == pytest.approx(material_change(VALVE, "spring_stiffness", 0.005) ** 2)
     edge = required_evidence(eta) / ref2
     weak = decide(_fits(Js, J0=1000.0, curvature=0.9 * edge), VALVE, 600, 100, 0.005)

@@ -195,6 +195,27 @@ def test_replay_with_dry_friction_reproduces_the_simulator(dead_band, char, seed
         assert np.max(np.abs(Tf - sim.truth[own + "_sensor"])) > 5e-3
 
 
+@pytest.mark.parametrize("dead_band", [None, 0.5])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_replay_of_a_stiction_fault_reproduces_the_simulator(dead_band, seed):
+    """Cause 4 of the replay (a change of Fc, Fs in its healthy ratio) on a frictionless and a
+    healthy-friction valve: the simulator's travel and stuck flags after a fault to a 4 %
+    dead band at 60 s, the temperature within 2e-5 K; the replay without the change misfits."""
+    plant = real_plant("linear", dead_band)
+    v = plant.valve("utility")
+    dFc = coulomb_from_dead_band(v, 4.0) - v.coulomb_friction
+    sim = simulate(Scenario(duration=120.0, noise=0.0, excitation="steps", seed=seed,
+                            faults=(FaultSpec("utility", "stiction", 60.0, dFc),)), plant)
+    F, T, Tm, _, X, stuck = _replay_truth(sim, 1, v, cause=4, delta=dFc, onset=600)
+    assert_allclose(X, sim.truth["X2"], rtol=1e-12, atol=0)
+    # from the onset on (before it a frictionless stem's flag means nothing)
+    assert np.array_equal(stuck[600:], sim.truth["stuck2"].to_numpy()[600:])
+    assert 0.05 < stuck[600:].mean() < 0.95
+    assert np.max(np.abs(Tm - sim.truth["Tu_sensor"])) < 2e-5
+    _, _, T0, _, _, _ = _replay_truth(sim, 1, v)
+    assert np.max(np.abs(T0 - sim.truth["Tu_sensor"])) > 1e-2
+
+
 def test_replay_restarts_exactly_from_its_own_state():
     """The fits restart a faulty replay at its onset from the nominal replay's travel, rate and
     stuck flag there: the continuation is the same, bit for bit."""
@@ -291,13 +312,16 @@ def test_matched_rca_observer_converges_through_the_characteristic(char, cause, 
 # ------------------------------------------------------------------ end to end
 
 def _fault(rng, plant, valve: str, cause: str) -> FaultSpec:
-    """The scorecard's moderate faults: dP, k +-20-40 %, leak +-5-10 % pc, mu +100-200 %."""
+    """The scorecard's moderate faults: dP, k +-20-40 %, leak +-5-10 % pc, mu +100-200 %,
+    stiction to a dead band of 3-6 % of travel."""
     v = plant.valve(valve)
     sign = rng.choice([-1.0, 1.0])
     change = {"pressure_drop": sign * rng.uniform(0.2, 0.4) * v.dP,
               "spring_stiffness": sign * rng.uniform(0.2, 0.4) * v.k,
               "pneumatic_leak": sign * rng.uniform(0.05, 0.10) * v.pc_nominal,
-              "stem_friction": rng.uniform(1.0, 2.0) * v.mu}[cause]
+              "stem_friction": rng.uniform(1.0, 2.0) * v.mu,
+              "stiction": coulomb_from_dead_band(v, rng.uniform(3.0, 6.0))
+              - v.coulomb_friction}[cause]
     return FaultSpec(valve, cause, 150.0, float(change))
 
 
@@ -345,6 +369,38 @@ def test_faults_of_nonlinear_valves_are_found_named_and_sized(char, seed, valve)
             assert rc.cause == cause and err <= 3.0 * rc.change_std, where
         else:
             assert err <= 0.10 * abs(f.change), where
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("char,dead_band", [("linear", 0.5), ("equal_percentage", None)])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_stiction_is_found_named_and_sized(char, dead_band, seed):
+    """Stiction (the dead band grows to 3-6 % of travel at 150 s of 300 s, +-10 % steps, noise
+    0.02 degC), on a valve with a healthy 0.5 % dead band or none: detected after the onset,
+    named stiction with no rival, the other valve not flagged, Fc within 5 % (measured at
+    most 2.0 % over 24 such logs), and the report gives the dead band before and after."""
+    import rcatool
+    from rcatool.model.friction import dead_band_percent
+    plant = real_plant(char, dead_band)
+    rng = np.random.default_rng(200 + seed)
+    for valve in ("process", "utility"):
+        f = _fault(rng, plant, valve, "stiction")
+        sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed,
+                                faults=(f,)), plant)
+        d = rcatool.diagnose(sim.log, plant)
+        got = {v.valve: v for v in d.valves}
+        res, other = got[valve], got["utility" if valve == "process" else "process"]
+        where = f"{char} {valve} {f.change:+.4g} N seed {seed}"
+        assert res.status == "faulty" and other.status != "faulty", where
+        assert res.detection.time_s >= f.t0, where
+        rc = res.root_cause
+        assert (rc.cause, rc.ambiguous_with) == ("stiction", ()), where
+        assert abs(rc.estimated_change - f.change) <= 0.05 * f.change, where
+        v = plant.valve(valve)
+        assert rc.dead_band_pct == pytest.approx(
+            (dead_band_percent(v), dead_band_percent(v, dFc=rc.estimated_change)))
+        out = d.to_report()["valves"][0 if valve == "process" else 1]["root_cause"]
+        assert out["parameter"] == "Fc" and out["dead_band_pct"] > 3.0 * 0.95
 
 
 @pytest.mark.slow

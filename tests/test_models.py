@@ -353,19 +353,20 @@ def test_moving_command_separates_leak_and_pressure_drop():
 
 # =========================================================================== fault catalog
 
-def test_fault_catalog_has_the_four_causes():
-    assert CAUSE_IDS == ("stem_friction", "pressure_drop", "pneumatic_leak", "spring_stiffness")
+def test_fault_catalog_has_the_five_causes():
+    assert CAUSE_IDS == ("stem_friction", "pressure_drop", "pneumatic_leak", "spring_stiffness",
+                         "stiction")
     assert {c: CAUSES[c].parameter for c in CAUSE_IDS} == {
         "stem_friction": "mu", "pressure_drop": "dP", "pneumatic_leak": "pc",
-        "spring_stiffness": "k"}
-    assert {CAUSES[c].unit for c in CAUSE_IDS} == {"N s/m", "Pa", "N/m"}
+        "spring_stiffness": "k", "stiction": "Fc"}
+    assert {CAUSES[c].unit for c in CAUSE_IDS} == {"N s/m", "Pa", "N/m", "N"}
     for cid in CAUSE_IDS:
         cause = get_cause(cid)
         assert cause.id == cid
         for name in ("parameter", "unit", "paper_label", "title", "description", "damadics",
                      "effect", "action"):
             assert getattr(cause, name).strip(), (cid, name)
-        assert cause.needs_moving_command == (cid == "stem_friction")
+        assert cause.needs_moving_command == (cid in ("stem_friction", "stiction"))
     assert "f17" in CAUSES["pressure_drop"].damadics
     assert "f11" in CAUSES["spring_stiffness"].damadics
 

@@ -18,8 +18,7 @@ from numpy.testing import assert_allclose
 from rcatool.errors import ConfigError
 from rcatool.model.actuator import simulate_valve
 from rcatool.model.check import check_plant, format_check
-from rcatool.model.faults import (CAUSE_IDS, CAUSES, SIMULATED_CAUSE_IDS, get_cause,
-                                  get_simulated_cause)
+from rcatool.model.faults import CAUSE_IDS, change_bounds, get_cause
 from rcatool.model.friction import (coulomb_from_dead_band, dead_band_percent, faulty_friction,
                                     friction_ratio, friction_travel, simulate_valve_friction,
                                     stick_slip_jump_percent, velocity_window)
@@ -213,14 +212,20 @@ def test_frictionless_truth_has_no_stuck_columns():
     assert "stuck1" not in simulate(Scenario(duration=2.0)).truth.columns
 
 
-def test_stiction_is_simulated_but_not_in_the_diagnosis_cause_list():
-    assert CAUSE_IDS == ("stem_friction", "pressure_drop", "pneumatic_leak", "spring_stiffness")
-    assert "stiction" not in CAUSES and SIMULATED_CAUSE_IDS[-1] == "stiction"
-    c = get_simulated_cause("stiction")
-    assert (c.parameter, c.unit, c.diagnosable, c.needs_moving_command) == ("Fc", "N", False, True)
-    assert all(CAUSES[cid].diagnosable for cid in CAUSE_IDS)
-    with pytest.raises(ConfigError, match="unknown cause 'stiction'"):
-        get_cause("stiction")
+def test_stiction_is_the_fifth_cause_with_a_scale_where_fc_is_zero():
+    assert CAUSE_IDS == ("stem_friction", "pressure_drop", "pneumatic_leak", "spring_stiffness",
+                         "stiction")
+    c = get_cause("stiction")
+    assert (c.parameter, c.unit, c.needs_moving_command) == ("Fc", "N", True)
+    # the frictionless data-sheet valve: Fc = 0, so the scale is the Fc of a 1 % dead band,
+    # k X_full / 200 (hand-derived: X_full = Aa pc_max / k, so Fc = Aa pc_max / 200)
+    v = PLANT.valve("utility")
+    lo, hi, scale = change_bounds(v)["stiction"]
+    assert lo == 0.0 and scale == pytest.approx(v.Aa * v.pc_max / 200.0)
+    assert hi == pytest.approx(40.0 * scale)
+    w = dataclasses.replace(v, coulomb_friction=3 * scale, static_friction=4 * scale)
+    lo, hi, s3 = change_bounds(w)["stiction"]
+    assert (lo, s3) == (-3 * scale, 3 * scale) and hi == pytest.approx(37 * scale)
     f = parse_fault("utility:stiction:60:150:30")
     assert f.to_dict() == {"valve": "utility", "cause": "stiction", "parameter": "Fc", "unit": "N",
                            "t0_s": 60.0, "change": 150.0, "ramp_s": 30.0}
@@ -249,3 +254,17 @@ def test_plant_check_reports_the_dead_band_and_swallowed_moves():
     assert check_plant(plant).warnings == []
     big = PLANT.replace_valve(dataclasses.replace(v, coulomb_friction=400.0, static_friction=400.0))
     assert any("exceeds the < 1 %" in w for w in check_plant(big).warnings)
+
+
+def test_plant_check_separates_stiction_only_where_the_command_moves():
+    """Stiction's signature (every move stops short by Fc / k, in its direction) is nothing
+    under a constant command and, under PRBS moves, shares little with viscous friction or
+    the flow-gain causes (measured unexplained 0.89-0.98 of it, limit 0.1)."""
+    chk = check_plant(PLANT)
+    for valve in ("process", "utility"):
+        d = chk.distinguishability[valve]
+        assert d["constant"]["visible"]["stiction"] is False
+        assert d["prbs"]["visible"]["stiction"] is True
+        pairs = {tuple(p["causes"]): p for p in d["prbs"]["pairs"] if "stiction" in p["causes"]}
+        assert len(pairs) == 4
+        assert all(p["distinguishable"] and p["unexplained"] > 0.5 for p in pairs.values())

@@ -22,9 +22,10 @@ out under their prior (:mod:`rcatool.diagnosis.nuisance`). Then:
    confidence is the posterior weight ``exp(-G'_c/2)`` normalised over causes.
 5. A window that confirms nothing is **dismissed** (examined, no change) only
    when the test had the power to see a change the detectors look for: for
-   every cause the window can show (friction only when the command moves),
-   a change of the reference size (the output-error rule's tuned shift as a
-   flow change; a doubling of friction) would have been confirmed with
+   every cause the window can show (friction and stiction only when the command
+   moves), a change of the reference size (the output-error rule's tuned shift as
+   a flow change; a doubling of friction; a dead band of STICTION_REFERENCE_PERCENT
+   of travel) would have been confirmed with
    probability POWER (``G ~ chi2(1, lambda)``: ``sqrt(lambda) >= sqrt(eta) + z``).
    Otherwise the window is **undetermined**: too little data after the
    alarm, a model that misfits so much that nothing can be confirmed or
@@ -43,12 +44,15 @@ import numpy as np
 from rcatool.diagnosis.detection import CONFIRM_ALPHA, chi2_ppf, norm_isf
 from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
 from rcatool.model.actuator import valve_flow, valve_travel
-from rcatool.model.faults import CAUSE_IDS, CAUSES, steady_flow_fraction
+from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
+from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
+                                    dead_band_percent)
 from rcatool.model.plant import ValveParams
 
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
            "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
-           "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION"]
+           "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
+           "STICTION_REFERENCE_PERCENT"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
 ALPHA = CONFIRM_ALPHA
@@ -66,6 +70,9 @@ POWER = 0.95
 #: The friction change a dismissal must have been able to see, as a fraction of nominal
 #: mu: a doubling (model.md sec. 6), the smallest friction fault the tool promises.
 FRICTION_REFERENCE_FRACTION = 1.0
+#: The stiction fault a dismissal must have been able to see [% of travel, dead band]: the
+#: smallest the tool promises (a dead band three times a healthy valve's limit).
+STICTION_REFERENCE_PERCENT = 3.0
 #: Above this variance inflation the undetermined reason names a model misfit.
 MISFIT_INFLATION = 4.0
 
@@ -88,12 +95,16 @@ def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> fl
     inverted: dP by ``dP ((1 + f)^2 - 1)``, the leak by ``f pc_nominal``, k by
     ``k (1 / (1 - f) - 1)``; through a nonlinear characteristic the leak and k that move
     the flow by ``f``, :func:`_characteristic_material_change`); friction when it changes
-    by MIN_FRICTION_FRACTION.
+    by MIN_FRICTION_FRACTION; stiction when it takes the dead band beyond a healthy valve's
+    ``DEAD_BAND_HEALTHY_PERCENT`` (at least MIN_FRICTION_FRACTION of its scale,
+    :func:`rcatool.model.faults.change_bounds`, for a valve already beyond it).
     """
     f = floor_fraction
     param = CAUSES[cause].parameter
     if param == "mu":
         return MIN_FRICTION_FRACTION * valve.mu
+    if param == "Fc":
+        return _stiction_change_to(valve, DEAD_BAND_HEALTHY_PERCENT)
     if param == "dP":
         return valve.dP * ((1.0 + f) ** 2 - 1.0)
     if valve.characteristic != "linear":
@@ -103,6 +114,14 @@ def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> fl
     if param == "pc":
         return f * valve.pc_nominal
     return valve.k * (1.0 / (1.0 - f) - 1.0)
+
+
+def _stiction_change_to(valve: ValveParams, percent: float) -> float:
+    """The Coulomb-friction change [N] that takes the valve's dead band to ``percent`` [% of
+    travel], at least MIN_FRICTION_FRACTION of stiction's scale."""
+    scale = change_bounds(valve)["stiction"][2]
+    return max(coulomb_from_dead_band(valve, percent) - valve.coulomb_friction,
+               MIN_FRICTION_FRACTION * scale)
 
 
 def _characteristic_material_change(valve: ValveParams, param: str, f: float) -> float | None:
@@ -158,6 +177,15 @@ def immaterial(valve: ValveParams, fit: CandidateFit, floor_fraction: float) -> 
         if abs(fit.delta) < MIN_FRICTION_FRACTION * valve.mu:
             return (f"friction change {fit.delta:+.4g} N s/m is below "
                     f"{MIN_FRICTION_FRACTION:.0%} of nominal, within model accuracy")
+        return ""
+    if CAUSES[cause].parameter == "Fc":
+        after = dead_band_percent(valve, dFc=fit.delta)
+        if max(after, dead_band_percent(valve)) < DEAD_BAND_HEALTHY_PERCENT:
+            return (f"the fitted dead band, {after:.2g} % of travel, is within the "
+                    f"< {DEAD_BAND_HEALTHY_PERCENT:g} % of a healthy valve")
+        if abs(fit.delta) < MIN_FRICTION_FRACTION * change_bounds(valve)[cause][2]:
+            return (f"dry-friction change {fit.delta:+.4g} N is below "
+                    f"{MIN_FRICTION_FRACTION:.0%} of its scale, within model accuracy")
         return ""
     frac = steady_flow_fraction(valve, cause, fit.delta)
     if frac < floor_fraction:
@@ -346,6 +374,8 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
     def reference(cid):
         if CAUSES[cid].parameter == "mu":
             return FRICTION_REFERENCE_FRACTION * valve.mu
+        if CAUSES[cid].parameter == "Fc":
+            return _stiction_change_to(valve, STICTION_REFERENCE_PERCENT)
         return material_change(valve, cid, ref)
 
     # could a change of each cause the alarm asks about, of the size the detectors are

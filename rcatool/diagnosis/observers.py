@@ -26,7 +26,7 @@ predicted without correction.
 
 RCA observer banks (eqs. 8, 9, 10, 15), per valve one adaptive observer per
 cause i, holding the other parameters at nominal and adapting the change
-``v_i`` of the cause's parameter (mu, dP, pc or k) from the detection time on.
+``v_i`` of the cause's parameter (mu, dP, pc, k or Fc) from the detection time on.
 Departure from the paper, and why: eq. 8's update ``v_i' = 2 gamma e^T P_i g_ai``
 needs the error e to be the full state error, but only the flow (a scalar
 output) is known; with a scalar output error that law is only a descent
@@ -40,6 +40,12 @@ normalised-gradient form::
 
     v^[n+1] = v^[n] + gamma psi e / (delta + psi^2)
     x^[n+1] = Ad(v^) x^[n] + Bd(v^) (pc + v^_pc) + L e + Y[n+1] (v^[n+1] - v^[n])
+
+Stiction's observer adapts a Coulomb force ``-v s(X')`` on the stem, with the sign
+smoothed, ``s = tanh(X' / v_s)`` and ``v_s = STICTION_SMOOTH_REL X_full`` [model units/s]:
+the Karnopp stuck phase (model notes §7) has no gradient to adapt along, and a hard sign
+frozen over a sample would chatter at rest; the smooth force acts like a leak
+``-v s / Aa`` that follows the stem's direction, so ``Phi`` is the leak's times ``-s / Aa``.
 
 With a nonlinear characteristic C is its local slope at the current state x^_1 (the
 output equation linearised along the trajectory) and ``D = dF/d(dP) = F^ / (2 (dP +
@@ -73,6 +79,10 @@ from rcatool.model.actuator import (characteristic_args, flow_gain, steady_trave
                                     zoh_closed_form)
 from rcatool.model.faults import CAUSE_IDS, change_bounds
 from rcatool.model.plant import ValveParams
+
+#: Velocity scale of the stiction observer's smoothed Coulomb sign, per full travel [1/s]
+#: (module doc): 1 % of the travel per second, well below a command step's stem speed.
+STICTION_SMOOTH_REL = 1e-2
 
 __all__ = [
     "ObserverDesign", "design_observer", "run_detection_observer", "RcaBank", "run_rca_bank",
@@ -253,10 +263,10 @@ class RcaBank:
     causes : tuple of str
     start : int
         First sample the bank ran on (t >= t_f); earlier entries are NaN.
-    F_hat : ndarray (4, n)
+    F_hat : ndarray (5, n)
         Each hypothesis' flow [m^3/s].
-    v_hat : ndarray (4, n)
-        Each hypothesis' adapted parameter change [N s/m, Pa, Pa, N/m].
+    v_hat : ndarray (5, n)
+        Each hypothesis' adapted parameter change [N s/m, Pa, Pa, N/m, N].
     """
 
     causes: tuple[str, ...]
@@ -265,7 +275,7 @@ class RcaBank:
     v_hat: np.ndarray
 
     def residual(self, F_tilde: np.ndarray) -> np.ndarray:
-        """RCA residuals ``s_i = |F~ - F^_i|`` (eq. 10) [m^3/s], shape (4, n)."""
+        """RCA residuals ``s_i = |F~ - F^_i|`` (eq. 10) [m^3/s], shape (5, n)."""
         return np.abs(F_tilde[None, :] - self.F_hat)
 
 
@@ -314,12 +324,16 @@ def _rca_step_kernel(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, dt, L, pc,
             e = 0.0
         # exact one-step effect of the cause: Phi = A^-1 (Ad - I) g(x, u)
         g2 = 0.0
+        sgn = 0.0
         if cause == 0:
             g2 = -x2 / m
         elif cause == 2:
             g2 = Aa / m
         elif cause == 3:
             g2 = -x1 / m
+        elif cause == 4:
+            sgn = math.tanh(x2 / (STICTION_SMOOTH_REL * X_full))
+            g2 = -sgn / m
         w2 = kk / m
         cc = mu / m
         # A^-1 = [[-cc/w2, -1/w2], [1, 0]]; (Ad - I) [0, g2] = [a12 g2, (a22 - 1) g2]
@@ -338,7 +352,7 @@ def _rca_step_kernel(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, dt, L, pc,
                 dv = vmax - v
             elif v + dv < vmin:
                 dv = vmin - v
-        u = pc[i] + (v if cause == 2 else 0.0)
+        u = pc[i] + (v if cause == 2 else 0.0) - (v * sgn / Aa if cause == 4 else 0.0)
         nx1 = a11 * x1 + a12 * x2 + b1 * u + L[0] * e + n1 * dv
         nx2 = a21 * x1 + a22 * x2 + b2 * u + L[1] * e + n2 * dv
         x1 = nx1
@@ -351,7 +365,7 @@ def _rca_step_kernel(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, dt, L, pc,
 
 def run_rca_bank(design: ObserverDesign, pc: np.ndarray, F_tilde: np.ndarray, start: int,
                  x_start=None, *, gamma: float = DEFAULT_GAMMA) -> RcaBank:
-    """Run the four adaptive RCA observers of one valve from sample ``start`` on (eq. 15).
+    """Run the five adaptive RCA observers of one valve from sample ``start`` on (eq. 15).
 
     Parameters
     ----------

@@ -70,11 +70,13 @@ class RootCause:
     onset_s: float
     ramp_s: float
     commands_moved: bool
+    dead_band_pct: tuple[float, float] | None = None   # stiction: (nominal, now) [% of travel]
 
     @property
     def relative_change(self) -> float:
-        """Change as a fraction of the nominal value [-]."""
-        return self.estimated_change / self.nominal
+        """Change as a fraction of the nominal value [-] (NaN when the nominal is 0, as a
+        data sheet's unstated Coulomb friction is)."""
+        return self.estimated_change / self.nominal if self.nominal else float("nan")
 
 
 @dataclass(frozen=True)
@@ -191,6 +193,7 @@ class Episode:
     end_s: float | None = None
     trend: tuple[TrendPoint, ...] = ()
     window: EpisodeWindow | None = None
+    dead_band_pct: tuple[float, float] | None = None   # stiction: (nominal, now) [% of travel]
 
     @property
     def active(self) -> bool:
@@ -340,6 +343,7 @@ class Diagnosis:
                 "estimated_change": e.estimated_change, "change_std": _num(e.change_std),
                 "relative_change": _num(e.relative_change), "confidence": float(e.confidence),
                 "ambiguous_with": list(e.ambiguous_with), "ramp_s": e.ramp_s,
+                **_dead_band(e.dead_band_pct),
                 "trend": [{"time_s": p.time_s, "at": self.timestamp(p.time_s),
                            "estimated_change": p.estimated_change,
                            "change_std": _num(p.change_std)} for p in e.trend]}
@@ -358,7 +362,8 @@ class Diagnosis:
             out["root_cause"] = {
                 "cause": r.cause, "parameter": r.parameter, "unit": r.unit,
                 "nominal": r.nominal, "estimated_change": r.estimated_change,
-                "change_std": _num(r.change_std), "relative_change": r.relative_change,
+                "change_std": _num(r.change_std), "relative_change": _num(r.relative_change),
+                **_dead_band(r.dead_band_pct),
                 "isolation_time_s": r.isolation_time_s, "confidence": r.confidence,
                 "ambiguous_with": list(r.ambiguous_with), "onset_s": r.onset_s,
                 "onset_at": self.timestamp(r.onset_s), "ramp_s": r.ramp_s,
@@ -382,10 +387,17 @@ class Diagnosis:
                 r = v.root_cause
                 item.update(cause=r.cause, parameter=r.parameter, unit=r.unit,
                             estimated_change=r.estimated_change,
-                            relative_change=r.relative_change, onset_s=r.onset_s,
+                            relative_change=_num(r.relative_change), onset_s=r.onset_s,
                             confidence=r.confidence, ambiguous_with=list(r.ambiguous_with))
             out[v.valve] = item
         return out
+
+
+def _dead_band(pct: tuple[float, float] | None) -> dict[str, float]:
+    """A stiction size's dead bands [% of travel] as report keys (none for other causes)."""
+    if pct is None:
+        return {}
+    return {"dead_band_nominal_pct": float(pct[0]), "dead_band_pct": float(pct[1])}
 
 
 def explain_ambiguity(r: RootCause) -> str | None:

@@ -17,19 +17,28 @@ import numpy as np
 from rcatool.diagnosis.result import (Candidate, Detection, Episode, EpisodeWindow, RootCause,
                                       TrendPoint)
 from rcatool.model.faults import CAUSES
+from rcatool.model.friction import dead_band_percent
 from rcatool.model.plant import ValveParams
 
 __all__ = ["OpenEpisode", "grow", "ramp_onset", "episode_result", "root_cause_of", "detection_of",
-           "nominal_of", "candidates_of", "refine_onset", "REPAIR_FRACTION"]
+           "nominal_of", "dead_band_of", "candidates_of", "refine_onset", "REPAIR_FRACTION"]
 
 #: A change that leaves less than this fraction of an episode's deviation ends it.
 REPAIR_FRACTION = 0.25
 
 
+def dead_band_of(valve: ValveParams, cause: str, change: float) -> tuple[float, float] | None:
+    """A stiction change's dead band before and after, ``(nominal, now)`` [% of travel]
+    (:func:`rcatool.model.friction.dead_band_percent`); None for the other causes."""
+    if CAUSES[cause].parameter != "Fc":
+        return None
+    return dead_band_percent(valve), dead_band_percent(valve, dFc=change)
+
+
 def nominal_of(valve: ValveParams, cause: str) -> float:
     """The nominal value of ``cause``'s parameter on ``valve`` [its SI unit]."""
     return {"mu": valve.mu, "dP": valve.dP, "pc": valve.pc_nominal,
-            "k": valve.k}[CAUSES[cause].parameter]
+            "k": valve.k, "Fc": valve.coulomb_friction}[CAUSES[cause].parameter]
 
 
 @dataclass
@@ -187,7 +196,7 @@ def episode_result(valve: str, nominal: ValveParams, ep: OpenEpisode) -> Episode
                    detection_s=ep.detection_s, rule=ep.rule, estimated_change=ep.deviation,
                    change_std=ep.std, confidence=ep.confidence, ambiguous_with=ep.ambiguous,
                    kind=ep.kind, ramp_s=ep.growth_s, end_s=ep.end_s, trend=tuple(ep.trend),
-                   window=ep.window)
+                   window=ep.window, dead_band_pct=dead_band_of(nominal, ep.cause, ep.deviation))
 
 
 def detection_of(ep: OpenEpisode) -> Detection:
@@ -204,7 +213,8 @@ def root_cause_of(nominal: ValveParams, ep: OpenEpisode) -> RootCause:
                      nominal=nominal_of(nominal, ep.cause), estimated_change=ep.deviation,
                      change_std=ep.std, isolation_time_s=ep.isolation_s,
                      confidence=ep.confidence, ambiguous_with=ep.ambiguous, onset_s=ep.onset_s,
-                     ramp_s=ep.growth_s, commands_moved=ep.moved)
+                     ramp_s=ep.growth_s, commands_moved=ep.moved,
+                     dead_band_pct=dead_band_of(nominal, ep.cause, ep.deviation))
 
 
 def candidates_of(fits, times, std_of) -> tuple[Candidate, ...]:

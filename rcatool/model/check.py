@@ -22,14 +22,16 @@ import numpy as np
 
 from rcatool.model.actuator import (flow_gain, relative_gain, simulate_valve, steady_travel,
                                     valve_flow_slope, valve_poles)
-from rcatool.model.faults import CAUSE_IDS, CAUSES
-from rcatool.model.friction import dead_band_percent, has_dry_friction, stick_slip_jump_percent
+from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds
+from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, dead_band_percent,
+                                    has_dry_friction, simulate_valve_friction,
+                                    stick_slip_jump_percent)
 from rcatool.model.plant import Plant, ValveParams
 from rcatool.model.process import decoupling_matrix, process_jacobian, steady_state
 from rcatool.model.simulate import make_command
 
 __all__ = ["PlantCheck", "check_plant", "format_check", "fault_signatures", "DISTINGUISH_LIMIT",
-           "actuator_analysis", "DEAD_BAND_HEALTHY_PERCENT"]
+           "actuator_analysis"]
 
 #: A pair of causes counts as distinguishable when the best fit of one cause's
 #: flow signature by the other leaves more than this fraction of it unexplained.
@@ -41,11 +43,6 @@ _TRANSIENT_S = 2.0
 
 #: Relative parameter perturbation used for the (linearised) fault signatures.
 _REL_STEP = 1e-3
-
-#: Dead band [% of travel] a healthy valve should stay below (ISA-75.25 / EnTech-style
-#: specifications ask for < 1 %; model notes §7).
-DEAD_BAND_HEALTHY_PERCENT = 1.0
-
 
 @dataclass(frozen=True)
 class PlantCheck:
@@ -78,9 +75,14 @@ def fault_signatures(plant: Plant, valve_name: str, excitation: str, *, duration
     state with the parameter raised by ``_REL_STEP`` times its nominal value from
     t = 0 on, under a command ``excitation`` (``constant`` or a moving one), and
     the flow difference to the nominal run is divided by ``_REL_STEP``. The flow goes
-    through the valve's characteristic, so the signatures carry its local gain; dry
-    friction is left out (a dead band has no linearisation: it swallows a small
-    parameter change whole), and is analysed apart (:func:`actuator_analysis`).
+    through the valve's characteristic, so the signatures carry its local gain; the
+    healthy dry friction is left out (a dead band has no linearisation: it swallows a
+    small parameter change whole), and is analysed apart (:func:`actuator_analysis`).
+    Stiction's signature is that of a Coulomb friction of ``_REL_STEP`` times its scale
+    (:func:`rcatool.model.faults.change_bounds`: the Fc of a 1 % dead band) on the
+    frictionless valve, both runs by the Karnopp integrator
+    (:func:`rcatool.model.friction.simulate_valve_friction`): every move then stops short
+    by ``Fc / k`` of travel, in the direction of the move.
     """
     valve = _without_dry_friction(plant.valve(valve_name))
     n = int(round(duration / dt)) + 1
@@ -95,6 +97,13 @@ def fault_signatures(plant: Plant, valve_name: str, excitation: str, *, duration
     sigs = {}
     for cid in CAUSE_IDS:
         par = CAUSES[cid].parameter
+        if par == "Fc":
+            state = lambda: np.array([x0[0], 0.0, 1.0])  # noqa: E731 (stuck at rest)
+            _, Fk0, _ = simulate_valve_friction(pc, dt, valve, state=state(), substep_s=dt)
+            h = _REL_STEP * change_bounds(valve)[cid][2]
+            _, F, _ = simulate_valve_friction(pc, dt, valve, state=state(), substep_s=dt, dFc=h)
+            sigs[cid] = (F - Fk0) / _REL_STEP
+            continue
         _, F = simulate_valve(pc, dt, valve, x0=x0, **{kwarg[par]: _REL_STEP * nominal[par]})
         sigs[cid] = (F - F0) / _REL_STEP
     return sigs

@@ -1,4 +1,4 @@
-"""The fault catalog: the four root causes of a control-valve fault, and stiction.
+"""The fault catalog: the five root causes of a control-valve fault.
 
 Each root cause is an additive change of one actuator parameter of the valve
 model ``m X'' + mu X' + k X = Aa pc``, ``F = Cv sqrt(dP/sg) X`` (Zhang et al.
@@ -6,19 +6,11 @@ model ``m X'' + mu X' + k X = Aa pc``, ``F = Cv sqrt(dP/sg) X`` (Zhang et al.
 parameter they change, not by the paper's f1..f4 labels, which its own text
 mixes up.
 
-Two catalogs:
-
-* :data:`CAUSES` / :data:`CAUSE_IDS`: the four causes the diagnoser fits
-  (observers, fits, decision rule and scorecard iterate over them, and index
-  their kernels by the position in :data:`CAUSE_IDS`: 0 mu, 1 dP, 2 pc, 3 k);
-* :data:`SIMULATED_CAUSES` / :data:`SIMULATED_CAUSE_IDS`: those four plus
-  ``stiction`` (dry friction, an additive change of the Coulomb friction Fc [N],
-  model notes §7), which the simulator can inject but the diagnoser does not yet
-  fit. ``stiction`` is kept out of :data:`CAUSES` on purpose: adding it there
-  would make every consumer of the diagnosis cause list (the adaptive-observer
-  bank, the fits, the Bonferroni count of the decision rule) try to fit it and
-  change the diagnosis of every log. Its :attr:`Cause.diagnosable` is False;
-  when the diagnosis layer learns to fit it, it moves into :data:`CAUSES`.
+Five causes: the paper's four (``mu``, ``dP``, ``pc``, ``k``) and ``stiction``, an
+additive change of the dry (Coulomb) friction ``Fc`` [N] with the static friction
+keeping its ratio to it (model notes §7). :data:`CAUSE_IDS` is the order every
+consumer (the replays, fits, decision rule, simulator and scorecard) indexes their
+kernels by: 0 mu, 1 dP, 2 pc, 3 k, 4 Fc.
 """
 
 from __future__ import annotations
@@ -27,8 +19,7 @@ from dataclasses import dataclass
 
 from rcatool.errors import ConfigError
 
-__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction", "change_bounds",
-           "STICTION", "SIMULATED_CAUSES", "SIMULATED_CAUSE_IDS", "get_simulated_cause"]
+__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction", "change_bounds"]
 
 
 @dataclass(frozen=True)
@@ -40,11 +31,11 @@ class Cause:
     id : str
         Identifier used in reports (``stem_friction``, ...).
     parameter : str
-        The valve parameter it changes (``mu``, ``dP``, ``pc``, ``k``).
+        The valve parameter it changes (``mu``, ``dP``, ``pc``, ``k``, ``Fc``).
     unit : str
         SI unit of that parameter and of the estimated change.
     paper_label : str
-        The paper's label (f1..f4).
+        The paper's label (f1..f4; ``-`` for stiction, which the paper does not have).
     title : str
         Short plain-language name.
     description : str
@@ -57,9 +48,6 @@ class Cause:
         Recommended maintenance action.
     needs_moving_command : bool
         True when the fault is invisible while the command is constant.
-    diagnosable : bool
-        True for the causes the diagnoser fits (those of :data:`CAUSES`); False for
-        a cause only the simulator injects (``stiction``).
     """
 
     id: str
@@ -72,7 +60,6 @@ class Cause:
     effect: str
     action: str
     needs_moving_command: bool = False
-    diagnosable: bool = True
 
 
 CAUSES: dict[str, Cause] = {c.id: c for c in (
@@ -115,56 +102,43 @@ CAUSES: dict[str, Cause] = {c.id: c for c in (
         damadics="f11 servomotor spring fault",
         effect="changes both the gain (travel per unit pressure) and the speed of the valve",
         action="Bench-test the actuator spring range; replace the spring or diaphragm."),
+    Cause(
+        id="stiction", parameter="Fc", unit="N", paper_label="-",
+        title="dry stem friction (stiction)",
+        description="The stem sticks: dry (Coulomb and static) friction in the packing or "
+                    "bushing swallows small command changes (a dead band of 2 Fc / k of travel) "
+                    "and makes larger ones jump when the stem breaks away; under a controller it "
+                    "causes a slow limit cycle (hunting).",
+        damadics="f4 increased bushing friction (its dry part); not the paper's viscous f1",
+        effect="command changes inside the dead band do not move the valve; a move beyond it "
+               "jumps by about (Fs - Fc) / k (stick-slip); no effect while the command is constant",
+        action="Stroke-test the valve (dead band and stick-slip in % of travel); check the "
+               "packing and stem, lubricate or repack.",
+        needs_moving_command=True),
 )}
 
 #: Cause ids in catalog order.
 CAUSE_IDS: tuple[str, ...] = tuple(CAUSES)
 
-#: Dry stem friction (model notes §7): an additive change ``dFc`` [N] of the Coulomb
-#: friction, the static friction keeping its ratio Fs/Fc of the healthy valve (1 when the
-#: healthy valve has no Coulomb friction: ``Fs' = Fs + dFc``; see
-#: :func:`rcatool.model.friction.faulty_friction`). Simulated, not yet diagnosed.
-STICTION = Cause(
-    id="stiction", parameter="Fc", unit="N", paper_label="-",
-    title="dry stem friction (stiction)",
-    description="The stem sticks: dry (Coulomb and static) friction in the packing or "
-                "bushing swallows small command changes (a dead band of 2 Fc / k of travel) "
-                "and makes larger ones jump when the stem breaks away; under a controller it "
-                "causes a slow limit cycle (hunting).",
-    damadics="f4 increased bushing friction (its dry part); not the paper's viscous f1",
-    effect="command changes inside the dead band do not move the valve; a move beyond it "
-           "jumps by about (Fs - Fc) / k (stick-slip); no effect while the command is constant",
-    action="Stroke-test the valve (dead band and stick-slip in % of travel); check the "
-           "packing and stem, lubricate or repack.",
-    needs_moving_command=True, diagnosable=False)
-
-#: Every cause the simulator can inject: :data:`CAUSES` plus :data:`STICTION`, in kernel
-#: order (0 mu, 1 dP, 2 pc, 3 k, 4 Fc).
-SIMULATED_CAUSES: dict[str, Cause] = {**CAUSES, STICTION.id: STICTION}
-#: Ids of :data:`SIMULATED_CAUSES`, in that order.
-SIMULATED_CAUSE_IDS: tuple[str, ...] = tuple(SIMULATED_CAUSES)
+#: Scale of a stiction change when the valve has little or no Coulomb friction [% of travel,
+#: dead band]: the size finite-difference steps and relative changes are taken against
+#: (Fc is 0 on a data sheet that does not state it, and a step of 0 is no step).
+STICTION_SCALE_PERCENT = 1.0
+#: Largest dead band a fitted stiction change may reach [% of travel]: beyond it the stem
+#: barely follows any command, and the fit has nothing left to resolve.
+STICTION_MAX_PERCENT = 40.0
 
 
 def get_cause(cause_id: str) -> Cause:
     """The :class:`Cause` called ``cause_id``; ConfigError naming the allowed ids otherwise."""
-    return _lookup(CAUSES, cause_id)
-
-
-def get_simulated_cause(cause_id: str) -> Cause:
-    """The :class:`Cause` of :data:`SIMULATED_CAUSES` called ``cause_id`` (the diagnosed
-    causes and ``stiction``); ConfigError naming the allowed ids otherwise."""
-    return _lookup(SIMULATED_CAUSES, cause_id)
-
-
-def _lookup(table: dict[str, Cause], cause_id: str) -> Cause:
     try:
-        return table[cause_id]
+        return CAUSES[cause_id]
     except KeyError:
         import difflib
-        hint = difflib.get_close_matches(cause_id, list(table), n=1)
+        hint = difflib.get_close_matches(cause_id, list(CAUSES), n=1)
         extra = f" (did you mean {hint[0]!r}?)" if hint else ""
         raise ConfigError(f"unknown cause {cause_id!r}{extra}; expected one of "
-                          f"{', '.join(table)}") from None
+                          f"{', '.join(CAUSES)}") from None
 
 
 def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
@@ -177,7 +151,9 @@ def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
     * ``dP``: ``F'/F = sqrt(1 + delta/dP)``;
     * ``pc`` (a leak offsets the diaphragm pressure): ``F'/F = 1 + delta/pc0``;
     * ``k``: ``F'/F = k / (k + delta)``;
-    * ``mu``: no steady-state effect (0).
+    * ``mu``: no steady-state effect (0);
+    * ``Fc`` (stiction): none either (0): a dead band offsets the stem's rest position by
+      up to ``Fc / k`` either way, by the direction of the last move, not on average.
 
     With a nonlinear characteristic (model notes §7) the leak and the spring move the
     travel, and the flow follows the characteristic: ``F'/F = f(x') / f(x)`` with the
@@ -190,7 +166,7 @@ def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
     non-physical value). ``valve`` is a :class:`rcatool.model.plant.ValveParams`.
     """
     cause = get_cause(cause_id)
-    if cause.parameter == "mu":
+    if cause.parameter in ("mu", "Fc"):
         return 0.0
     if cause.parameter in ("pc", "k") and valve.characteristic != "linear":
         return _characteristic_flow_fraction(valve, cause.parameter, delta)
@@ -221,16 +197,23 @@ def _characteristic_flow_fraction(valve, parameter: str, delta: float) -> float:
 
 
 def change_bounds(valve) -> dict[str, tuple[float, float, float]]:
-    """Per cause: (lowest change, highest change, nominal value) of its parameter (SI units)
+    """Per cause: (lowest change, highest change, scale) of its parameter (SI units)
     for a :class:`rcatool.model.plant.ValveParams`.
 
-    Bounds keep the adapted model physical: friction and stiffness stay positive,
-    the pressure drop stays positive, the leak stays within the command range.
+    The scale is the parameter's nominal value; for stiction, whose nominal Fc is often 0,
+    the larger of Fc and the Fc of a :data:`STICTION_SCALE_PERCENT` dead band. Bounds keep
+    the adapted model physical: friction and stiffness stay positive, the pressure drop
+    stays positive, the leak stays within the command range, the dead band below
+    :data:`STICTION_MAX_PERCENT`.
     """
+    from rcatool.model.friction import coulomb_from_dead_band  # numba kernels: when needed
     span = valve.pc_max - valve.pc_min
+    Fc = valve.coulomb_friction
     return {
         "stem_friction": (-0.95 * valve.mu, 20.0 * valve.mu, valve.mu),
         "pressure_drop": (-0.99 * valve.dP, 10.0 * valve.dP, valve.dP),
         "pneumatic_leak": (-span, span, valve.pc_nominal),
         "spring_stiffness": (-0.9 * valve.k, 10.0 * valve.k, valve.k),
+        "stiction": (-Fc, coulomb_from_dead_band(valve, STICTION_MAX_PERCENT) - Fc,
+                     max(Fc, coulomb_from_dead_band(valve, STICTION_SCALE_PERCENT))),
     }

@@ -56,8 +56,13 @@ __all__ = [
     "V_EPS_REL", "velocity_window", "dead_band_percent", "coulomb_from_dead_band",
     "stick_slip_jump_percent", "faulty_friction", "friction_ratio", "karnopp_substep",
     "friction_travel", "simulate_valve_friction", "has_dry_friction", "friction_args",
-    "initially_stuck",
+    "initially_stuck", "DEAD_BAND_HEALTHY_PERCENT",
 ]
+
+#: Dead band [% of travel] a healthy valve should stay below (ISA-75.25 / EnTech-style
+#: specifications ask for < 1 %; model notes §7): a fitted stiction change that leaves the
+#: dead band below it is no fault.
+DEAD_BAND_HEALTHY_PERCENT = 1.0
 
 #: Karnopp velocity window relative to the full travel [1/s]: v_eps = V_EPS_REL * X_full.
 V_EPS_REL = 1e-6

@@ -24,8 +24,10 @@ Real valves (model notes §7), as the simulator has them:
   stem at rest, ``|X'| < v_eps``, starts stuck). ``Fs = 0`` takes the plain ZOH step, the
   same arithmetic as the frictionless valve, bit for bit.
 
-Fault trajectory: the parameter of cause ``cause`` (0 mu, 1 dP, 2 pc, 3 k,
-catalog order) changes by ``delta * clip((t - t_on)/T_r, 0, 1)`` from sample
+Fault trajectory: the parameter of cause ``cause`` (0 mu, 1 dP, 2 pc, 3 k, 4 Fc,
+catalog order; a stiction change ``dFc`` moves Fs in its healthy ratio to Fc,
+:func:`rcatool.model.friction.faulty_friction`, and gives a frictionless valve dry friction)
+changes by ``delta * clip((t - t_on)/T_r, 0, 1)`` from sample
 ``k_on`` (``ramp_n = T_r/dt``; 0 = abrupt), evaluated at each sub-step's
 midpoint for the dynamics and at the sample for the output equation.
 """
@@ -38,7 +40,7 @@ import numpy as np
 
 from rcatool.jit import njit
 from rcatool.model.actuator import travel_flow, zoh_closed_form
-from rcatool.model.friction import karnopp_substep
+from rcatool.model.friction import faulty_friction, karnopp_substep
 
 __all__ = ["replay_temperature", "advance_period", "replay_plant", "VPAR_COLUMNS"]
 
@@ -142,6 +144,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
     kk = k0
     A = zoh_closed_form(m, mu, kk, Aa, h)
     Ah = zoh_closed_form(m, mu, kk, Aa, 0.5 * h)
+    ratio = Fs / Fc if Fc > 0.0 else 1.0   # friction_ratio: what a stiction change keeps
     for i in range(n):
         fo = _frac(i - k_on, ramp_n) if i >= k_on else 0.0
         c = c0
@@ -168,6 +171,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
             nmu = mu0
             nk = k0
             cg = c0
+            fc, fs = Fc, Fs
             if cause == 0:
                 nmu = mu0 + delta * fm
             elif cause == 3:
@@ -177,6 +181,8 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
             elif cause == 1:
                 r = 1.0 + delta * fm / dP0
                 cg = c0 * math.sqrt(r) if r > 0.0 else 0.0
+            elif cause == 4 and fm > 0.0:
+                fc, fs = faulty_friction(Fc, Fs, ratio, delta * fm)
             if nmu != mu or nk != kk:
                 mu = nmu
                 kk = nk
@@ -186,7 +192,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
             om = _hermite(To0, Do0, To1, Do1, dt, (s + 0.5) / nsub)
             o1 = _hermite(To0, Do0, To1, Do1, dt, (s + 1.0) / nsub)
             T, S, x1, x2, st = _substep(T, S, x1, x2, st, u, cg, A, Ah, o0, om, o1, Tin, V, a_hx,
-                                        tau, h, kk, Aa, X_full, code, R, Fc, Fs, v_eps)
+                                        tau, h, kk, Aa, X_full, code, R, fc, fs, v_eps)
     return F, Tf, Tm, Vs, Xs, Ss
 
 

@@ -24,7 +24,7 @@ Beyond the paper (model notes §7):
   frozen over each sub-step); a valve with neither is computed with exactly the
   arithmetic of the paper's valve;
 * the fault cause ``stiction`` (an additive change of the Coulomb friction Fc [N],
-  :data:`rcatool.model.faults.SIMULATED_CAUSES`);
+  :data:`rcatool.model.faults.CAUSES`);
 * closed loop (``Scenario.controller = "pi"``): a discrete PI controller
   (:mod:`rcatool.model.control`) moves the utility command pc2 from the *measured*
   Tp, the reading the log records (sensor lag, noise and quantisation included), so
@@ -63,7 +63,7 @@ from rcatool.model.actuator import characteristic_code, travel_flow, zoh_closed_
 from rcatool.atomic import atomic_path, atomic_write_text
 from rcatool.errors import ConfigError
 from rcatool.model.control import CONTROLLERS, pi_tuning, pi_update, schedule_values
-from rcatool.model.faults import SIMULATED_CAUSE_IDS, SIMULATED_CAUSES, get_simulated_cause
+from rcatool.model.faults import CAUSE_IDS, CAUSES, get_cause
 from rcatool.model.friction import (faulty_friction, friction_ratio, has_dry_friction,
                                     karnopp_substep, velocity_window)
 from rcatool.model.plant import VALVE_NAMES, Plant, default_plant
@@ -83,7 +83,7 @@ EXCITATIONS = {"constant": 0.0, "steps": 20.0, "prbs": 5.0, "sine": 30.0}
 #: Timestamp of t = 0 when ``timestamps="datetime"``.
 DEFAULT_START = "2026-03-01T00:00:00Z"
 #: Kernel index of each simulated cause: 0 mu, 1 dP, 2 pc, 3 k, 4 Fc (stiction).
-_CAUSE_INDEX = {c: i for i, c in enumerate(SIMULATED_CAUSE_IDS)}
+_CAUSE_INDEX = {c: i for i, c in enumerate(CAUSE_IDS)}
 
 
 @dataclass(frozen=True)
@@ -95,8 +95,7 @@ class FaultSpec:
     valve : str
         ``"process"`` or ``"utility"``.
     cause : str
-        A cause id of :data:`rcatool.model.faults.SIMULATED_CAUSES`: the four diagnosed
-        causes, or ``stiction`` (simulated only).
+        A cause id of :data:`rcatool.model.faults.CAUSES`.
     t0 : float
         Onset [s since the first sample].
     change : float
@@ -117,7 +116,7 @@ class FaultSpec:
     def __post_init__(self):
         if self.valve not in VALVE_NAMES:
             raise ConfigError(f"fault valve {self.valve!r}: expected one of {', '.join(VALVE_NAMES)}")
-        get_simulated_cause(self.cause)
+        get_cause(self.cause)
         for name in ("t0", "change", "ramp_s"):
             v = getattr(self, name)
             if not math.isfinite(v):
@@ -126,7 +125,7 @@ class FaultSpec:
             raise ConfigError(f"fault ramp = {self.ramp_s!r} s: must be >= 0")
 
     def to_dict(self) -> dict[str, Any]:
-        cause = SIMULATED_CAUSES[self.cause]
+        cause = CAUSES[self.cause]
         return {"valve": self.valve, "cause": self.cause, "parameter": cause.parameter,
                 "unit": cause.unit, "t0_s": self.t0, "change": self.change,
                 "ramp_s": self.ramp_s}
@@ -814,7 +813,7 @@ def _initial_state(plant: Plant, pc0, tin0, faults, loop: "_Loop | None" = None)
     """
     X, F, stuck = [], [], []
     for idx, v in enumerate(plant.valves):
-        d = {c: 0.0 for c in SIMULATED_CAUSE_IDS}
+        d = {c: 0.0 for c in CAUSE_IDS}
         for f in faults:
             if f.valve == v.name and f.t0 <= 0:
                 frac = 1.0 if f.ramp_s == 0 else min(1.0, -f.t0 / f.ramp_s)

@@ -13,7 +13,8 @@ import re
 from dataclasses import dataclass, field
 
 from rcatool.model.faults import CAUSES
-from rcatool.report.format import (STATUS_WORDS, fmt_change, fmt_change_std, fmt_duration,
+from rcatool.report.format import (STATUS_WORDS, fmt_cause_size, fmt_change, fmt_change_std,
+                                   fmt_duration,
                                    fmt_flow, fmt_in_unit, fmt_number, fmt_pct, fmt_quantity,
                                    fmt_time)
 
@@ -123,9 +124,8 @@ def valve_views(d, report: dict) -> list[ValveView]:
         if rc is not None:
             cause = CAUSES[rc["cause"]]
             view.headline = _cap(cause.title)
-            view.size = fmt_change(rc["estimated_change"], rc["nominal"], rc["unit"])
-            size = fmt_change_std(rc["estimated_change"], rc.get("change_std"), rc["nominal"],
-                                  rc["unit"])
+            view.size = fmt_cause_size(rc)
+            size = fmt_cause_size(rc, with_std=True)
             view.facts.append(("Root cause", _cap(cause.title)))
             view.facts.append(("Fault size", size))
             view.facts.append(("Parameter", f"{rc['parameter']}: "
@@ -249,7 +249,7 @@ def episode_views(d, report: dict) -> list[EpisodeView]:
             onset=fmt_time(e.get("onset_s"), e.get("onset_at")),
             detection=fmt_time(e.get("detection_s"), e.get("detection_at")),
             end="still active" if active else fmt_time(e.get("end_s"), e.get("end_at")),
-            size=fmt_change_std(e["estimated_change"], e.get("change_std"), nominal, e["unit"]),
+            size=fmt_cause_size({**e, "nominal": nominal}, with_std=True),
             confidence=fmt_pct(e.get("confidence")),
             ambiguous=", ".join(_cap(CAUSES[c].title) for c in amb) if amb else "none",
             rule=rule_text({"rule": e.get("rule")}) if e.get("rule") else "n/a",

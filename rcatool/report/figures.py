@@ -509,7 +509,8 @@ def fig_estimates(d, valve: str) -> ReportFigure | None:
 
 #: Short names of the causes, for labels on crowded plots.
 CAUSE_SHORT = {"stem_friction": "stem friction", "pressure_drop": "pressure drop",
-               "pneumatic_leak": "pneumatic leak", "spring_stiffness": "spring/diaphragm"}
+               "pneumatic_leak": "pneumatic leak", "spring_stiffness": "spring/diaphragm",
+               "stiction": "stiction"}
 _FLUID_OF = {"process": "Tp", "utility": "Tu"}
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["fmt_quantity", "fmt_change", "fmt_change_std", "fmt_time", "fmt_duration", "fmt_pct",
+__all__ = ["fmt_quantity", "fmt_change", "fmt_change_std", "fmt_cause_size", "fmt_time", "fmt_duration", "fmt_pct",
            "fmt_flow", "fmt_number",
            "fmt_in_unit", "display_unit", "STATUS_WORDS", "FLOW_UNIT", "FLOW_FACTOR"]
 
@@ -52,6 +52,25 @@ def fmt_change_std(change: float, std: float | None, nominal: float | None, unit
             else fmt_quantity(change, unit, signed=True))
     if std is not None and math.isfinite(std):
         text += f", ± {fmt_quantity(std, unit)} (1σ)"
+    return text
+
+
+def fmt_cause_size(entry: dict, *, with_std: bool = False) -> str:
+    """The size of a report's root cause or episode (``estimated_change``, ``nominal``,
+    ``unit``, optionally ``change_std``): :func:`fmt_change` (no relative part without a
+    nominal: a data sheet's unstated Coulomb friction is 0), with the 1-sigma when
+    ``with_std``, and for stiction the dead band it makes, ``+1008 N (dead band 0 % -> 3.4 %
+    of travel)``."""
+    change, nominal, unit = entry["estimated_change"], entry.get("nominal"), entry["unit"]
+    if with_std:
+        text = fmt_change_std(change, entry.get("change_std"), nominal, unit)
+    elif nominal:
+        text = fmt_change(change, nominal, unit)
+    else:
+        text = fmt_quantity(change, unit, signed=True)
+    if entry.get("dead_band_pct") is not None:
+        text += (f" (dead band {fmt_number(entry.get('dead_band_nominal_pct') or 0.0, 2)} % \u2192 "
+                 f"{fmt_number(entry['dead_band_pct'], 2)} % of travel)")
     return text
 
 

@@ -11,7 +11,8 @@ __all__ = ["CAUSE_COLOURS", "UNKNOWN_CAUSE_COLOUR", "STATUS_COLOURS", "cause_col
 
 #: One colour per root cause (figures' fit lines, the overview's faulty cells and episodes).
 CAUSE_COLOURS = {"stem_friction": "#0072b2", "pressure_drop": "#d55e00",
-                 "pneumatic_leak": "#009e73", "spring_stiffness": "#cc79a7"}
+                 "pneumatic_leak": "#009e73", "spring_stiffness": "#cc79a7",
+                 "stiction": "#56b4e9"}
 #: A detected fault whose cause could not be narrowed.
 UNKNOWN_CAUSE_COLOUR = "#e69f00"
 #: The overview's statuses other than faulty; "no data" is time no unit covers.

@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 
 from rcatool.model.faults import CAUSES
-from rcatool.report.format import STATUS_WORDS, fmt_change, fmt_change_std, fmt_pct, fmt_time
+from rcatool.report.format import STATUS_WORDS, fmt_cause_size, fmt_pct, fmt_time
 
 __all__ = ["summary_text", "use_colour"]
 
@@ -61,7 +61,7 @@ def summary_text(report: dict, *, colour: bool = False) -> str:
             lines.append(head + "fault detected, cause not narrowed down")
         else:
             cause = CAUSES[rc["cause"]]
-            lines.append(head + f"{cause.title}: {fmt_change(rc['estimated_change'], rc['nominal'], rc['unit'])}")
+            lines.append(head + f"{cause.title}: {fmt_cause_size(rc)}")
         pad = " " * 22
         when = []
         if rc is not None:
@@ -100,8 +100,7 @@ def _episode_lines(report: dict) -> list[str]:
     for i, e in enumerate(eps, start=1):
         end = ("still active" if e.get("end_s") is None
                else f"ended {fmt_time(e['end_s'], e.get('end_at'))}")
-        size = fmt_change_std(e["estimated_change"], e.get("change_std"), e.get("nominal"),
-                              e["unit"])
+        size = fmt_cause_size(e, with_std=True)
         out.append(f"  {i}. {e['valve']} valve, {CAUSES[e['cause']].title} ({e.get('kind')}): "
                    f"onset {fmt_time(e['onset_s'], e.get('onset_at'))}, {end}, {size}")
     return out
