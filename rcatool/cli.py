@@ -265,6 +265,11 @@ def log_options(func):
                              "the plant file).")(func)
     func = click.option("--tz", default=None, metavar="ZONE",
                         help="Time zone of naive timestamps (default UTC), e.g. Europe/Paris.")(func)
+    func = click.option("--time-format", "time_format", default=None, metavar="FORMAT",
+                        help="strftime format of text timestamps (overrides [log] "
+                             "time_format), e.g. '%m/%d/%Y %I:%M:%S %p' or "
+                             "'%d.%m.%Y %H:%M:%S'. Default: ISO 8601, else the US or "
+                             "European style found in the data.")(func)
     return func
 
 
@@ -312,7 +317,7 @@ def _mapping(maps) -> dict[str, str]:
                    "healthy log is more accurate).")
 @drift_option
 @handle_errors
-def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_json,
+def diagnose(logs, plant_path, maps, tz, time_format, stream, concat, chunk_rows, quiet, as_json,
              baseline_until, false_alarm_rate, fail_on_fault, output_dir, formats,
              self_calibrate, drift_model):
     """Diagnose both valves of one log: which valve, why, since when, how badly.
@@ -351,9 +356,10 @@ def diagnose(logs, plant_path, maps, tz, stream, concat, chunk_rows, quiet, as_j
                                  "--no-stream", param_hint="LOG")
     if stream:
         result = _run_stream(paths, _load_plant(plant_path), settings, _mapping(maps), tz,
-                             chunk_rows, baseline_until, quiet)
+                             time_format, chunk_rows, quiet)
     else:
-        result = run(paths[0], _load_plant(plant_path), settings, mapping=_mapping(maps), tz=tz)
+        result = run(paths[0], _load_plant(plant_path), settings, mapping=_mapping(maps), tz=tz,
+                     time_format=time_format)
     report = result.to_report()
     if output_dir is not None:
         try:
@@ -420,7 +426,7 @@ def _long_record(paths) -> bool:
     return sum(os.path.getsize(p) for p in paths if os.path.exists(p)) > STREAM_AUTO_BYTES
 
 
-def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until, quiet):
+def _run_stream(paths, plant, settings, mapping, tz, time_format, chunk_rows, quiet):
     """Streamed diagnosis with a progress bar (rows done, rate, ETA) on stderr."""
     from rcatool.engine.progress import Progress
     from rcatool.engine.api import StreamSettings, diagnose_stream
@@ -435,7 +441,7 @@ def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until,
 
     try:
         return diagnose_stream(paths, plant, settings, ss, mapping=mapping, tz=tz,
-                               progress=progress)
+                               time_format=time_format, progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -480,7 +486,7 @@ def _run_stream(paths, plant, settings, mapping, tz, chunk_rows, baseline_until,
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar and no final line.")
 @drift_option
 @handle_errors
-def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseline_until,
+def batch(inputs, output, plant_path, maps, tz, time_format, formats, window, overlap, baseline_until,
           false_alarm_rate, jobs, executor, scheduler, resume, stream, quiet, drift_model):
     """Diagnose many logs, in parallel, into one output directory.
 
@@ -517,7 +523,8 @@ def batch(inputs, output, plant_path, maps, tz, formats, window, overlap, baseli
         settings = dataclasses.replace(settings, detection=DetectionSettings(
             false_alarm_rate_per_h=false_alarm_rate))
     result = run_batch(inputs, output, plant=_load_plant(plant_path), settings=settings,
-                       mapping=_mapping(maps), tz=tz, formats=formats or None,
+                       mapping=_mapping(maps), tz=tz, time_format=time_format,
+                       formats=formats or None,
                        window_s=window_s, overlap_s=overlap_s,
                        baseline_s=baseline_until if window_s else None, jobs=jobs,
                        executor=executor, scheduler=scheduler, resume=resume, quiet=quiet,
@@ -556,7 +563,7 @@ def _window(text: str) -> tuple[float, float]:
 @plant_option
 @log_options
 @handle_errors
-def calibrate(logs, output, windows, plant_path, maps, tz):
+def calibrate(logs, output, windows, plant_path, maps, tz, time_format):
     """Fit the plant to logs you declare healthy, so its own model raises no false alarms.
 
     Fits what the data identify (heat-transfer coefficient, each valve's flow
@@ -568,7 +575,8 @@ def calibrate(logs, output, windows, plant_path, maps, tz):
     from rcatool.engine.logs import load_log
     plant_cfg = _load_plant(plant_path)
     mapping = _mapping(maps)
-    sources = [load_log(p, plant_cfg, mapping=mapping, tz=tz) for p in logs]
+    sources = [load_log(p, plant_cfg, mapping=mapping, tz=tz, time_format=time_format)
+               for p in logs]
     wins = [_window(w) for w in windows] or None
     cal = run(sources, plant_cfg, windows=wins)
     cal.write(output)

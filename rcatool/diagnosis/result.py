@@ -237,6 +237,7 @@ class RecordInfo:
     segments: tuple = ()
     signals: dict = field(default_factory=dict)
     sources: tuple = ()
+    units_from_headers: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.rows)
@@ -312,13 +313,16 @@ class Diagnosis:
         warnings = list(self.warnings)
         for v in self.valves:
             warnings.extend(f"{v.valve} valve: {note}" for note in v.notes)
+        quality = {"warnings": warnings,
+                   "gaps": [{"from_s": float(a), "to_s": float(b)} for a, b in log.gaps]}
+        if log.units_from_headers:   # signal -> unit read from its column header
+            quality["units_from_headers"] = dict(log.units_from_headers)
         return {
             "schema": SCHEMA_ID,
             "tool_version": __version__,
             "source": source,
             "plant": {"name": self.plant.name, "config_sha256": self.plant.config_sha256},
-            "data_quality": {"warnings": warnings,
-                             "gaps": [{"from_s": float(a), "to_s": float(b)} for a, b in log.gaps]},
+            "data_quality": quality,
             "baseline": {"from_s": self.baseline[0], "to_s": self.baseline[1]},
             "settings": jsonable(self.settings.to_dict()),
             "estimator": jsonable(self.extra.get("estimator", self.front.estimator

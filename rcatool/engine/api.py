@@ -69,7 +69,8 @@ def diagnose_log_streamed(log: LogData, plant: Plant | str | Path | None = None,
         return diagnosis_of(eng, log, _settings_dict(settings, stream, t_start), log=log)
     info = RecordInfo(path=log.path or "<frame>", sha256=log.sha256, rows=log.rows,
                       time_s=np.array([float(log.time_s[0]), float(log.time_s[-1])]),
-                      dt=log.dt, t0=log.t0, gaps=tuple(log.gaps), warnings=tuple(log.warnings))
+                      dt=log.dt, t0=log.t0, gaps=tuple(log.gaps), warnings=tuple(log.warnings),
+                      units_from_headers=dict(log.units_from_headers))
     return diagnosis_of(eng, info, _settings_dict(settings, stream, t_start))
 
 
@@ -94,7 +95,8 @@ def _chunks(log: LogData, rows: int):
 
 def diagnose(source, plant: Plant | str | Path | None = None,
              settings: DiagnoseSettings | None = None, *, mapping: dict[str, str] | None = None,
-             tz: str | None = None, **overrides) -> Diagnosis:
+             tz: str | None = None, time_format: str | None = None,
+             **overrides) -> Diagnosis:
     """Diagnose both valves of one log held in memory.
 
     Parameters
@@ -108,6 +110,8 @@ def diagnose(source, plant: Plant | str | Path | None = None,
         Canonical name -> source column (``--map``).
     tz : str, optional
         Time zone of naive timestamps (default UTC).
+    time_format : str, optional
+        strftime format of text timestamps (``--time-format``; overrides ``[log]``).
     **overrides
         Any field of :class:`DiagnoseSettings`, e.g. ``baseline_until_s=40``.
 
@@ -119,14 +123,15 @@ def diagnose(source, plant: Plant | str | Path | None = None,
     """
     plant = _plant(plant)
     settings = dataclasses.replace(settings or DiagnoseSettings(), **overrides)
-    log = load_log(source, plant, mapping=mapping, tz=tz)
+    log = load_log(source, plant, mapping=mapping, tz=tz, time_format=time_format)
     return diagnose_log_streamed(log, plant, settings, keep_all=True)
 
 
 def diagnose_stream(paths, plant: Plant | str | Path | None = None,
                     settings: DiagnoseSettings | None = None,
                     stream: StreamSettings | None = None, *, mapping: dict | None = None,
-                    tz: str | None = None, progress=None, **overrides) -> Diagnosis:
+                    tz: str | None = None, time_format: str | None = None, progress=None,
+                    **overrides) -> Diagnosis:
     """Diagnose one long record (one file, or consecutive files in order) in bounded memory.
 
     Parameters
@@ -137,7 +142,7 @@ def diagnose_stream(paths, plant: Plant | str | Path | None = None,
     settings : DiagnoseSettings, optional
     stream : StreamSettings, optional
         Chunk size and threads (memory and speed only).
-    mapping, tz : as :func:`diagnose`.
+    mapping, tz, time_format : as :func:`diagnose`.
     progress : callable(rows_done, rows_total or None), optional
         Called after every chunk.
     **overrides : fields of DiagnoseSettings.
@@ -154,10 +159,7 @@ def diagnose_stream(paths, plant: Plant | str | Path | None = None,
     if isinstance(paths, (str, Path)):
         paths = [paths]
     paths = [str(p) for p in paths]
-    cfg = log_config(plant, mapping)
-    if cfg.layout == "long":
-        raise InputError("a long (tag/value) layout cannot be streamed; diagnose it in memory "
-                         "(without --stream)", path=paths[0])
+    cfg = log_config(plant, mapping, time_format)
     limits = {v.command_column: (v.pc_min, v.pc_max) for v in plant.valves}
     reader = RecordReader(paths=paths, config=cfg, pc_limits=limits, tz=tz,
                           chunk_rows=stream.chunk_rows)
@@ -177,7 +179,8 @@ def diagnose_stream(paths, plant: Plant | str | Path | None = None,
     info = RecordInfo(path=paths[0] if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} files)",
                       sha256=sha, rows=reader.rows, time_s=np.array([0.0, eng.t_last]),
                       dt=reader.dt, t0=reader.t0, gaps=tuple(reader.gaps),
-                      warnings=tuple(reader.warnings), sources=tuple(paths))
+                      warnings=tuple(reader.warnings), sources=tuple(paths),
+                      units_from_headers=dict(reader.units_from_headers))
     return diagnosis_of(eng, info, _settings_dict(settings, stream, t_start))
 
 

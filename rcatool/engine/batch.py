@@ -211,11 +211,12 @@ def _load(spec: dict):
     """The unit's log, cached per worker process (windows of one file share one read)."""
     from rcatool.engine.logs import load_log
     key = (spec["input"], spec["sha256"], json.dumps(spec["mapping"], sort_keys=True),
-           spec["tz"], spec["plant"].config_sha256)
+           spec["tz"], spec.get("time_format"), spec["plant"].config_sha256)
     if key in _LOG_CACHE:
         return _LOG_CACHE[key]
     _LOG_CACHE.clear()
-    log = load_log(spec["input"], spec["plant"], mapping=spec["mapping"] or None, tz=spec["tz"])
+    log = load_log(spec["input"], spec["plant"], mapping=spec["mapping"] or None, tz=spec["tz"],
+                   time_format=spec.get("time_format"))
     _LOG_CACHE[key] = log
     return log
 
@@ -360,7 +361,8 @@ def run_unit(spec: dict) -> dict:
         if spec.get("stream") and w is None:
             # the whole file read in chunks, in bounded memory
             d = diagnose_stream(spec["input"], spec["plant"], settings,
-                                mapping=spec["mapping"] or None, tz=spec["tz"])
+                                mapping=spec["mapping"] or None, tz=spec["tz"],
+                                time_format=spec.get("time_format"))
         else:
             log = _load(spec)
             if w is not None:   # a window, judged against its own first part
@@ -477,7 +479,8 @@ def _valid_record(spec: dict) -> dict | None:
 
 
 def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, settings=None,
-              mapping: dict | None = None, tz: str | None = None, formats=None,
+              mapping: dict | None = None, tz: str | None = None,
+              time_format: str | None = None, formats=None,
               window_s: float | None = None, overlap_s: float | None = None,
               baseline_s: float | None = None, jobs: int | None = None,
               executor: str = "local", scheduler: str | None = None, resume: bool = False,
@@ -493,7 +496,7 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     plant : Plant, path or None
     settings : DiagnoseSettings, optional
         ``baseline_until_s`` applies per file; with windows use ``baseline_s``.
-    mapping, tz
+    mapping, tz, time_format
         As for :func:`rcatool.engine.api.diagnose`.
     formats : iterable of str, optional
         Report formats (default: all, as ``diagnose --output``).
@@ -581,6 +584,8 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
     common = {"tool_version": __version__, "plant_sha256": plant.config_sha256,
               "settings": _settings_dict(settings), "mapping": mapping, "tz": tz,
               "formats": list(formats), "stream": bool(stream)}
+    if time_format is not None:   # only then: earlier runs' fingerprints stay valid
+        common["time_format"] = time_format
 
     def spec_of(f: InputFile, window=None, sha=None) -> dict:
         sha = sha if sha is not None else hashes[f.path]
@@ -591,7 +596,8 @@ def run_batch(inputs: Sequence[str], output: str | os.PathLike, *, plant=None, s
         return {"id": uid, "name": f.name, "input": f.abspath, "display": f.path,
                 "partitions": dict(f.partitions), "sha256": sha, "window": window,
                 "output": str(out), "plant": plant, "settings": settings, "mapping": mapping,
-                "tz": tz, "formats": list(formats), "fingerprint": fp, "crash_on": crash_on,
+                "tz": tz, "time_format": time_format, "formats": list(formats),
+                "fingerprint": fp, "crash_on": crash_on,
                 "stream": bool(stream)}
 
     n_jobs = jobs or _cpu_count()
@@ -735,7 +741,8 @@ def _scan_path(out: Path, f: InputFile) -> Path:
 def _scan_key(f: InputFile, common: dict, sha) -> dict:
     return {"input": f.abspath, "input_sha256": sha, "tool_version": common["tool_version"],
             "plant_sha256": common["plant_sha256"], "mapping": common["mapping"],
-            "tz": common["tz"]}
+            "tz": common["tz"], **({"time_format": common["time_format"]}
+                                   if "time_format" in common else {})}
 
 
 def _read_scan(out: Path, f: InputFile, common: dict, sha) -> dict | None:

@@ -18,22 +18,27 @@ from rcatool.model.plant import Plant
 __all__ = ["load_log", "log_config", "CommandHold"]
 
 
-def log_config(plant: Plant, mapping: dict[str, str] | None = None) -> LogConfig:
-    """The plant's ``[log]`` settings with ``mapping`` overriding its columns."""
+def log_config(plant: Plant, mapping: dict[str, str] | None = None,
+               time_format: str | None = None) -> LogConfig:
+    """The plant's ``[log]`` settings with ``mapping`` overriding its columns and
+    ``time_format`` (``--time-format``) its time format."""
     table = dict(plant.log)
     if mapping:
         table["mapping"] = {**dict(table.get("mapping", {})), **mapping}
+    if time_format is not None:
+        table["time_format"] = time_format
     return parse_log_table(table) if table else LogConfig()
 
 
 def load_log(source, plant: Plant, *, mapping: dict[str, str] | None = None,
-             tz: str | None = None) -> LogData:
+             tz: str | None = None, time_format: str | None = None) -> LogData:
     """Read a log (path or DataFrame) with the plant's ``[log]`` settings; a LogData is
     returned as it is."""
     if isinstance(source, LogData):
         return source
     limits = {v.command_column: (v.pc_min, v.pc_max) for v in plant.valves}
-    return read_log(source, log_config(plant, mapping), pc_limits=limits, tz=tz)
+    return read_log(source, log_config(plant, mapping, time_format), pc_limits=limits,
+                    tz=tz)
 
 
 class CommandHold:

@@ -14,6 +14,7 @@ memory by ``rcatool diagnose`` instead.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import os
@@ -65,7 +66,13 @@ class RecordReader:
     Attributes filled while reading: ``t0`` (timestamp of the first sample or
     None), ``dt`` [s], ``rows`` read, ``sha256`` per file, ``warnings``
     (deduplicated reader notes, with the file and row where they first occurred),
-    ``gaps`` [(from_s, to_s)] between chunks.
+    ``gaps`` [(from_s, to_s)] between chunks, ``units_from_headers`` (signal ->
+    unit read from the column headers of the first chunk).
+
+    Text timestamps in a detected locale style (:mod:`rcatool.io.stampformats`)
+    are read in the format decided on the first chunk for every later chunk
+    (``config.time_format`` is set to it): a later chunk never flips the order
+    of day and month; its cells that do not fit are unreadable cells.
     """
 
     paths: list[str]
@@ -79,6 +86,7 @@ class RecordReader:
     sha256: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     gaps: list = field(default_factory=list)
+    units_from_headers: dict = field(default_factory=dict)
     _seen: set = field(default_factory=set)
     _first_time: float | None = None
     _next_s: float | None = None
@@ -165,13 +173,20 @@ class RecordReader:
         """After the first chunk: may later chunks take the fast path?"""
         cfg = self.config
         if self._sources is not None or log.t0 is not None or cfg.units or cfg.percent_span \
-                or cfg.layout == "long" or cfg.dt_s is not None:
+                or cfg.layout == "long" or cfg.dt_s is not None or log.units_from_headers:
             return
         col = self._time_column(frame)
         if col is None or not set(log.sources.values()) <= set(frame.columns):
             return
         self._time_col = col
         self._sources = {k: v for k, v in log.sources.items() if k in log.signals}
+
+    def _adopt(self, log: LogData) -> None:
+        """Keep what the first chunk decided: its detected time format, its header units."""
+        if log.time_format is not None and self.config.time_format is None:
+            self.config = dataclasses.replace(self.config, time_format=log.time_format)
+        if not self.units_from_headers and log.units_from_headers:
+            self.units_from_headers = dict(log.units_from_headers)
 
     def _time_column(self, frame):
         col = self.config.time_column
@@ -186,6 +201,7 @@ class RecordReader:
             where = f"in rows {row + 1}-{row + len(frame)}: " if exc.row is None and row else ""
             raise InputError(where + exc.reason, path=path, column=exc.column,
                              row=None if exc.row is None else exc.row + row) from None
+        self._adopt(log)
         self.rows += log.rows
         for w in log.warnings:
             key = w.split(":")[0][:60]

@@ -1,8 +1,10 @@
 """Column resolution: the layout, and the source column of each role.
 
 Shared by the CSV, Parquet and DataFrame loaders, so that every source is
-matched the same way (exact, then stripped, then caseless names) and a
-missing column is reported with the closest names the file has.
+matched the same way (exact, then stripped, then caseless names, then names
+followed by a unit, ``TI-101.PV [degF]``) and a missing column is reported
+with the closest names the file has. In the wide layout the units in the
+matched headers are adopted (:mod:`rcatool.io.headers`).
 """
 
 from __future__ import annotations
@@ -11,20 +13,23 @@ import difflib
 
 from rcatool.errors import InputError
 from rcatool.io.context import ReadContext
+from rcatool.io.headers import match_decorated, take_header_units
 from rcatool.io.logconfig import OPTIONAL_SIGNALS, REQUIRED_SIGNALS, LogConfig
 
 __all__ = ["resolve_columns", "closest_names"]
 
 
 def _match(wanted: str, names: list[str]) -> str | None:
-    """Find `wanted` among `names`: exact, then stripped, then caseless."""
+    """Find `wanted` among `names`: exact, stripped, caseless, then with a unit."""
     if wanted in names:
         return wanted
     stripped = [n for n in names if n.strip() == wanted.strip()]
     if len(stripped) == 1:
         return stripped[0]
     caseless = [n for n in names if n.strip().lower() == wanted.strip().lower()]
-    return caseless[0] if len(caseless) == 1 else None
+    if len(caseless) == 1:
+        return caseless[0]
+    return None if caseless else match_decorated(wanted, names)
 
 
 def resolve_columns(ctx: ReadContext,
@@ -52,6 +57,8 @@ def resolve_columns(ctx: ReadContext,
     if missing:
         raise _missing_error(ctx, missing, names, layout, set(found.values()))
     _check_duplicates(ctx, found, names)
+    if layout == "wide":
+        take_header_units(ctx, found)
     return layout, found
 
 

@@ -28,6 +28,8 @@ class ReadContext:
     kind: str                      # "csv", "csv.gz", "parquet", "frame"
     warnings: list[str] = field(default_factory=list)
     rows_total: int = 0
+    time_format: str | None = None   # text timestamps' format (given or detected)
+    header_units: dict[str, str] = field(default_factory=dict)  # signal -> unit
 
     def where(self, row: int | None) -> str:
         """'row R (line L)' for messages; row counts data rows from 1."""

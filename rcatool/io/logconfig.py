@@ -6,6 +6,7 @@ Example ``[log]`` table (TOML)::
     layout = "long"
     time_column = "Timestamp"
     tz = "Europe/Paris"
+    time_format = "%d.%m.%Y %H:%M:%S"
     max_gap_s = 10.0
     [log.mapping]
     Tp = "TI-101.PV"
@@ -128,7 +129,11 @@ class LogConfig:
     time_unit : {"s", "ms"}
         Unit of a numeric time column [s or ms].
     time_format : str, optional
-        strftime format of text timestamps when they are not ISO 8601.
+        strftime format of text timestamps when they are not ISO 8601, e.g.
+        ``"%m/%d/%Y %I:%M:%S %p"``. Without it ISO 8601 is tried, then the US
+        and European styles (``/`` or ``.`` dates, 24-h or AM/PM clock,
+        optional fractional seconds) with the day/month order decided from
+        the data (refused when every date reads both ways).
     tz : str, optional
         Time zone of naive timestamps (default: UTC). Aware timestamps keep
         their own zone.
@@ -236,6 +241,10 @@ class LogConfig:
         _check_str("time_column", self.time_column)
         _check_name("time_unit", self.time_unit, _TIME_UNITS)
         _check_str("time_format", self.time_format, optional=True)
+        if self.time_format is not None and "%" not in self.time_format:
+            raise _bad("time_format", self.time_format, "expected a strftime "
+                       "format such as '%m/%d/%Y %I:%M:%S %p' or "
+                       "'%d.%m.%Y %H:%M:%S'")
         _check_tz("tz", self.tz)
         _check_name("layout", self.layout, _LAYOUTS)
         for key in ("tag_column", "value_column", "quality_column"):

@@ -53,6 +53,14 @@ class LogData:
     offset_s : float
         Time [s] of ``time_s[0]`` since the first sample of the original
         record (non-zero for :meth:`segment` results).
+    time_format : str or None
+        The strftime format the text timestamps were read in (the one
+        configured, or the locale style detected); None for ISO 8601 text,
+        numbers and typed timestamps. A chunked reader keeps it for the
+        chunks after the first.
+    units_from_headers : dict of str to str
+        Signal -> unit read from its column header (``Tp [degF]``), for the
+        signals whose unit ``[log] units`` does not give.
     """
 
     path: str | None
@@ -68,6 +76,8 @@ class LogData:
     resampled: bool = False
     sources: dict[str, str] = field(default_factory=dict)
     offset_s: float = 0.0
+    time_format: str | None = None
+    units_from_headers: dict[str, str] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.time_s)

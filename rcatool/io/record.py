@@ -24,7 +24,7 @@ from rcatool.io.logconfig import REQUIRED_SIGNALS, SIGNALS
 from rcatool.io.logdata import LogData
 from rcatool.io.times import Times, parse_time
 
-__all__ = ["build_record"]
+__all__ = ["build_record", "read_times"]
 
 
 def build_record(ctx: ReadContext, table: SourceTable, limits,
@@ -41,7 +41,9 @@ def build_record(ctx: ReadContext, table: SourceTable, limits,
     sources = {k: v for k, v in table.sources.items() if k in SIGNALS
                or k == "time"}
     return LogData(path=ctx.path, sha256=sha, rows=ctx.rows_total,
-                   warnings=ctx.warnings, sources=sources, **grid)
+                   warnings=ctx.warnings, sources=sources,
+                   time_format=ctx.time_format,
+                   units_from_headers=dict(ctx.header_units), **grid)
 
 
 def _valid_times(ctx: ReadContext, times: Times, row_of: np.ndarray,
@@ -59,18 +61,29 @@ def _valid_times(ctx: ReadContext, times: Times, row_of: np.ndarray,
     what = (f"{n_bad} of {n} time value(s) cannot be read ({examples}); first "
             f"at {ctx.where(first)}")
     if n_bad > ctx.cfg.max_bad_fraction * n:
+        fmt = ctx.time_format or ctx.cfg.time_format
         raise ctx.error(f"{what}; expected float seconds (time_unit "
                         f"{ctx.cfg.time_unit!r}) or ISO 8601 timestamps"
-                        + ("" if ctx.cfg.time_format is None else
-                           f" in format {ctx.cfg.time_format!r}"),
+                        + ("" if fmt is None else f" in format {fmt!r}"),
                         column="time", row=first)
     ctx.warn(f"time: {what}; these rows were dropped")
     return ok
 
 
 # -- wide ---------------------------------------------------------------------
+def read_times(ctx: ReadContext, table: SourceTable) -> Times:
+    """The parsed time column; a detected text format is noted in `ctx`."""
+    times = parse_time(ctx, table.columns["time"], table.sources["time"],
+                       table.row_of)
+    if times.format is not None and ctx.cfg.time_format is None:
+        ctx.warn(f"time: text timestamps read in format {times.format!r} "
+                 "(detected; set [log] time_format to read them otherwise)")
+    ctx.time_format = times.format
+    return times
+
+
 def _wide(ctx: ReadContext, table: SourceTable, limits) -> Aligned:
-    times = parse_time(ctx, table.columns["time"])
+    times = read_times(ctx, table)
     ok = _valid_times(ctx, times, table.row_of, table.columns["time"])
     rows = table.row_of[ok]
     t = times.seconds[ok]
@@ -134,7 +147,7 @@ def _long(ctx: ReadContext, table: SourceTable, limits) -> Aligned:
     wanted = _long_sources(ctx, tags)
     mapped = pc.fill_null(pc.is_in(tags, pa.array(list(wanted.values()))),
                           False).to_numpy(zero_copy_only=False)
-    times = parse_time(ctx, table.columns["time"])
+    times = read_times(ctx, table)
     ok = _valid_times(ctx, _sub_times(times, mapped), table.row_of[mapped],
                       table.columns["time"].filter(pa.array(mapped))).copy()
     ok_full = np.zeros(len(mapped), bool)

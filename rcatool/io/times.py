@@ -2,6 +2,10 @@
 
 The column may hold float seconds (or milliseconds), text numbers, ISO 8601
 or formatted text timestamps (naive or with offsets), or Arrow timestamps.
+Text in a given ``time_format`` is parsed in that format; without one, ISO
+8601 is tried, then the US and European styles of
+:mod:`rcatool.io.stampformats` (whose day/month order is decided from the
+data, or refused when the data cannot decide it).
 Naive timestamps are placed in the configured time zone; unreadable cells
 are NaN and marked, for the record builder to drop and report.
 """
@@ -18,6 +22,7 @@ import pyarrow.compute as pc
 from rcatool.io.context import ReadContext, first_line
 from rcatool.io.convert import (NUM_RX, is_number, is_text, plain, to_float,
                                 to_numpy)
+from rcatool.io.stampformats import NAT, detect_family, family_of, parse_family
 
 __all__ = ["Times", "parse_time"]
 
@@ -31,10 +36,16 @@ class Times:
     seconds: np.ndarray        # float64 [s] since `origin`, NaN if bad
     origin: pd.Timestamp | None  # tz-aware origin for timestamps
     text_bad: np.ndarray       # bool: unreadable non-empty cell
+    format: str | None = None  # strftime format text was read in (given or detected)
 
 
-def parse_time(ctx: ReadContext, arr: pa.ChunkedArray) -> Times:
-    """Parse a time column (numbers, text or Arrow timestamps)."""
+def parse_time(ctx: ReadContext, arr: pa.ChunkedArray, column: str = "time",
+               row_of: np.ndarray | None = None) -> Times:
+    """Parse a time column (numbers, text or Arrow timestamps).
+
+    ``column`` (the source column's name) and ``row_of`` (the data row of each
+    cell) only serve the messages of a refused day/month order.
+    """
     arr = plain(arr)
     typ = arr.type
     if pa.types.is_timestamp(typ) or pa.types.is_date(typ):
@@ -42,7 +53,7 @@ def parse_time(ctx: ReadContext, arr: pa.ChunkedArray) -> Times:
     if is_number(typ) or pa.types.is_null(typ):
         return _time_from_numbers(ctx, arr)
     if is_text(typ):
-        return _time_from_text(ctx, arr)
+        return _time_from_text(ctx, arr, column, row_of)
     raise ctx.error(f"time column has type {typ}; expected float seconds or "
                     "timestamps", column="time")
 
@@ -59,18 +70,21 @@ def _time_from_numbers(ctx: ReadContext, arr: pa.ChunkedArray,
     return Times(values, None, text_bad)
 
 
-def _time_from_text(ctx: ReadContext, arr: pa.ChunkedArray) -> Times:
+def _time_from_text(ctx: ReadContext, arr: pa.ChunkedArray, column: str,
+                    row_of) -> Times:
     if ctx.cfg.time_format is None and _looks_numeric(ctx, arr):
         values, empty, text = to_float(ctx, arr, "time")
         numeric = int(np.count_nonzero(~empty & ~text))
         if numeric and numeric >= np.count_nonzero(~empty) / 2:
             return _time_from_numbers(ctx, arr, values, text)
-    ns, tzinfo = _text_to_ns(ctx, arr)
+    ns, tzinfo, fmt = _text_to_ns(ctx, arr, column, row_of)
     empty = arr.is_null().to_numpy(zero_copy_only=False)
-    return _times_from_ns(ctx, ns, tzinfo, (ns == _NAT) & ~empty)
+    times = _times_from_ns(ctx, ns, tzinfo, (ns == _NAT) & ~empty)
+    times.format = fmt
+    return times
 
 
-_NAT = np.iinfo(np.int64).min
+_NAT = NAT
 
 
 def _looks_numeric(ctx: ReadContext, arr: pa.ChunkedArray) -> bool:
@@ -84,16 +98,25 @@ def _looks_numeric(ctx: ReadContext, arr: pa.ChunkedArray) -> bool:
     return (pc.sum(pc.cast(ok, pa.int64())).as_py() or 0) >= len(sample) / 2
 
 
-def _text_to_ns(ctx: ReadContext, arr: pa.ChunkedArray):
-    """Parse text timestamps -> (int64 ns with NaT sentinel, tz or None)."""
+def _text_to_ns(ctx: ReadContext, arr: pa.ChunkedArray, column: str, row_of):
+    """Parse text timestamps -> (int64 ns with NaT sentinel, tz or None, format).
+
+    The format is the one given, the locale style detected, or None (ISO 8601).
+    """
     fmt = ctx.cfg.time_format
+    family = family_of(fmt)
+    if family is not None:
+        return parse_family(arr, family), None, fmt
     if fmt is None:
         for typ in (pa.timestamp("ns"), pa.timestamp("ns", "UTC")):
             try:
                 stamps = pc.cast(arr, typ)
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
                 continue
-            return _stamps_to_ns(stamps), _text_zone(arr, typ.tz)
+            return _stamps_to_ns(stamps), _text_zone(arr, typ.tz), None
+        found = detect_family(ctx, arr, column, row_of)
+        if found is not None:
+            return found[1], None, found[0].format
     obj = arr.to_numpy(zero_copy_only=False)
     aware = fmt is None and _mostly_zoned(arr)
     try:
@@ -104,7 +127,7 @@ def _text_to_ns(ctx: ReadContext, arr: pa.ChunkedArray):
                                 utc=True)
     index = pd.DatetimeIndex(parsed)
     tzinfo = _text_zone(arr, "UTC") if index.tz is not None else None
-    return index.as_unit("ns").asi8.copy(), tzinfo
+    return index.as_unit("ns").asi8.copy(), tzinfo, fmt
 
 
 def _mostly_zoned(arr: pa.ChunkedArray) -> bool:

@@ -18,7 +18,9 @@ pressure       ``%`` (percent of the command span)    p0 + x / 100 * (p100 - p0)
 =============  =====================================  ===========================
 
 A few spellings are accepted as aliases (case-insensitive): ``C``, ``°C``,
-``celsius``, ``kelvin``, ``F``, ``°F``, ``fahrenheit``, ``percent``.
+``celsius``, ``kelvin``, ``F``, ``°F``, ``fahrenheit``, ``percent``, ``pct``.
+Column headers that carry a unit (``TI-101.PV [degF]``) are read with the same
+table (:mod:`rcatool.io.headers`).
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ _ALIASES = {
     "deg c": "degC", "k": "K", "kelvin": "K", "degf": "degF", "f": "degF",
     "°f": "degF", "fahrenheit": "degF", "deg f": "degF", "pa": "Pa",
     "kpa": "kPa", "bar": "bar", "mpa": "MPa", "psi": "psi", "%": "%",
-    "percent": "%",
+    "percent": "%", "pct": "%",
 }
 
 
