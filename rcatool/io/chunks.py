@@ -7,15 +7,18 @@ sample. Consecutive files (``--concat``) are one record; a jump in time
 between chunks larger than the sampling period starts a new segment (the
 engine restarts its states there, as at a gap inside one chunk).
 
-Only the wide layout is streamed (one column per signal); a long
-(historian tag/value) layout needs the whole file to pivot, so it is read in
-memory by ``rcatool diagnose`` instead.
+A long (historian ``tag, time, value[, quality]``) file is streamed too: its
+blocks of rows are pivoted onto the time grid by
+:class:`rcatool.io.longstream.LongStream`, which carries the partial last time
+step and each tag's last samples across block edges, so the chunks equal the
+whole-file read. Its rows must be in time order.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import math
 import os
 import threading
@@ -31,8 +34,12 @@ import pyarrow.parquet as pq
 
 from rcatool.jit import njit
 from rcatool.errors import InputError
+from rcatool.io.columns import resolve_columns
+from rcatool.io.context import ReadContext
 from rcatool.io.logdata import LogData
+from rcatool.io.longstream import LongPiece, LongStream
 from rcatool.io.reader import read_log
+from rcatool.io.sniff import format_of
 from rcatool.io.units import PLAUSIBLE_DEGC
 from rcatool.io.logconfig import LogConfig
 
@@ -103,8 +110,16 @@ class RecordReader:
         hashes = _Hasher(self.paths)
         try:
             for path in self.paths:
+                tables = _merge_small(_frames(path, self.chunk_rows, self.config))
+                first = next(tables, None)
+                if first is None:
+                    continue
+                tables = itertools.chain([first], tables)
+                if self._is_long(path, first):
+                    yield from self._long_chunks(path, tables)
+                    continue
                 row = 0
-                for table in _merge_small(_frames(path, self.chunk_rows, self.config)):
+                for table in tables:
                     if table.num_rows == 0:
                         continue
                     yield self._chunk(path, row, table)
@@ -112,6 +127,37 @@ class RecordReader:
             self.sha256.update(hashes.result())
         finally:
             hashes.cancel()
+
+    def _is_long(self, path: str, table: pa.Table) -> bool:
+        """True when the file is in the long layout (configured, or found in its header)."""
+        if self.config.layout != "auto":
+            return self.config.layout == "long"
+        ctx = ReadContext(self.config, path, format_of(path))
+        return resolve_columns(ctx, [str(n) for n in table.column_names])[0] == "long"
+
+    def _long_chunks(self, path: str, tables) -> Iterator[Chunk]:
+        """The chunks of a long-layout file, pivoted block by block (rcatool.io.longstream)."""
+        cfg = self.config if self.tz is None else dataclasses.replace(self.config, tz=self.tz)
+        stream = LongStream(cfg, path, format_of(path), self.pc_limits)
+        row, held = 1, None
+        for table in itertools.chain(tables, [None]):
+            if held is not None:
+                for piece in stream.feed(held, row, last=table is None):
+                    yield self._long_chunk(path, row - 1, piece)
+                row += held.num_rows
+            held = table
+
+    def _long_chunk(self, path: str, row: int, piece: LongPiece) -> Chunk:
+        log = piece.log
+        if log.t0 is not None:
+            if self.t0 is None:
+                self.t0 = log.t0
+            start = float((log.t0 - self.t0).total_seconds())
+        else:
+            if self._first_time is None:
+                self._first_time = piece.first_time
+            start = piece.first_time - self._first_time
+        return self._accept(path, row, log.rows, log, start)
 
     def _chunk(self, path: str, row: int, table: pa.Table) -> Chunk:
         fast = self._fast(table)
@@ -201,6 +247,13 @@ class RecordReader:
             where = f"in rows {row + 1}-{row + len(frame)}: " if exc.row is None and row else ""
             raise InputError(where + exc.reason, path=path, column=exc.column,
                              row=None if exc.row is None else exc.row + row) from None
+        chunk = self._accept(path, row, len(frame), log, None, frame)
+        self._remember(log, frame)
+        return chunk
+
+    def _accept(self, path: str, row: int, n_rows: int, log: LogData, start: float | None,
+                frame: pd.DataFrame | None = None) -> Chunk:
+        """Place a chunk read by a full reader on the record axis (gaps, period check)."""
         self._adopt(log)
         self.rows += log.rows
         for w in log.warnings:
@@ -211,11 +264,12 @@ class RecordReader:
         if self.dt is None:
             self.dt = log.dt
         elif abs(log.dt - self.dt) > 1e-9 * self.dt:
-            raise InputError(f"rows {row + 1}-{row + len(frame)}: sampling period "
+            raise InputError(f"rows {row + 1}-{row + n_rows}: sampling period "
                              f"{log.dt:g} s differs from the record's {self.dt:g} s "
                              "(a streamed record needs one period; resample it first)",
                              path=path)
-        start = self._start_s(log, frame)
+        if start is None:
+            start = self._start_s(log, frame)
         new = self._next_s is None or abs(start - self._next_s) > 0.5 * self.dt
         if new and self._next_s is not None:
             if start < self._next_s - 0.5 * self.dt:
@@ -224,7 +278,6 @@ class RecordReader:
                                  "out of order or overlapping?)", path=path)
             self.gaps.append((self._next_s - self.dt, start))
         self._next_s = start + len(log) * self.dt
-        self._remember(log, frame)
         return Chunk(start_s=start, log=log, new_segment=new, path=path, first_row=row)
 
     def _start_s(self, log: LogData, frame: pd.DataFrame) -> float:

@@ -16,7 +16,11 @@ import pandas as pd
 from rcatool.io.context import ReadContext
 from rcatool.io.logconfig import COMMANDS
 
-__all__ = ["JITTER_TOL", "Aligned", "to_grid"]
+__all__ = ["JITTER_TOL", "Aligned", "to_grid", "fit_grid", "round_dt",
+           "gap_limit", "interp_linear", "hold_previous", "RESAMPLE_EPS"]
+
+#: Tolerance [fraction of dt] of the grid range of a resampled segment.
+RESAMPLE_EPS = 1e-6
 
 #: Largest timestamp jitter [fraction of dt] still snapped onto the grid.
 JITTER_TOL = 0.1
@@ -45,18 +49,18 @@ def to_grid(ctx: ReadContext, al: Aligned) -> dict:
         al.origin + pd.Timedelta(int(round(al.t[0] * 1e9)), unit="ns")
     steps = np.diff(t)
     dt0 = ctx.cfg.dt_s or float(np.median(steps))
-    max_gap = _gap_limit(ctx, dt0)
+    max_gap = gap_limit(ctx, dt0)
     gap_at = np.flatnonzero(steps > max_gap)
     starts, ends = np.r_[0, gap_at + 1], np.r_[gap_at, n - 1]
     inside = np.ones(n - 1, bool)
     inside[gap_at] = False
     _check_span(ctx, t, dt0, n)
-    dt, k, jitter = _fit_grid(t, steps, dt0, inside, ctx.cfg.dt_s is not None)
+    dt, k, jitter = fit_grid(t, steps, dt0, inside, ctx.cfg.dt_s is not None)
     if k is not None:
         signals, segments, size = _place(al, k, starts, ends)
         _warn_jitter(ctx, jitter, dt)
     else:
-        dt = _round_dt(dt0)
+        dt = round_dt(dt0)
         signals, segments, size = _resample(al, t, dt, starts, ends)
         _warn_resampled(ctx, steps[inside], dt)
     time_s = np.arange(size, dtype=np.float64) * dt
@@ -67,7 +71,7 @@ def to_grid(ctx: ReadContext, al: Aligned) -> dict:
                 t0=origin, dt=dt, resampled=k is None)
 
 
-def _fit_grid(t, steps, dt0, inside, forced: bool):
+def fit_grid(t, steps, dt0, inside, forced: bool):
     """Fit a uniform grid to regular samples.
 
     Returns ``(dt, k, jitter)`` with grid index `k` of every sample and the
@@ -99,13 +103,13 @@ def _nice_periods(dt: float) -> list[float]:
     return out + [dt]
 
 
-def _round_dt(dt: float) -> float:
+def round_dt(dt: float) -> float:
     rounded = round(dt, 6)
     return rounded if rounded > 0 and abs(rounded - dt) <= 1e-6 * dt + 1e-9 \
         else dt
 
 
-def _gap_limit(ctx: ReadContext, dt: float) -> float:
+def gap_limit(ctx: ReadContext, dt: float) -> float:
     max_gap = ctx.cfg.max_gap_s
     if max_gap is None:
         return max(5.0, 20.0 * dt)
@@ -140,7 +144,7 @@ def _place(al: Aligned, k: np.ndarray, starts, ends):
 
 
 def _resample(al: Aligned, t, dt, starts, ends) -> dict:
-    eps = 1e-6
+    eps = RESAMPLE_EPS
     ranges = []
     for s, e in zip(starts, ends):
         lo = int(np.ceil(t[s] / dt - eps))
@@ -156,13 +160,13 @@ def _resample(al: Aligned, t, dt, starts, ends) -> dict:
             if al.present is not None:
                 m = al.present[name][s:e + 1]
                 x, y = x[m], y[m]
-            fill = _hold if name in COMMANDS else _linear
+            fill = hold_previous if name in COMMANDS else interp_linear
             signals[name][lo:hi] = fill(x, y, grid)
     segments = [(lo, hi) for _, _, lo, hi in ranges]
     return signals, segments, size
 
 
-def _linear(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:
+def interp_linear(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """Linear interpolation; NaN outside [x0, xn] and next to NaN samples."""
     out = np.full(len(grid), np.nan)
     if len(x) == 0:
@@ -177,7 +181,7 @@ def _linear(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return out
 
 
-def _hold(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:
+def hold_previous(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """Previous-value hold; NaN before the first sample."""
     out = np.full(len(grid), np.nan)
     if len(x) == 0:

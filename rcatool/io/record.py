@@ -24,7 +24,8 @@ from rcatool.io.logconfig import REQUIRED_SIGNALS, SIGNALS
 from rcatool.io.logdata import LogData
 from rcatool.io.times import Times, parse_time
 
-__all__ = ["build_record", "read_times"]
+__all__ = ["build_record", "read_times", "long_tags", "long_sources",
+           "long_series", "mapped_rows", "union_series"]
 
 
 def build_record(ctx: ReadContext, table: SourceTable, limits,
@@ -140,14 +141,36 @@ def _dedup(ctx: ReadContext, t, values, rows, label: str):
 
 # -- long ---------------------------------------------------------------------
 def _long(ctx: ReadContext, table: SourceTable, limits) -> Aligned:
+    tags = long_tags(table)
+    wanted = long_sources(ctx, tags)
+    times = read_times(ctx, table)
+    series = long_series(ctx, table, limits, tags, wanted, times)
+    return union_series(series, times.origin)
+
+
+def long_tags(table: SourceTable) -> pa.ChunkedArray:
+    """The tag column of a long-layout table as stripped text."""
     tags = plain(table.columns["tag"])
     if not is_text(tags.type):
         tags = tags.cast(pa.string())
-    tags = pc.utf8_trim_whitespace(tags)
-    wanted = _long_sources(ctx, tags)
-    mapped = pc.fill_null(pc.is_in(tags, pa.array(list(wanted.values()))),
-                          False).to_numpy(zero_copy_only=False)
-    times = read_times(ctx, table)
+    return pc.utf8_trim_whitespace(tags)
+
+
+def mapped_rows(tags: pa.ChunkedArray, wanted: dict[str, str]) -> np.ndarray:
+    """Mask of the rows whose tag is one of the `wanted` (signal -> tag) tags."""
+    return pc.fill_null(pc.is_in(tags, pa.array(list(wanted.values()))),
+                        False).to_numpy(zero_copy_only=False)
+
+
+def long_series(ctx: ReadContext, table: SourceTable, limits,
+                tags: pa.ChunkedArray, wanted: dict[str, str],
+                times: Times) -> dict:
+    """Per signal, its cleaned samples ``(t, values)`` sorted by time, duplicates dropped.
+
+    Rows with unreadable times are dropped (refused beyond max_bad_fraction),
+    bad quality flags set missing; ``t`` is ``times.seconds`` of the rows kept.
+    """
+    mapped = mapped_rows(tags, wanted)
     ok = _valid_times(ctx, _sub_times(times, mapped), table.row_of[mapped],
                       table.columns["time"].filter(pa.array(mapped))).copy()
     ok_full = np.zeros(len(mapped), bool)
@@ -160,14 +183,20 @@ def _long(ctx: ReadContext, table: SourceTable, limits) -> Aligned:
         s = _long_series(ctx, name, tag, table, sel, times, bad_q, limits)
         if s is not None:
             series[name] = s
-    return _union(series, times.origin)
+    return series
 
 
 def _sub_times(times: Times, mask: np.ndarray) -> Times:
     return Times(times.seconds[mask], times.origin, times.text_bad[mask])
 
 
-def _long_sources(ctx: ReadContext, tags: pa.ChunkedArray) -> dict[str, str]:
+def long_sources(ctx: ReadContext, tags: pa.ChunkedArray,
+                 require: bool = True) -> dict[str, str]:
+    """Signal -> tag of every signal whose tag the table has.
+
+    A required (or explicitly mapped) signal whose tag is absent is refused,
+    naming the closest tags, unless ``require`` is False.
+    """
     available = [t for t in pc.unique(tags).to_pylist() if t is not None]
     wanted, missing = {}, []
     for name in SIGNALS:
@@ -176,7 +205,7 @@ def _long_sources(ctx: ReadContext, tags: pa.ChunkedArray) -> dict[str, str]:
             wanted[name] = tag
         elif name in REQUIRED_SIGNALS or name in ctx.cfg.mapping:
             missing.append((name, tag))
-    if missing:
+    if missing and require:
         raise _missing_tags(ctx, missing, available, set(wanted.values()))
     unused = len(available) - len(wanted)
     if unused:
@@ -228,7 +257,8 @@ def _long_series(ctx, name, tag, table, sel, times, bad_q, limits):
     return t, values[name]
 
 
-def _union(series: dict, origin) -> Aligned:
+def union_series(series: dict, origin) -> Aligned:
+    """The signals' samples on the union of their times (NaN where not sampled)."""
     if not series:
         return Aligned(np.zeros(0), {}, {}, origin)
     t = np.unique(np.concatenate([s[0] for s in series.values()]))

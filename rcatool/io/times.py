@@ -37,6 +37,7 @@ class Times:
     origin: pd.Timestamp | None  # tz-aware origin for timestamps
     text_bad: np.ndarray       # bool: unreadable non-empty cell
     format: str | None = None  # strftime format text was read in (given or detected)
+    ns: np.ndarray | None = None  # int64 UTC ns of timestamps (NaT sentinel); None for numbers
 
 
 def parse_time(ctx: ReadContext, arr: pa.ChunkedArray, column: str = "time",
@@ -179,7 +180,7 @@ def _times_from_ns(ctx: ReadContext, ns: np.ndarray, tzinfo,
     origin_ns = int(ns[valid].min())
     seconds[valid] = (ns[valid] - origin_ns) / 1e9
     origin = pd.Timestamp(origin_ns, unit="ns", tz="UTC").tz_convert(tzinfo)
-    return Times(seconds, origin, text_bad)
+    return Times(seconds, origin, text_bad, ns=ns)
 
 
 def _localize(ctx: ReadContext, ns: np.ndarray, valid: np.ndarray):
