@@ -399,7 +399,7 @@ def _frames(path: str, chunk_rows: int, cfg: LogConfig) -> Iterator[pa.Table]:
                 yield pa.Table.from_batches([batch])
             return
         if low.endswith((".csv", ".csv.gz", ".txt")):
-            read = pacsv.ReadOptions(block_size=max(1 << 20, chunk_rows * 60),
+            read = pacsv.ReadOptions(block_size=min(max(1 << 20, chunk_rows * 60), 1 << 30),
                                      skip_rows=cfg.skip_rows)
             parse = pacsv.ParseOptions(delimiter=cfg.delimiter or ",")
             conv = pacsv.ConvertOptions(strings_can_be_null=True)
