@@ -73,7 +73,7 @@ def true_plant(seed: int, characteristic: str, lag: tuple[float, float]):
     return dataclasses.replace(plant, valves=tuple(valves))
 
 
-def _loop(rng, plant, duration: float) -> dict:
+def loop_fields(rng, plant, duration: float) -> dict:
     """Closed-loop fields of a Scenario: PI on Tp, set-point steps, operator moves on pc1."""
     proc = plant.process
     fp, fu = (float(valve_flow(v.travel_nominal, v)) for v in plant.valves)
@@ -111,7 +111,7 @@ def cases(stratum: str, seeds: int, draw_fault):
             for k in range(2):
                 ps = 9000 + 10 * seed + k
                 plant = true_plant(ps, "linear", (0.3, 1.5))
-                scen = Scenario(duration=HEALTHY_S, **common, **_loop(rng, plant, HEALTHY_S))
+                scen = Scenario(duration=HEALTHY_S, **common, **loop_fields(rng, plant, HEALTHY_S))
                 yield stratum, f"{stratum}/{seed}/{k}", scen, \
                     {"real": ps, "char": "linear", "lag": (0.3, 1.5), "calibrate_first": cal}
             continue
@@ -141,16 +141,22 @@ def cases(stratum: str, seeds: int, draw_fault):
             t0 = float(rng.uniform(290.0, 310.0))
             f = _stiction(rng, plant, valve, t0, ramp) if cause == "stiction" else \
                 draw_fault(rng, valve, cause, t0, plant)
-            extra = _loop(rng, plant, FAULTY_S) if loop else {"excitation": "steps"}
+            extra = loop_fields(rng, plant, FAULTY_S) if loop else {"excitation": "steps"}
             scen = Scenario(duration=FAULTY_S, faults=(f,), **common, **extra)
             label = f"{stratum}/{char}/{'closed' if loop else 'open'}/{valve}/{cause}/{seed}"
             yield stratum, label, scen, {"real": ps, "char": char, "lag": lag,
                                          "calibrate_first": cal}
 
 
-def simulate_case(scen: Scenario, opts: dict):
+def simulate_case(scen: Scenario, opts: dict, export=None):
     """(simulation, plant to diagnose with or None for the declared one + self-calibration,
-    declared plant) of a real-family item."""
+    declared plant) of a real-family item.
+
+    ``export``: optional ``f(simulation) -> log`` (a DataFrame or path ``calibrate``
+    reads) applied to the separate healthy log before calibrating on it, so that a
+    family whose logs reach the diagnosis through another path (a historian export)
+    calibrates on what that path delivers too; default the simulated log itself.
+    """
     plant = true_plant(opts["real"], opts["char"], opts["lag"])
     n = int(round(scen.duration * scen.rate)) + 1
     rng = np.random.default_rng(opts["real"])
@@ -166,5 +172,6 @@ def simulate_case(scen: Scenario, opts: dict):
     m = int(round(CALIBRATION_S * scen.rate)) + 1
     h_inlet = wandering_inlet(m, 1.0 / scen.rate, plant.process.Tpi, plant.process.Tui, amp,
                               900.0, np.random.default_rng(opts["real"] + 1))
-    cal = calibrate(simulate(healthy, plant, inlet=h_inlet).log, declared)
+    h_sim = simulate(healthy, plant, inlet=h_inlet)
+    cal = calibrate(h_sim.log if export is None else export(h_sim), declared)
     return sim, cal.plant, declared

@@ -29,7 +29,11 @@ calibrated plant, as below), ``mismatch-self`` (the
 and ``mismatch-cal`` (the same faults, diagnosed with a plant calibrated by
 ``rcatool.engine.calibrate`` on a separate healthy 15-minute log of the same plant).
 The ``real-*`` strata (closed loop, dry friction, stiction, valve characteristics,
-thermowell lags; each also ``-cal``) are described in ``benchmarks/real_family.py``.
+thermowell lags; each also ``-cal``) are described in ``benchmarks/real_family.py``,
+the ``hist-*`` strata (the same plants through a historian's swinging-door
+compression and export: ``hist-1s``, ``hist-5s``, ``hist-10s``, ``hist-long``; each
+also ``-cal``) in ``benchmarks/historian_family.py``. The scores of every log are
+taken against the 10-Hz truth (onsets, command moves), whatever the log diagnosed.
 """
 
 from __future__ import annotations
@@ -51,7 +55,8 @@ from rcatool.model.faults import CAUSE_IDS  # noqa: E402
 from rcatool.engine.api import diagnose  # noqa: E402
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate  # noqa: E402
 
-import real_family  # noqa: E402  (benchmarks/ is on the path when this script runs)
+import historian_family  # noqa: E402  (benchmarks/ is on the path when this script runs)
+import real_family  # noqa: E402
 
 NOISE_KINDS = ("white", "ar2")
 EXCITATIONS = ("constant", "steps", "prbs", "sine")
@@ -77,6 +82,9 @@ def cases(stratum: str, seeds: int, quick: bool):
     """Yield (stratum, label, scenario[, options]) items."""
     if stratum.startswith("real-"):
         yield from real_family.cases(stratum, seeds, draw_fault)
+        return
+    if stratum.startswith("hist-"):
+        yield from historian_family.cases(stratum, seeds, draw_fault)
         return
     for seed in range(seeds):
         rng = np.random.default_rng(1000 + seed)
@@ -167,7 +175,10 @@ def score_one(item):
     stratum, label, scen = item[:3]
     opts = item[3] if len(item) > 3 else {}
     plant_used = None
-    if "real" in opts:
+    log = None
+    if "historian" in opts:
+        sim, plant_used, log = historian_family.simulate_case(scen, opts)
+    elif "real" in opts:
         sim, plant_used, _ = real_family.simulate_case(scen, opts)
     elif "mismatch" in opts:
         true_plant, inlet = _mismatched(scen, opts["mismatch"])
@@ -182,7 +193,8 @@ def score_one(item):
     t0 = time.perf_counter()
     cal = stratum.endswith("-self") or (OPTIONS["self_calibrate"] and not stratum.endswith("-cal")
                                         and stratum != "mismatch-healthy")
-    d = diagnose(sim.log, plant_used, calibrate=cal, drift_model=OPTIONS["drift_model"])
+    d = diagnose(sim.log if log is None else log, plant_used, calibrate=cal,
+                 drift_model=OPTIONS["drift_model"])
     cpu = time.perf_counter() - t0
     rows = []
     faults = {f.valve: f for f in scen.faults}
@@ -233,7 +245,8 @@ def summarise(rows):
     order = ["case-a", "case-b", "healthy", "moving", "constant", "incipient",
              "mismatch-healthy", "mismatch-healthy-self", "mismatch-healthy-cal",
              "mismatch-self", "mismatch-cal"] + [
-                 s + c for s in real_family.STRATA for c in ("", "-cal")]
+                 s + c for s in (*real_family.STRATA, *historian_family.STRATA)
+                 for c in ("", "-cal")]
     strata = sorted({r["stratum"] for r in rows},
                     key=lambda s: order.index(s) if s in order else 99)
     for s in strata:

@@ -26,10 +26,10 @@ __all__ = ["swinging_door", "exception_filter", "interpolated_export", "estimate
            "DeviationEstimate", "KNOT_TOL"]
 
 #: Relative size of a second difference still taken for zero (a sample on the line
-#: through its neighbours) in an interpolated export: float64 rounding and CSV
-#: round-tripping leave ~1e-15 of the value; 1e-9 of the value's scale is far above that
-#: and far below any compression deviation.
-KNOT_TOL = 1e-9
+#: through its neighbours) in an interpolated export: float64 rounding leaves ~1e-15 of
+#: the value, a CSV written with 10 significant digits (rcatool simulate's) up to 2e-10;
+#: 1e-8 of the value's scale is above both and far below any compression deviation.
+KNOT_TOL = 1e-8
 
 
 @njit(cache=True)
@@ -257,13 +257,17 @@ def estimate_deviation(t, y, *, scan: float | None = None, strict: bool = True,
     which approaches ``d`` from above as the constraints multiply. It needs a
     tag archived often, i.e. noise comparable to the deviation: on 10-Hz
     temperatures with 0.01 degC white noise, deviations of 0.01 and 0.02 degC
-    are found within +5 % (strict door) and +10 % (textbook door), never below (tests/test_compression.py). A deviation several
+    are found within +5 % (strict door) and +25 % (textbook door: it keeps
+    fewer points one scan apart), never below, on 300-s logs
+    (tests/test_compression.py). A deviation several
     times the noise leaves the segments long and their ends hidden, and the
     archive alone cannot tell it from a smaller one on quieter data: with fewer
     than ``min_evidence`` constraints the estimate is NaN (``identifiable``
     False). A regular export coarser than the scan hides the knots between its
-    samples and is not identifiable either; its knots are used only when they
-    are archived points (export period = scan period).
+    samples and is not identifiable either: give ``scan`` (no two of its samples
+    are then one scan apart, and the estimate is NaN); its knots are archived
+    points only when the export period is the scan period. An exception test
+    before the door (``swinging_door(exception=...)``) voids the constraints.
     """
     t, y = _checked(t, y, 0.0, "the deviation")
     if t.size >= 3:
