@@ -257,9 +257,10 @@ def estimate_deviation(t, y, *, scan: float | None = None, strict: bool = True,
     which approaches ``d`` from above as the constraints multiply. It needs a
     tag archived often, i.e. noise comparable to the deviation: on 10-Hz
     temperatures with 0.01 degC white noise, deviations of 0.01 and 0.02 degC
-    are found within +5 % (strict door) and +25 % (textbook door: it keeps
-    fewer points one scan apart), never below, on 300-s logs
-    (tests/test_compression.py). A deviation several
+    are found never below and at most 7 % above with the strict door; with
+    the textbook door, which keeps fewer points one scan apart, at most 4 %
+    above at 0.01 degC and up to 63 % above at 0.02 degC (300-s logs, six
+    seeds; tests/test_compression.py). A deviation several
     times the noise leaves the segments long and their ends hidden, and the
     archive alone cannot tell it from a smaller one on quieter data: with fewer
     than ``min_evidence`` constraints the estimate is NaN (``identifiable``
