@@ -31,6 +31,7 @@ import pytest
 
 from rcatool.engine.calibrate import Calibration, calibrate, self_calibrate
 from rcatool.errors import ConfigError
+from rcatool.model.friction import dead_band_percent
 from rcatool.model.plant import default_plant, load_plant
 from rcatool.model.simulate import (FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet,
                               write_simulation)
@@ -44,7 +45,9 @@ def _truth(true, sim) -> dict:
             "Cv_utility": true.valves[1].Cv, "Tpi": float(sim.truth["Tpi"].mean()),
             "Tui": float(sim.truth["Tui"].mean()), "sensor_tau": true.process.sensor_tau,
             "pc_offset_process": true.valves[0].pc_offset,
-            "pc_offset_utility": true.valves[1].pc_offset}
+            "pc_offset_utility": true.valves[1].pc_offset,
+            "dead_band_process": dead_band_percent(true.valves[0]),
+            "dead_band_utility": dead_band_percent(true.valves[1])}
 
 
 def _sim(seed, *, excitation="prbs", noise=0.03, kind="white", resolution=0.0, duration=600.0,

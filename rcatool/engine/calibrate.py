@@ -32,7 +32,17 @@ in for: a pressure-drop or spring change scales the flow as Cv does, a
 friction change lags the valve as the sensor lag does, but an offset moves the
 flow by the same amount at every command, which a moving command tells from a
 gain. Without it, a baseline that holds a leak is fitted as a wrong hA and Cv,
-and every later change is judged against that wrong model.
+and every later change is judged against that wrong model. Each valve's dry-friction
+dead band ``dead_band_process``, ``dead_band_utility`` [% of travel, ``2 Fc / k`` over the
+full travel; Fs keeps its ratio to Fc] (model notes §7): a data sheet rarely states it, a
+healthy valve has a few tenths of a percent, and a model without it misfits every
+command reversal; the moves identify it (the stem stops short by ``Fc / k``).
+
+:func:`calibrate` also checks each valve's declared characteristic
+(:func:`characteristic_findings`): refitted with each other characteristic, a clearly
+better fit is reported ("the flow gain varies with travel as an equal-percentage valve
+would; the plant file says linear"). The self-calibration does not (it is a short
+baseline, and the check costs a refit per alternative).
 
 Noise and uncertainty: a first fit weights each fluid by a difference-based
 noise level; the residual of that fit gives each fluid's noise model (AR
@@ -106,11 +116,14 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from rcatool.errors import ConfigError, InputError
+from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
+                                    dead_band_percent, faulty_friction, friction_ratio)
 from rcatool.model.plant import DATASHEET_SD, Plant, default_plant, load_plant, plant_to_toml
 from rcatool.signal.noise import robust_spread
 
 __all__ = ["Calibration", "calibrate", "self_calibrate", "PARAMETERS", "FIT_GROUPS",
-           "DEFAULT_FIT", "PRIOR_SD", "MAX_REL_STD", "MAX_CORR", "DRIFT_WARN_PCT"]
+           "DEFAULT_FIT", "PRIOR_SD", "MAX_REL_STD", "MAX_CORR", "DRIFT_WARN_PCT",
+           "valve_friction"]
 
 #: Fitted parameters, in the internal order: name -> (plant key, unit, meaning).
 PARAMETERS: dict[str, tuple[str, str, str]] = {
@@ -126,6 +139,12 @@ PARAMETERS: dict[str, tuple[str, str, str]] = {
                           "process-valve command offset (positioner zero error, or a leak)"),
     "pc_offset_utility": ("valves.utility.pc_offset", "Pa",
                           "utility-valve command offset (positioner zero error, or a leak)"),
+    "dead_band_process": ("valves.process.coulomb_friction", "%",
+                          "process-valve dry-friction dead band 2 Fc / k in % of travel (Fs "
+                          "keeps its ratio to Fc)"),
+    "dead_band_utility": ("valves.utility.coulomb_friction", "%",
+                          "utility-valve dry-friction dead band 2 Fc / k in % of travel (Fs "
+                          "keeps its ratio to Fc)"),
 }
 _NAMES = tuple(PARAMETERS)
 #: Names accepted in ``fit`` and the parameters they stand for.
@@ -137,8 +156,11 @@ FIT_GROUPS: dict[str, tuple[str, ...]] = {
     "pc_offset": ("pc_offset_process", "pc_offset_utility"),
     "pc_offset.process": ("pc_offset_process",), "pc_offset.utility": ("pc_offset_utility",),
     "pc_offset_process": ("pc_offset_process",), "pc_offset_utility": ("pc_offset_utility",),
+    "dead_band": ("dead_band_process", "dead_band_utility"),
+    "dead_band.process": ("dead_band_process",), "dead_band.utility": ("dead_band_utility",),
+    "dead_band_process": ("dead_band_process",), "dead_band_utility": ("dead_band_utility",),
 }
-DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau", "pc_offset")
+DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau", "pc_offset", "dead_band")
 
 #: Typical uncertainty of a nominal value before calibration: relative for hA (fouling) and
 #: Cv (data-sheet tolerance), K for the inlet temperatures, s for the sensor lag, a
@@ -147,7 +169,9 @@ PRIOR_SD: dict[str, float] = {"hA": DATASHEET_SD["hA"], "Cv_process": DATASHEET_
                               "Cv_utility": DATASHEET_SD["Cv"], "Tpi": DATASHEET_SD["inlet"],
                               "Tui": DATASHEET_SD["inlet"], "sensor_tau": DATASHEET_SD["sensor_tau"],
                               "pc_offset_process": DATASHEET_SD["pc_offset"],
-                              "pc_offset_utility": DATASHEET_SD["pc_offset"]}
+                              "pc_offset_utility": DATASHEET_SD["pc_offset"],
+                              "dead_band_process": DATASHEET_SD["dead_band"],
+                              "dead_band_utility": DATASHEET_SD["dead_band"]}
 #: A parameter whose 1-sigma uncertainty from the data exceeds this fraction of its
 #: PRIOR_SD is not identifiable (the data would not even halve what is known already) ...
 MAX_REL_STD = 0.5
@@ -162,6 +186,8 @@ DRIFT_WARN_OFFSET_PCT = 3.0
 DRIFT_WARN_INLET_K = 2.0
 #: A fitted sensor lag above this [s] raises a warning.
 DRIFT_WARN_TAU_S = 3.0
+#: Largest dead band the fit may reach [% of travel] (beyond it the stem barely moves).
+_DEAD_BAND_MAX = 20.0
 #: Replay integration step [s] (exact valve + RK4; at 50 ms the replayed readings of the
 #: pilot differ from the 2 ms simulator by < 1e-5 K, far below any sensor noise).
 REPLAY_STEP_S = 0.05
@@ -270,7 +296,7 @@ class Calibration:
             std = "-" if p["std"] is None else _fmt(p["std"])
             if p["drift_pct"] is not None:
                 drift = f"{p['drift_pct']:+.1f}%"
-            elif p["unit"] in ("degC", "s"):
+            elif p["unit"] in ("degC", "s", "%"):
                 drift = f"{p['drift']:+.3f}"
             else:
                 drift = "-"
@@ -407,10 +433,11 @@ def _make_windows(k: int, log, ranges: list[tuple[int, int]], burn_s: float,
 # Model and residuals
 # =========================================================================
 class _Problem:
-    """Output-error residuals of all windows as a function of the 6-vector theta.
+    """Output-error residuals of all windows as a function of the 10-vector theta.
 
-    theta = [hA/hA0, Cv1/Cv1_0, Cv2/Cv2_0, Tpi, Tui, sensor_tau, off1, off2], off_i
-    valve i's command offset as a fraction of its nominal command.
+    theta = [hA/hA0, Cv1/Cv1_0, Cv2/Cv2_0, Tpi, Tui, sensor_tau, off1, off2, db1, db2],
+    off_i valve i's command offset as a fraction of its nominal command, db_i its dry-friction
+    dead band ``2 Fc / k`` in % of travel (:func:`valve_friction`).
     """
 
     def __init__(self, plant: Plant, windows: list[_Window]):
@@ -418,7 +445,8 @@ class _Problem:
         self.windows = windows
         proc = plant.process
         self.theta0 = np.array([1.0, 1.0, 1.0, proc.Tpi, proc.Tui, proc.sensor_tau,
-                                *(v.pc_offset / v.pc_nominal for v in plant.valves)])
+                                *(v.pc_offset / v.pc_nominal for v in plant.valves),
+                                *(dead_band_percent(v) for v in plant.valves)])
         self.phi = [np.zeros(0), np.zeros(0)]
         self.sigma = np.array([_diff_noise(windows, 0), _diff_noise(windows, 1)])
         self.nfev = 0
@@ -430,7 +458,8 @@ class _Problem:
                                    Tpi=float(theta[3]), Tui=float(theta[4]),
                                    sensor_tau=_tau_eff(theta[5]))
         valves = tuple(dataclasses.replace(v, Cv=float(v.Cv * theta[1 + i]),
-                                           pc_offset=float(v.pc_nominal * theta[6 + i]))
+                                           pc_offset=float(v.pc_nominal * theta[6 + i]),
+                                           **valve_friction(v, theta[8 + i]))
                        for i, v in enumerate(p.valves))
         return dataclasses.replace(p, process=proc, valves=valves)
 
@@ -461,9 +490,11 @@ class _Problem:
         for j in range(2):
             if not w.logged[j]:
                 tin[:, j] = theta[3 + j]
-        valves = self.plant.valves
+        # the valves with theta's dead band (the characteristic as the plant has it)
+        valves = [dataclasses.replace(v, **valve_friction(v, theta[8 + i]))
+                  for i, v in enumerate(self.plant.valves)]
         # per valve [m, mu, k, Aa, flow gain, X_full, code, R, Fc, Fs, v_eps]
-        # (replay.VPAR_COLUMNS): the characteristic and the dry friction as the plant has them
+        # (replay.VPAR_COLUMNS)
         vpar = np.array([[v.m, v.mu, v.k, v.Aa, v.Cv * math.sqrt(v.dP / v.sg) * theta[1 + i],
                           *characteristic_args(v), *friction_args(v)]
                          for i, v in enumerate(valves)])
@@ -506,7 +537,7 @@ class _Problem:
         for c, i in enumerate(idx):
             h = _STEP[i]
             t = theta.copy()
-            if i == 5 and t[5] + h > _TAU_MAX:
+            if t[i] + h > _HI[i]:     # at an upper bound (the lag's, a dead band's): backward
                 h = -h
             t[i] += h
             J[:, c] = (self.residuals(t) - r0) / h
@@ -540,6 +571,17 @@ class _Problem:
         return out
 
 
+def valve_friction(valve, dead_band_pct: float) -> dict[str, float]:
+    """The dry friction giving ``valve`` a dead band of ``dead_band_pct`` [% of travel], as
+    ValveParams fields: ``Fc = k X_full dead_band / 200``
+    (:func:`rcatool.model.friction.coulomb_from_dead_band`), ``Fs`` in the valve's ratio Fs/Fc
+    (:func:`rcatool.model.friction.faulty_friction`: the change is a stiction change)."""
+    fc = coulomb_from_dead_band(valve, max(float(dead_band_pct), 0.0))
+    Fc, Fs = faulty_friction(valve.coulomb_friction, valve.static_friction,
+                             friction_ratio(valve), fc - valve.coulomb_friction)
+    return {"coulomb_friction": float(Fc), "static_friction": float(Fs)}
+
+
 def _tau_eff(tau: float) -> float:
     """Sensor lag actually replayed: 0 below TAU_MIN_S."""
     tau = float(tau)
@@ -547,7 +589,7 @@ def _tau_eff(tau: float) -> float:
 
 
 #: Finite-difference steps of theta's components.
-_STEP = np.array([1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4])
+_STEP = np.array([1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-2, 1e-2])
 
 
 def _joined(raw: list[np.ndarray], j: int) -> np.ndarray:
@@ -675,10 +717,12 @@ def _select(J: np.ndarray, cand: list[int], scale: np.ndarray, s2: float, max_co
 
 
 #: Tie-break of the removal (first = removed first).
-_DROP_ORDER = [7, 6, 5, 0, 4, 3, 2, 1]
+_DROP_ORDER = [9, 8, 7, 6, 5, 0, 4, 3, 2, 1]
 
 
 def _std_text(i: int, v: float) -> str:
+    if i >= 8:
+        return f"{v:.2g} % of travel" if math.isfinite(v) else "unbounded"
     if i < 3 or i >= 6:
         what = " of the nominal command" if i >= 6 else ""
         return f"{100 * v:.0f} %{what}" if math.isfinite(v) else "unbounded"
@@ -688,15 +732,16 @@ def _std_text(i: int, v: float) -> str:
 # =========================================================================
 # Fitting
 # =========================================================================
-_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, 0.0, -0.5, -0.5])
-_HI = np.array([5.0, 5.0, 5.0, np.inf, np.inf, _TAU_MAX, 0.5, 0.5])
-_XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3, 0.05, 0.05])
+_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, 0.0, -0.5, -0.5, 0.0, 0.0])
+_HI = np.array([5.0, 5.0, 5.0, np.inf, np.inf, _TAU_MAX, 0.5, 0.5, _DEAD_BAND_MAX,
+                _DEAD_BAND_MAX])
+_XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3, 0.05, 0.05, 0.3, 0.3])
 
 
 #: Weak prior of the first pass only (theta units: relative for hA and Cv, K, s, fraction
-#: of the nominal command): keeps the first fit finite along directions the data do not
-#: determine; the final fit has none.
-_PRIOR_SD = np.array([0.25, 0.25, 0.25, 2.0, 2.0, 1.0, 0.25, 0.25])
+#: of the nominal command, % of travel): keeps the first fit finite along directions the
+#: data do not determine; the final fit has none.
+_PRIOR_SD = np.array([0.25, 0.25, 0.25, 2.0, 2.0, 1.0, 0.25, 0.25, 2.0, 2.0])
 
 
 def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
@@ -967,7 +1012,8 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
     return _calibrate_windows(plant, wins, names, prov, notes, max_rel_std=max_rel_std,
                               max_corr=max_corr, drift_warn_pct=drift_warn_pct,
                               allow_conditional=allow_conditional, max_nfev=max_nfev,
-                              prior_sd=prior_sd, method_note=method_note)
+                              prior_sd=prior_sd, method_note=method_note,
+                              check_characteristic=True)
 
 
 def self_calibrate(log, plant: Plant, window: tuple[int, int], *,
@@ -1006,7 +1052,8 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
                        notes: list[str], *, max_rel_std: float, max_corr: float,
                        drift_warn_pct: float, allow_conditional: bool, max_nfev: int,
                        rounds: int = 3, prior_sd: dict[str, float] | None = None,
-                       map_fit: bool = False, method_note: str | None = None) -> Calibration:
+                       map_fit: bool = False, method_note: str | None = None,
+                       check_characteristic: bool = False) -> Calibration:
     if not wins:
         raise InputError("calibrate: no usable window (each needs at least "
                          f"{MIN_WINDOW_S:g} s of valid commands and temperatures)")
@@ -1078,11 +1125,11 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
     v0, v1 = plant.valves
     f0, f1 = fitted_plant.valves
     nominal = [base.hA, v0.Cv, v1.Cv, base.Tpi, base.Tui, base.sensor_tau, v0.pc_offset,
-               v1.pc_offset]
+               v1.pc_offset, dead_band_percent(v0), dead_band_percent(v1)]
     value = [fitted_plant.process.hA, f0.Cv, f1.Cv, fitted_plant.process.Tpi,
              fitted_plant.process.Tui, fitted_plant.process.sensor_tau, f0.pc_offset,
-             f1.pc_offset]
-    scale = [base.hA, v0.Cv, v1.Cv, 1.0, 1.0, 1.0, v0.pc_nominal, v1.pc_nominal]
+             f1.pc_offset, dead_band_percent(f0), dead_band_percent(f1)]
+    scale = [base.hA, v0.Cv, v1.Cv, 1.0, 1.0, 1.0, v0.pc_nominal, v1.pc_nominal, 1.0, 1.0]
     params = []
     for i, nm in enumerate(_NAMES):
         key, unit, _ = PARAMETERS[nm]
@@ -1091,7 +1138,7 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
         pct = None
         if i < 3 or (i == 5 and nominal[i] > 0):
             pct = float(100.0 * drift / nominal[i])
-        elif i >= 6:    # an offset: in % of the valve's nominal command
+        elif 6 <= i < 8:    # an offset: in % of the valve's nominal command
             pct = float(100.0 * drift / scale[i])
         params.append({
             "name": nm, "key": key, "unit": unit, "nominal": float(nominal[i]),
@@ -1103,6 +1150,8 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
             "status": status[i], "drift": float(drift), "drift_pct": pct,
             "reason": reasons[i]})
     warn = _drift_warnings(params, drift_warn_pct)
+    if check_characteristic:
+        warn += characteristic_findings(prob, theta, kept, max_nfev)
     noise = prob.noise_summary(theta)
     win_list = [{"source": w.source, "start_s": w.t0, "stop_s": w.t1} for w in wins]
     table = _calibration_table(params, noise, warn, prov, win_list, n_ok // 2, method_note)
@@ -1110,6 +1159,61 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
     return Calibration(plant=fitted_plant, nominal=plant, parameters=params, noise=noise,
                        drift_warnings=warn, warnings=notes, sources=prov, windows=win_list,
                        samples=n_ok // 2)
+
+
+#: A characteristic other than the declared one must fit better by this much [chi-square
+#: units, the chi2(1) quantile at 1 - 1e-3] before the calibration says the data contradict
+#: the plant file (one alternative compared at a time).
+CHARACTERISTIC_EVIDENCE = 10.83
+#: ... and a valve's commands must span this fraction of its nominal command for the
+#: comparison to mean anything (the characteristic is the gain's variation with travel).
+CHARACTERISTIC_MIN_SPAN = 0.05
+
+
+def characteristic_findings(prob: _Problem, theta: np.ndarray, kept: list[int],
+                            max_nfev: int) -> list[str]:
+    """Whether the data contradict a valve's declared characteristic (model notes §7).
+
+    For each valve whose commands span CHARACTERISTIC_MIN_SPAN of its nominal command, the
+    calibration is refitted (the same identifiable set, started at its result, the same noise
+    model) with each other characteristic for that valve, its Cv re-sized so that the nominal
+    command gives the declared valve's nominal flow. The whitened residual sum of squares is
+    ``-2 ln L`` up to a constant (module doc), so ``G = (J_declared - J_alt) / s^2``, ``s^2``
+    the declared fit's mean square, is the likelihood-ratio evidence for the alternative; when
+    the best alternative's reaches CHARACTERISTIC_EVIDENCE the finding says so ("the flow
+    gain varies with travel as an equal-percentage valve would; the plant file says
+    linear"). Returns the findings (plain sentences).
+    """
+    from rcatool.model.plant import CHARACTERISTICS
+    r0 = prob.residuals(theta)
+    n_ok = max(int(np.count_nonzero(r0)) - len(kept), 1)
+    J0 = float(r0 @ r0)
+    s2 = J0 / n_ok
+    out = []
+    for j, v in enumerate(prob.plant.valves):
+        span = max(float(np.ptp(w.pc[:, j])) for w in prob.windows) / v.pc_nominal
+        if span < CHARACTERISTIC_MIN_SPAN:
+            continue
+        best, best_G = None, CHARACTERISTIC_EVIDENCE
+        for char in CHARACTERISTICS:
+            if char == v.characteristic:
+                continue
+            alt = dataclasses.replace(v, characteristic=char)
+            alt = dataclasses.replace(alt, Cv=alt.Cv * v.flow_nominal / alt.flow_nominal)
+            p_alt = _Problem(prob.plant.replace_valve(alt), prob.windows)
+            p_alt.phi, p_alt.sigma = list(prob.phi), prob.sigma.copy()
+            t_alt = _fit(p_alt, theta, kept, max_nfev)
+            r = p_alt.residuals(t_alt)
+            G = (J0 - float(r @ r)) / s2
+            if G > best_G:
+                best, best_G = char, G
+        if best is not None:
+            out.append(f"{v.name} valve: the flow gain varies with travel as "
+                       f"{'an' if best[0] in 'aeiou' else 'a'} {best.replace('_', '-')} valve "
+                       f"would (evidence {best_G:.0f} against {CHARACTERISTIC_EVIDENCE:g} for "
+                       f"chance); the plant file says {v.characteristic.replace('_', '-')} - "
+                       "check the valve's data sheet (characteristic, rangeability)")
+    return out
 
 
 def _drift_warnings(params: list[dict], pct_limit: float) -> list[str]:
@@ -1136,6 +1240,10 @@ def _drift_warnings(params: list[dict], pct_limit: float) -> list[str]:
                        "than logged - " + ("a pneumatic leak already present in these data, or "
                                            "a positioner zero error?" if p["drift"] < 0 else
                                            "a positioner zero error?"))
+        elif nm.startswith("dead_band_") and p["value"] > DEAD_BAND_HEALTHY_PERCENT and sig:
+            out.append(f"{nm[10:]} valve dead band {p['value']:.2g} % of travel, beyond the "
+                       f"< {DEAD_BAND_HEALTHY_PERCENT:g} % of a healthy valve - stiction already "
+                       "present in these data? Stroke-test the valve")
         elif nm == "sensor_tau" and p["value"] > DRIFT_WARN_TAU_S:
             out.append(f"temperature sensors lag by {p['value']:.1f} s - fouled thermowell or "
                        "sensor mounted too far from the fluid?")

@@ -279,10 +279,13 @@ class Plant:
 #: Data-sheet uncertainty (1-sigma) of the model constants no calibration has seen:
 #: relative for hA (fouling) and each valve's Cv (data-sheet tolerance), K for an
 #: inlet temperature, s for the sensor lag, and a fraction of the nominal command for a
-#: command offset (a positioner's zero, or a leak the record begins with). Calibration
-#: starts from it (identifiability, self-calibration's prior) and the decision rule uses
-#: it for the nuisance parameters a calibration did not determine.
-DATASHEET_SD = {"hA": 0.10, "Cv": 0.10, "inlet": 1.0, "sensor_tau": 0.5, "pc_offset": 0.02}
+#: command offset (a positioner's zero, or a leak the record begins with), and % of travel
+#: for a valve's dry-friction dead band (a data sheet rarely states it; a healthy valve's
+#: is a few tenths of a percent, model notes §7). Calibration starts from it
+#: (identifiability, self-calibration's prior) and the decision rule uses it for the
+#: nuisance parameters a calibration did not determine.
+DATASHEET_SD = {"hA": 0.10, "Cv": 0.10, "inlet": 1.0, "sensor_tau": 0.5, "pc_offset": 0.02,
+                "dead_band": 0.5}
 
 _NOMINAL_FLOW = {"process": 4.17e-6, "utility": 4.22e-5}
 _NOMINAL = {"process": dict(pc_nominal=1.2e6, dP=60e3), "utility": dict(pc_nominal=1.0e6, dP=0.6e6)}
