@@ -205,3 +205,20 @@ def test_a_healthy_verdict_states_the_change_it_could_have_seen(seed):
         sizes = [float(x.group(1)) for x in m if x]
         assert len(sizes) == 1, v.notes
         assert 0.5 <= sizes[0] <= 5.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_healthy_needs_detectors_finer_than_the_smallest_promised_fault(seed, monkeypatch):
+    """The same healthy logs, with the promised resolution set below what the detectors are
+    tuned to (a stand-in for a model that fits a plant loosely): undetermined over the
+    stretch after the baseline, with the reason; the default (5 %) keeps them healthy."""
+    import rcatool.engine.result as R
+    assert R.PROMISED_FLOW_FRACTION == 0.05
+    monkeypatch.setattr(R, "PROMISED_FLOW_FRACTION", 0.001)
+    _, d = run(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed))
+    for v in d.valves:
+        assert v.status == "undetermined", (v.valve, v.notes)
+        assert any("fits this plant too loosely" in n and "coarser than the 0.1 %" in n
+                   for n in v.notes), v.notes
+        (a, b, why), = v.undetermined
+        assert b > a > 0.0 and "too loosely" in why

@@ -6,9 +6,11 @@ A valve's status is honest (docs/decision.md):
 * ``undetermined`` when any stretch could not be judged (the reasons and
   time ranges are listed), when the thresholds could not be set, when the
   flow reconstruction is ill-conditioned on most of the record, when the
-  baseline itself looked faulty, or when a cause could not be examined (stem
+  baseline itself looked faulty, when a cause could not be examined (stem
   friction shows only in command moves large and many enough to reveal a
-  doubling of it: a constant command examines it not at all);
+  doubling of it: a constant command examines it not at all), or when the model
+  fits the plant so loosely that the detectors are tuned coarser than the
+  smallest fault the tool promises (:data:`PROMISED_FLOW_FRACTION`);
 * ``healthy`` only when all of it was examined, for every cause, and no change
   was found.
 
@@ -26,11 +28,23 @@ from rcatool.diagnosis.decision import FRICTION_REFERENCE_FRACTION
 from rcatool.engine.episodes import detection_of, episode_result, root_cause_of
 from rcatool.engine.valve import MAX_ILL_FRACTION, Channel
 
-__all__ = ["diagnosis_of", "valve_verdict", "dataclass_dict"]
+__all__ = ["diagnosis_of", "valve_verdict", "dataclass_dict", "PROMISED_FLOW_FRACTION"]
+
+#: The smallest steady-flow change a ``healthy`` verdict must have been able to see [-]: the
+#: catalog's smallest moderate fault, a leak of 5 % of the nominal command, moves the flow of
+#: a linear valve by 5 %. Detectors tuned coarser (a model that fits the plant loosely, e.g.
+#: a thermowell lag the self-calibration could not pin) cannot claim a valve is healthy.
+PROMISED_FLOW_FRACTION = 0.05
 
 
 def _fmt_range(a: float, b: float) -> str:
     return f"{a:.1f}-{b:.1f} s"
+
+
+def _after_baseline(ch: Channel) -> tuple[float, float]:
+    """The stretch the detectors watched [s]: from the baseline's end to the last row."""
+    t = ch.hist.a["t"]
+    return (ch.baseline_end_s, float(t[ch.hist.n - 1])) if ch.hist.n else (0.0, 0.0)
 
 
 def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
@@ -75,13 +89,21 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
                if shown is None else
                f"stem friction not examined: the command moves after the baseline "
                f"({len(ch.move.norms)}) are too small or few to show a doubling of it")
-        t = ch.hist.a["t"]
-        span = (ch.baseline_end_s, float(t[ch.hist.n - 1])) if ch.hist.n else (0.0, 0.0)
+        span = _after_baseline(ch)
         notes.append(f"{why} ({_fmt_range(*span)}); no change of the other causes was found")
         unexamined = ((span[0], span[1], why),)
     if baseline_faulty:
         notes.append("the baseline looks faulty, so the thresholds may hide a fault that "
                      "started there: healthy cannot be claimed")
+    if ch.reference_fraction > PROMISED_FLOW_FRACTION:
+        # a model that fits loosely widens the thresholds: a promised fault could pass unseen
+        why = (f"the model fits this plant too loosely: the detectors are tuned to changes of "
+               f"more than {100.0 * ch.reference_fraction:.1f} % of the nominal flow, coarser than "
+               f"the {100.0 * PROMISED_FLOW_FRACTION:g} % of the smallest fault the tool "
+               "promises (calibrate the plant on a healthy log: rcatool calibrate)")
+        span = _after_baseline(ch)
+        notes.append(f"{why} ({_fmt_range(*span)}); no change was found")
+        unexamined = unexamined + ((span[0], span[1], why),)
     if unexamined or baseline_faulty:
         return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
                               notes=tuple(notes), **{**common, "undetermined": und + unexamined})
