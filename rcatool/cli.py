@@ -95,18 +95,23 @@ def plant_show(plant_path):
 @click.option("--excitation-amp", type=float, default=0.1, show_default=True, metavar="FRACTION",
               help="Amplitude of the moving (PRBS) command of the analysis, a fraction of the "
                    "nominal command; also the move compared with each valve's dead band.")
+@click.option("--sample-period", type=float, default=None, metavar="SECONDS",
+              help="Also say what a log sampled every SECONDS (e.g. a 1-s historian export) "
+                   "can still separate: the signatures sampled at that period.")
 @handle_errors
-def plant_check(plant_path, as_json, excitation_amp):
+def plant_check(plant_path, as_json, excitation_amp, sample_period):
     """Invertibility analysis of the paper's §3 for this plant.
 
     Relative degrees, decoupling matrix and its conditioning at the nominal
     point, left-invertibility of both subsystems, time scales, each valve's
     characteristic (local and relative gain) and dry friction (dead band,
     stick-slip jump, whether the command moves exceed the dead band), and which
-    fault causes are distinguishable under constant vs. moving commands.
+    fault causes are distinguishable under constant vs. moving commands (and, with
+    --sample-period, at that sampling).
     """
     from rcatool.model.check import check_plant, format_check
-    chk = check_plant(_load_plant(plant_path), excitation_amp=excitation_amp)
+    chk = check_plant(_load_plant(plant_path), excitation_amp=excitation_amp,
+                      sample_period_s=sample_period)
     if as_json:
         import json
         click.echo(json.dumps(chk.to_dict(), indent=2))

@@ -19,11 +19,12 @@ from __future__ import annotations
 import numpy as np
 
 from rcatool.diagnosis.chain import initial_travel
+from rcatool.diagnosis.detection import DetectionSettings
 from rcatool.diagnosis.frontend import SmoothedFront
 from rcatool.diagnosis.observers import design_observer, run_detection_observer
 from rcatool.diagnosis.window import other_input, stretch_context
 from rcatool.model.plant import Plant
-from rcatool.signal.noise import fit_ar, robust_spread, whitened
+from rcatool.signal.noise import MIN_NOISE_SAMPLES, fit_ar, robust_spread, whitened
 
 __all__ = ["baseline_residuals", "noise_from_baseline", "baseline_change_point",
            "baseline_verdict", "BASELINE_FRACTION", "BASELINE_MAX_S", "BASELINE_MIN_S",
@@ -52,11 +53,16 @@ CHANGE_POINT_AR_N = 600
 REPLAY_SKIP_S = 2.0
 
 
-def default_baseline_s(duration_s: float | None) -> float:
-    """The default baseline's length [s] for a record of ``duration_s`` (None: unknown)."""
+def default_baseline_s(duration_s: float | None, dt: float | None = None) -> float:
+    """The default baseline's length [s] for a record of ``duration_s`` (None: unknown)
+    sampled every ``dt`` [s]: BASELINE_FRACTION of it, at least BASELINE_MIN_S and at least
+    MIN_NOISE_SAMPLES sample periods after the start-up (detector warm-up and
+    REPLAY_SKIP_S; at 10 s sampling 207 s), at most BASELINE_MAX_S."""
     if duration_s is None:
         return BASELINE_MAX_S
-    return min(max(BASELINE_FRACTION * duration_s, BASELINE_MIN_S), BASELINE_MAX_S)
+    startup = DetectionSettings().warmup_s + REPLAY_SKIP_S
+    shortest = max(BASELINE_MIN_S, startup + MIN_NOISE_SAMPLES * dt if dt else 0.0)
+    return min(max(BASELINE_FRACTION * duration_s, shortest), BASELINE_MAX_S)
 
 
 def baseline_residuals(log, plant: Plant, front: SmoothedFront, start: int, replay_step_s: float,
@@ -69,7 +75,7 @@ def baseline_residuals(log, plant: Plant, front: SmoothedFront, start: int, repl
     """
     n = len(log)
     out = {}
-    if n - start < 50:
+    if n - start < MIN_NOISE_SAMPLES:
         return out
     arr = front.arrays
     est = front.estimator[0]
@@ -104,7 +110,7 @@ def noise_from_baseline(front: SmoothedFront, residuals: dict) -> dict:
     out = {}
     for name, (_, res) in residuals.items():
         res = res[np.isfinite(res)]
-        if res.size < 20:
+        if res.size < MIN_NOISE_SAMPLES:
             continue
         var = robust_spread(res) ** 2
         if var > NOISE_RATIO * front.estimator[0][name]["r"]:
@@ -127,7 +133,7 @@ def baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None:
     """
     found = []
     for name, (start, res) in residuals.items():
-        if res.size < 60 or not np.isfinite(res).all():
+        if res.size < MIN_NOISE_SAMPLES or not np.isfinite(res).all():
             continue
         # the noise model from the baseline's first or last quarter, whichever is the
         # less persistent: a step inside the window makes an AR fit over it near-unit-
@@ -138,7 +144,7 @@ def baseline_change_point(residuals: dict, dt: float) -> tuple[int, str] | None:
         w, ok = whitened(np.ascontiguousarray(res - np.median(res)), phi)
         w = w[ok]
         sd = float(np.std(w))
-        if w.size < 60 or sd <= 0:
+        if w.size < MIN_NOISE_SAMPLES - len(phi) or sd <= 0:
             continue
         S = np.cumsum(w - w.mean())
         stat = np.abs(S) / (sd * np.sqrt(w.size))

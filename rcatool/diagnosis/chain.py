@@ -23,14 +23,13 @@ lives in arrays, so any chunking of the record gives the same numbers.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
 from rcatool.diagnosis import kernels as K
 from rcatool.diagnosis.observers import design_observer
 from rcatool.model.actuator import (characteristic_args, flow_gain, flow_travel, steady_travel,
-                                    travel_flow)
+                                    substeps, travel_flow)
 from rcatool.model.friction import (faulty_friction, friction_args, friction_ratio,
                                     initially_stuck)
 from rcatool.model.faults import CAUSE_IDS
@@ -119,7 +118,7 @@ class ValveChain:
         self.drift = drift
         self.warm_n = warm_n
         self.est = estimator
-        self.nsub = max(1, int(math.ceil(dt / kernel_step_s - 1e-9)))
+        self.nsub = substeps(dt, kernel_step_s)
         self.block_n = max(1, int(round(1.0 / dt)))
         self.nb = max(1, int(round(drift_window_s / (self.block_n * dt))))
         self.tau_s = drift_window_s / TAU_PER_WINDOW

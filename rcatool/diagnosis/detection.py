@@ -45,12 +45,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.signal.noise import fit_ar, robust_spread, whitened
+from rcatool.signal.noise import MIN_NOISE_SAMPLES, fit_ar, robust_spread, whitened
 
 __all__ = ["DetectionSettings", "ScaleThreshold", "FlowThresholds", "CusumModel", "Alarm",
            "BUDGET", "fit_flow_thresholds", "fit_cusum", "siegmund_h", "cusum_chunk",
            "median_chunk", "filtered", "chi2_ppf", "norm_isf", "CUSUM_KAPPA", "CUSUM_CLIP",
-           "MIN_WINDOWS", "PEAK_MARGIN", "covering_threshold"]
+           "MIN_WINDOWS", "PEAK_MARGIN", "covering_threshold", "COMPRESSION_ALLOWANCE",
+           "compression_floor"]
 
 #: Shares of the false-alarm budget per rule (they sum to 1): the flow residual's
 #: multi-scale median and CUSUM, the temperature residual's CUSUM, the friction
@@ -68,6 +69,24 @@ PEAK_MARGIN = 1.25
 #: CUSUM reference value kappa (half the whitened shift it is tuned to) and clip.
 CUSUM_KAPPA = 0.5
 CUSUM_CLIP = 4.0
+#: Historian compression (swinging door, Bristol 1990) leaves an error |e(t)| <= d that is
+#: piecewise linear and can sit near one sign for a whole door segment (seconds to
+#: minutes): a persistent offset of up to d, not white noise. A CUSUM with reference value
+#: kappa sigma_w / (1 - sum phi) = min_shift / 2 ignores an offset d only when
+#: min_shift >= 2 d, so every level rule is tuned to at least this many deviations.
+COMPRESSION_ALLOWANCE = 2.0
+
+
+def compression_floor(deviation_K: float, sensitivity_K: float) -> tuple[float, float]:
+    """The level rules' floors from a compression bound ``deviation_K`` [K] on a valve's
+    temperature residual: (temperature shift [K] = COMPRESSION_ALLOWANCE d, flow change as
+    a fraction of the nominal flow [-] = COMPRESSION_ALLOWANCE d / |S|), ``S`` [K per unit
+    flow fraction] the reading's steady sensitivity to the valve's flow
+    (:func:`rcatool.model.process.flow_sensitivity`): a flow change whose steady effect on
+    the reading stays inside the allowance cannot be told from compression error."""
+    shift = COMPRESSION_ALLOWANCE * max(0.0, deviation_K)
+    frac = shift / abs(sensitivity_K) if sensitivity_K and math.isfinite(sensitivity_K) else 0.0
+    return shift, frac
 
 
 def chi2_ppf(q: float, df: float) -> float:
@@ -280,9 +299,13 @@ def fit_flow_thresholds(base: np.ndarray, start: int, dt: float, floor: float,
     dur = base.size * dt
     rate = settings.rate("median")
     scales = []
+    seen = set()
     for w_s in settings.scales_s:
         wn = max(1, int(round(w_s / dt)))
         wn += 1 - wn % 2  # odd, so the median is a sample value
+        if wn in seen:
+            continue   # at coarse sampling two scales round to one window: test it once
+        seen.add(wn)
         if wn * dt > dur / MIN_WINDOWS:
             continue
         f = filtered(base, wn)
@@ -322,13 +345,13 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> C
         This rule's false alarms per hour of log (both sides together) [1/h].
     """
     x = base[np.isfinite(base)]
-    if x.size < 50:
+    if x.size < MIN_NOISE_SAMPLES:
         return None
     center = float(np.median(x))
     phi = fit_ar(base - center)
     w, ok = whitened(np.ascontiguousarray(base - center), phi)
     w = w[ok]
-    if w.size < 30:
+    if w.size < MIN_NOISE_SAMPLES - len(phi):
         return None
     sigma = max(robust_spread(w), 0.5 * float(np.std(w))) * _tolerance(float(w.size))
     gain = 1.0 - float(phi.sum())

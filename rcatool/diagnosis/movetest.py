@@ -47,8 +47,14 @@ __all__ = ["MoveTest", "MoveArrays", "move_scores", "command_moves", "beyond_mod
 #: Length of the response window after each move [s] (the valve settles in ~1 s,
 #: the process follows within ~1-2 s).
 WINDOW_S = 3.0
-#: Samples before a move whose median is the residual's local level.
-PRE_N = 10
+#: The residual's local level is its median over this long before a move [s] ...
+PRE_S = 1.0
+#: ... and over at least this many samples (a statistic: the median of n samples has a
+#: standard error of ~1.25 sigma / sqrt(n), 0.4 sigma at 10, which every score inherits).
+PRE_MIN_N = 10
+#: A response window holds at least the move's sample and the next (at 5-10 s sampling
+#: the whole response lies within them).
+MIN_WINDOW_N = 2
 #: Baseline moves needed to calibrate the per-move scores.
 MIN_BASELINE_MOVES = 5
 #: A command change larger than this fraction of the nominal command is a move.
@@ -119,7 +125,7 @@ class MoveArrays:
 
 @njit(cache=True)
 def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_full, code, R,
-                Fc, Fs, v_eps, dt, nsub, V, a_hx, tau, phi, window_n, dmu, sigma_w):
+                Fc, Fs, v_eps, dt, nsub, V, a_hx, tau, phi, window_n, pre_n, dmu, sigma_w):
     """(z, ||w(s)||) of each move (row indices ``moves`` of the arrays; module doc).
 
     Per move m: the valve + fluid replayed over [m, m + window_n) from the observer's
@@ -129,7 +135,7 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
     starts stuck when the observer's rate is below ``v_eps``,
     :func:`rcatool.model.friction.initially_stuck`), the other fluid's rate by
     central differences; the signature and the residual (minus its median over the
-    PRE_N samples before the move) AR-whitened with ``phi``. NaN where a move cannot
+    ``pre_n`` samples before the move, PRE_S) AR-whitened with ``phi``. NaN where a move cannot
     be scored.
     """
     nm = moves.shape[0]
@@ -163,7 +169,7 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
         sig = np.zeros(p + window_n)
         for i in range(window_n):
             sig[p + i] = (Tr1[i] - Tr0[i]) / dmu
-        pre = e_T[max(0, m - PRE_N):m]
+        pre = e_T[max(0, m - pre_n):m]
         fin = pre[np.isfinite(pre)]
         level = np.median(fin) if fin.size > 0 else 0.0
         ws, oks = whitened(sig, phi)
@@ -209,9 +215,11 @@ class MoveTest:
     norms: list = field(default_factory=list)     # ||w(s_m)|| of every distinct move scored
     h: float = field(init=False)
     window_n: int = field(init=False)
+    pre_n: int = field(init=False)
 
     def __post_init__(self):
-        self.window_n = max(3, int(round(self.window_s / self.dt)))
+        self.window_n = max(MIN_WINDOW_N, int(round(self.window_s / self.dt)))
+        self.pre_n = max(PRE_MIN_N, int(round(PRE_S / self.dt)))
         # one test per window at most: the largest number of moves an hour can hold
         self.h = siegmund_h(CUSUM_KAPPA, (3600.0 / (self.window_n * self.dt))
                             / (self.rate_per_h / 2.0))
@@ -239,7 +247,7 @@ class MoveTest:
         if not rel.size:
             return []
         self.last = int(rel[-1])
-        arr = window(max(g0, int(rel[0]) - len(self.phi) - PRE_N),
+        arr = window(max(g0, int(rel[0]) - len(self.phi) - self.pre_n),
                      int(rel[-1]) + self.window_n + 2)
         v = self.valve
         X_full, code, R = characteristic_args(v)
@@ -248,7 +256,7 @@ class MoveTest:
             np.ascontiguousarray(rel - arr.a, dtype=np.int64), arr.pc, arr.X, arr.T0, arr.Tm0,
             arr.To, arr.Tin, arr.e_T, v.m, v.mu, v.k, v.Aa, flow_gain(v), v.dP, X_full, code, R,
             Fc, Fs, v_eps, self.dt, self.nsub, self.V, self.a_hx, self.tau, self.phi,
-            self.window_n, SIGNATURE_STEP * v.mu, self.sigma_w)
+            self.window_n, self.pre_n, SIGNATURE_STEP * v.mu, self.sigma_w)
         return [(int(m), float(z), float(nr)) for m, z, nr in zip(rel, zs, norms)]
 
     def calibrate(self, pc: np.ndarray, g0: int, stop: int, window: Callable) -> None:

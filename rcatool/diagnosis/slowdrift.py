@@ -68,9 +68,12 @@ def _block_means(x: np.ndarray, bn: int) -> np.ndarray:
         return np.where(cnt * 2 >= bn, tot / np.maximum(cnt, 1), np.nan)
 
 
-def fit_slow(raw: np.ndarray, dt: float, block_s: float, rate_per_h: float) -> SlowModel | None:
+def fit_slow(raw: np.ndarray, dt: float, block_s: float, rate_per_h: float,
+             floor_K: float = 0.0) -> SlowModel | None:
     """Calibrate the slow detector on the baseline's raw residual ``raw`` [K]; None when the
-    baseline holds fewer than SLOW_MIN_BLOCKS blocks of ``block_s`` [s]."""
+    baseline holds fewer than SLOW_MIN_BLOCKS blocks of ``block_s`` [s]. The shift it is
+    tuned to is at least SLOW_FLOOR_K and ``floor_K`` [K] (a bounded error's allowance,
+    :data:`rcatool.diagnosis.detection.COMPRESSION_ALLOWANCE`)."""
     bn = max(1, int(round(block_s / dt)))
     blocks = _block_means(raw, bn)
     blocks = blocks[np.isfinite(blocks)]
@@ -80,7 +83,7 @@ def fit_slow(raw: np.ndarray, dt: float, block_s: float, rate_per_h: float) -> S
     n = blocks.size
     sigma = max(robust_spread(blocks), 0.5 * float(np.std(blocks)))
     sigma *= math.sqrt((n - 1) / chi2_ppf(0.01, n - 1))
-    sigma = max(sigma, SLOW_FLOOR_K / (2 * SLOW_KAPPA))
+    sigma = max(sigma, max(SLOW_FLOOR_K, floor_K) / (2 * SLOW_KAPPA))
     h = siegmund_h(SLOW_KAPPA, (3600.0 / block_s) / (rate_per_h / 2.0))
     return SlowModel(block_n=bn, center=center, sigma=sigma, kappa=SLOW_KAPPA, h=h)
 

@@ -11,11 +11,10 @@ the stretch itself, so the context is the same however the record arrived.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from rcatool.diagnosis.fits import FluidContext
+from rcatool.model.actuator import substeps
 from rcatool.model.plant import ProcessParams
 from rcatool.model.process import sensor_inverse
 from rcatool.signal import derivative
@@ -65,5 +64,5 @@ def stretch_context(j: int, y: np.ndarray, T_other: np.ndarray, T_in: np.ndarray
                         T_in=np.ascontiguousarray(T_in, dtype=float),
                         V=process.Vp if j == 0 else process.Vu,
                         a_hx=process.a if j == 0 else process.b, tau=process.sensor_tau,
-                        nsub=max(1, int(math.ceil(dt / replay_step_s - 1e-9))), dt=dt,
+                        nsub=substeps(dt, replay_step_s), dt=dt,
                         dTm0=np.ascontiguousarray(xs[:, 1]))

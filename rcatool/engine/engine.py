@@ -42,7 +42,7 @@ from rcatool.diagnosis.nuisance import nuisance_prior
 from rcatool.diagnosis.settings import DiagnoseSettings
 from rcatool.diagnosis.window import other_input
 from rcatool.engine.history import History
-from rcatool.engine.logs import CommandHold
+from rcatool.engine.logs import CommandHold, compression_deviations
 from rcatool.engine.selfcal import BaselineCalibration, calibrate_on_baseline
 from rcatool.engine.timeline import Envelope, nice_step
 from rcatool.engine.valve import HISTORY_S, Channel
@@ -111,6 +111,7 @@ class Engine:
         self.estimator: list = []
         self.calibration = BaselineCalibration(plant)
         self.drift = None
+        self.compression: dict = {}
         self.rows = 0
         self.t_last = 0.0
         self.hold = CommandHold()
@@ -168,7 +169,7 @@ class Engine:
                                   "the first sample at 0 s")
             return max(2, int(math.floor(self.s.baseline_until_s / self.dt + 1e-9)) + 1)
         dur = self.total_rows * self.dt if self.total_rows else None
-        return max(2, int(round(default_baseline_s(dur) / self.dt)))
+        return max(2, int(round(default_baseline_s(dur, self.dt) / self.dt)))
 
     # baseline ----------------------------------------------------------------------------
     def _start(self) -> None:
@@ -217,6 +218,13 @@ class Engine:
             if r_fix:
                 lb, front, res = baseline(nb, self.plant, r_fix)
         self.estimator = front.estimator
+        self.compression = compression_deviations(self.plant, first["t"][:nb],
+                                                  {k: v[:nb] for k, v in first.items()})
+        for tag in ("Tp", "Tu"):
+            if self.compression.get(tag, {}).get("source") == "not identifiable":
+                self.warnings.append(f"{tag}: the historian's compression deviation is not "
+                                     "identifiable from the data, so no allowance is made for "
+                                     "it (give [log] compression_deviation)")
         est = front.estimator[0]
         self.front = CausalFront(self.plant, est, dt, s.min_drive_K)
         self.baseline_span = (float(first["t"][0]), float(first["t"][nb - 1]))
@@ -231,11 +239,19 @@ class Engine:
         for j in range(len(self.plant.valves)):
             prior = nuisance_prior(self.plant, j, inlets[j], rows, source)
             ch = Channel(j, self.plant, dt, est, s, self.drift, warm, nb, prior,
-                         keep_traces=self.keep_all)
+                         keep_traces=self.keep_all,
+                         compression_K=self._compression_K(("Tp", "Tu")[j], ("Tu", "Tp")[j]))
             ch.hist = History()
             self.channels.append(ch)
         for piece, new in pieces:
             self._process(piece, new)
+
+    def _compression_K(self, own: str, other: str) -> float:
+        """Bound [K] of the compression error in a valve's temperature residual: its own
+        reading's deviation plus the other's, which enters the replay as its input with a
+        gain below 1 (a bound, not a variance); NaN (not identifiable) counts 0."""
+        vals = [self.compression.get(k, {}).get("value", 0.0) for k in (own, other)]
+        return float(sum(v for v in vals if math.isfinite(v)))
 
     # per piece ---------------------------------------------------------------------------
     def _inputs(self, piece: dict, new_segment: bool) -> dict:

@@ -3,7 +3,8 @@
 :func:`load_log` reads one log in memory with the plant file's ``[log]`` table
 (mapping, units, layout), the command limits of its valves and any
 ``--map`` overrides. :class:`CommandHold` fills missing command samples with
-the last valid one, piece by piece.
+the last valid one, piece by piece. :func:`compression_deviations` says what
+the historian's compression deviation of each tag is, configured or estimated.
 """
 
 from __future__ import annotations
@@ -14,8 +15,13 @@ from rcatool.io.logconfig import LogConfig, parse_log_table
 from rcatool.io.logdata import LogData
 from rcatool.io.reader import read_log
 from rcatool.model.plant import Plant
+from rcatool.signal.compression import estimate_deviation
 
-__all__ = ["load_log", "log_config", "CommandHold"]
+__all__ = ["load_log", "log_config", "CommandHold", "compression_deviations",
+           "COMPRESSED_TAGS"]
+
+#: The tags whose compression deviation is reported (canonical units: degC, Pa).
+COMPRESSED_TAGS = {"Tp": "degC", "Tu": "degC", "pc1": "Pa", "pc2": "Pa"}
 
 
 def log_config(plant: Plant, mapping: dict[str, str] | None = None,
@@ -86,3 +92,28 @@ class CommandHold:
         """The repairs, for the report's data-quality warnings."""
         return [f"{c}: {n} missing command sample(s) held at the last valid value"
                 for c, n in self.filled.items() if n]
+
+
+def compression_deviations(plant: Plant, t: np.ndarray, signals: dict) -> dict:
+    """Per tag of COMPRESSED_TAGS, its swinging-door compression deviation: ``value`` in
+    canonical units (``unit``) and ``source``: ``"config"`` (``[log]
+    compression_deviation``), ``"estimated"`` (from the samples ``t`` [s], ``signals`` of
+    the baseline, :func:`rcatool.signal.compression.estimate_deviation`, an upper bound
+    that tightens as archived points one scan apart multiply) or ``"not identifiable"``
+    (value NaN: too few archiving decisions show; the diagnosis then makes no allowance
+    for compression). A tag with no samples is left out."""
+    given = log_config(plant).compression_canonical()
+    out = {}
+    for tag, unit in COMPRESSED_TAGS.items():
+        if tag in given:
+            out[tag] = {"value": given[tag], "unit": unit, "source": "config"}
+            continue
+        y = np.asarray(signals.get(tag, ()), dtype=float)
+        ok = np.isfinite(y)
+        if ok.sum() < 3:
+            continue
+        est = estimate_deviation(np.asarray(t, dtype=float)[ok], y[ok])
+        out[tag] = {"value": float(est.value) if est.identifiable else float("nan"),
+                    "unit": unit, "source": "estimated" if est.identifiable
+                    else "not identifiable"}
+    return out

@@ -153,7 +153,8 @@ def diagnosis_of(engine, info, settings_dict: dict, log=None) -> Diagnosis:
                      valves=tuple(valves), traces=traces, front=front,
                      warnings=tuple(warnings), baseline=engine.baseline_span,
                      extra={"calibration": engine.calibration.summary(),
-                            "estimator": engine.estimator},
+                            "estimator": engine.estimator,
+                            "compression_deviation": engine.compression},
                      episodes=tuple(episodes), timeline=timeline)
 
 

@@ -31,8 +31,8 @@ from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
 from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
                                         decide, isolation_index, rank_threshold)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
-                                         covering_threshold, cusum_chunk, fit_cusum,
-                                         fit_flow_thresholds, median_chunk)
+                                         compression_floor, covering_threshold, cusum_chunk,
+                                         fit_cusum, fit_flow_thresholds, median_chunk)
 from rcatool.diagnosis.fits import (ONSET_SEARCH_S, PREROLL_S, FitProblem, fit_quasi_static,
                                     fit_window, window_start_state)
 from rcatool.diagnosis.movetest import MoveArrays, MoveTest
@@ -47,7 +47,7 @@ from rcatool.engine.episodes import (REPAIR_FRACTION, OpenEpisode, candidates_of
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.plant import Plant
 from rcatool.model.process import flow_sensitivity
-from rcatool.signal.noise import fit_ar, robust_spread, whitened
+from rcatool.signal.noise import MIN_NOISE_SAMPLES, fit_ar, robust_spread, whitened
 
 __all__ = ["Channel", "NoiseModel", "prob_moved", "FIT_BEFORE_S", "FIT_AFTER_S",
            "FIT_MAX_BEFORE_S", "SLOW_WINDOW_S", "HISTORY_S"]
@@ -116,11 +116,15 @@ class Channel:
     prior : NuisancePrior
     keep_traces : bool
         Keep per-move scores and the other records a whole-record figure needs.
+    compression_K : float
+        Bound of the historian's compression error in the valve's temperature residual
+        [K] (0: none); every level rule and the decision rule's accuracy floor allow
+        for it (:func:`rcatool.diagnosis.detection.compression_floor`).
     """
 
     def __init__(self, j: int, plant: Plant, dt: float, estimator: dict,
                  settings: DiagnoseSettings, drift: DriftModes, warm_n: int, baseline_end: int,
-                 prior: NuisancePrior, keep_traces: bool):
+                 prior: NuisancePrior, keep_traces: bool, compression_K: float = 0.0):
         valve = plant.valves[j]
         self.j, self.plant, self.dt, self.s = j, plant, dt, settings
         self.name = valve.name
@@ -151,6 +155,10 @@ class Channel:
         self.calibrated = False
         self.cond_ref: float | None = None
         self.reference_fraction = settings.detection.floor_fraction
+        self.compression_K = compression_K
+        # the model's accuracy as a fraction of the nominal flow: the stated one, raised to
+        # the compression allowance once the baseline gives the reading's flow sensitivity
+        self.floor_fraction = settings.detection.floor_fraction
         self.pending: Pending | None = None
         self.begin = 0                  # first global sample the detectors may look at
         # first sample of a stretch the rule could not judge and the detectors then skipped
@@ -243,19 +251,28 @@ class Channel:
         e = self._flow_residual(lo, hi)
         eT = np.asarray(A["eT:" + self.name][lo:hi])
         raw = np.asarray(A["eTr:" + self.name][lo:hi])
-        floor = s.detection.floor_fraction * self.nominal.flow_nominal
+        # the reading's steady sensitivity to the valve's flow [K per flow fraction]
+        proc = self.plant.process
+        other = np.asarray(A[self.other][lo:hi])
+        sens = abs(flow_sensitivity(
+            self.nominal.flow_nominal, proc.Vp if self.j == 0 else proc.Vu,
+            proc.a if self.j == 0 else proc.b, float(np.nanmedian(np.asarray(
+                A["Tin:" + self.name][lo:hi]))), float(np.nanmedian(other))))
+        comp_K, comp_frac = compression_floor(self.compression_K, sens)
+        self.floor_fraction = max(s.detection.floor_fraction, comp_frac)
+        floor = self.floor_fraction * self.nominal.flow_nominal
         self.flow = fit_flow_thresholds(e, self.warm_n, self.dt, floor, s.detection)
         self.med_thr = np.array([x.threshold for x in self.flow.scales])
         spread = robust_spread(eT)
-        self.oe = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread),
+        self.oe = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread, comp_K),
                             s.detection.rate("output_error"))
         fin = eT[np.isfinite(eT)]
-        if fin.size >= 50:
+        if fin.size >= MIN_NOISE_SAMPLES:
             phi = self.oe.phi if self.oe is not None else fit_ar(eT)
             w, ok = whitened(np.ascontiguousarray(eT - np.median(fin)), phi)
             self.noise = NoiseModel(phi=phi, sigma=max(robust_spread(w[ok]), NOISE_FLOOR_K))
         self.slow = None
-        sm = fit_slow(raw, self.dt, s.slow_block_s, s.detection.rate("slow_drift"))
+        sm = fit_slow(raw, self.dt, s.slow_block_s, s.detection.rate("slow_drift"), comp_K)
         if sm is not None:
             self.slow = SlowDetector(sm)
         if self.oe is not None:
@@ -268,13 +285,7 @@ class Channel:
             self.move.calibrate(A[self.cmd], h.g0, self.baseline_end, self._move_arrays)
         # the flow change the output-error rule is tuned to see [fraction of nominal]: a
         # window that could not confirm one that large cannot dismiss an alarm either
-        proc = self.plant.process
-        other = np.asarray(A[self.other][lo:hi])
-        sens = abs(flow_sensitivity(
-            self.nominal.flow_nominal, proc.Vp if self.j == 0 else proc.Vu,
-            proc.a if self.j == 0 else proc.b, float(np.nanmedian(np.asarray(
-                A["Tin:" + self.name][lo:hi]))), float(np.nanmedian(other))))
-        self.reference_fraction = max(s.detection.floor_fraction,
+        self.reference_fraction = max(self.floor_fraction,
                                       self.oe.min_shift / sens if self.oe and sens > 0 else 0.0)
         if not self.flow.scales and self.oe is None:
             self.notes.append("baseline too short to set thresholds; not diagnosed")
@@ -446,7 +457,7 @@ class Channel:
         a = self._window_start(al, growing)
         b = c + 1
         ka = al.alarm_index - g0
-        if self.noise is None or b - a < max(50, self.n(2.0)) or ka <= a:
+        if self.noise is None or b - a < max(MIN_NOISE_SAMPLES, self.n(2.0)) or ka <= a:
             self._undetermined(a, c, "too little data around the alarm to judge it")
             return
         ctx, pc = self._context(a, b)
@@ -499,7 +510,7 @@ class Channel:
                           max_ramp_s=(b - a) * self.dt - ONSET_SEARCH_S, near=tuple(near))
         v = decide(fits, model, al.alarm_index - g0 - a,
                    (hi_on - lo_on) * self.dt / ONSET_RESOLUTION_S,
-                   self.s.detection.floor_fraction, self.reference_fraction,
+                   self.floor_fraction, self.reference_fraction,
                    evidence_from=None if al.onset_index is None else al.onset_index - g0 - a,
                    friction_alarm=al.rule == "move_test")
         return prob, fits, v
@@ -644,7 +655,7 @@ class Channel:
         # window's middle (for a linear growth), the time its trend point describes
         mid_s = 0.5 * (float(t[a]) + float(t[c]))
         ka = al.alarm_index - self.hist.g0 - a
-        floor = self.s.detection.floor_fraction
+        floor = self.floor_fraction
         ep = None
         if growing:
             ep = max((e for e in self.active.values() if e.kind == "incipient"),

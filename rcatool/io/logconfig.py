@@ -19,6 +19,9 @@ Example ``[log]`` table (TOML)::
     pc2 = "kPa"
     [log.percent_span]
     pc1 = [20000.0, 100000.0]
+    [log.compression_deviation]
+    Tp = 0.02
+    pc1 = 0.2
 
 Every key is optional; see :class:`LogConfig` for meanings and defaults.
 """
@@ -34,7 +37,7 @@ from typing import Any
 import pandas as pd
 
 from rcatool.errors import ConfigError
-from rcatool.io.units import PRESSURE_UNITS, TEMPERATURE_UNITS, normalize_unit
+from rcatool.io.units import PRESSURE_UNITS, TEMPERATURE_UNITS, normalize_unit, to_degc, to_pa
 
 __all__ = [
     "SIGNALS", "REQUIRED_SIGNALS", "OPTIONAL_SIGNALS", "TEMPERATURES",
@@ -124,6 +127,12 @@ class LogConfig:
     percent_span : dict of str to (float, float)
         Command -> ``(p0, p100)`` [Pa], the pressures at 0 % and 100 %;
         required for every command whose unit is ``%``.
+    compression_deviation : dict of str to float
+        Signal -> the historian's swinging-door compression deviation (PI's
+        ``CompDev``), >= 0, in the signal's unit of `units` (``%`` of its span for
+        a command in %). Absent: estimated from the data
+        (:func:`rcatool.signal.compression.estimate_deviation`) or reported as
+        not identifiable.
     time_column : str
         Name of the time column (default ``"time"``).
     time_unit : {"s", "ms"}
@@ -173,6 +182,7 @@ class LogConfig:
     mapping: dict[str, str] = field(default_factory=dict)
     units: dict[str, str] = field(default_factory=dict)
     percent_span: dict[str, tuple[float, float]] = field(default_factory=dict)
+    compression_deviation: dict[str, float] = field(default_factory=dict)
     time_column: str = "time"
     time_unit: str = "s"
     time_format: str | None = None
@@ -194,6 +204,7 @@ class LogConfig:
     def __post_init__(self):
         set_ = object.__setattr__
         set_(self, "mapping", dict(self.mapping))
+        set_(self, "compression_deviation", dict(self.compression_deviation))
         set_(self, "units", {k: normalize_unit(v) or v
                              for k, v in dict(self.units).items()})
         set_(self, "percent_span", {k: tuple(v) if isinstance(v, (list, tuple))
@@ -208,6 +219,7 @@ class LogConfig:
         self._validate_mapping()
         self._validate_units()
         self._validate_spans()
+        self._validate_compression()
         self._validate_scalars()
 
     def _validate_mapping(self) -> None:
@@ -236,6 +248,11 @@ class LogConfig:
             if not ok or span[0] == span[1]:
                 raise _bad(f"percent_span.{name}", span, "expected "
                            "[p0, p100] in Pa: two different finite numbers")
+
+    def _validate_compression(self) -> None:
+        for name, dev in self.compression_deviation.items():
+            _check_name("compression_deviation", name, SIGNALS)
+            _check_number(f"compression_deviation.{name}", dev, 0, 1e9)
 
     def _validate_scalars(self) -> None:
         _check_str("time_column", self.time_column)
@@ -290,6 +307,20 @@ class LogConfig:
         default = "degC" if name in TEMPERATURES else "Pa"
         return self.units.get(name, default)
 
+    def compression_canonical(self) -> dict[str, float]:
+        """The configured compression deviations in canonical units: a temperature
+        difference [K] (``to_degc(d) - to_degc(0)``: K and degC 1, degF 5/9), a command
+        difference [Pa] (``to_pa(d) - to_pa(0)``: a factor, or span / 100 for %)."""
+        out = {}
+        for name, dev in self.compression_deviation.items():
+            unit = self.unit_of(name)
+            if name in TEMPERATURES:
+                out[name] = float(to_degc(dev, unit) - to_degc(0.0, unit))
+            else:
+                span = self.percent_span.get(name)
+                out[name] = float(to_pa(dev, unit, span) - to_pa(0.0, unit, span))
+        return out
+
     def to_table(self) -> dict:
         """Return the ``[log]`` table (TOML-ready dict; None values omitted).
 
@@ -311,7 +342,7 @@ class LogConfig:
 
 
 _KEYS = tuple(f.name for f in dataclasses.fields(LogConfig))
-_TABLE_KEYS = ("mapping", "units", "percent_span")
+_TABLE_KEYS = ("mapping", "units", "percent_span", "compression_deviation")
 
 
 def parse_log_table(table: dict) -> LogConfig:

@@ -48,8 +48,18 @@ __all__ = [
     "simulate_valve", "flow_gain", "valve_poles", "characteristic_code", "travel_flow",
     "travel_flow_slope", "valve_flow_slope", "relative_gain", "CHAR_LINEAR",
     "CHAR_EQUAL_PERCENTAGE", "CHAR_QUICK_OPENING", "flow_travel", "characteristic_args",
-    "valve_travel",
+    "valve_travel", "substeps",
 ]
+
+
+def substeps(dt: float, step_s: float) -> int:
+    """Integration sub-steps per sample period ``dt`` [s] for sub-steps of at most
+    ``step_s`` [s]: ``nsub = ceil(dt / step_s)``, so the sub-step ``dt / nsub`` lies in
+    (step_s / 2, step_s] at every sample period at or above ``step_s`` (the command is held
+    over the period and the valve's ~0.25 s dynamics are integrated on this grid, whatever
+    the log's sampling; the linear part is exact (ZOH), so only the frozen friction and
+    the RK4 temperature step depend on the sub-step's size)."""
+    return max(1, int(math.ceil(dt / step_s - 1e-9)))
 
 
 

@@ -31,7 +31,7 @@ from rcatool.model.process import decoupling_matrix, process_jacobian, steady_st
 from rcatool.model.simulate import make_command
 
 __all__ = ["PlantCheck", "check_plant", "format_check", "fault_signatures", "DISTINGUISH_LIMIT",
-           "actuator_analysis"]
+           "actuator_analysis", "sampled_signature", "friction_lag_s"]
 
 #: A pair of causes counts as distinguishable when the best fit of one cause's
 #: flow signature by the other leaves more than this fraction of it unexplained.
@@ -61,6 +61,8 @@ class PlantCheck:
     actuators: dict = field(default_factory=dict)
     excitation_amp: float = 0.1
     warnings: list = field(default_factory=list)
+    sample_period_s: float | None = None
+    sampling: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -107,6 +109,27 @@ def fault_signatures(plant: Plant, valve_name: str, excitation: str, *, duration
         _, F = simulate_valve(pc, dt, valve, x0=x0, **{kwarg[par]: _REL_STEP * nominal[par]})
         sigs[cid] = (F - F0) / _REL_STEP
     return sigs
+
+
+def sampled_signature(sig: np.ndarray, dt: float, period_s: float | None) -> np.ndarray:
+    """A fine-grid signature ``sig`` (step ``dt`` [s]) as a log sampled every ``period_s``
+    [s] sees it: its means over the sample periods ``[k T, (k + 1) T)`` (the fluid's heat
+    balance integrates the flow over a period, ``T(t_k+1) - T(t_k) ~ int F dt``, so a
+    change shorter than one period survives only as its share of the period's mean).
+    ``None`` or a period at or below ``dt``: the signature itself."""
+    if period_s is None or period_s <= dt * (1 + 1e-9):
+        return sig
+    m = max(1, int(round(period_s / dt)))
+    n = sig.size // m
+    return sig[:n * m].reshape(n, m).mean(axis=1)
+
+
+def friction_lag_s(valve: ValveParams) -> float:
+    """The mean delay [s] a doubling of the viscous friction mu adds to every move of the
+    valve: the valve ``m X'' + mu X' + k X = Aa pc`` has the transfer function
+    ``G(s) = Aa / (m s^2 + mu s + k)``, whose mean delay (first moment of its impulse
+    response) is ``-G'(0) / G(0) = mu / k`` (model notes sec. 2); doubling mu adds ``mu / k``."""
+    return valve.mu / valve.k
 
 
 def _without_dry_friction(valve: ValveParams) -> ValveParams:
@@ -189,9 +212,14 @@ def _unexplained(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - c * b)) / na
 
 
-def _distinguishability(plant: Plant, valve_name: str, excitation: str, amp: float) -> dict:
-    sigs = fault_signatures(plant, valve_name, excitation, amp=amp)
-    tail = slice(int(_TRANSIENT_S / _SIG_DT), None)
+def _distinguishability(plant: Plant, valve_name: str, excitation: str, amp: float,
+                        period_s: float | None = None) -> dict:
+    """Visibility and pairwise separation of the causes' flow signatures, as sampled every
+    ``period_s`` [s] (:func:`sampled_signature`; None: the fine grid)."""
+    sigs = {c: sampled_signature(s, _SIG_DT, period_s)
+            for c, s in fault_signatures(plant, valve_name, excitation, amp=amp).items()}
+    step = _SIG_DT if period_s is None else max(_SIG_DT, period_s)
+    tail = slice(int(math.ceil(_TRANSIENT_S / step - 1e-9)), None)
     scale = max(float(np.linalg.norm(s)) for s in sigs.values())
     visible = {c: float(np.linalg.norm(s)) > 1e-6 * scale for c, s in sigs.items()}
     pairs = []
@@ -209,7 +237,34 @@ def _distinguishability(plant: Plant, valve_name: str, excitation: str, amp: flo
     return {"visible": visible, "pairs": pairs}
 
 
-def check_plant(plant: Plant, *, excitation_amp: float = 0.1) -> PlantCheck:
+def _sampling(plant: Plant, period_s: float, excitation_amp: float) -> dict:
+    """What a log sampled every ``period_s`` [s] can still separate, per valve: the
+    distinguishability of the signatures sampled at that period (:func:`sampled_signature`)
+    under constant and PRBS commands, the separations the fine grid has and the sampled
+    log loses, and the friction lag per move (:func:`friction_lag_s`) against the period."""
+    out = {}
+    for v in plant.valves:
+        fine = {ex: _distinguishability(plant, v.name, ex, excitation_amp)
+                for ex in ("constant", "prbs")}
+        coarse = {ex: _distinguishability(plant, v.name, ex, excitation_amp, period_s)
+                  for ex in ("constant", "prbs")}
+        lost = []
+        for ex in ("constant", "prbs"):
+            for pf, pc in zip(fine[ex]["pairs"], coarse[ex]["pairs"]):
+                if pf["distinguishable"] and not pc["distinguishable"]:
+                    lost.append({"excitation": ex, "causes": pf["causes"],
+                                 "unexplained_fine": pf["unexplained"],
+                                 "unexplained_sampled": pc["unexplained"]})
+        lag = friction_lag_s(v)
+        out[v.name] = {"distinguishability": coarse, "lost": lost,
+                       "friction_lag_per_move_s": lag,
+                       "friction_lag_samples": lag / period_s,
+                       "friction_below_one_sample": bool(lag < period_s)}
+    return out
+
+
+def check_plant(plant: Plant, *, excitation_amp: float = 0.1,
+                sample_period_s: float | None = None) -> PlantCheck:
     """Invertibility analysis of §3 at the plant's nominal operating point.
 
     * relative degrees r1 = r2 = 1: ``L_g h_i != 0`` for eq. 11 (dTp/dt depends
@@ -229,12 +284,19 @@ def check_plant(plant: Plant, *, excitation_amp: float = 0.1) -> PlantCheck:
       (+-``excitation_amp`` of the nominal command) commands (:func:`fault_signatures`);
     * per valve, the characteristic's local and relative gain, the dead band and the
       stick-slip jump, and whether the PRBS moves exceed the dead band
-      (:func:`actuator_analysis`; ``warnings`` collects its findings).
+      (:func:`actuator_analysis`; ``warnings`` collects its findings);
+    * with ``sample_period_s`` [s], the same distinguishability with the signatures
+      sampled at that period, what it loses against the fine grid and the stem-friction
+      lag per move in samples (:func:`_sampling`).
     """
     if not 0 < excitation_amp < 1:
         from rcatool.errors import ConfigError
         raise ConfigError(f"excitation amplitude = {excitation_amp!r}: must be in (0, 1) "
                           "(a fraction of the nominal command)")
+    if sample_period_s is not None and not (math.isfinite(sample_period_s)
+                                            and sample_period_s > 0):
+        from rcatool.errors import ConfigError
+        raise ConfigError(f"sample period = {sample_period_s!r} s: must be > 0")
     proc = plant.process
     vp, vu = plant.valves
     Fp, Fu = vp.flow_nominal, vu.flow_nominal
@@ -263,7 +325,10 @@ def check_plant(plant: Plant, *, excitation_amp: float = 0.1) -> PlantCheck:
         decoupling_condition_scaled=cond_s, process_left_invertible=invertible,
         actuator_left_invertible=act, valve_poles=vpoles, process_poles=ppoles,
         distinguishability=dist, actuators=actuators, excitation_amp=excitation_amp,
-        warnings=[w for a in actuators.values() for w in a["warnings"]])
+        warnings=[w for a in actuators.values() for w in a["warnings"]],
+        sample_period_s=sample_period_s,
+        sampling={} if sample_period_s is None else _sampling(plant, sample_period_s,
+                                                                excitation_amp))
 
 
 def format_check(chk: PlantCheck) -> str:
@@ -336,4 +401,31 @@ def format_check(chk: PlantCheck) -> str:
                     verdict += " only through the first ~1 s transient after onset (noise can hide it)"
                 lines.append(f"    {p['causes'][0]} vs {p['causes'][1]}: {verdict} "
                              f"({p['unexplained']:.1%} unexplained)")
+    if chk.sample_period_s is not None:
+        lines.extend(_format_sampling(chk))
     return "\n".join(lines)
+
+
+def _format_sampling(chk: PlantCheck) -> list[str]:
+    T = chk.sample_period_s
+    lines = [f"Sampled every {T:g} s (the signatures' means over each sample period, as the "
+             "fluid's heat balance sees the flow between samples)"]
+    for vname, s in chk.sampling.items():
+        for ex, res in s["distinguishability"].items():
+            label = ("constant command" if ex == "constant"
+                     else f"moving command (PRBS +-{chk.excitation_amp:.0%})")
+            seps = [f"{p['causes'][0]}/{p['causes'][1]}" for p in res["pairs"]
+                    if p["distinguishable"]]
+            lines.append(f"  {vname} valve, {label}: still separable: "
+                         + (", ".join(seps) if seps else "no pair"))
+        for lost in s["lost"]:
+            ex = "constant" if lost["excitation"] == "constant" else "moving"
+            lines.append(f"    lost at {T:g} s ({ex} command): {lost['causes'][0]} vs "
+                         f"{lost['causes'][1]} ({lost['unexplained_fine']:.1%} unexplained "
+                         f"on the fine grid, {lost['unexplained_sampled']:.1%} sampled)")
+        lag = s["friction_lag_per_move_s"]
+        lines.append(f"    stem friction: a doubling adds {lag:.3g} s of lag to each move "
+                     f"(mu/k), {s['friction_lag_samples']:.2g} sample"
+                     + (": below one sample, a sensor lag of that size absorbs it"
+                        if s["friction_below_one_sample"] else ""))
+    return lines

@@ -44,12 +44,10 @@ State layout, carried across calls so that a record can be simulated in chunks:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.model.actuator import valve_flow, zoh_closed_form
+from rcatool.model.actuator import substeps, valve_flow, zoh_closed_form
 from rcatool.model.plant import ValveParams
 
 __all__ = [
@@ -263,7 +261,7 @@ def simulate_valve_friction(pc, dt: float, valve: ValveParams, *, state=None,
     k = valve.k + dk
     if state is None:
         state = np.array([valve.Aa * (pc[0] + dpc) / k, 0.0, 1.0])
-    nsub = max(1, int(math.ceil(dt / substep_s - 1e-9)))
+    nsub = substeps(dt, substep_s)
     Fc, Fs = faulty_friction(valve.coulomb_friction, valve.static_friction,
                              friction_ratio(valve), dFc)
     X, stuck = friction_travel(pc + dpc, float(dt), nsub, valve.m, valve.mu + dmu, k, valve.Aa,

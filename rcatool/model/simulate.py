@@ -59,7 +59,7 @@ import numpy as np
 import pandas as pd
 
 from rcatool.jit import njit
-from rcatool.model.actuator import characteristic_code, travel_flow, zoh_closed_form
+from rcatool.model.actuator import characteristic_code, substeps, travel_flow, zoh_closed_form
 from rcatool.atomic import atomic_path, atomic_write_text
 from rcatool.errors import ConfigError
 from rcatool.model.control import CONTROLLERS, pi_tuning, pi_update, schedule_values
@@ -750,7 +750,7 @@ def simulate(scenario: Scenario, plant: Plant | None = None, *, commands: np.nda
     plant = plant or default_plant()
     dt = 1.0 / scenario.rate
     n = int(round(scenario.duration * scenario.rate)) + 1
-    nsub = max(1, int(math.ceil(dt / scenario.substep_s - 1e-9)))
+    nsub = substeps(dt, scenario.substep_s)
     t = np.arange(n) * dt
     rng = np.random.default_rng(scenario.seed)
     if commands is None:
@@ -985,7 +985,7 @@ def simulate_chunks(scenario: Scenario, plant: Plant | None = None, *, chunk_row
     plant = plant or default_plant()
     dt = 1.0 / scenario.rate
     n = int(round(scenario.duration * scenario.rate)) + 1
-    nsub = max(1, int(math.ceil(dt / scenario.substep_s - 1e-9)))
+    nsub = substeps(dt, scenario.substep_s)
     proc = plant.process
     proc_arr = _process_array(plant)
     vpar = _valve_array(plant)

@@ -23,13 +23,19 @@ import numpy as np
 from rcatool.jit import njit
 
 __all__ = ["swinging_door", "exception_filter", "interpolated_export", "estimate_deviation",
-           "DeviationEstimate", "KNOT_TOL"]
+           "DeviationEstimate", "KNOT_TOL", "MAX_KNOT_FRACTION"]
 
 #: Relative size of a second difference still taken for zero (a sample on the line
 #: through its neighbours) in an interpolated export: float64 rounding leaves ~1e-15 of
 #: the value, a CSV written with 10 significant digits (rcatool simulate's) up to 2e-10;
 #: 1e-8 of the value's scale is above both and far below any compression deviation.
 KNOT_TOL = 1e-8
+#: A regular grid shows the archive's straight segments only when at most this fraction
+#: of its samples are knots: an export coarser than the archive (a 1-s or 5-s grid of a
+#: 0.1-s scan) makes 98-100 % of its samples knots, and its "knots" are no archived
+#: points, so the deviation is not identifiable; the scan grid of a tag archived often
+#: (deviation ~ noise) has fewer (measured on the hist exports and tests/test_compression.py).
+MAX_KNOT_FRACTION = 0.9
 
 
 @njit(cache=True)
@@ -267,7 +273,8 @@ def estimate_deviation(t, y, *, scan: float | None = None, strict: bool = True,
     False). A regular export coarser than the scan hides the knots between its
     samples and is not identifiable either: give ``scan`` (no two of its samples
     are then one scan apart, and the estimate is NaN); its knots are archived
-    points only when the export period is the scan period. An exception test
+    points only when the export period is the scan period (a grid more than
+    MAX_KNOT_FRACTION of whose samples are knots shows none: NaN). An exception test
     before the door (``swinging_door(exception=...)``) voids the constraints.
     """
     t, y = _checked(t, y, 0.0, "the deviation")
@@ -275,6 +282,8 @@ def estimate_deviation(t, y, *, scan: float | None = None, strict: bool = True,
         steps = np.diff(t)
         if np.allclose(steps, steps[0], rtol=1e-6, atol=0.0):
             keep = _knots(t, y)
+            if keep.size > MAX_KNOT_FRACTION * t.size:
+                return DeviationEstimate(np.nan, 0, float(steps[0]), False)
             t, y = t[keep], y[keep]
     if t.size < 3:
         return DeviationEstimate(np.nan, 0, np.nan, False)

@@ -13,10 +13,16 @@ import numpy as np
 
 from rcatool.jit import njit
 
-__all__ = ["whitened", "fit_ar", "robust_spread", "MAX_AR_ORDER", "MAD_TO_SIGMA"]
+__all__ = ["whitened", "fit_ar", "robust_spread", "MAX_AR_ORDER", "MAD_TO_SIGMA",
+           "MIN_NOISE_SAMPLES"]
 
 #: Largest AR order tried for the whitening model.
 MAX_AR_ORDER = 12
+#: The fewest samples a noise level or AR noise model is estimated from, whatever the
+#: sample period (a count, not a duration: at 10 s sampling it is 200 s of data, at 0.1 s
+#: 2 s). Below it the 99 % tolerance factor of a spread estimate,
+#: ``sqrt((n-1)/chi2_0.01(n-1))``, exceeds 1.6 and a threshold set on it says little.
+MIN_NOISE_SAMPLES = 20
 #: The median absolute deviation of a Gaussian sample times this is its standard
 #: deviation (1 / Phi^-1(3/4); Hampel 1974).
 MAD_TO_SIGMA = 1.4826
