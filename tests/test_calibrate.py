@@ -129,14 +129,21 @@ def test_calibration_recovers_mismatched_plant(case):
             else:
                 assert p["status"] == "held" and p["value"] == 0.0
             continue
-        if name == "Tpi":
+        if name == "Tpi" or name.startswith("dead_band_"):
+            # Tpi, and the dead band of these frictionless valves: fitted within 3 sigma of
+            # the truth, or not identifiable and held at nominal
             if p["fitted"]:
                 assert abs(err) <= 3 * p["std"], (p, truth[name])
             else:
                 assert p["status"] == "held" and "not identifiable" in p["reason"]
-                assert p["value"] == NOM.process.Tpi
+                assert p["value"] == p["nominal"]
             continue
-        assert p["fitted"] and p["identifiable"] and p["status"] == "fitted", p
+        if p["conditional"]:
+            # an effective value: fitted with a held dead band's prior uncertainty counted
+            # (measured on the PRBS log with wander: Cv_process conditional on it)
+            assert p["fitted"] and "dead_band_" in p["reason"], p
+        else:
+            assert p["fitted"] and p["identifiable"] and p["status"] == "fitted", p
         assert p["std"] > 0
         assert abs(err) <= 3 * p["std"], (p, truth[name])
         if name in RELATIVE:

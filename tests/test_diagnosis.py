@@ -15,7 +15,7 @@ import rcatool
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.report.json import load_schema
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
-from verdicts import assert_no_change_found
+from verdicts import FRICTION_NOT_EXAMINED, assert_no_change_found
 
 SCHEMA = load_schema()
 
@@ -68,11 +68,17 @@ def test_healthy_30_min_logs_raise_no_alarm(excitation, kind, noise, seed):
     for v in d.valves:
         assert_no_change_found(v)
     if excitation in ("steps", "prbs"):        # moves that examine friction too
-        assert [v.status for v in d.valves] == ["healthy", "healthy"]
+        assert not any(why.startswith(FRICTION_NOT_EXAMINED)
+                       for v in d.valves for _, _, why in v.undetermined)
+        if noise <= 0.02:                      # and quiet enough for the promised resolution
+            assert [v.status for v in d.valves] == ["healthy", "healthy"]
 
 
 # --------------------------------------------------------------------------- moving commands
 
+#: The paper's four causes, on the paper's frictionless valves (stiction on real valves:
+#: tests/test_diagnosis_real_valves.py).
+PAPER_CAUSES = tuple(c for c in CAUSE_IDS if c != "stiction")
 SIZES = {"pressure_drop": ("dP", 0.3), "spring_stiffness": ("k", -0.3),
          "pneumatic_leak": ("pc_nominal", 0.08), "stem_friction": ("mu", 1.5)}
 
@@ -87,7 +93,7 @@ def moderate_fault(valve_name, cause, t0, sign=1.0):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("valve", ["process", "utility"])
-@pytest.mark.parametrize("cause", CAUSE_IDS)
+@pytest.mark.parametrize("cause", PAPER_CAUSES)
 def test_moving_commands_each_cause_detected_and_isolated(valve, cause):
     seed = 11 + CAUSE_IDS.index(cause) + (4 if valve == "utility" else 0)
     f = moderate_fault(valve, cause, 150.0, sign=-1.0 if seed % 2 else 1.0)

@@ -25,11 +25,12 @@ import dataclasses
 
 import numpy as np
 
-from rcatool.engine.calibrate import PRIOR_SD, self_calibrate, valve_friction
+from rcatool.engine.calibrate import DEFAULT_FIT, PRIOR_SD, self_calibrate, valve_friction
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.plant import Plant
 
 __all__ = ["BaselineCalibration", "calibrate_on_baseline", "SELF_CAL_SIGMA", "FAULT_STATES",
+           "SELF_CAL_FIT",
            "SELF_CAL_MAX_PRIOR", "SELF_CAL_MAX_S"]
 
 #: Applied only when more than this many standard deviations from nominal ...
@@ -51,6 +52,13 @@ SELF_CAL_MAX_PRIOR = 4.0
 #: drift warning, not a misfit of the model.
 FAULT_STATES = ("pc_offset_process", "pc_offset_utility", "dead_band_process",
                 "dead_band_utility")
+#: What the self-calibration fits: :data:`rcatool.engine.calibrate.DEFAULT_FIT` without the
+#: dead band. A baseline of a few minutes does not separate a dead band from a misfit of
+#: the characteristic, the viscous friction or the lag (measured: a quick-opening valve's
+#: baseline fitted a dead band that then hid a doubled stem friction, reported healthy);
+#: the plant file's dead band is kept, and ``rcatool calibrate`` on a long healthy log
+#: learns it.
+SELF_CAL_FIT = tuple(f for f in DEFAULT_FIT if f != "dead_band")
 #: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
 #: the window; ten minutes identify what a baseline can).
 SELF_CAL_MAX_S = 600.0
@@ -153,7 +161,7 @@ def calibrate_on_baseline(log, plant: Plant, window: tuple[int, int], enabled: b
     a, b = window
     a = max(a, b - int(round(SELF_CAL_MAX_S / log.dt)))
     try:
-        cal = self_calibrate(log, plant, (a, b))
+        cal = self_calibrate(log, plant, (a, b), fit=SELF_CAL_FIT)
     except (ConfigError, InputError, ValueError, np.linalg.LinAlgError) as exc:
         warnings.append(f"self-calibration on the baseline skipped: {exc}")
         return BaselineCalibration(plant)
