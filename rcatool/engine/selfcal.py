@@ -25,7 +25,7 @@ import dataclasses
 
 import numpy as np
 
-from rcatool.engine.calibrate import DEFAULT_FIT, PRIOR_SD, self_calibrate, valve_friction
+from rcatool.engine.calibrate import DEFAULT_FIT, PRIOR_SD, self_calibrate
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.plant import Plant
 
@@ -43,15 +43,12 @@ SELF_CAL_SIGMA = 3.0
 SELF_CAL_FLOOR_REL = 0.01
 SELF_CAL_FLOOR_K = 0.1
 SELF_CAL_FLOOR_TAU_S = 0.05
-#: ... and a dead band to this [% of travel] (a tenth of a healthy valve's limit).
-SELF_CAL_FLOOR_DEAD_BAND_PCT = 0.1
 #: A fit further than this many data-sheet standard deviations from nominal is refused.
 SELF_CAL_MAX_PRIOR = 4.0
-#: Parameters a fault moves (a leak is a command offset, stiction a dead band), so no data
-#: sheet bounds them: a large fitted value is a fault the record begins with, reported by a
-#: drift warning, not a misfit of the model.
-FAULT_STATES = ("pc_offset_process", "pc_offset_utility", "dead_band_process",
-                "dead_band_utility")
+#: Parameters a fault moves (a leak is a command offset), so no data sheet bounds them: a
+#: large fitted value is a fault the record begins with, reported by a drift warning, not
+#: a misfit of the model.
+FAULT_STATES = ("pc_offset_process", "pc_offset_utility")
 #: What the self-calibration fits: :data:`rcatool.engine.calibrate.DEFAULT_FIT` without the
 #: dead band. A baseline of a few minutes does not separate a dead band from a misfit of
 #: the characteristic, the viscous friction or the lag (measured: a quick-opening valve's
@@ -80,8 +77,6 @@ def _floor(p: dict, plant: Plant) -> float:
         return SELF_CAL_FLOOR_K
     if p["name"] == "sensor_tau":
         return SELF_CAL_FLOOR_TAU_S
-    if p["name"].startswith("dead_band_"):
-        return SELF_CAL_FLOOR_DEAD_BAND_PCT
     return SELF_CAL_FLOOR_REL * _scale(p, plant)
 
 
@@ -103,9 +98,6 @@ def _apply(plant: Plant, params: list[dict]) -> Plant:
             valves[name[3:]] = dc.replace(valves[name[3:]], Cv=value)
         elif name.startswith("pc_offset_") and name[10:] in valves:
             valves[name[10:]] = dc.replace(valves[name[10:]], pc_offset=value)
-        elif name.startswith("dead_band_") and name[10:] in valves:
-            valves[name[10:]] = dc.replace(valves[name[10:]],
-                                           **valve_friction(valves[name[10:]], value))
     return dc.replace(plant, process=proc, valves=tuple(valves[v.name] for v in plant.valves))
 
 

@@ -13,10 +13,9 @@ import re
 from dataclasses import dataclass, field
 
 from rcatool.model.faults import CAUSES
-from rcatool.report.format import (STATUS_WORDS, fmt_cause_size, fmt_change, fmt_change_std,
-                                   fmt_duration,
-                                   fmt_flow, fmt_in_unit, fmt_number, fmt_pct, fmt_quantity,
-                                   fmt_time)
+from rcatool.report.format import (STATUS_WORDS, fmt_cause_size, fmt_change_std,
+                                   fmt_duration, fmt_flow, fmt_in_unit, fmt_number, fmt_pct,
+                                   fmt_quantity, fmt_time)
 
 __all__ = ["ValveView", "valve_views", "EpisodeView", "episode_views", "EPISODE_HEAD",
            "TREND_HEAD", "reproducibility",
@@ -267,12 +266,8 @@ def _candidates(d, valve: str, rv: dict) -> list[dict[str, str]]:
         cause = CAUSES[c["cause"]]
         nominal = cause_nominal(d.plant, valve, cause.parameter)
         change = c.get("estimated_change")
-        if change is None:
-            size = "n/a"
-        elif nominal:
-            size = fmt_change(change, nominal, cause.unit)
-        else:
-            size = fmt_quantity(change, cause.unit, signed=True)
+        size = "n/a" if change is None else fmt_cause_size(
+            {"estimated_change": change, "nominal": nominal, "unit": cause.unit})
         ramp = c.get("ramp_s")
         rows.append({
             "cause": _cap(cause.title) + (" (root cause)" if c["cause"] == best else ""),
