@@ -24,9 +24,9 @@ from numpy.testing import assert_allclose
 from rcatool.diagnosis.chain import ValveChain, initial_travel
 from rcatool.diagnosis.decision import material_change
 from rcatool.diagnosis.fits import FluidContext, window_start_state
-from rcatool.diagnosis.observers import design_observer, run_rca_bank
-from rcatool.model.actuator import (characteristic_args, flow_gain, flow_travel, simulate_valve,
-                                    travel_flow, valve_flow, valve_flow_slope)
+from rcatool.diagnosis.observers import design_observer
+from rcatool.model.actuator import (characteristic_args, flow_gain, flow_travel, travel_flow,
+                                    valve_flow, valve_flow_slope)
 from rcatool.model.faults import CAUSE_IDS, steady_flow_fraction
 from rcatool.model.friction import (coulomb_from_dead_band, friction_args, initially_stuck,
                                     simulate_valve_friction)
@@ -294,22 +294,22 @@ def test_observer_is_designed_on_the_local_slope(char, name):
 def test_matched_rca_observer_converges_through_the_characteristic(char, cause, rel):
     """As tests/test_observers.py's linear case: the adaptive observer of the true cause
     converges to its size with the flow through the characteristic."""
-    v = real_plant(char).valve("process")
-    n = 3000
-    pc = make_command("prbs", v.pc_nominal, 0.1, 5.0, n, DT, np.random.default_rng(1))
-    nominal = {"stem_friction": v.mu, "pressure_drop": v.dP, "pneumatic_leak": v.pc_nominal,
-               "spring_stiffness": v.k}[cause]
-    kw = {"stem_friction": "dmu", "pressure_drop": "ddP", "pneumatic_leak": "dpc",
-          "spring_stiffness": "dk"}[cause]
-    _, F = simulate_valve(pc, DT, v, **{kw: rel * nominal})
-    bank = run_rca_bank(design_observer(v, DT), pc, F, 0)
-    i = CAUSE_IDS.index(cause)
-    assert bank.v_hat[i, -1] == pytest.approx(rel * nominal, rel=0.05)
-    rms = np.sqrt(np.mean(bank.residual(F)[:, -500:] ** 2, axis=1))
-    assert np.argmin(rms) == i
+    from test_observers import assert_matched_observer_converges
+    assert_matched_observer_converges(real_plant(char).valve("process"), cause, rel)
 
 
 # ------------------------------------------------------------------ end to end
+
+def _diagnose_under_steps(plant, f: FaultSpec, seed: int):
+    """``plant`` with fault ``f`` over 300 s of +-10 % steps, noise 0.02 degC, diagnosed with
+    the same plant: (diagnosis, the faulty valve's verdict, the other valve's)."""
+    import rcatool
+    sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed,
+                            faults=(f,)), plant)
+    d = rcatool.diagnose(sim.log, plant)
+    got = {v.valve: v for v in d.valves}
+    return d, got[f.valve], got["utility" if f.valve == "process" else "process"]
+
 
 def _fault(rng, plant, valve: str, cause: str) -> FaultSpec:
     """The scorecard's moderate faults: dP, k +-20-40 %, leak +-5-10 % pc, mu +100-200 %,
@@ -346,17 +346,12 @@ def test_faults_of_nonlinear_valves_are_found_named_and_sized(char, seed, valve)
     flagged; the true cause's size within 10 % for dP, leak and k (measured at most 7.2 %) and
     within 3.5 reported sigma for friction (measured at most 3.2 sigma: +13 % +- 4 % on an
     equal-percentage utility valve since stiction is a rival cause; 1.9 sigma before)."""
-    import rcatool
     plant = real_plant(char)
     rng = np.random.default_rng(100 + seed)
     drawn = [_fault(rng, plant, vn, c) for vn in ("process", "utility") for c in CAUSE_IDS]
     for f in (f for f in drawn if f.valve == valve):
         cause = f.cause
-        sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed,
-                                faults=(f,)), plant)
-        d = rcatool.diagnose(sim.log, plant)
-        got = {v.valve: v for v in d.valves}
-        res, other = got[valve], got["utility" if valve == "process" else "process"]
+        d, res, other = _diagnose_under_steps(plant, f, seed)
         where = f"{char} {valve} {cause} {f.change:+.4g} seed {seed}"
         assert res.status == "faulty", where
         assert other.status != "faulty", where
@@ -379,17 +374,12 @@ def test_stiction_is_found_named_and_sized(char, dead_band, seed):
     0.02 degC), on a valve with a healthy 0.5 % dead band or none: detected after the onset,
     named stiction with no rival, the other valve not flagged, Fc within 5 % (measured at
     most 2.0 % over 24 such logs), and the report gives the dead band before and after."""
-    import rcatool
     from rcatool.model.friction import dead_band_percent
     plant = real_plant(char, dead_band)
     rng = np.random.default_rng(200 + seed)
     for valve in ("process", "utility"):
         f = _fault(rng, plant, valve, "stiction")
-        sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed,
-                                faults=(f,)), plant)
-        d = rcatool.diagnose(sim.log, plant)
-        got = {v.valve: v for v in d.valves}
-        res, other = got[valve], got["utility" if valve == "process" else "process"]
+        d, res, other = _diagnose_under_steps(plant, f, seed)
         where = f"{char} {valve} {f.change:+.4g} N seed {seed}"
         assert res.status == "faulty" and other.status != "faulty", where
         assert res.detection.time_s >= f.t0, where

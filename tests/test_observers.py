@@ -47,7 +47,13 @@ def test_residual_dc_fraction_matches_a_simulated_bias():
 @pytest.mark.parametrize("cause,rel", [("stem_friction", 1.0), ("pressure_drop", 0.3),
                                        ("pneumatic_leak", 0.08), ("spring_stiffness", -0.25)])
 def test_matched_rca_observer_converges_to_the_true_change(name, cause, rel):
-    v = PLANT.valve(name)
+    assert_matched_observer_converges(PLANT.valve(name), cause, rel)
+
+
+def assert_matched_observer_converges(v, cause: str, rel: float) -> None:
+    """Valve ``v`` under +-10 % PRBS with ``cause``'s parameter changed by ``rel`` of its
+    nominal value from the start: the RCA bank's observer of that cause adapts to the change
+    within 5 % and tracks the flow best over the last 50 s (model notes §4)."""
     n = 3000
     pc = make_command("prbs", v.pc_nominal, 0.1, 5.0, n, DT, np.random.default_rng(1))
     nominal = {"stem_friction": v.mu, "pressure_drop": v.dP, "pneumatic_leak": v.pc_nominal,
@@ -56,12 +62,10 @@ def test_matched_rca_observer_converges_to_the_true_change(name, cause, rel):
           "spring_stiffness": "dk"}[cause]
     change = rel * nominal
     _, F = simulate_valve(pc, DT, v, **{kw: change})
-    d = design_observer(v, DT)
-    bank = run_rca_bank(d, pc, F, 0)
+    bank = run_rca_bank(design_observer(v, DT), pc, F, 0)
     i = CAUSE_IDS.index(cause)
     assert bank.v_hat[i, -1] == pytest.approx(change, rel=0.05)
-    s = bank.residual(F)[:, -500:]
-    rms = np.sqrt(np.mean(s ** 2, axis=1))
+    rms = np.sqrt(np.mean(bank.residual(F)[:, -500:] ** 2, axis=1))
     # the matched observer tracks the data best (model notes §4)
     assert np.argmin(rms) == i
 
