@@ -94,20 +94,20 @@ def fault_signatures(plant: Plant, valve_name: str, excitation: str, *, duration
                       phase=period / 2) + valve.pc_offset
     x0 = (float(steady_travel(pc[0], valve)), 0.0)
     _, F0 = simulate_valve(pc, dt, valve, x0=x0)
-    nominal = {"mu": valve.mu, "dP": valve.dP, "pc": valve.pc_nominal, "k": valve.k}
-    kwarg = {"mu": "dmu", "dP": "ddP", "pc": "dpc", "k": "dk"}
+    scale = change_bounds(valve)   # per cause: (lo, hi, its nominal value or scale)
+    kwarg = {"mu": "dmu", "dP": "ddP", "pc": "dpc", "k": "dk", "Fc": "dFc"}
     sigs = {}
     for cid in CAUSE_IDS:
         par = CAUSES[cid].parameter
-        if par == "Fc":
-            state = lambda: np.array([x0[0], 0.0, 1.0])  # noqa: E731 (stuck at rest)
-            _, Fk0, _ = simulate_valve_friction(pc, dt, valve, state=state(), substep_s=dt)
-            h = _REL_STEP * change_bounds(valve)[cid][2]
-            _, F, _ = simulate_valve_friction(pc, dt, valve, state=state(), substep_s=dt, dFc=h)
+        step = {kwarg[par]: _REL_STEP * scale[cid][2]}
+        if par == "Fc":   # both runs by the Karnopp integrator, stuck at rest at the start
+            start = np.array([x0[0], 0.0, 1.0])
+            _, Fk0, _ = simulate_valve_friction(pc, dt, valve, state=start.copy(), substep_s=dt)
+            _, F, _ = simulate_valve_friction(pc, dt, valve, state=start, substep_s=dt, **step)
             sigs[cid] = (F - Fk0) / _REL_STEP
-            continue
-        _, F = simulate_valve(pc, dt, valve, x0=x0, **{kwarg[par]: _REL_STEP * nominal[par]})
-        sigs[cid] = (F - F0) / _REL_STEP
+        else:
+            _, F = simulate_valve(pc, dt, valve, x0=x0, **step)
+            sigs[cid] = (F - F0) / _REL_STEP
     return sigs
 
 
