@@ -65,6 +65,10 @@ MOVE_FRACTION = 1e-3
 DEAD_ZONE_FRACTION = 0.05
 #: Friction step of the linearised signature, as a fraction of nominal mu.
 SIGNATURE_STEP = 0.05
+#: Moves scored per call of :func:`move_scores`: the engine's kept rows are views of one
+#: block except where a stretch straddles two, which is then copied; small groups keep
+#: those copies short.
+MOVE_GROUP = 64
 
 
 def beyond_model_accuracy(z: np.ndarray, norms: np.ndarray, sigma_w: float,
@@ -90,14 +94,56 @@ def command_moves(pc: np.ndarray, nominal: float, last: int, first: int = 1,
     """Indices i >= ``first`` of ``pc`` where it changes by > MOVE_FRACTION of nominal,
     successive moves closer than ``spacing`` samples merged into the first (``last`` is
     the index of the move accepted before this stretch, or -spacing)."""
-    d = np.abs(np.diff(pc[first - 1:])) if first > 0 else np.abs(np.diff(pc))
-    idx = np.flatnonzero(d > MOVE_FRACTION * abs(nominal)) + max(first, 1)
-    keep = []
-    for i in idx:
-        if i - last >= spacing:
-            keep.append(int(i))
-            last = int(i)
-    return np.asarray(keep, dtype=np.int64)
+    return _command_moves(np.ascontiguousarray(pc, dtype=float),
+                          MOVE_FRACTION * abs(nominal), int(last), max(int(first), 1),
+                          int(spacing))
+
+
+@njit(cache=True)
+def _command_moves(pc, step, last, first, spacing):
+    """:func:`command_moves` in one pass: ``|pc[i] - pc[i-1]| > step`` for i >= first,
+    a move kept when at least ``spacing`` samples after the last one kept."""
+    out = np.empty(max(0, pc.shape[0] - first), dtype=np.int64)
+    n = 0
+    for i in range(first, pc.shape[0]):
+        if abs(pc[i] - pc[i - 1]) > step and i - last >= spacing:
+            out[n] = i
+            n += 1
+            last = i
+    return out[:n]
+
+
+@njit(cache=True)
+def move_cusum(z, moves, clip, kappa, h, st):
+    """The two-sided CUSUM over per-move scores ``z`` (module doc), resumable.
+
+    ``st`` = [g+, g-, first move of the current g+ run, of the g- run (-1: none)], updated
+    in place; non-finite scores are skipped, the others clipped to +-``clip``. Returns the
+    position in ``z`` of the first score that takes g+ or g- above ``h`` (the state left
+    just after it), or -1.
+    """
+    gp, gm = st[0], st[1]
+    zp, zm = int(st[2]), int(st[3])
+    for k in range(z.shape[0]):
+        zz = z[k]
+        if not math.isfinite(zz):
+            continue
+        zz = max(-clip, min(clip, zz))
+        gp = max(0.0, gp + zz - kappa)
+        gm = max(0.0, gm - zz - kappa)
+        if gp == 0.0:
+            zp = -1
+        elif zp < 0:
+            zp = moves[k]
+        if gm == 0.0:
+            zm = -1
+        elif zm < 0:
+            zm = moves[k]
+        if gp > h or gm > h:
+            st[0], st[1], st[2], st[3] = gp, gm, zp, zm
+            return k
+    st[0], st[1], st[2], st[3] = gp, gm, zp, zm
+    return -1
 
 
 @dataclass(frozen=True)
@@ -234,30 +280,38 @@ class MoveTest:
         self.next = at
         self.last = at - self.window_n
 
-    def _scores(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> list:
+    def _scores(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> tuple:
         """Scores of the moves in [self.next, hi - window) (``pc`` from global g0 to hi;
-        ``window(a, b)`` gives the :class:`MoveArrays` of global rows [a, b))."""
+        ``window(a, b)`` gives the :class:`MoveArrays` of global rows [a, b)): the moves'
+        global indices, their scores z and signature norms ||w(s)|| (three arrays)."""
+        none = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
         first = max(self.next, g0 + 1, len(self.phi) + 1)
         stop = hi - self.window_n
         if stop <= first:
-            return []
+            return none
         rel = command_moves(pc[first - 1 - g0:stop - g0], self.valve.pc_nominal,
                             self.last - (first - 1), 1, self.window_n) + first - 1
         self.next = stop
         if not rel.size:
-            return []
+            return none
         self.last = int(rel[-1])
-        arr = window(max(g0, int(rel[0]) - len(self.phi) - self.pre_n),
-                     int(rel[-1]) + self.window_n + 2)
         v = self.valve
         X_full, code, R = characteristic_args(v)
         Fc, Fs, v_eps = friction_args(v)
-        zs, norms = move_scores(
-            np.ascontiguousarray(rel - arr.a, dtype=np.int64), arr.pc, arr.X, arr.T0, arr.Tm0,
-            arr.To, arr.Tin, arr.e_T, v.m, v.mu, v.k, v.Aa, flow_gain(v), v.dP, X_full, code, R,
-            Fc, Fs, v_eps, self.dt, self.nsub, self.V, self.a_hx, self.tau, self.phi,
-            self.window_n, self.pre_n, SIGNATURE_STEP * v.mu, self.sigma_w)
-        return [(int(m), float(z), float(nr)) for m, z, nr in zip(rel, zs, norms)]
+        zs, norms = np.empty(rel.size), np.empty(rel.size)
+        # a move's score reads only the rows around it, so the moves are scored in groups,
+        # each over the rows its group spans (the same numbers as one call over them all)
+        for s0 in range(0, rel.size, MOVE_GROUP):
+            grp = rel[s0:s0 + MOVE_GROUP]
+            arr = window(max(g0, int(grp[0]) - len(self.phi) - self.pre_n),
+                         int(grp[-1]) + self.window_n + 2)
+            zs[s0:s0 + grp.size], norms[s0:s0 + grp.size] = move_scores(
+                np.ascontiguousarray(grp - arr.a, dtype=np.int64), arr.pc, arr.X, arr.T0,
+                arr.Tm0, arr.To, arr.Tin, arr.e_T, v.m, v.mu, v.k, v.Aa, flow_gain(v), v.dP,
+                X_full, code, R, Fc, Fs, v_eps, self.dt, self.nsub, self.V, self.a_hx,
+                self.tau, self.phi, self.window_n, self.pre_n, SIGNATURE_STEP * v.mu,
+                self.sigma_w)
+        return rel, zs, norms
 
     def calibrate(self, pc: np.ndarray, g0: int, stop: int, window: Callable) -> None:
         """Score the baseline's moves up to global sample ``stop`` and, when there are at
@@ -265,7 +319,7 @@ class MoveTest:
         systematic per-move misfit of the model is then not taken for friction)."""
         self.baseline_stop = stop
         scored = self._scores(pc, g0, stop, window)
-        base = np.array([z for _, z, _ in scored if math.isfinite(z)])
+        base = scored[1][np.isfinite(scored[1])]
         if base.size >= MIN_BASELINE_MOVES:
             center = float(np.median(base))
             spread = max(1.0, robust_spread(base))
@@ -290,40 +344,38 @@ class MoveTest:
     def scan(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> Alarm | None:
         """Score the new moves whose windows end by global sample ``hi`` and run the
         CUSUM over them; the first alarm, or None."""
-        scored = getattr(self, "_pending", []) + self._scores(pc, g0, hi, window)
-        self._pending = []
+        ms, zs, nrms = self._scores(pc, g0, hi, window)
+        pending = getattr(self, "_pending", None)
+        if pending is not None and pending[0].size:
+            ms, zs, nrms = (np.concatenate([p, q]) for p, q in zip(pending, (ms, zs, nrms)))
+        self._pending = None
+        if not ms.size:
+            return None
         dead = DEAD_ZONE_FRACTION * self.valve.mu
-        zs = np.array([z for _, z, _ in scored], dtype=float)
-        nrms = np.array([nrm for _, _, nrm in scored], dtype=float)
         with np.errstate(invalid="ignore", divide="ignore"):
             shrunk = beyond_model_accuracy((zs - self.center) / self.spread, nrms,
                                            self.sigma_w, dead)
-        for k, (m, z, nrm) in enumerate(scored):
-            zz = float(shrunk[k])
-            self.moves[m] = zz
-            if math.isfinite(nrm) and nrm > 0 and m >= self.baseline_stop and m not in self._seen:
+        st = np.array([self.gp, self.gm, -1.0 if self.zp is None else float(self.zp),
+                       -1.0 if self.zm is None else float(self.zm)])
+        k = move_cusum(shrunk, ms, CUSUM_CLIP, CUSUM_KAPPA, self.h, st)
+        self.gp, self.gm = float(st[0]), float(st[1])
+        self.zp = None if st[2] < 0 else int(st[2])
+        self.zm = None if st[3] < 0 else int(st[3])
+        # the moves up to the alarm are judged; those after it are scored again after the
+        # re-arm
+        end = ms.size if k < 0 else k + 1
+        self.moves.update(zip(ms[:end].tolist(), shrunk[:end].tolist()))
+        new = (np.isfinite(nrms[:end]) & (nrms[:end] > 0)) & (ms[:end] >= self.baseline_stop)
+        for m, nrm in zip(ms[:end][new].tolist(), nrms[:end][new].tolist()):
+            if m not in self._seen:
                 self._seen.add(m)
                 self.norms.append(nrm)
-            if not math.isfinite(zz):
-                continue
-            zz = max(-CUSUM_CLIP, min(CUSUM_CLIP, zz))
-            self.gp = max(0.0, self.gp + zz - CUSUM_KAPPA)
-            self.gm = max(0.0, self.gm - zz - CUSUM_KAPPA)
-            if self.gp == 0.0:
-                self.zp = None
-            elif self.zp is None:
-                self.zp = m
-            if self.gm == 0.0:
-                self.zm = None
-            elif self.zm is None:
-                self.zm = m
-            if self.gp > self.h or self.gm > self.h:
-                onset = self.zp if self.gp > self.h else self.zm
-                end = m + self.window_n - 1
-                # the moves after this one are scored again after the re-arm
-                self.next = min(self.next, m + 1)
-                self.last = m
-                del scored[k + 1:]
-                return Alarm(index=end, alarm_index=end, rule="move_test", threshold=self.h,
-                             unit="-", onset_index=int(onset if onset is not None else m))
-        return None
+        if k < 0:
+            return None
+        m = int(ms[k])
+        onset = self.zp if self.gp > self.h else self.zm
+        end_i = m + self.window_n - 1
+        self.next = min(self.next, m + 1)
+        self.last = m
+        return Alarm(index=end_i, alarm_index=end_i, rule="move_test", threshold=self.h,
+                     unit="-", onset_index=int(onset if onset is not None else m))
