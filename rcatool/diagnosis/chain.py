@@ -246,7 +246,7 @@ class ValveChain:
             K.drift_chunk(e_in, e, self.DB[0], self.DR[0], self.DS[0], self.DM[0],
                           self.block_n, self.nb)
         if self.drift.temperature == "inlet":
-            eT[:] = self.inlet.chunk(eT_in, s_in)
+            self.inlet.chunk(eT_in, s_in, out=eT)
             eTm[:] = eT
         elif self.drift.temperature == "trend":
             trend_chunk(eT_in, eT, self.block_n, self.trend[1])

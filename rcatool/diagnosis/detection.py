@@ -451,45 +451,82 @@ def median_chunk(e, centers, thresholds, windows, persist, ring, counts, run):
     ``run[j]`` the current run of samples beyond. Returns (scale, first sample
     of the run) relative to the chunk at the first run of ``persist`` samples
     (the state left just after it), or (-1, 0).
+
+    The scales are independent, so each runs over the chunk on its own
+    (:func:`_median_scale`, stopping at its first run); the alarm is the earliest
+    of them (the lowest scale on a tie), and a scale that ran past it runs again
+    from its saved state up to it.
     """
     nsc = windows.shape[0]
-    for i in range(e.shape[0]):
+    n = e.shape[0]
+    ring0 = ring.copy()
+    counts0 = counts.copy()
+    run0 = run.copy()
+    ends = np.full(nsc, n, dtype=np.int64)      # samples each scale has taken
+    first = n
+    hit = -1
+    for j in range(nsc):
+        i = _median_scale(e, 0, min(first + 1, n), centers[j], thresholds[j], windows[j],
+                          persist, ring, counts, run, j)
+        if i >= 0:
+            ends[j] = i + 1
+            if i < first:
+                first, hit = i, j
+        else:
+            ends[j] = min(first + 1, n)
+    if hit < 0:
+        return -1, 0
+    for j in range(nsc):
+        if ends[j] > first + 1:
+            ring[j] = ring0[j]
+            counts[j] = counts0[j]
+            run[j] = run0[j]
+            _median_scale(e, 0, first + 1, centers[j], thresholds[j], windows[j], n + 1, ring,
+                          counts, run, j)
+    return hit, first - persist + 1
+
+
+@njit(cache=True)
+def _median_scale(e, lo, hi, center, thr, w, persist, ring, counts, run, j):
+    """Scale ``j`` of :func:`median_chunk` over samples [lo, hi): its state updated in
+    place; returns the first sample whose run of samples beyond reaches ``persist`` (the
+    state left just after it), or -1."""
+    above, below, valid = counts[j, 0], counts[j, 1], counts[j, 2]
+    pos, seen = counts[j, 3], counts[j, 4]
+    rj = ring[j]
+    r = run[j]
+    out = -1
+    for i in range(lo, hi):
+        # (branch-free counting: the classes of noise samples are unpredictable)
+        if seen >= w:
+            old = rj[pos]
+            above -= old == 1
+            below -= old == -1
+            valid -= old != 2
+        else:
+            seen += 1
         x = e[i]
-        hit = -1
-        for j in range(nsc):
-            w = windows[j]
-            pos = int(counts[j, 3])
-            if counts[j, 4] >= w:
-                old = ring[j, pos]
-                if old == 1:
-                    counts[j, 0] -= 1
-                elif old == -1:
-                    counts[j, 1] -= 1
-                if old != 2:
-                    counts[j, 2] -= 1
-            else:
-                counts[j, 4] += 1
-            if x == x:
-                d = x - centers[j]
-                c = 1 if d > thresholds[j] else (-1 if d < -thresholds[j] else 0)
-                counts[j, 2] += 1
-                if c == 1:
-                    counts[j, 0] += 1
-                elif c == -1:
-                    counts[j, 1] += 1
-            else:
-                c = 2
-            ring[j, pos] = c
-            counts[j, 3] = (pos + 1) % w
-            nv = counts[j, 2]
-            beyond = counts[j, 4] >= w and 2 * nv >= w and (
-                2 * counts[j, 0] > nv or 2 * counts[j, 1] > nv)
-            if beyond:
-                run[j] += 1
-                if run[j] >= persist and hit < 0:
-                    hit = j
-            else:
-                run[j] = 0
-        if hit >= 0:
-            return hit, i - persist + 1
-    return -1, 0
+        if x == x:
+            d = x - center
+            up = d > thr
+            down = d < -thr
+            rj[pos] = up - down
+            valid += 1
+            above += up
+            below += down
+        else:
+            rj[pos] = 2
+        pos += 1
+        if pos >= w:
+            pos = 0
+        if seen >= w and 2 * valid >= w and (2 * above > valid or 2 * below > valid):
+            r += 1
+            if r >= persist:
+                out = i
+                break
+        else:
+            r = 0
+    counts[j, 0], counts[j, 1], counts[j, 2] = above, below, valid
+    counts[j, 3], counts[j, 4] = pos, seen
+    run[j] = r
+    return out

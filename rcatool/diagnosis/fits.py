@@ -566,6 +566,15 @@ def _candidate(prob: FitProblem, ci: int, fit, dt: float) -> CandidateFit:
                         residual_rms=float(np.sqrt(np.nanmean(res ** 2))), flow=F)
 
 
+def _per_cause(fit) -> list:
+    """``fit(ci)`` for every cause of the catalog, in catalog order; on FIT_THREADS
+    threads (the causes' fits are independent and their replays release the GIL)."""
+    if FIT_THREADS > 1:
+        with ThreadPoolExecutor(max_workers=FIT_THREADS) as pool:
+            return list(pool.map(fit, range(len(CAUSE_IDS))))
+    return [fit(ci) for ci in range(len(CAUSE_IDS))]
+
+
 def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
                max_ramp_s: float, near: tuple[tuple[int, int], ...] = ()) -> WindowFits:
     """Each cause's best change over ``prob``'s window, with the onset in ``onsets`` =
@@ -574,14 +583,11 @@ def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
     lo, hi = onsets
     dt = prob.ctx.dt
     w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
+
     def search(ci):
         return _search_cause(prob, ci, lo, hi, ramp_end, dt, max_ramp_s, near)
 
-    if FIT_THREADS > 1:
-        with ThreadPoolExecutor(max_workers=FIT_THREADS) as pool:
-            fits = list(pool.map(search, range(len(CAUSE_IDS))))
-    else:
-        fits = [search(ci) for ci in range(len(CAUSE_IDS))]
+    fits = _per_cause(search)
     return WindowFits(candidates=tuple(_candidate(prob, ci, f[0], dt) for ci, f in enumerate(fits)),
                       ramps=tuple(None if f[1] is None else _candidate(prob, ci, f[1], dt)
                                   for ci, f in enumerate(fits)),
@@ -593,10 +599,11 @@ def fit_quasi_static(prob: FitProblem, starts=None) -> WindowFits:
     """Each cause as a change present over the whole window (onset at its first sample):
     the hypothesis of a drift too slow to have an onset inside the window. ``starts``
     optionally maps a cause to its Gauss-Newton starting value."""
-    fits = []
-    for ci, cid in enumerate(CAUSE_IDS):
-        d, s, cnt, jj = prob.fit_delta(ci, 0, 0.0, start=(starts or {}).get(cid))
-        fits.append(_candidate(prob, ci, (d, 0, 0.0, s, cnt, jj), prob.ctx.dt))
+    def fit(ci):
+        d, s, cnt, jj = prob.fit_delta(ci, 0, 0.0, start=(starts or {}).get(CAUSE_IDS[ci]))
+        return _candidate(prob, ci, (d, 0, 0.0, s, cnt, jj), prob.ctx.dt)
+
+    fits = _per_cause(fit)
     w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
     return WindowFits(candidates=tuple(fits), ramps=(None,) * len(fits), J0=float(w0 @ w0),
                       n=int(ok0.sum()), window=(prob.a, prob.b),

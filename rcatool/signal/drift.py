@@ -43,7 +43,7 @@ import numpy as np
 from rcatool.jit import njit
 
 __all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend",
-           "remove_inlet_drift", "InletTracker", "TAU_PER_WINDOW"]
+           "remove_inlet_drift", "InletTracker", "inlet_chunk", "TAU_PER_WINDOW"]
 
 #: The smoothing time constant is the drift window divided by this: a 120-s
 #: window gives tau = 20 s, whose forecast error on the mismatch scorecard's
@@ -155,22 +155,41 @@ class InletTracker:
         self.st_e = new_trend_state(block_n * dt, tau_s)
         self.st_s = new_trend_state(block_n * dt, tau_s)
 
-    def chunk(self, e: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """``e - d s`` for the next samples (see :func:`remove_inlet_drift`)."""
+    def chunk(self, e: np.ndarray, s: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``e - d s`` for the next samples (see :func:`remove_inlet_drift`), into ``out``
+        when given (it may be ``e`` itself)."""
         e = np.ascontiguousarray(e, dtype=float)
-        s = np.where(np.isfinite(e), np.asarray(s, dtype=float), np.nan)
-        re = np.empty_like(e)
-        rs = np.empty_like(s)
-        trend_chunk(e, re, self.block_n, self.st_e)
-        trend_chunk(s, rs, self.block_n, self.st_s)
-        fe, fs = e - re, s - rs
-        good = np.isfinite(fs) & (np.abs(fs) >= MIN_SENSITIVITY)
-        d = np.where(good, fe / np.where(good, fs, 1.0), np.nan)
-        return np.where(good, e - d * s, e)
+        s = np.ascontiguousarray(s, dtype=float)
+        out = np.empty_like(e) if out is None else out
+        inlet_chunk(e, s, self.block_n, self.st_e, self.st_s, out)
+        return out
 
 
 #: Below this forecast sensitivity [K/K] the reading does not see the inlet.
 MIN_SENSITIVITY = 1e-3
+
+
+@njit(cache=True)
+def inlet_chunk(e, s, block_n, st_e, st_s, out):
+    """One chunk of :class:`InletTracker` in place: ``out = e - d s`` with ``d = forecast(e)
+    / forecast(s)`` (:func:`remove_inlet_drift`); ``s`` is masked where ``e`` is missing,
+    so both trackers (states ``st_e``, ``st_s``) see the same blocks; ``e`` is returned
+    unchanged where the forecast sensitivity is not finite or below MIN_SENSITIVITY.
+    ``out`` may be ``e``."""
+    n = e.shape[0]
+    sm = np.empty(n)
+    for i in range(n):
+        sm[i] = s[i] if math.isfinite(e[i]) else np.nan
+    re = np.empty(n)
+    rs = np.empty(n)
+    trend_chunk(e, re, block_n, st_e)
+    trend_chunk(sm, rs, block_n, st_s)
+    for i in range(n):
+        fs = sm[i] - rs[i]
+        if math.isfinite(fs) and abs(fs) >= MIN_SENSITIVITY:
+            out[i] = e[i] - (e[i] - re[i]) / fs * sm[i]
+        else:
+            out[i] = e[i]
 
 
 def remove_inlet_drift(e: np.ndarray, s: np.ndarray, dt: float, window_s: float) -> np.ndarray:
