@@ -13,11 +13,14 @@ It cannot tell a slowly wandering unlogged inlet from a valve drift; the
 decision rule's inlet nuisance does (:mod:`rcatool.diagnosis.decision`).
 After a confirmed change the valve's model is new, and so is the level its
 residual sits at: the detector learns it again on its first blocks, as on the
-baseline. When the rule dismisses its alarm, the level that raised it has been examined
-and explained (by the nuisances, or as a change too small to matter), so the
-detector re-centres there (:meth:`SlowDetector.recentre`): only a further
-drift is new evidence. Without that it would re-fire on the same explained
-offset every few blocks.
+baseline. When the rule dismisses its alarm, every sample of its window has been
+examined and explained (by the nuisances, or as a change too small to matter), up to
+the level the window ended at, so the detector re-centres there
+(:meth:`SlowDetector.recentre` on the window's last ``FIT_AFTER_S``, the data after
+the alarm): only a further drift is new evidence. Without that it would re-fire on the
+same explained offset every few blocks; and a centre taken from the blocks before the
+alarm would lie half-way back along a drift, leaving the detector half the explained
+excursion in hand.
 """
 
 from __future__ import annotations

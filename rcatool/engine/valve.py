@@ -544,9 +544,10 @@ class Channel:
                                                  sc.center, sc.window_n)
         self._reset_detectors(al.alarm_index + 1)
         if al.rule == "slow_drift" and self.slow is not None:
-            g0 = self.hist.g0
-            lo = max(0, (al.onset_index if al.onset_index is not None else al.index) - g0)
-            self.slow.recentre(np.asarray(self.hist.a["eTr:" + self.name][lo:al.index - g0 + 1]))
+            # the level explained is the one the judged window ended at: its last
+            # FIT_AFTER_S (:meth:`rcatool.diagnosis.slowdrift.SlowDetector.recentre`)
+            lo = max(a, c + 1 - self.n(FIT_AFTER_S))
+            self.slow.recentre(np.asarray(self.hist.a["eTr:" + self.name][lo:c + 1]))
 
     def _undetermined(self, a: int, c: int, reason: str) -> None:
         t = self.hist.a["t"]
