@@ -258,6 +258,7 @@ class MoveTest:
     center: float = 0.0
     spread: float = 1.0
     moves: dict = field(default_factory=dict)     # global move index -> its score
+    keep_scores: bool = True                        # record every move's score in ``moves``
     norms: list = field(default_factory=list)     # ||w(s_m)|| of every distinct move scored
     h: float = field(init=False)
     window_n: int = field(init=False)
@@ -364,7 +365,8 @@ class MoveTest:
         # the moves up to the alarm are judged; those after it are scored again after the
         # re-arm
         end = ms.size if k < 0 else k + 1
-        self.moves.update(zip(ms[:end].tolist(), shrunk[:end].tolist()))
+        if self.keep_scores:
+            self.moves.update(zip(ms[:end].tolist(), shrunk[:end].tolist()))
         new = (np.isfinite(nrms[:end]) & (nrms[:end] > 0)) & (ms[:end] >= self.baseline_stop)
         for m, nrm in zip(ms[:end][new].tolist(), nrms[:end][new].tolist()):
             if m not in self._seen:

@@ -192,11 +192,15 @@ class NuisanceTransform:
         key = (n, int(ok.sum()))
         f = self._cache.get(key)
         if f is None:
-            M = np.nan_to_num(self.Bw[:n][ok]) @ self.L
+            every = key[1] == n         # all samples valid (the usual window): no masking
+            M = np.nan_to_num(self.Bw[:n] if every else self.Bw[:n][ok]) @ self.L
             U, s, _ = np.linalg.svd(M, full_matrices=False)
             c = 1.0 - 1.0 / np.sqrt(1.0 + s ** 2)
-            Ufull = np.zeros((n, U.shape[1]))
-            Ufull[ok] = U
+            if every:
+                Ufull = U
+            else:
+                Ufull = np.zeros((n, U.shape[1]))
+                Ufull[ok] = U
             f = (np.ascontiguousarray(Ufull), c, np.ascontiguousarray((Ufull * c).T))
             self._cache[key] = f
         return f

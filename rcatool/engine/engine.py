@@ -19,7 +19,8 @@ the samples only:
    (:class:`rcatool.engine.valve.Channel`).
 
 The front end of the next piece overlaps the valves' work on the previous
-one. What a report draws of a record held in memory (whole-record traces) is
+one, and each valve, on its own thread, starts on the next piece as soon as it
+has finished one (at most two pieces are held). What a report draws of a record held in memory (whole-record traces) is
 computed after the verdicts, from the same rows; a record streamed from disk
 gets a bounded timeline instead.
 """
@@ -115,7 +116,10 @@ class Engine:
         self.rows = 0
         self.t_last = 0.0
         self.hold = CommandHold()
-        self.pool = ThreadPoolExecutor(max_workers=2) if stream.threads > 1 else None
+        # one worker per valve: a valve's blocks run in order on its own thread, and a valve
+        # that finishes a piece starts on the next one without waiting for the other
+        self.pools = [ThreadPoolExecutor(max_workers=1) for _ in range(2)] \
+            if stream.threads > 1 else None
         self._running = None
         self._seg_t0 = None
         self._seg_row = 0
@@ -159,8 +163,8 @@ class Engine:
         self._drain()
         for ch in self.channels:
             ch.settle()
-        if self.pool is not None:
-            self.pool.shutdown()
+        for pool in self.pools or ():
+            pool.shutdown()
 
     def _baseline_rows(self) -> int:
         if self.s.baseline_until_s is not None:
@@ -284,10 +288,14 @@ class Engine:
                 keep = ch.hist.n + len(rows["t"]) if self.keep is None else self.keep
                 ch.block(keep, rows, new)
 
-        done = self._wait()
-        if self.pool is not None and len(self.channels) > 1:
-            self._running = ([self.pool.submit(run, ch) for ch in self.channels], arrs)
+        if self.pools is not None and len(self.channels) > 1:
+            # queued behind the previous piece on each valve's thread; then wait for that
+            # piece (so at most two pieces' arrays are held)
+            futures = [pool.submit(run, ch) for pool, ch in zip(self.pools, self.channels)]
+            done = self._wait()
+            self._running = (futures, arrs)
         else:
+            done = self._wait()
             for ch in self.channels:
                 run(ch)
             self._running = ([], arrs)

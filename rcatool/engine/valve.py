@@ -280,7 +280,8 @@ class Channel:
             self.move = MoveTest(self.chain.model, self.dt, self.oe.phi, self.oe.sigma_w,
                                  s.detection.rate("move_test"), self.chain.nsub,
                                  proc.Vp if self.j == 0 else proc.Vu,
-                                 proc.a if self.j == 0 else proc.b, proc.sensor_tau)
+                                 proc.a if self.j == 0 else proc.b, proc.sensor_tau,
+                                 keep_scores=self.keep_traces)
             self.move.reset(self.warm_n)
             self.move.calibrate(A[self.cmd], h.g0, self.baseline_end, self._move_arrays)
         # the flow change the output-error rule is tuned to see [fraction of nominal]: a
