@@ -15,7 +15,7 @@ import rcatool
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.report.json import load_schema
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
-from verdicts import FRICTION_NOT_EXAMINED, assert_no_change_found
+from verdicts import FRICTION_NOT_EXAMINED, STICTION_NOT_EXAMINED, assert_no_change_found
 
 SCHEMA = load_schema()
 
@@ -143,8 +143,24 @@ def test_friction_under_constant_command_is_not_reported_healthy(seed):
                           seed=seed))
     v = d.valve("process")
     assert v.status == "undetermined"
-    assert any("stem friction not examined" in n for n in v.notes)
-    assert any("stem friction not examined" in why for _, _, why in v.undetermined)
+    for why in (FRICTION_NOT_EXAMINED, STICTION_NOT_EXAMINED):
+        assert any(why in n for n in v.notes)
+        assert any(why in w for _, _, w in v.undetermined)
+
+
+@pytest.mark.parametrize("seed", [21, 22, 23])
+def test_stiction_examined_only_where_the_moves_could_show_it(seed):
+    """A healthy valve is examined for stiction by command moves whose responses would show
+    a 3 % dead band: the +-10 % steps do; the same log with +-0.05 % steps does not, so that
+    valve is undetermined for stiction (with the range), never healthy."""
+    for amp, examined in ((0.1, True), (0.0005, False)):
+        sim, d = run(Scenario(duration=200.0, noise=0.02, excitation="steps", seed=seed,
+                              excitation_amp=amp))
+        for v in d.valves:
+            said = [w for _, _, w in v.undetermined if w.startswith(STICTION_NOT_EXAMINED)]
+            assert (not said) == examined, (amp, v.valve, v.notes)
+            if not examined:
+                assert v.status == "undetermined"
 
 
 # --------------------------------------------------------------------------- incipient

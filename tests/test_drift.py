@@ -187,3 +187,40 @@ def test_auto_drift_model_per_log():
     assert resolve_drift_modes("trend", True).temperature == "trend"
     with pytest.raises(ConfigError, match="expected one of"):
         DiagnoseSettings(drift_model="median")
+
+
+def _cusum_decides(out: np.ndarray, h: float) -> bool:
+    """Whether a one-sided CUSUM (clip 4, reference 0.5, as the detectors') on ``out``
+    (noise-normalised) passes ``h``."""
+    from rcatool.diagnosis.detection import CUSUM_CLIP, CUSUM_KAPPA
+    g = 0.0
+    for x in out:
+        g = max(0.0, g + min(x, CUSUM_CLIP) - CUSUM_KAPPA)
+        if g > h:
+            return True
+    return False
+
+
+@pytest.mark.parametrize("dt", [5.0, 10.0])
+def test_tracker_leaves_a_step_for_the_detectors_at_slow_sampling(dt):
+    """At 5-10 s sampling the tracker's memory spans MIN_MEMORY_SAMPLES samples, so a
+    4-sigma step stays in the tracked residual long enough for the CUSUM to decide on it;
+    with the 10-Hz time constant (20 s, 2-4 samples) it is absorbed first."""
+    from rcatool.diagnosis.detection import CUSUM_KAPPA, siegmund_h
+    from rcatool.signal.drift import MIN_MEMORY_SAMPLES, TAU_PER_WINDOW, tracker_tau
+    h = siegmund_h(CUSUM_KAPPA, 1e4)
+    n0 = int(1200.0 / dt)
+    x = np.zeros(2 * n0)
+    x[n0:] = 4.0
+    tau = tracker_tau(120.0, dt)
+    assert tau == pytest.approx(MIN_MEMORY_SAMPLES * dt)
+    for t, decided in ((tau, True), (120.0 / TAU_PER_WINDOW, False)):
+        out = np.empty_like(x)
+        trend_chunk(x, out, 1, new_trend_state(dt, t))
+        assert _cusum_decides(out[n0:], h) == decided, (dt, t)
+
+
+def test_tracker_time_constant_is_the_drift_windows_at_fast_sampling():
+    from rcatool.signal.drift import TAU_PER_WINDOW, tracker_tau
+    for dt in (0.1, 0.5, 1.0):
+        assert tracker_tau(120.0, dt) == 120.0 / TAU_PER_WINDOW

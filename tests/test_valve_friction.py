@@ -268,3 +268,25 @@ def test_plant_check_separates_stiction_only_where_the_command_moves():
         pairs = {tuple(p["causes"]): p for p in d["prbs"]["pairs"] if "stiction" in p["causes"]}
         assert len(pairs) == 4
         assert all(p["distinguishable"] and p["unexplained"] > 0.5 for p in pairs.values())
+
+
+def test_move_test_counts_only_the_moves_since_the_valve_settled():
+    """What a healthy verdict rests on is the moves after the baseline or the last repair
+    (``since``): earlier moves examined a valve that has since changed."""
+    from rcatool.diagnosis.decision import reference_change
+    from rcatool.diagnosis.movetest import MoveTest
+    v = default_plant().valve("process")
+    mt = MoveTest(v, 0.1, np.zeros(0), 0.01, 1.0, 4, 1e-3, 0.1, 0.0,
+                  stiction_step=reference_change(v, "stiction", 0.01))
+    assert mt.stiction_step == pytest.approx(coulomb_from_dead_band(v, 3.0))
+    assert mt.could_show(v.mu) is None and mt.stiction_evidence() == (0.0, 0)
+    mt.spread = 2.0
+    mt.examined = {100: (1e-3, 40.0), 900: (2e-3, 8.0), 1500: (3e-3, 4.0)}
+    assert mt.stiction_evidence(0) == (pytest.approx(52.0 / 4.0), 3)
+    assert mt.stiction_evidence(900) == (pytest.approx(12.0 / 4.0), 2)
+    assert mt.stiction_evidence(1501) == (0.0, 0)
+    assert mt.could_show(v.mu, 1501) is None
+    # the expected CUSUM increments of a doubling grow with the moves counted
+    big = {m: (1.0, 0.0) for m in range(0, 10000, 100)}
+    mt.examined = big
+    assert mt.could_show(v.mu, 0) and not mt.could_show(v.mu, 9900)

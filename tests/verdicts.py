@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 FRICTION_NOT_EXAMINED = "stem friction not examined"
+#: Stiction, like stem friction, shows only in command moves large and many enough.
+STICTION_NOT_EXAMINED = "stiction not examined"
 #: The reason of a valve whose detectors are tuned coarser than the smallest promised fault
 #: (rcatool.engine.result.PROMISED_FLOW_FRACTION): noisy logs, a model that fits loosely.
 TOO_COARSE = "the model fits this plant too loosely"
@@ -10,10 +12,11 @@ TOO_COARSE = "the model fits this plant too loosely"
 
 def assert_no_change_found(v) -> None:
     """A valve on a healthy log: ``healthy``, or ``undetermined`` only because its commands
-    could not show stem friction (the one cause constant or small moves cannot examine) or
-    its detectors could not see the smallest promised fault (a noisy log)."""
+    could not show stem friction or stiction (the causes constant or small moves cannot
+    examine) or its detectors could not see the smallest promised fault (a noisy log)."""
     info = (v.valve, v.status, v.detection, v.root_cause, v.notes)
     assert v.status in ("healthy", "undetermined"), info
     if v.status == "undetermined":
-        assert v.undetermined and all(why.startswith((FRICTION_NOT_EXAMINED, TOO_COARSE))
+        assert v.undetermined and all(why.startswith((FRICTION_NOT_EXAMINED,
+                                                      STICTION_NOT_EXAMINED, TOO_COARSE))
                                       for _, _, why in v.undetermined), info

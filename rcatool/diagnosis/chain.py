@@ -35,7 +35,7 @@ from rcatool.model.friction import (faulty_friction, friction_args, friction_rat
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.plant import ProcessParams, ValveParams
 from rcatool.signal import derivative
-from rcatool.signal.drift import TAU_PER_WINDOW, InletTracker, new_trend_state, trend_chunk
+from rcatool.signal.drift import InletTracker, new_trend_state, tracker_tau, trend_chunk
 
 __all__ = ["ValveChain", "DriftModes", "resolve_drift_modes", "CHAIN_KEYS", "initial_travel"]
 
@@ -121,7 +121,7 @@ class ValveChain:
         self.nsub = substeps(dt, kernel_step_s)
         self.block_n = max(1, int(round(1.0 / dt)))
         self.nb = max(1, int(round(drift_window_s / (self.block_n * dt))))
-        self.tau_s = drift_window_s / TAU_PER_WINDOW
+        self.tau_s = tracker_tau(drift_window_s, dt)
         self.dev = {c: 0.0 for c in CAUSE_IDS}
         self.P = np.zeros(K.P_SIZE)
         self.S = np.zeros(K.S_SIZE)

@@ -52,7 +52,7 @@ from rcatool.model.plant import ValveParams
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
            "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
-           "STICTION_REFERENCE_PERCENT"]
+           "STICTION_REFERENCE_PERCENT", "reference_change"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
 ALPHA = CONFIRM_ALPHA
@@ -114,6 +114,19 @@ def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> fl
     if param == "pc":
         return f * valve.pc_nominal
     return valve.k * (1.0 / (1.0 - f) - 1.0)
+
+
+def reference_change(valve: ValveParams, cause: str, flow_fraction: float) -> float:
+    """The change of ``cause``'s parameter an examination must have been able to see [SI
+    unit of it]: a doubling of friction (FRICTION_REFERENCE_FRACTION), a dead band of
+    STICTION_REFERENCE_PERCENT, and for a flow-gain cause the change that moves the steady
+    flow by ``flow_fraction`` (the detectors' tuned shift, :func:`material_change`)."""
+    param = CAUSES[cause].parameter
+    if param == "mu":
+        return FRICTION_REFERENCE_FRACTION * valve.mu
+    if param == "Fc":
+        return _stiction_change_to(valve, STICTION_REFERENCE_PERCENT)
+    return material_change(valve, cause, flow_fraction)
 
 
 def _stiction_change_to(valve: ValveParams, percent: float) -> float:
@@ -371,20 +384,13 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
     ref = max(floor_fraction, reference_fraction or 0.0)
     k_ev = alarm_rel if evidence_from is None else min(evidence_from, alarm_rel)
 
-    def reference(cid):
-        if CAUSES[cid].parameter == "mu":
-            return FRICTION_REFERENCE_FRACTION * valve.mu
-        if CAUSES[cid].parameter == "Fc":
-            return _stiction_change_to(valve, STICTION_REFERENCE_PERCENT)
-        return material_change(valve, cid, ref)
-
     # could a change of each cause the alarm asks about, of the size the detectors are
     # tuned to, starting anywhere the detector's evidence spans (its start, middle, the
     # alarm), have been confirmed? The weakest of them bounds what a dismissal claims.
     onsets = sorted({k_ev, (k_ev + alarm_rel) // 2, alarm_rel})
     seen = [(cid, ci) for ci, cid in enumerate(CAUSE_IDS)
             if not CAUSES[cid].needs_moving_command or (friction_alarm and fits.commands_moved)]
-    per_cause = {cid: max(reference(cid) ** 2 * _information(fits, ci, k) for k in onsets)
+    per_cause = {cid: max(reference_change(valve, cid, ref) ** 2 * _information(fits, ci, k) for k in onsets)
                  / kappa for cid, ci in seen}
     weakest = min(per_cause, key=per_cause.get)
     power = per_cause[weakest]

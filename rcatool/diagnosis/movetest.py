@@ -125,8 +125,8 @@ class MoveArrays:
 
 @njit(cache=True)
 def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_full, code, R,
-                Fc, Fs, v_eps, dt, nsub, V, a_hx, tau, phi, window_n, pre_n, dmu, sigma_w):
-    """(z, ||w(s)||) of each move (row indices ``moves`` of the arrays; module doc).
+                Fc, Fs, v_eps, dt, nsub, V, a_hx, tau, phi, window_n, pre_n, dmu, sigma_w, dFc):
+    """(z, ||w(s)||, lambda_Fc) of each move (row indices ``moves`` of the arrays; module doc).
 
     Per move m: the valve + fluid replayed over [m, m + window_n) from the observer's
     state at m, nominal and with friction + ``dmu``
@@ -137,12 +137,19 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
     central differences; the signature and the residual (minus its median over the
     ``pre_n`` samples before the move, PRE_S) AR-whitened with ``phi``. NaN where a move cannot
     be scored.
+
+    ``lambda_Fc`` is the move's evidence for a stiction change ``dFc`` [N] present from the
+    move on, ``||w(T(Fc + dFc) - T(Fc))||^2 / sigma_w^2`` [-] (the replay with Karnopp
+    friction raised by ``dFc``, kernel cause 4): dry friction is not smooth (a move inside
+    the dead band does not move the stem at all), so the change itself is replayed rather
+    than linearised. 0 when ``dFc`` is 0.
     """
     nm = moves.shape[0]
     p = phi.shape[0]
     n = pc.shape[0]
     zs = np.full(nm, np.nan)
     norms = np.full(nm, np.nan)
+    evs = np.zeros(nm)
     for j in range(nm):
         m = moves[j]
         b = m + window_n
@@ -169,6 +176,20 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
         sig = np.zeros(p + window_n)
         for i in range(window_n):
             sig[p + i] = (Tr1[i] - Tr0[i]) / dmu
+        if dFc > 0.0:
+            _, _, Tr4, _, _, _ = replay_temperature(4, m_, mu, k, Aa, c0, dP, X_full, code, R,
+                                                    Fc, Fs, v_eps, dt, nsub, seg_pc, X[m, 0],
+                                                    X[m, 1], st0, dFc, 0, 0.0, T0[m], Tm0[m],
+                                                    seg_To, dTo, seg_in, V, a_hx, tau)
+            sf = np.zeros(p + window_n)
+            for i in range(window_n):
+                sf[p + i] = Tr4[i] - Tr0[i]
+            wf, okf = whitened(sf, phi)
+            ef = 0.0
+            for i in range(p + window_n):
+                if okf[i]:
+                    ef += wf[i] * wf[i]
+            evs[j] = ef / (sigma_w * sigma_w)
         pre = e_T[max(0, m - pre_n):m]
         fin = pre[np.isfinite(pre)]
         level = np.median(fin) if fin.size > 0 else 0.0
@@ -187,7 +208,7 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
         nrm = np.sqrt(ss)
         zs[j] = se / (sigma_w * nrm)
         norms[j] = nrm
-    return zs, norms
+    return zs, norms, evs
 
 
 @dataclass
@@ -196,7 +217,9 @@ class MoveTest:
 
     ``window(a, b)`` returns the :class:`MoveArrays` of global rows [a, b) (the
     engine reads them from its history). Call :meth:`calibrate` with the
-    baseline's moves once, then :meth:`scan` on each new stretch.
+    baseline's moves once, then :meth:`scan` on each new stretch. Every move scored
+    after the baseline is kept in ``examined`` with what it could show of the two causes
+    that only moves reveal (:meth:`could_show`, :meth:`could_show_stiction`).
     """
 
     valve: ValveParams
@@ -208,11 +231,13 @@ class MoveTest:
     V: float            # fluid volume [m^3]
     a_hx: float         # heat-exchange rate of the fluid [1/s]
     tau: float          # sensor lag [s]
+    stiction_step: float = 0.0  # the stiction change [N] whose evidence each move records
     window_s: float = WINDOW_S
     center: float = 0.0
     spread: float = 1.0
     moves: dict = field(default_factory=dict)     # global move index -> its score
-    norms: list = field(default_factory=list)     # ||w(s_m)|| of every distinct move scored
+    # global index -> (||w(s_m)||, lambda_Fc) of every distinct move scored after the baseline
+    examined: dict = field(default_factory=dict)
     h: float = field(init=False)
     window_n: int = field(init=False)
     pre_n: int = field(init=False)
@@ -223,7 +248,6 @@ class MoveTest:
         # one test per window at most: the largest number of moves an hour can hold
         self.h = siegmund_h(CUSUM_KAPPA, (3600.0 / (self.window_n * self.dt))
                             / (self.rate_per_h / 2.0))
-        self._seen: set = set()
         self.baseline_stop = 0
         self.reset(0)
 
@@ -252,12 +276,13 @@ class MoveTest:
         v = self.valve
         X_full, code, R = characteristic_args(v)
         Fc, Fs, v_eps = friction_args(v)
-        zs, norms = move_scores(
+        zs, norms, evs = move_scores(
             np.ascontiguousarray(rel - arr.a, dtype=np.int64), arr.pc, arr.X, arr.T0, arr.Tm0,
             arr.To, arr.Tin, arr.e_T, v.m, v.mu, v.k, v.Aa, flow_gain(v), v.dP, X_full, code, R,
             Fc, Fs, v_eps, self.dt, self.nsub, self.V, self.a_hx, self.tau, self.phi,
-            self.window_n, self.pre_n, SIGNATURE_STEP * v.mu, self.sigma_w)
-        return [(int(m), float(z), float(nr)) for m, z, nr in zip(rel, zs, norms)]
+            self.window_n, self.pre_n, SIGNATURE_STEP * v.mu, self.sigma_w, self.stiction_step)
+        return [(int(m), float(z), float(nr), float(ev))
+                for m, z, nr, ev in zip(rel, zs, norms, evs)]
 
     def calibrate(self, pc: np.ndarray, g0: int, stop: int, window: Callable) -> None:
         """Score the baseline's moves up to global sample ``stop`` and, when there are at
@@ -265,7 +290,7 @@ class MoveTest:
         systematic per-move misfit of the model is then not taken for friction)."""
         self.baseline_stop = stop
         scored = self._scores(pc, g0, stop, window)
-        base = np.array([z for _, z, _ in scored if math.isfinite(z)])
+        base = np.array([z for _, z, _, _ in scored if math.isfinite(z)])
         if base.size >= MIN_BASELINE_MOVES:
             center = float(np.median(base))
             spread = max(1.0, robust_spread(base))
@@ -276,16 +301,32 @@ class MoveTest:
             self.center, self.spread = center, spread
         self._pending = scored
 
-    def could_show(self, change: float) -> bool | None:
-        """Whether the moves after the baseline could have shown a friction change ``change``
-        [N s/m] present at all of them: the expected CUSUM increments of its per-move
-        scores (spread-normalised, beyond the dead zone, minus kappa) sum to the decision
-        interval. None when no move was scored (friction is then not observable)."""
-        if not self.norms:
+    def examined_since(self, since: int) -> list:
+        """(||w(s_m)||, lambda_Fc) of the moves scored after the baseline from global sample
+        ``since`` on."""
+        return [v for m, v in self.examined.items() if m >= since]
+
+    def could_show(self, change: float, since: int = 0) -> bool | None:
+        """Whether the moves after the baseline from global sample ``since`` on could have
+        shown a friction change ``change`` [N s/m] present at all of them: the expected CUSUM
+        increments of its per-move scores (spread-normalised, beyond the dead zone, minus
+        kappa) sum to the decision interval. None when no move was scored (friction is then
+        not observable)."""
+        norms = np.array([nrm for nrm, _ in self.examined_since(since)])
+        if not norms.size:
             return None
         dead = DEAD_ZONE_FRACTION * self.valve.mu
-        z = (abs(change) - dead) * np.asarray(self.norms) / (self.sigma_w * self.spread)
+        z = (abs(change) - dead) * norms / (self.sigma_w * self.spread)
         return float(np.sum(np.minimum(z, CUSUM_CLIP) - CUSUM_KAPPA)) >= self.h
+
+    def stiction_evidence(self, since: int = 0) -> tuple[float, int]:
+        """(sum of lambda_Fc, number of moves) over the moves scored after the baseline from
+        global sample ``since`` on: the expected evidence [-] the responses to those moves
+        hold for the stiction change ``stiction_step``, present at all of them (the
+        noncentrality of its chi-square(1) test; the spread the baseline's scores showed
+        beyond the noise model inflates the variance)."""
+        evs = [ev for _, ev in self.examined_since(since)]
+        return float(np.sum(evs)) / self.spread ** 2 if evs else 0.0, len(evs)
 
     def scan(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> Alarm | None:
         """Score the new moves whose windows end by global sample ``hi`` and run the
@@ -293,17 +334,16 @@ class MoveTest:
         scored = getattr(self, "_pending", []) + self._scores(pc, g0, hi, window)
         self._pending = []
         dead = DEAD_ZONE_FRACTION * self.valve.mu
-        zs = np.array([z for _, z, _ in scored], dtype=float)
-        nrms = np.array([nrm for _, _, nrm in scored], dtype=float)
+        zs = np.array([z for _, z, _, _ in scored], dtype=float)
+        nrms = np.array([nrm for _, _, nrm, _ in scored], dtype=float)
         with np.errstate(invalid="ignore", divide="ignore"):
             shrunk = beyond_model_accuracy((zs - self.center) / self.spread, nrms,
                                            self.sigma_w, dead)
-        for k, (m, z, nrm) in enumerate(scored):
+        for k, (m, z, nrm, ev) in enumerate(scored):
             zz = float(shrunk[k])
             self.moves[m] = zz
-            if math.isfinite(nrm) and nrm > 0 and m >= self.baseline_stop and m not in self._seen:
-                self._seen.add(m)
-                self.norms.append(nrm)
+            if math.isfinite(nrm) and nrm > 0 and m >= self.baseline_stop:
+                self.examined.setdefault(m, (nrm, ev))
             if not math.isfinite(zz):
                 continue
             zz = max(-CUSUM_CLIP, min(CUSUM_CLIP, zz))

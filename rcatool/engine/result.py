@@ -7,8 +7,10 @@ A valve's status is honest (docs/decision.md):
   time ranges are listed), when the thresholds could not be set, when the
   flow reconstruction is ill-conditioned on most of the record, when the
   baseline itself looked faulty, when a cause could not be examined (stem
-  friction shows only in command moves large and many enough to reveal a
-  doubling of it: a constant command examines it not at all), or when the model
+  friction and stiction show only in command moves large and many enough to
+  reveal a doubling of friction or a 3 % dead band, counted since the valve last
+  settled: the baseline's end or the last repair; a constant command examines
+  them not at all), or when the model
   fits the plant so loosely that the detectors are tuned coarser than the
   smallest fault the tool promises (:data:`PROMISED_FLOW_FRACTION`);
 * ``healthy`` only when all of it was examined, for every cause, and no change
@@ -24,7 +26,9 @@ import numpy as np
 
 from rcatool.diagnosis.observers import design_observer, run_rca_bank
 from rcatool.diagnosis.result import Diagnosis, FrontEnd, ValveDiagnosis, ValveTraces
-from rcatool.diagnosis.decision import FRICTION_REFERENCE_FRACTION
+from rcatool.diagnosis.decision import (FRICTION_REFERENCE_FRACTION, STICTION_REFERENCE_PERCENT,
+                                        confirm_threshold, required_evidence)
+from rcatool.model.faults import CAUSE_IDS
 from rcatool.engine.episodes import detection_of, episode_result, root_cause_of
 from rcatool.engine.valve import MAX_ILL_FRACTION, Channel
 
@@ -45,6 +49,41 @@ def _after_baseline(ch: Channel) -> tuple[float, float]:
     """The stretch the detectors watched [s]: from the baseline's end to the last row."""
     t = ch.hist.a["t"]
     return (ch.baseline_end_s, float(t[ch.hist.n - 1])) if ch.hist.n else (0.0, 0.0)
+
+
+def _since_settled(ch: Channel) -> tuple[float, float]:
+    """The stretch a healthy verdict rests on [s]: from the baseline's end, or from the end
+    of the last fault episode (its repair), to the last row."""
+    a, b = _after_baseline(ch)
+    return max([a] + [e.end_s for e in ch.episodes if e.end_s is not None]), b
+
+
+def _moves_unexamined(ch: Channel) -> list[str]:
+    """Why each cause that only command moves reveal was not examined since the valve last
+    settled (``Channel.settled``: the baseline's end or the last repair); empty when the
+    moves since could have shown both a doubling of stem friction (the move test's CUSUM,
+    :meth:`MoveTest.could_show`) and a dead band of STICTION_REFERENCE_PERCENT (its
+    evidence, :meth:`MoveTest.stiction_evidence`, reaching what the decision rule needs to
+    confirm it with probability POWER, Bonferroni over the causes and the moves)."""
+    move = ch.move
+    if move is None:
+        return []
+    shown = move.could_show(FRICTION_REFERENCE_FRACTION * ch.chain.model.mu, ch.settled)
+    since = ("after the baseline" if ch.settled <= ch.baseline_end
+             else "after the last fault episode ended")
+    if shown is None:
+        still = f"the command did not move {since}"
+        return [f"stem friction not examined: {still}", f"stiction not examined: {still}"]
+    out = []
+    n = len(move.examined_since(ch.settled))
+    if not shown:
+        out.append(f"stem friction not examined: the command moves {since} ({n}) are too "
+                   "small or few to show a doubling of it")
+    lam, n = move.stiction_evidence(ch.settled)
+    if move.stiction_step > 0 and lam < required_evidence(confirm_threshold(len(CAUSE_IDS) * n)):
+        out.append(f"stiction not examined: the command moves {since} ({n}) are too small or "
+                   f"few to show a dead band of {STICTION_REFERENCE_PERCENT:g} % of travel")
+    return out
 
 
 def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
@@ -80,18 +119,9 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
     if und:
         return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
                               notes=tuple(notes), **common)
-    friction = FRICTION_REFERENCE_FRACTION * ch.chain.model.mu
-    shown = ch.move.could_show(friction) if ch.move is not None else None
-    unexamined = ()
-    if not shown:
-        # a cause the data could not show was not examined: healthy cannot be claimed
-        why = ("stem friction not examined: the command did not move after the baseline"
-               if shown is None else
-               f"stem friction not examined: the command moves after the baseline "
-               f"({len(ch.move.norms)}) are too small or few to show a doubling of it")
-        span = _after_baseline(ch)
-        notes.append(f"{why} ({_fmt_range(*span)}); no change of the other causes was found")
-        unexamined = ((span[0], span[1], why),)
+    unexamined = tuple((*_since_settled(ch), why) for why in _moves_unexamined(ch))
+    for a, b, why in unexamined:
+        notes.append(f"{why} ({_fmt_range(a, b)}); no change of the other causes was found")
     if baseline_faulty:
         notes.append("the baseline looks faulty, so the thresholds may hide a fault that "
                      "started there: healthy cannot be claimed")

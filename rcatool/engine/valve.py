@@ -29,7 +29,8 @@ import numpy as np
 
 from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
 from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
-                                        decide, isolation_index, rank_threshold)
+                                        decide, isolation_index, rank_threshold,
+                                        reference_change)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          compression_floor, covering_threshold, cusum_chunk,
                                          fit_cusum, fit_flow_thresholds, median_chunk)
@@ -142,6 +143,7 @@ class Channel:
         self.settle_n = warm_n + int(round(FIT_MARGIN_S / dt))
         self.baseline_end = baseline_end
         self.baseline_end_s = -np.inf   # its time [s], once the baseline is in
+        self.settled = 0                # global sample since which no episode ended
         self.keep_traces = keep_traces
         self.hist = None                # set by the engine (rcatool.engine.history.History)
         self.flow: FlowThresholds | None = None
@@ -245,6 +247,7 @@ class Channel:
         hi = self.baseline_end - h.g0
         A = h.a
         self.baseline_end_s = float(A["t"][hi - 1])
+        self.settled = self.baseline_end
         cond = self._conditioning(lo, hi)
         fin = cond[np.isfinite(cond)]
         self.cond_ref = float(np.median(fin)) if fin.size else None
@@ -280,7 +283,9 @@ class Channel:
             self.move = MoveTest(self.chain.model, self.dt, self.oe.phi, self.oe.sigma_w,
                                  s.detection.rate("move_test"), self.chain.nsub,
                                  proc.Vp if self.j == 0 else proc.Vu,
-                                 proc.a if self.j == 0 else proc.b, proc.sensor_tau)
+                                 proc.a if self.j == 0 else proc.b, proc.sensor_tau,
+                                 stiction_step=reference_change(self.chain.model, "stiction",
+                                                                self.floor_fraction))
             self.move.reset(self.warm_n)
             self.move.calibrate(A[self.cmd], h.g0, self.baseline_end, self._move_arrays)
         # the flow change the output-error rule is tuned to see [fraction of nominal]: a
@@ -515,6 +520,14 @@ class Channel:
                    friction_alarm=al.rule == "move_test")
         return prob, fits, v
 
+    def _ended(self, cause: str, g: int) -> None:
+        """The episode of ``cause`` ended at global sample ``g`` (its repair): the model
+        forgets its change, and what the valve shows from ``g`` on is examined afresh
+        (``settled``: a healthy verdict rests on the moves after it)."""
+        del self.active[cause]
+        self.chain.dev[cause] = 0.0
+        self.settled = max(self.settled, g)
+
     def _times(self, a: int):
         t = self.hist.a["t"]
         n = self.hist.n
@@ -621,8 +634,7 @@ class Channel:
             fit = next(cf for cf in v.candidates if cf.cause == ep.cause)
             if grow(ep, fit.delta, v.delta_std(fit), sized_at(fit), times(fit.onset_index),
                     fit.ramp_s > 0):
-                del self.active[ep.cause]
-                self.chain.dev[ep.cause] = 0.0
+                self._ended(ep.cause, self.hist.g0 + min(a + fit.onset_index, self.hist.n - 1))
             else:
                 self.chain.dev[ep.cause] = ep.deviation
         else:
@@ -696,8 +708,7 @@ class Channel:
             if abs(total) <= max(REPAIR_FRACTION * abs(ep.deviation), 3 * std):
                 ep.end_s = float(t[a])
                 ep.trend.append(TrendPoint(det_s, 0.0, std))
-                del self.active[ep.cause]
-                self.chain.dev[ep.cause] = 0.0
+                self._ended(ep.cause, self.hist.g0 + a)
             else:
                 if cause != ep.cause:   # re-identified: the trend restarts in the new parameter
                     del self.active[ep.cause]
@@ -719,8 +730,7 @@ class Channel:
             e0 = same[0]
             fit = next(cf for cf in v.candidates if cf.cause == e0.cause)
             if grow(e0, fit.delta, v.delta_std(fit), mid_s, float(t[a]), True):
-                del self.active[e0.cause]
-                self.chain.dev[e0.cause] = 0.0
+                self._ended(e0.cause, self.hist.g0 + a)
             else:
                 self.chain.dev[e0.cause] = e0.deviation
         else:

@@ -43,12 +43,25 @@ import numpy as np
 from rcatool.jit import njit
 
 __all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend",
-           "remove_inlet_drift", "InletTracker", "TAU_PER_WINDOW"]
+           "remove_inlet_drift", "InletTracker", "TAU_PER_WINDOW", "tracker_tau",
+           "MIN_MEMORY_SAMPLES"]
 
 #: The smoothing time constant is the drift window divided by this: a 120-s
 #: window gives tau = 20 s, whose forecast error on the mismatch scorecard's
 #: inlet wander is that of a 60-s trailing linear fit.
 TAU_PER_WINDOW = 6.0
+#: ... but it spans at least this many samples: the tracker absorbs a step within a few
+#: samples of ``tau``, and the detectors' CUSUM (increments clipped at 4 sigma, reference
+#: 0.5 sigma) must decide on it before. With 8 samples a 4-sigma step is decided in 2
+#: samples; with 4 (tau = 20 s at 5-s sampling) no step below 6 sigma is ever decided.
+#: At 10 Hz to 1 s sampling the drift window's tau is longer and this never binds.
+MIN_MEMORY_SAMPLES = 8
+
+
+def tracker_tau(window_s: float, dt: float) -> float:
+    """The trackers' smoothing time constant [s] for a drift window ``window_s`` [s] at
+    sample period ``dt`` [s]: ``max(window_s / TAU_PER_WINDOW, MIN_MEMORY_SAMPLES dt)``."""
+    return max(window_s / TAU_PER_WINDOW, MIN_MEMORY_SAMPLES * dt)
 
 # state layout: samples in the open block, their sum, finite samples, s1, s2,
 # started (0/1), blocks since the last update (>= 1), smoothing weight a
@@ -130,7 +143,7 @@ def remove_trend(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
     if window_s <= 0 or e.size == 0:
         return e.copy()
     blk = max(1, int(round(1.0 / dt)))
-    st = new_trend_state(blk * dt, window_s / TAU_PER_WINDOW)
+    st = new_trend_state(blk * dt, tracker_tau(window_s, dt))
     out = np.empty_like(e)
     trend_chunk(e, out, blk, st)
     first = np.flatnonzero(np.isfinite(out))
@@ -198,4 +211,4 @@ def remove_inlet_drift(e: np.ndarray, s: np.ndarray, dt: float, window_s: float)
     if window_s <= 0 or e.size == 0:
         return e.copy()
     blk = max(1, int(round(1.0 / dt)))
-    return InletTracker(blk, dt, window_s / TAU_PER_WINDOW).chunk(e, s)
+    return InletTracker(blk, dt, tracker_tau(window_s, dt)).chunk(e, s)
