@@ -278,13 +278,15 @@ class Plant:
 #: Nominal operating point of the paper (§5.3): flows [m^3/s] from which Cv is derived.
 #: Data-sheet uncertainty (1-sigma) of the model constants no calibration has seen:
 #: relative for hA (fouling) and each valve's Cv (data-sheet tolerance), K for an
-#: inlet temperature, s for the sensor lag, and a fraction of the nominal command for a
+#: inlet temperature, s for the sensor lag (a thermowell's, an installation property no
+#: data sheet states: lags of 1-5 s are common, model notes §7, and 1.5 s keeps 5 s within
+#: the self-calibration's 4-sigma bound), and a fraction of the nominal command for a
 #: command offset (a positioner's zero, or a leak the record begins with), and % of travel
 #: for a valve's dry-friction dead band (a data sheet rarely states it; a healthy valve's
 #: is a few tenths of a percent, model notes §7). Calibration starts from it
 #: (identifiability, self-calibration's prior) and the decision rule uses it for the
 #: nuisance parameters a calibration did not determine.
-DATASHEET_SD = {"hA": 0.10, "Cv": 0.10, "inlet": 1.0, "sensor_tau": 0.5, "pc_offset": 0.02,
+DATASHEET_SD = {"hA": 0.10, "Cv": 0.10, "inlet": 1.0, "sensor_tau": 1.5, "pc_offset": 0.02,
                 "dead_band": 0.5}
 
 _NOMINAL_FLOW = {"process": 4.17e-6, "utility": 4.22e-5}
