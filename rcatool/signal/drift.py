@@ -43,12 +43,25 @@ import numpy as np
 from rcatool.jit import njit
 
 __all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend",
-           "remove_inlet_drift", "InletTracker", "inlet_chunk", "TAU_PER_WINDOW"]
+           "remove_inlet_drift", "InletTracker", "inlet_chunk", "TAU_PER_WINDOW", "tracker_tau",
+           "MIN_MEMORY_SAMPLES"]
 
 #: The smoothing time constant is the drift window divided by this: a 120-s
 #: window gives tau = 20 s, whose forecast error on the mismatch scorecard's
 #: inlet wander is that of a 60-s trailing linear fit.
 TAU_PER_WINDOW = 6.0
+#: ... but it spans at least this many samples: the tracker absorbs a step within a few
+#: samples of ``tau``, and the detectors' CUSUM (increments clipped at 4 sigma, reference
+#: 0.5 sigma) must decide on it before. With 8 samples a 4-sigma step is decided in 2
+#: samples; with 4 (tau = 20 s at 5-s sampling) no step below 6 sigma is ever decided.
+#: At 10 Hz to 1 s sampling the drift window's tau is longer and this never binds.
+MIN_MEMORY_SAMPLES = 8
+
+
+def tracker_tau(window_s: float, dt: float) -> float:
+    """The trackers' smoothing time constant [s] for a drift window ``window_s`` [s] at
+    sample period ``dt`` [s]: ``max(window_s / TAU_PER_WINDOW, MIN_MEMORY_SAMPLES dt)``."""
+    return max(window_s / TAU_PER_WINDOW, MIN_MEMORY_SAMPLES * dt)
 
 # state layout: samples in the open block, their sum, finite samples, s1, s2,
 # started (0/1), blocks since the last update (>= 1), smoothing weight a
@@ -122,7 +135,7 @@ def trend_chunk(x, out, block_n, st):
 def remove_trend(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
     """``e`` minus the tracker's forecast (module doc), for a whole record; ``window_s`` [s].
 
-    Blocks of 1 s; ``tau = window_s / TAU_PER_WINDOW``. The samples before the
+    Blocks of 1 s; ``tau = tracker_tau(window_s, dt)``. The samples before the
     first forecast (the first block with data) use that forecast, i.e. that
     block's mean, so the output starts at ``e``'s own level rather than NaN. ``window_s <= 0`` returns ``e`` unchanged.
     """
@@ -130,7 +143,7 @@ def remove_trend(e: np.ndarray, dt: float, window_s: float) -> np.ndarray:
     if window_s <= 0 or e.size == 0:
         return e.copy()
     blk = max(1, int(round(1.0 / dt)))
-    st = new_trend_state(blk * dt, window_s / TAU_PER_WINDOW)
+    st = new_trend_state(blk * dt, tracker_tau(window_s, dt))
     out = np.empty_like(e)
     trend_chunk(e, out, blk, st)
     first = np.flatnonzero(np.isfinite(out))
@@ -207,8 +220,8 @@ def remove_inlet_drift(e: np.ndarray, s: np.ndarray, dt: float, window_s: float)
         d(t) = forecast(e)(t) / forecast(s)(t)
 
     with the causal trend tracker of :func:`remove_trend` on both (the same
-    blocks, those where ``e`` is finite; 1-s blocks, ``tau = window_s /
-    TAU_PER_WINDOW``), and ``e - d s`` is returned. For a constant ``s`` it
+    blocks, those where ``e`` is finite; 1-s blocks, ``tau = tracker_tau(window_s,
+    dt)``), and ``e - d s`` is returned. For a constant ``s`` it
     equals :func:`remove_trend` after the first block; where ``forecast(s)`` is
     near zero (below MIN_SENSITIVITY: the reading does not see the inlet) ``e``
     is returned unchanged. :class:`InletTracker` is the same, chunk by chunk.
@@ -217,4 +230,4 @@ def remove_inlet_drift(e: np.ndarray, s: np.ndarray, dt: float, window_s: float)
     if window_s <= 0 or e.size == 0:
         return e.copy()
     blk = max(1, int(round(1.0 / dt)))
-    return InletTracker(blk, dt, window_s / TAU_PER_WINDOW).chunk(e, s)
+    return InletTracker(blk, dt, tracker_tau(window_s, dt)).chunk(e, s)
