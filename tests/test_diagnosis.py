@@ -213,6 +213,50 @@ def test_fault_inside_the_default_baseline_is_not_silently_absorbed():
         assert f.cause == v.root_cause.cause or f.cause in v.root_cause.ambiguous_with
 
 
+def _off_sheet_steps(seed, faults=()):
+    """A log of a plant whose valves pass 12 % more than their data sheet, with operator
+    steps at 60 s (inside the 150-s default baseline) and 300 s."""
+    import dataclasses
+    from rcatool.model.plant import default_plant
+    base = default_plant()
+    plant = dataclasses.replace(base, valves=tuple(dataclasses.replace(v, Cv=v.Cv * 1.12)
+                                                   for v in base.valves))
+    pc1 = plant.valves[0].pc_nominal
+    scen = Scenario(duration=600.0, noise=0.02, excitation="constant", resolution=0.01,
+                    operator_steps=((60.0, 1.10 * pc1), (300.0, 0.92 * pc1)), seed=seed,
+                    faults=faults)
+    return simulate(scen, plant).log
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 2, 3])
+def test_a_move_on_an_off_sheet_plant_does_not_cut_the_self_calibrated_baseline(seed):
+    """The declared model's residual steps at the 60-s move (its Cv is 12 % off), which the
+    baseline check takes for a change; the self-calibrated model (the nuisance constants
+    fitted on the whole baseline) explains it, so the baseline keeps its 150 s."""
+    log = _off_sheet_steps(seed)
+    declared = rcatool.diagnose(log, calibrate=False)
+    assert any("baseline looked faulty" in w for w in declared.warnings)
+    assert declared.baseline[1] < 62.0
+    d = rcatool.diagnose(log)
+    assert not any("baseline looked faulty" in w for w in d.warnings), d.warnings
+    assert d.baseline[1] == pytest.approx(149.9, abs=0.2)
+    assert all(v.status != "faulty" for v in d.valves)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_fault_inside_the_baseline_still_cuts_it_after_self_calibration(seed):
+    """The same plant with a -20 % pressure drop at 100 s, inside the baseline: a step no
+    constant of the model absorbs, so the self-calibrated check still ends the baseline
+    before it and the fault is found."""
+    log = _off_sheet_steps(seed, (FaultSpec("process", "pressure_drop", 100.0, -12000.0),))
+    d = rcatool.diagnose(log)
+    assert any("baseline looked faulty" in w for w in d.warnings), d.warnings
+    assert d.baseline[1] < 100.0
+    assert d.valve("process").status == "faulty"
+
+
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_a_healthy_verdict_states_the_change_it_could_have_seen(seed):
     """"healthy" covers the changes the detectors were tuned to: the note gives that size,

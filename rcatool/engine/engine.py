@@ -200,8 +200,11 @@ class Engine:
             return lb, front, baseline_residuals(lb, plant, front, warm, s.replay_step_s)
 
         lb, front, res = baseline(nb, self.plant)
-        stop, faulty = baseline_verdict(baseline_change_point(res, dt), first["t"], dt,
-                                        s.baseline_until_s is not None, self.warnings)
+        cp = baseline_change_point(res, dt)
+        if cp is not None:
+            cp = self._calibrated_change_point(lb, (warm, nb), baseline, dt, cp)
+        stop, faulty = baseline_verdict(cp, first["t"], dt, s.baseline_until_s is not None,
+                                        self.warnings)
         if stop is not None:
             nb = stop
             warm = min(warm, nb)
@@ -224,11 +227,13 @@ class Engine:
         self.estimator = front.estimator
         self.compression = compression_deviations(self.plant, first["t"][:nb],
                                                   {k: v[:nb] for k, v in first.items()})
-        for tag in ("Tp", "Tu"):
-            if self.compression.get(tag, {}).get("source") == "not identifiable":
-                self.warnings.append(f"{tag}: the historian's compression deviation is not "
-                                     "identifiable from the data, so no allowance is made for "
-                                     "it (give [log] compression_deviation)")
+        unseen = [tag for tag in ("Tp", "Tu")
+                  if self.compression.get(tag, {}).get("source") == "not identifiable"]
+        if unseen:
+            self.warnings.append(f"{', '.join(unseen)}: no historian compression seen (raw "
+                                 "scans, or an export coarser than the archive), so no "
+                                 "allowance is made for it (give [log] compression_deviation "
+                                 "if the log comes from a compressing historian)")
         est = front.estimator[0]
         self.front = CausalFront(self.plant, est, dt, s.min_drive_K)
         self.baseline_span = (float(first["t"][0]), float(first["t"][nb - 1]))
@@ -249,6 +254,18 @@ class Engine:
             self.channels.append(ch)
         for piece, new in pieces:
             self._process(piece, new)
+
+    def _calibrated_change_point(self, lb, window, baseline, dt, cp):
+        """The baseline's change point ``cp`` (found with the plant file's constants) as the
+        self-calibrated model sees it: a command move on a plant off its data sheet steps
+        the residual of the declared model, so a change that the nuisance constants (hA, Cv,
+        lag, inlets, fitted on the whole baseline) explain is no change (the decision
+        rule's principle, docs/decision.md); a fault inside the baseline still leaves a step
+        the constant constants cannot absorb. Without self-calibration ``cp`` stands."""
+        trial = calibrate_on_baseline(lb, self.plant, window, self.s.calibrate, False, [])
+        if not trial.applied:
+            return cp
+        return baseline_change_point(baseline(window[1], trial.plant)[2], dt)
 
     def _compression_K(self, own: str, other: str) -> float:
         """Bound [K] of the compression error in a valve's temperature residual: its own
