@@ -23,6 +23,8 @@ export).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 import historian_export as hx
@@ -74,3 +76,36 @@ def simulate_case(scen, opts: dict):
 
     sim, plant_used, _ = real_family.simulate_case(scen, opts, export=export)
     return sim, plant_used, export(sim)
+
+
+#: The two-sided compression bound, in deviations: an export of a healthy log lies within
+#: d of its raw samples and an export of a faulty one within d of its own, so the two can
+#: show the same points wherever the fault moves a reading by at most 2 d.
+OVERLAP_DEVIATIONS = 2.0
+
+
+def export_detectable(sim, opts: dict, onset_s: float) -> tuple[bool, float]:
+    """(whether the export leaves the fault of ``sim`` detectable, its signature [degC]).
+
+    The signature is the largest change the fault makes to a noise-free sensor reading
+    (Tp or Tu) after ``onset_s``, against the fault-free twin driven by the same logged
+    commands (``real_family.fault_free_twin``), at the times the export samples: the
+    export grid of a wide stratum, every scan of the archived points of ``hist-long``.
+    Under the bounded compression error |e| <= d of a strict swinging door the healthy
+    and the faulty log can give identical exports when the signature stays within
+    OVERLAP_DEVIATIONS d at every exported time: no diagnosis that never false-alarms on
+    compression error can detect such a fault, whatever it does. A sample period
+    coarser than a transient drops the transient from the signature the same way."""
+    twin = real_family.fault_free_twin(sim, opts)
+    hist = opts["historian"]
+    t = sim.truth["time"].to_numpy()
+    step = 1 if hist["layout"] == "long" else max(1, int(round(hist["period_s"] * sim.scenario.rate)))
+    grid = np.zeros(t.size, dtype=bool)
+    grid[::step] = True
+    grid &= t >= onset_s
+    sig = 0.0
+    for tag in ("Tp_sensor", "Tu_sensor"):
+        d = sim.truth[tag].to_numpy()[grid] - twin.truth[tag].to_numpy()[grid]
+        if d.size:
+            sig = max(sig, float(np.max(np.abs(d))))
+    return sig > OVERLAP_DEVIATIONS * hist["deviation"] and math.isfinite(sig), sig

@@ -152,6 +152,31 @@ def cases(stratum: str, seeds: int, draw_fault):
                                          "calibrate_first": cal}
 
 
+def true_inputs(scen: Scenario, opts: dict):
+    """(true plant, true inlet temperatures (n, 2) [degC], their wander amplitude [degC]) of
+    a real-family item: what the simulator runs on, rebuilt from the item alone."""
+    plant = true_plant(opts["real"], opts["char"], opts["lag"])
+    n = int(round(scen.duration * scen.rate)) + 1
+    rng = np.random.default_rng(opts["real"])
+    amp = float(rng.uniform(0.0, 0.3))
+    inlet = wandering_inlet(n, 1.0 / scen.rate, plant.process.Tpi, plant.process.Tui, amp, 900.0,
+                            rng)
+    return plant, inlet, amp
+
+
+def fault_free_twin(sim, opts: dict):
+    """The simulation of ``sim``'s plant without its faults, driven open loop by ``sim``'s
+    logged commands (same inlets, same noise draws): its sensor temperatures are what a
+    healthy valve would have shown for the commands the log holds, so ``sim``'s minus the
+    twin's is the fault's signature as an input-output diagnosis sees it (in closed loop
+    the controller's compensation is in the commands, not subtracted)."""
+    scen = dataclasses.replace(sim.scenario, faults=(), controller="none", setpoint=(),
+                               kp=None, ti=None, operator_steps=())
+    plant, inlet, _ = true_inputs(sim.scenario, opts)
+    commands = sim.log[["pc1", "pc2"]].to_numpy(dtype=float)
+    return simulate(scen, plant, commands=commands, inlet=inlet)
+
+
 def simulate_case(scen: Scenario, opts: dict, export=None):
     """(simulation, plant to diagnose with or None for the declared one + self-calibration,
     declared plant) of a real-family item.
@@ -161,12 +186,7 @@ def simulate_case(scen: Scenario, opts: dict, export=None):
     family whose logs reach the diagnosis through another path (a historian export)
     calibrates on what that path delivers too; default the simulated log itself.
     """
-    plant = true_plant(opts["real"], opts["char"], opts["lag"])
-    n = int(round(scen.duration * scen.rate)) + 1
-    rng = np.random.default_rng(opts["real"])
-    amp = float(rng.uniform(0.0, 0.3))
-    inlet = wandering_inlet(n, 1.0 / scen.rate, plant.process.Tpi, plant.process.Tui, amp, 900.0,
-                            rng)
+    plant, inlet, amp = true_inputs(scen, opts)
     sim = simulate(scen, plant, inlet=inlet)
     declared = declared_plant(opts["char"])
     if not opts.get("calibrate_first"):

@@ -34,6 +34,10 @@ the ``hist-*`` strata (the same plants through a historian's swinging-door
 compression and export: ``hist-1s``, ``hist-5s``, ``hist-10s``, ``hist-long``; each
 also ``-cal``) in ``benchmarks/historian_family.py``. The scores of every log are
 taken against the 10-Hz truth (onsets, command moves), whatever the log diagnosed.
+A ``hist`` stratum's detection leaves out the faults its export cannot show (each
+listed below the table: ``historian_family.export_detectable``, a fault that moves no
+exported reading by more than two compression deviations); they still count in
+"missed reported healthy".
 """
 
 from __future__ import annotations
@@ -215,6 +219,9 @@ def score_one(item):
             if not math.isfinite(start):
                 continue  # friction with no command move after onset: invisible by design
             row["false_alarm"] = det is not None and det < f.t0 - 1.0
+            if "historian" in opts:
+                row["export_detectable"], row["signature_K"] = \
+                    historian_family.export_detectable(sim, opts, f.t0)
             deadline = f.t0 + f.ramp_s if f.ramp_s > 0 else math.inf
             row["detected"] = det is not None and det >= f.t0 - 1.0 and det <= deadline
             # the worst error: a fault the tool could see, reported healthy
@@ -252,6 +259,8 @@ def summarise(rows):
     for s in strata:
         rs = [r for r in rows if r["stratum"] == s]
         faulty = [r for r in rs if "detected" in r]
+        # detection counts the faults the data could show (historian_family.export_detectable)
+        visible = [r for r in faulty if r.get("export_detectable", True)]
         hours = sum(r["duration_h"] for r in rs) / 2.0  # two valves share a log
         fa = sum(bool(r.get("false_alarm")) for r in rs)
         delays = [r["delay_s"] for r in faulty if r.get("detected")]
@@ -261,7 +270,7 @@ def summarise(rows):
         covered = [r["size_within_2sd"] for r in faulty if "size_within_2sd" in r]
         out.append({
             "stratum": s, "valve-runs": len(rs),
-            "detection": f"{np.mean([r['detected'] for r in faulty]):.1%}" if faulty else "-",
+            "detection": f"{np.mean([r['detected'] for r in visible]):.1%}" if visible else "-",
             "false alarms/h": f"{fa / hours:.2f}" if hours else "-",
             "median delay s": f"{np.median(delays):.2f}" if delays else "-",
             "top-1": f"{np.mean(top):.1%}" if top else "-",
@@ -274,6 +283,21 @@ def summarise(rows):
             "undetermined": f"{np.mean([bool(r.get('undetermined')) for r in rs]):.1%}",
         })
     return out
+
+
+def print_hidden(rows):
+    """The faults an export leaves undetectable (left out of its stratum's detection), by
+    stratum: how many, which, and whether the tool still saw them."""
+    hidden = [r for r in rows if r.get("export_detectable") is False]
+    for s in sorted({r["stratum"] for r in hidden}):
+        rs = [r for r in hidden if r["stratum"] == s]
+        n = sum(1 for r in rows if r["stratum"] == s and "detected" in r)
+        print(f"# {s}: {len(rs)} of {n} faults move no exported reading by more than "
+              f"{historian_family.OVERLAP_DEVIATIONS:g} compression deviations (not in its "
+              f"detection; detected anyway: {sum(r['detected'] for r in rs)}; reported healthy: "
+              f"{sum(bool(r.get('missed_healthy')) for r in rs)}):")
+        for r in rs:
+            print(f"#   {r['label']} {r['valve']}: signature {r['signature_K']:.3f} degC")
 
 
 def print_table(summary):
@@ -308,6 +332,7 @@ def main(argv=None):
           f"self_calibrate={args.self_calibrate}, drift_model={args.drift_model}, "
           f"{wall:.0f} s wall, {sum(r['cpu_s'] for r in rows) / 2:.0f} s diagnosis CPU")
     print_table(summarise(rows))
+    print_hidden(rows)
     if args.failures:
         for r in rows:
             bad = r.get("false_alarm") or r.get("undetermined") or \
