@@ -352,3 +352,34 @@ def test_bad_arguments():
     from rcatool.errors import InputError
     with pytest.raises(InputError, match="no usable window"):
         calibrate(sim.log, NOM, windows=[(0.0, 5.0)])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_baseline_calibration_applies_the_dead_band_it_fits(seed):
+    """A dead band the baseline identifies goes into the plant the record is diagnosed
+    with (Fc = k X_full band / 200, Fs in the valve's ratio), not only into the report:
+    the utility valve's 0.8 % band under +-10 % steps, within 4 sigma."""
+    import dataclasses
+    from rcatool.engine.logs import load_log
+    from rcatool.engine.selfcal import calibrate_on_baseline
+    from rcatool.model.friction import coulomb_from_dead_band, dead_band_percent
+    from rcatool.model.simulate import Scenario, simulate
+    band = 0.8
+    true = dataclasses.replace(NOM, valves=tuple(
+        dataclasses.replace(v, coulomb_friction=coulomb_from_dead_band(v, band),
+                            static_friction=1.2 * coulomb_from_dead_band(v, band))
+        for v in NOM.valves))
+    sim = simulate(Scenario(duration=600.0, noise=0.02, excitation="steps", resolution=0.01,
+                            seed=seed), true)
+    log = load_log(sim.log, NOM)
+    bc = calibrate_on_baseline(log, NOM, (20, 1500), True, False, [])
+    assert "dead_band_utility" in bc.applied
+    p = bc.cal.parameter("dead_band_utility")
+    v = bc.plant.valve("utility")
+    assert dead_band_percent(v) == pytest.approx(p["value"], rel=1e-9)
+    assert v.static_friction == pytest.approx(v.coulomb_friction)   # the data sheet's ratio
+    assert abs(p["value"] - band) <= 4 * p["std"]
+    for name in ("dead_band_process",):
+        if name not in bc.applied:
+            assert bc.plant.valve("process").coulomb_friction == 0.0

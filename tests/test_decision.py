@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from rcatool.diagnosis.decision import (ALPHA, MIN_FRICTION_FRACTION, CHECKS, confirm_threshold,
-                                        decide, immaterial, material_change, rank_threshold)
+                                        decide, healthy_band_reach, immaterial, material_change,
+                                        rank_threshold)
 from rcatool.diagnosis.fits import CandidateFit, WindowFits
 from rcatool.diagnosis.nuisance import NuisanceTransform
 from rcatool.model.faults import CAUSE_IDS, steady_flow_fraction
@@ -38,15 +39,26 @@ def test_material_change_inverts_the_steady_flow_fraction():
     assert material_change(VALVE, "spring_stiffness", f) == pytest.approx(0.00502513 * VALVE.k)
 
 
-def test_stiction_matters_beyond_a_healthy_dead_band():
-    # frictionless data-sheet valve: the change to a 1 % dead band, Fc = k X_full / 200 =
-    # Aa pc_max / 200 (X_full = Aa pc_max / k), hand-derived from 2 Fc / k = 1 % of X_full
+def test_stiction_matters_beyond_what_a_healthy_dead_band_can_look_like():
+    # a 1 % dead band is Fc1 = k X_full / 200 = Aa pc_max / 200 (X_full = Aa pc_max / k),
+    # hand-derived from 2 Fc / k = 1 % of X_full
     fc1 = VALVE.Aa * VALVE.pc_max / 200.0
-    assert material_change(VALVE, "stiction", 0.005) == pytest.approx(fc1)
+    # frictionless model (band unidentified): a healthy 1 % band's first reversal is fitted
+    # as up to 2 D_h - 0 = 2 %, so the change that matters takes the band to 2 %
+    assert healthy_band_reach(VALVE) == pytest.approx(2.0)
+    assert material_change(VALVE, "stiction", 0.005) == pytest.approx(2.0 * fc1)
     assert immaterial(VALVE, _fit("stiction", 0.6 * fc1, 0.0), 0.005)      # 0.6 %: healthy
+    assert immaterial(VALVE, _fit("stiction", 1.9 * fc1, 0.0), 0.005)      # 1.9 %: can be
     assert not immaterial(VALVE, _fit("stiction", 3.0 * fc1, 0.0), 0.005)  # 3 %: stiction
+    # a model with a calibrated 0.6 % band: up to 2 - 0.6 = 1.4 %, so +0.8 % matters
+    cal = dataclasses.replace(VALVE, coulomb_friction=0.6 * fc1, static_friction=0.6 * fc1)
+    assert healthy_band_reach(cal) == pytest.approx(1.4)
+    assert material_change(cal, "stiction", 0.005) == pytest.approx(0.8 * fc1)
+    assert immaterial(cal, _fit("stiction", 0.7 * fc1, 0.0), 0.005)
+    assert not immaterial(cal, _fit("stiction", 0.9 * fc1, 0.0), 0.005)
     sticky = dataclasses.replace(VALVE, coulomb_friction=2 * fc1, static_friction=2 * fc1)
     # already beyond the healthy band: a tenth of its Fc matters
+    assert healthy_band_reach(sticky) == pytest.approx(1.0)
     assert material_change(sticky, "stiction", 0.005) == pytest.approx(0.2 * fc1)
 
 

@@ -290,3 +290,25 @@ def test_move_test_counts_only_the_moves_since_the_valve_settled():
     big = {m: (1.0, 0.0) for m in range(0, 10000, 100)}
     mt.examined = big
     assert mt.could_show(v.mu, 0) and not mt.could_show(v.mu, 9900)
+
+
+@pytest.mark.parametrize("z", [0.9, 1.0, 1.5, 2.0])
+def test_friction_is_examined_only_with_the_power_the_rule_promises(z):
+    """``could_show`` asks the expected CUSUM sum of a doubling to clear the decision
+    interval by z_0.95 sqrt(n) (each move's score has unit variance), not merely to reach
+    it: 15 moves each expected at z have the sum 15 (z - kappa); an expected sum of h is
+    crossed only about half the time."""
+    import math
+    from rcatool.diagnosis.detection import CUSUM_KAPPA, norm_isf
+    from rcatool.diagnosis.movetest import DEAD_ZONE_FRACTION, MoveTest
+    v = default_plant().valve("process")
+    sigma_w = 0.01
+    mt = MoveTest(v, 0.1, np.zeros(0), sigma_w, 1.0, 4, 1e-3, 0.1, 0.0)
+    # the signature norm that makes a doubling's expected score z (module doc of movetest)
+    norm = z * sigma_w / ((1.0 - DEAD_ZONE_FRACTION) * v.mu)
+    mt.examined = {100 * k: (norm, 0.0) for k in range(15)}
+    expected = 15 * (z - CUSUM_KAPPA)
+    margin = norm_isf(0.05) * math.sqrt(15)
+    assert mt.could_show(v.mu) == (expected - margin >= mt.h)
+    if z == 1.0:
+        assert expected >= mt.h > expected - margin   # the case the margin is for

@@ -41,7 +41,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rcatool.diagnosis.detection import CONFIRM_ALPHA, chi2_ppf, norm_isf
+from rcatool.diagnosis.detection import CONFIRM_ALPHA, POWER, chi2_ppf, norm_isf
 from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
 from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
@@ -52,7 +52,7 @@ from rcatool.model.plant import ValveParams
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
            "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
-           "STICTION_REFERENCE_PERCENT", "reference_change"]
+           "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
 ALPHA = CONFIRM_ALPHA
@@ -65,8 +65,6 @@ MIN_FRICTION_FRACTION = 0.10
 #: Block length of the correlation (batch-means) factor of the variance [s]: a few
 #: command moves' responses, longer than the fluid's response to one.
 CORRELATION_BLOCK_S = 10.0
-#: A dismissal needs the test to confirm a reference change with this probability.
-POWER = 0.95
 #: The friction change a dismissal must have been able to see, as a fraction of nominal
 #: mu: a doubling (model.md sec. 6), the smallest friction fault the tool promises.
 FRICTION_REFERENCE_FRACTION = 1.0
@@ -95,8 +93,9 @@ def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> fl
     inverted: dP by ``dP ((1 + f)^2 - 1)``, the leak by ``f pc_nominal``, k by
     ``k (1 / (1 - f) - 1)``; through a nonlinear characteristic the leak and k that move
     the flow by ``f``, :func:`_characteristic_material_change`); friction when it changes
-    by MIN_FRICTION_FRACTION; stiction when it takes the dead band beyond a healthy valve's
-    ``DEAD_BAND_HEALTHY_PERCENT`` (at least MIN_FRICTION_FRACTION of its scale,
+    by MIN_FRICTION_FRACTION; stiction when it takes the dead band beyond what a healthy
+    valve's (``DEAD_BAND_HEALTHY_PERCENT``) can look like to the fit,
+    :func:`healthy_band_reach` (at least MIN_FRICTION_FRACTION of its scale,
     :func:`rcatool.model.faults.change_bounds`, for a valve already beyond it).
     """
     f = floor_fraction
@@ -104,7 +103,7 @@ def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> fl
     if param == "mu":
         return MIN_FRICTION_FRACTION * valve.mu
     if param == "Fc":
-        return _stiction_change_to(valve, DEAD_BAND_HEALTHY_PERCENT)
+        return _stiction_change_to(valve, healthy_band_reach(valve))
     if param == "dP":
         return valve.dP * ((1.0 + f) ** 2 - 1.0)
     if valve.characteristic != "linear":
@@ -127,6 +126,22 @@ def reference_change(valve: ValveParams, cause: str, flow_fraction: float) -> fl
     if param == "Fc":
         return _stiction_change_to(valve, STICTION_REFERENCE_PERCENT)
     return material_change(valve, cause, flow_fraction)
+
+
+def healthy_band_reach(valve: ValveParams) -> float:
+    """The largest dead band [% of travel] a stiction fit can report for a valve whose true
+    band is still healthy: ``2 D_h - D_m`` (``D_h`` = DEAD_BAND_HEALTHY_PERCENT, ``D_m`` the
+    model's band), at least ``D_h``.
+
+    A stem stopped short on one side of its band crosses the whole band to stop short on
+    the other side at the next reversal, so a healthy band ``D <= D_h`` steps the flow by
+    ``D - D_m`` more than the model's band explains; a change fitted from an onset before
+    that reversal starts the valve at the model's position and explains the step with a
+    stop-short of half its band, hence a band of up to ``D_m + 2 (D - D_m)``. Where the
+    baseline identified the band (``D_m`` = the true one) this is ``D_h``; where it did
+    not (no reversal in it, ``D_m`` = 0) twice that."""
+    d_m = dead_band_percent(valve)
+    return max(2.0 * DEAD_BAND_HEALTHY_PERCENT - d_m, DEAD_BAND_HEALTHY_PERCENT)
 
 
 def _stiction_change_to(valve: ValveParams, percent: float) -> float:
@@ -193,9 +208,11 @@ def immaterial(valve: ValveParams, fit: CandidateFit, floor_fraction: float) -> 
         return ""
     if CAUSES[cause].parameter == "Fc":
         after = dead_band_percent(valve, dFc=fit.delta)
-        if max(after, dead_band_percent(valve)) < DEAD_BAND_HEALTHY_PERCENT:
-            return (f"the fitted dead band, {after:.2g} % of travel, is within the "
-                    f"< {DEAD_BAND_HEALTHY_PERCENT:g} % of a healthy valve")
+        reach = healthy_band_reach(valve)
+        if max(after, dead_band_percent(valve)) < reach:
+            return (f"the fitted dead band, {after:.2g} % of travel, is within what a healthy "
+                    f"valve's (< {DEAD_BAND_HEALTHY_PERCENT:g} %) shows at a reversal of its "
+                    f"moves (up to {reach:.2g} % against this model's band)")
         if abs(fit.delta) < MIN_FRICTION_FRACTION * change_bounds(valve)[cause][2]:
             return (f"dry-friction change {fit.delta:+.4g} N is below "
                     f"{MIN_FRICTION_FRACTION:.0%} of its scale, within model accuracy")

@@ -51,7 +51,7 @@ __all__ = ["DetectionSettings", "ScaleThreshold", "FlowThresholds", "CusumModel"
            "BUDGET", "fit_flow_thresholds", "fit_cusum", "siegmund_h", "cusum_chunk",
            "median_chunk", "filtered", "chi2_ppf", "norm_isf", "CUSUM_KAPPA", "CUSUM_CLIP",
            "MIN_WINDOWS", "PEAK_MARGIN", "covering_threshold", "COMPRESSION_ALLOWANCE",
-           "compression_floor"]
+           "compression_floor", "CONFIRM_ALPHA", "POWER"]
 
 #: Shares of the false-alarm budget per rule (they sum to 1): the flow residual's
 #: multi-scale median and CUSUM, the temperature residual's CUSUM, the friction
@@ -61,6 +61,9 @@ BUDGET = {"median": 0.20, "cusum": 0.20, "output_error": 0.25, "move_test": 0.25
 #: Probability that the decision rule (rcatool.diagnosis.decision) confirms a change in a
 #: window without one: the stated false-alarm rate is the detectors' alarm rate times it.
 CONFIRM_ALPHA = 1e-3
+#: A claim that a change would have been seen (a dismissal, an examined cause) needs the
+#: test to find a change of the reference size with this probability.
+POWER = 0.95
 #: A scale is calibrated only when the baseline holds this many of its windows.
 MIN_WINDOWS = 20
 #: A threshold lies this factor beyond the largest excursion of data judged healthy (the

@@ -33,7 +33,8 @@ from typing import Callable
 
 import numpy as np
 
-from rcatool.diagnosis.detection import CUSUM_CLIP, CUSUM_KAPPA, Alarm, siegmund_h
+from rcatool.diagnosis.detection import (CUSUM_CLIP, CUSUM_KAPPA, POWER, Alarm, norm_isf,
+                                         siegmund_h)
 from rcatool.jit import njit
 from rcatool.model.actuator import characteristic_args, flow_gain
 from rcatool.model.friction import friction_args
@@ -364,16 +365,19 @@ class MoveTest:
 
     def could_show(self, change: float, since: int = 0) -> bool | None:
         """Whether the moves after the baseline from global sample ``since`` on could have
-        shown a friction change ``change`` [N s/m] present at all of them: the expected CUSUM
-        increments of its per-move scores (spread-normalised, beyond the dead zone, minus
-        kappa) sum to the decision interval. None when no move was scored (friction is then
-        not observable)."""
+        shown a friction change ``change`` [N s/m] present at all of them, with probability
+        POWER: the expected CUSUM increments of its per-move scores (spread-normalised,
+        beyond the dead zone, minus kappa) sum to the decision interval with the margin
+        their noise needs, ``sum(E incr) - z_POWER sqrt(n) >= h`` (each score has unit
+        variance, so the sum of n has sqrt(n); an expected sum of just ``h`` is crossed
+        half the time). None when no move was scored (friction is then not observable)."""
         norms = np.array([nrm for nrm, _ in self.examined_since(since)])
         if not norms.size:
             return None
         dead = DEAD_ZONE_FRACTION * self.valve.mu
         z = (abs(change) - dead) * norms / (self.sigma_w * self.spread)
-        return float(np.sum(np.minimum(z, CUSUM_CLIP) - CUSUM_KAPPA)) >= self.h
+        expected = float(np.sum(np.minimum(z, CUSUM_CLIP) - CUSUM_KAPPA))
+        return expected - norm_isf(1.0 - POWER) * math.sqrt(norms.size) >= self.h
 
     def stiction_evidence(self, since: int = 0) -> tuple[float, int]:
         """(sum of lambda_Fc, number of moves) over the moves scored after the baseline from

@@ -4,7 +4,9 @@
 data-sheet uncertainty as a prior (:func:`rcatool.engine.calibrate.self_calibrate`,
 a maximum a posteriori fit), what the baseline identifies: hA, the valves'
 flow gains and command offsets, the inlet temperatures that are not logged, the
-sensor lag. Its
+sensor lag, and each valve's dry-friction dead band (which only moves that reverse
+direction show: the stem stops short of the frictionless position on the side it
+came from). Its
 posterior covariance is then the prior of the decision rule's nuisance
 parameters (:func:`nuisance_rows`).
 
@@ -13,10 +15,10 @@ deviations and the model's stated accuracy away from nominal (an exact plant
 keeps its nominal model). A fit that would move a constant more than
 SELF_CAL_MAX_PRIOR prior standard deviations from its data sheet is a misfit
 of the model, not a calibration: it is refused, and the report says that the
-model does not fit this plant. A command offset is exempt (FAULT_STATES): a
-pneumatic leak already present when the record begins moves it as far as the
-leak goes, and the record is then diagnosed relative to that leaking valve,
-with a drift warning that names it.
+model does not fit this plant. A command offset and a dead band are exempt
+(FAULT_STATES): a pneumatic leak or stiction already present when the record
+begins moves them as far as the fault goes, and the record is then diagnosed
+relative to that faulty valve, with a drift warning that names it.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import dataclasses
 
 import numpy as np
 
-from rcatool.engine.calibrate import DEFAULT_FIT, PRIOR_SD, self_calibrate
+from rcatool.engine.calibrate import DEFAULT_FIT, PRIOR_SD, self_calibrate, valve_friction
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.plant import Plant
 
@@ -48,14 +50,13 @@ SELF_CAL_MAX_PRIOR = 4.0
 #: Parameters a fault moves (a leak is a command offset), so no data sheet bounds them: a
 #: large fitted value is a fault the record begins with, reported by a drift warning, not
 #: a misfit of the model.
-FAULT_STATES = ("pc_offset_process", "pc_offset_utility")
-#: What the self-calibration fits: :data:`rcatool.engine.calibrate.DEFAULT_FIT` without the
-#: dead band. A baseline of a few minutes does not separate a dead band from a misfit of
-#: the characteristic, the viscous friction or the lag (measured: a quick-opening valve's
-#: baseline fitted a dead band that then hid a doubled stem friction, reported healthy);
-#: the plant file's dead band is kept, and ``rcatool calibrate`` on a long healthy log
-#: learns it.
-SELF_CAL_FIT = tuple(f for f in DEFAULT_FIT if f != "dead_band")
+FAULT_STATES = ("pc_offset_process", "pc_offset_utility", "dead_band_process",
+                "dead_band_utility")
+#: What the self-calibration fits: what ``rcatool calibrate`` fits
+#: (:data:`rcatool.engine.calibrate.DEFAULT_FIT`). A baseline whose moves never reverse
+#: leaves the dead band unidentified (its standard deviation stays near the prior's), and
+#: then the plant file's is kept.
+SELF_CAL_FIT = DEFAULT_FIT
 #: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
 #: the window; ten minutes identify what a baseline can).
 SELF_CAL_MAX_S = 600.0
@@ -98,6 +99,11 @@ def _apply(plant: Plant, params: list[dict]) -> Plant:
             valves[name[3:]] = dc.replace(valves[name[3:]], Cv=value)
         elif name.startswith("pc_offset_") and name[10:] in valves:
             valves[name[10:]] = dc.replace(valves[name[10:]], pc_offset=value)
+        elif name.startswith("dead_band_") and name[10:] in valves:
+            v = valves[name[10:]]
+            valves[name[10:]] = dc.replace(v, **valve_friction(v, value))
+        else:
+            raise ValueError(f"self-calibration cannot apply {name!r}")
     return dc.replace(plant, process=proc, valves=tuple(valves[v.name] for v in plant.valves))
 
 
