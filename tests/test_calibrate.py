@@ -356,13 +356,18 @@ def test_bad_arguments():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_the_baseline_calibration_applies_the_dead_band_it_fits(seed):
-    """A dead band the baseline identifies goes into the plant the record is diagnosed
-    with (Fc = k X_full band / 200, Fs in the valve's ratio), not only into the report:
-    the utility valve's 0.8 % band under +-10 % steps, within 4 sigma."""
+def test_the_baseline_calibration_applies_the_dead_band_it_fits(seed, monkeypatch):
+    """With the dead band in the self-calibration's fit list (SELF_CAL_FIT leaves it out by
+    default), a band the baseline identifies goes into the plant the record is diagnosed
+    with (Fc = k X_full band / 200, Fs in the valve's ratio), not only into the report (it
+    once did not): the utility valve's 0.8 % band under +-10 % steps, within 4 sigma."""
     import dataclasses
+    import rcatool.engine.selfcal as selfcal
+    from rcatool.engine.calibrate import DEFAULT_FIT
     from rcatool.engine.logs import load_log
     from rcatool.engine.selfcal import calibrate_on_baseline
+    assert "dead_band" not in selfcal.SELF_CAL_FIT
+    monkeypatch.setattr(selfcal, "SELF_CAL_FIT", DEFAULT_FIT)
     from rcatool.model.friction import coulomb_from_dead_band, dead_band_percent
     from rcatool.model.simulate import Scenario, simulate
     band = 0.8

@@ -67,11 +67,12 @@ def test_healthy_30_min_logs_raise_no_alarm(excitation, kind, noise, seed):
                           seed=seed))
     for v in d.valves:
         assert_no_change_found(v)
-    if excitation in ("steps", "prbs"):        # moves that examine friction too
+    if excitation in ("steps", "prbs") and noise <= 0.02:
+        # moves that examine friction with the promised power (at 0.05 degC AR(2) noise
+        # 68 steps of the utility valve do not), quiet enough for the promised resolution
         assert not any(why.startswith(FRICTION_NOT_EXAMINED)
                        for v in d.valves for _, _, why in v.undetermined)
-        if noise <= 0.02:                      # and quiet enough for the promised resolution
-            assert [v.status for v in d.valves] == ["healthy", "healthy"]
+        assert [v.status for v in d.valves] == ["healthy", "healthy"]
 
 
 # --------------------------------------------------------------------------- moving commands

@@ -78,8 +78,9 @@ def test_fault_on_mismatched_plant_is_found(seed, valve, cause, rel):
     assert rc.cause == cause or cause in rc.ambiguous_with, rc
     if rc.cause == cause:
         assert rc.estimated_change == pytest.approx(fault.change, rel=0.25)
-    other = d.valve("utility" if valve == "process" else "process")
-    assert other.status == "healthy", (other.detection, other.root_cause, other.notes)
+    # the other valve: no change found (undetermined only where its moves could not show a
+    # doubling of friction with the promised power)
+    assert_no_change_found(d.valve("utility" if valve == "process" else "process"))
 
 
 def test_self_calibration_is_reported():

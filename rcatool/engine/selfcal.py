@@ -4,9 +4,7 @@
 data-sheet uncertainty as a prior (:func:`rcatool.engine.calibrate.self_calibrate`,
 a maximum a posteriori fit), what the baseline identifies: hA, the valves'
 flow gains and command offsets, the inlet temperatures that are not logged, the
-sensor lag, and each valve's dry-friction dead band (which only moves that reverse
-direction show: the stem stops short of the frictionless position on the side it
-came from). Its
+sensor lag (not the dry-friction dead band: SELF_CAL_FIT). Its
 posterior covariance is then the prior of the decision rule's nuisance
 parameters (:func:`nuisance_rows`).
 
@@ -52,11 +50,12 @@ SELF_CAL_MAX_PRIOR = 4.0
 #: a misfit of the model.
 FAULT_STATES = ("pc_offset_process", "pc_offset_utility", "dead_band_process",
                 "dead_band_utility")
-#: What the self-calibration fits: what ``rcatool calibrate`` fits
-#: (:data:`rcatool.engine.calibrate.DEFAULT_FIT`). A baseline whose moves never reverse
-#: leaves the dead band unidentified (its standard deviation stays near the prior's), and
-#: then the plant file's is kept.
-SELF_CAL_FIT = DEFAULT_FIT
+#: What the self-calibration fits: :data:`rcatool.engine.calibrate.DEFAULT_FIT` without the
+#: dead band, whose fit on a baseline of a minute or two is not trustworthy (a plant file's
+#: correct 0.5 % band came out at 0.1-0.2 % on 75-s baselines of +-10 % steps). The plant
+#: file's band is kept, and ``rcatool calibrate`` on a long healthy log learns it.
+#: (:func:`_apply` applies a fitted band when the list holds it.)
+SELF_CAL_FIT = tuple(f for f in DEFAULT_FIT if f != "dead_band")
 #: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
 #: the window; ten minutes identify what a baseline can).
 SELF_CAL_MAX_S = 600.0
