@@ -39,13 +39,15 @@ def _read_times(path: Path) -> dict:
     return {"rows": n, "pyarrow_read_s": arrow_s, "pandas_read_s": pandas_s}
 
 
-def _diagnose(path: Path, out: Path, chunk_rows: int | None) -> dict:
+def _diagnose(path: Path, out: Path, chunk_rows: int | None, plant: Path | None = None) -> dict:
     """Run the CLI in a child; its wall time, CPU time (user + sys) and peak RSS [MiB].
 
     The CPU time is the child's own (``wait4``): on a shared machine it varies far
     less than the wall time, so variants are compared on both.
     """
     cmd = [sys.executable, "-m", "rcatool", "diagnose", str(path), "--stream", "-q", "--json"]
+    if plant is not None:
+        cmd += ["--plant", str(plant)]
     if chunk_rows:
         cmd += ["--chunk-rows", str(chunk_rows)]
     t = time.perf_counter()
@@ -84,6 +86,8 @@ def main(argv=None) -> int:
     ap.add_argument("--days", type=float, default=30.0, help="generate a record this long")
     ap.add_argument("--workdir", type=Path, default=Path(tempfile.gettempdir()) / "rcatool-bench")
     ap.add_argument("--chunk-rows", type=int, default=None)
+    ap.add_argument("--plant", type=Path, default=None,
+                    help="plant file the record was made with (make_month.py --plant)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="diagnose the record this many times; report the median run")
     ap.add_argument("--format", choices=["table", "json"], default="table")
@@ -94,12 +98,14 @@ def main(argv=None) -> int:
         log = args.workdir / f"month_{args.days:g}d.parquet"
         if not log.exists():
             subprocess.run([sys.executable, str(Path(__file__).with_name("make_month.py")),
-                            "--days", str(args.days), "-o", str(log)], check=True)
+                            "--days", str(args.days), "-o", str(log)]
+                           + (["--plant", str(args.plant)] if args.plant else []), check=True)
     truth = json.loads(log.with_name(log.name.replace(".parquet", ".truth.json")).read_text())
     # the child first: a child's peak RSS counts the parent's memory at the fork
     runs = []
     for k in range(max(1, args.repeat)):
-        runs.append(_diagnose(log, args.workdir / "bench_stream_report.json", args.chunk_rows))
+        runs.append(_diagnose(log, args.workdir / "bench_stream_report.json", args.chunk_rows,
+                              args.plant))
         if args.repeat > 1 and args.format == "table":
             print(f"run {k + 1}: {runs[-1]['wall_s']:.2f} s wall, {runs[-1]['cpu_s']:.2f} s CPU, "
                   f"peak RSS {runs[-1]['peak_rss_mib']:.0f} MiB", flush=True)

@@ -42,6 +42,7 @@ import pyarrow.parquet as pq
 
 from rcatool.atomic import atomic_path, atomic_write_text
 from rcatool.model.faults import CAUSES
+from rcatool.model.plant import load_plant
 from rcatool.model.simulate import FaultSpec, Scenario, simulate_chunks, truth_paths
 
 COLUMNS = ("time", "Tp", "Tu", "pc1", "pc2")
@@ -80,6 +81,9 @@ def main(argv=None) -> int:
     ap.add_argument("-o", "--output", type=Path, required=True, help="log file (.parquet)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--noise", type=float, default=0.02, help="white noise std [degC]")
+    ap.add_argument("--plant", type=Path, default=None,
+                    help="plant file (.toml) to simulate, e.g. with healthy dry friction "
+                         "(default the nominal pilot)")
     ap.add_argument("--chunk-rows", type=int, default=1_000_000,
                     help="rows per simulated chunk = per Parquet row group")
     args = ap.parse_args(argv)
@@ -94,7 +98,8 @@ def main(argv=None) -> int:
     rows = 0
     with atomic_path(args.output) as tmp:
         with pq.ParquetWriter(tmp, SCHEMA) as writer:
-            for log, _ in simulate_chunks(scen, chunk_rows=args.chunk_rows):
+            for log, _ in simulate_chunks(scen, load_plant(args.plant) if args.plant else None,
+                                          chunk_rows=args.chunk_rows):
                 writer.write_table(pa.Table.from_pandas(log[list(COLUMNS)], schema=SCHEMA,
                                                         preserve_index=False),
                                    row_group_size=len(log))
@@ -106,7 +111,8 @@ def main(argv=None) -> int:
     truth = {"days": args.days, "rate_hz": args.rate, "rows": rows, "noise": args.noise,
              "noise_kind": "white", "seed": args.seed, "excitation": "steps",
              "excitation_amp": scen.excitation_amp, "excitation_period_s": scen.period,
-             "log_file": args.output.name, "episodes": eps, "faults": [f.to_dict() for f in faults]}
+             "log_file": args.output.name, "plant_file": str(args.plant) if args.plant else None,
+             "episodes": eps, "faults": [f.to_dict() for f in faults]}
     jpath = truth_paths(args.output)[0]
     atomic_write_text(jpath, json.dumps(truth, indent=2) + "\n")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
