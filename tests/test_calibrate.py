@@ -385,6 +385,5 @@ def test_the_baseline_calibration_applies_the_dead_band_it_fits(seed, monkeypatc
     assert dead_band_percent(v) == pytest.approx(p["value"], rel=1e-9)
     assert v.static_friction == pytest.approx(v.coulomb_friction)   # the data sheet's ratio
     assert abs(p["value"] - band) <= 4 * p["std"]
-    for name in ("dead_band_process",):
-        if name not in bc.applied:
-            assert bc.plant.valve("process").coulomb_friction == 0.0
+    if "dead_band_process" not in bc.applied:
+        assert bc.plant.valve("process").coulomb_friction == 0.0

@@ -201,8 +201,9 @@ class Engine:
 
         lb, front, res = baseline(nb, self.plant)
         cp = baseline_change_point(res, dt)
+        trial = None
         if cp is not None:
-            cp = self._calibrated_change_point(lb, (warm, nb), baseline, dt, cp)
+            cp, trial = self._calibrated_change_point(lb, (warm, nb), baseline, dt, cp)
         stop, faulty = baseline_verdict(cp, first["t"], dt, s.baseline_until_s is not None,
                                         self.warnings)
         if stop is not None:
@@ -212,11 +213,17 @@ class Engine:
         self.baseline_faulty = faulty
         inlets = ("Tpi" in lb.signals, "Tui" in lb.signals)
         self.drift = resolve_drift_modes(s.drift_model, all(inlets))
-        self.calibration = calibrate_on_baseline(lb, self.plant, (warm, nb), s.calibrate, faulty,
-                                                 self.warnings)
+        rebuilt = None
+        if trial is not None and stop is None and not faulty:
+            # the baseline kept is the one the check calibrated: that calibration stands
+            self.calibration, cal_warnings, rebuilt = trial
+            self.warnings.extend(cal_warnings)
+        else:
+            self.calibration = calibrate_on_baseline(lb, self.plant, (warm, nb), s.calibrate,
+                                                     faulty, self.warnings)
         if self.calibration.applied:
             self.plant = self.calibration.plant
-            lb, front, res = baseline(nb, self.plant)
+            lb, front, res = rebuilt or baseline(nb, self.plant)
         if self.plant.calibration:
             self.warnings.extend(f"stored calibration: {w}" for w in
                                  self.plant.calibration.get("drift_warnings", []) or [])
@@ -261,11 +268,17 @@ class Engine:
         the residual of the declared model, so a change that the nuisance constants (hA, Cv,
         lag, inlets, fitted on the whole baseline) explain is no change (the decision
         rule's principle, docs/decision.md); a fault inside the baseline still leaves a step
-        the constant constants cannot absorb. Without self-calibration ``cp`` stands."""
-        trial = calibrate_on_baseline(lb, self.plant, window, self.s.calibrate, False, [])
+        the constant constants cannot absorb. Without self-calibration ``cp`` stands.
+
+        Returns (change point or None, (calibration, its warnings, ``baseline(...)`` with
+        the calibrated plant or None)): the baseline is calibrated once, and when it is
+        kept whole that calibration is the record's."""
+        warnings: list = []
+        trial = calibrate_on_baseline(lb, self.plant, window, self.s.calibrate, False, warnings)
         if not trial.applied:
-            return cp
-        return baseline_change_point(baseline(window[1], trial.plant)[2], dt)
+            return cp, (trial, warnings, None)
+        rebuilt = baseline(window[1], trial.plant)
+        return baseline_change_point(rebuilt[2], dt), (trial, warnings, rebuilt)
 
     def _compression_K(self, own: str, other: str) -> float:
         """Bound [K] of the compression error in a valve's temperature residual: its own
