@@ -60,6 +60,9 @@ MIN_RAMP_S = 4.0
 #: by less than GN_TOL of its size (or of 0.1 % of nominal).
 GN_MAX_ITER = 12
 GN_TOL = 1e-4
+#: ... or when the step promises to lower J by less than this [chi-square units]: no
+#: decision threshold (tens of units) resolves it.
+GN_J_TOL = 1e-2
 #: Onset refinements start from this many of the best grid points.
 REFINE_STARTS = 3
 #: Threads searching the causes of one window in parallel (the replays release the GIL).
@@ -267,6 +270,38 @@ class WindowFits:
 
 
 
+class _Whitened:
+    """A whitened, noise-normalised residual ``w`` (validity mask ``ok``) whose nuisance
+    part is not yet taken out: it is kept as the coordinates ``z`` in the window's
+    :class:`~rcatool.diagnosis.nuisance.NuisanceBasis` (None: no nuisances), so that the
+    fits' inner products cost one pass over the samples instead of three
+    (``<Pa, Pb> = a'b - sum_i g_i z_a,i z_b,i``)."""
+
+    __slots__ = ("w", "ok", "z", "basis")
+
+    def __init__(self, w, ok, z, basis):
+        self.w, self.ok, self.z, self.basis = w, ok, z, basis
+
+    def full(self) -> np.ndarray:
+        """The residual with the nuisances taken out (``||.||^2`` is J)."""
+        return self.w if self.basis is None else self.basis.taken_out(self.w, self.z)
+
+    def dot(self, other: "_Whitened") -> float:
+        """Inner product of the two residuals with their nuisances taken out."""
+        if self.basis is None and other.basis is None:
+            return float(self.w @ other.w)
+        if self.basis is other.basis:
+            return float(self.w @ other.w) - float((self.basis.g * self.z) @ other.z)
+        return float(self.full() @ other.full())
+
+    def minus(self, other: "_Whitened", scale: float) -> "_Whitened":
+        """``(self - other) * scale``."""
+        if self.basis is other.basis:
+            return _Whitened((self.w - other.w) * scale, self.ok,
+                             None if self.z is None else (self.z - other.z) * scale, self.basis)
+        return _Whitened((self.full() - other.full()) * scale, self.ok, None, None)
+
+
 class FitProblem:
     """One valve's window [a, b): replay, whiten, take the nuisances out, fit Delta.
 
@@ -324,39 +359,49 @@ class FitProblem:
     def wres(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
         """The whitened, noise-normalised residual with the nuisances taken out, and its
         validity mask: ``||w||^2`` is the objective J."""
+        r = self._whitened(ci, delta, onset, ramp_n, stop)
+        return r.full(), r.ok
+
+    def _whitened(self, ci: int, delta: float, onset: int, ramp_n: float,
+                  stop=None) -> "_Whitened":
+        """:meth:`wres` in the nuisance basis's coordinates (no subtraction: :class:`_Whitened`)."""
         w, ok = whitened(self.residual(ci, delta, onset, ramp_n, stop), self.phi)
         w = w / self.sigma
-        if self.nuisance is not None:
-            w = self.nuisance.apply(w, ok)
-        return w, ok
+        if self.nuisance is None:
+            return _Whitened(w, ok, None, None)
+        basis = self.nuisance.basis(w.size, ok)
+        return _Whitened(w, ok, basis.coords(w), basis)
 
     def fit_delta(self, ci: int, onset: int, ramp_n: float, stop=None, start=None):
         """Safeguarded Gauss-Newton on Delta; returns (delta, J, n, curvature).
 
         The first Jacobian is a finite difference; later ones are secants
         through the last two iterates (one residual per iteration). Stops when
-        the step falls below GN_TOL of the parameter's scale.
+        the step falls below GN_TOL of the parameter's scale, or when the decrease of J
+        the local quadratic model promises for it is below GN_J_TOL (dry friction
+        makes J ripple at that scale, where the secants only chase the ripple).
         """
         lo, hi, nominal = self.bounds[CAUSE_IDS[ci]]
         h = 1e-3 * nominal
         d = 0.0 if start is None else float(np.clip(start, lo, hi))
-        w, ok = self.wres(ci, d, onset, ramp_n, stop)
-        ssr = float(w @ w)
+        w = self._whitened(ci, d, onset, ramp_n, stop)
+        ssr = w.dot(w)
         hd = h if d + h <= hi else -h
-        w2, _ = self.wres(ci, d + hd, onset, ramp_n, stop)
-        Jv = (w2 - w) / hd
-        jj = float(Jv @ Jv)
+        Jv = self._whitened(ci, d + hd, onset, ramp_n, stop).minus(w, 1.0 / hd)
+        jj = Jv.dot(Jv)
         for _ in range(GN_MAX_ITER):
             if jj <= 0:
                 break
-            step = -float(w @ Jv) / jj
+            g = w.dot(Jv)
+            step = -g / jj
             accepted = False
             for _ in range(6):
                 dn = float(np.clip(d + step, lo, hi))
-                if dn == d:
+                s_ = dn - d
+                if dn == d or -(2.0 * s_ * g + s_ * s_ * jj) < GN_J_TOL:
                     break
-                wn, okn = self.wres(ci, dn, onset, ramp_n, stop)
-                sn = float(wn @ wn)
+                wn = self._whitened(ci, dn, onset, ramp_n, stop)
+                sn = wn.dot(wn)
                 if sn <= ssr:
                     accepted = True
                     break
@@ -364,14 +409,14 @@ class FitProblem:
             if not accepted:
                 break
             moved = dn - d
-            Js = (wn - w) / moved
-            d, w, ok, ssr = dn, wn, okn, sn
-            js = float(Js @ Js)
+            Js = wn.minus(w, 1.0 / moved)
+            d, w, ssr = dn, wn, sn
+            js = Js.dot(Js)
             if js > 0:
                 Jv, jj = Js, js
             if abs(moved) <= GN_TOL * max(abs(d), h):
                 break
-        return d, ssr, int(ok.sum()), jj
+        return d, ssr, int(w.ok.sum()), jj
 
 
     def linear_fit(self, ci: int, onset: int, ramp_n: float) -> tuple[float, float]:
@@ -382,17 +427,17 @@ class FitProblem:
         onsets, is what the first order keeps.
         """
         if self._w0 is None:
-            self._w0 = self.wres(0, 0.0, 0, 0.0)[0]
+            self._w0 = self._whitened(0, 0.0, 0, 0.0)
         w0 = self._w0
         _, _, nominal = self.bounds[CAUSE_IDS[ci]]
         h = 1e-3 * nominal
-        w1, _ = self.wres(ci, h, onset, ramp_n)
-        g = (w1 - w0) / h
-        gg = float(g @ g)
+        g = self._whitened(ci, h, onset, ramp_n).minus(w0, 1.0 / h)
+        gg = g.dot(g)
+        J0 = w0.dot(w0)
         if gg <= 0:
-            return float(w0 @ w0), 0.0
-        gw = float(g @ w0)
-        return float(w0 @ w0) - gw * gw / gg, -gw / gg
+            return J0, 0.0
+        gw = g.dot(w0)
+        return J0 - gw * gw / gg, -gw / gg
 
     def correlation_factor(self, fit: "CandidateFit", block_n: int) -> float:
         """How much the residual's correlation inflates the variance of ``fit.delta`` [-].

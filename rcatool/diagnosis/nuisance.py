@@ -24,10 +24,9 @@ prior,
     J(r) = min_nu ||r - B nu||^2 + nu' P^-1 nu = r' (I + B P B')^-1 r,
 
 (``B`` the whitened, noise-normalised sensitivities; the second form by the
-Woodbury identity) is the same as marginalising ``nu``. With the thin SVD
-``B L = U diag(s) V'`` (``L`` the Cholesky factor of ``P``),
-``(I + B P B')^(-1/2) = I - U diag(1 - 1/sqrt(1 + s^2)) U'``, so
-:meth:`NuisanceTransform.apply` returns a vector whose squared norm is ``J``:
+Woodbury identity) is the same as marginalising ``nu``. With ``M = B L`` (``L``
+the Cholesky factor of ``P``), ``(I + M M')^(-1/2)`` (:class:`NuisanceBasis`) maps a
+residual to a vector whose squared norm is ``J`` (:meth:`NuisanceTransform.apply`):
 every fit minimises it by ordinary least squares. With an infinitely wide
 prior this is the projection onto the complement of ``B``; with none it is
 the identity.
@@ -44,8 +43,8 @@ import numpy as np
 from rcatool.model.plant import DATASHEET_SD, Plant
 from rcatool.signal.noise import whitened
 
-__all__ = ["NuisancePrior", "NuisanceTransform", "sensitivities", "nuisance_prior",
-           "ACCURACY_SD", "INLET_KNOT_S", "INLET_WANDER_K"]
+__all__ = ["NuisancePrior", "NuisanceTransform", "NuisanceBasis", "sensitivities",
+           "nuisance_prior", "ACCURACY_SD", "INLET_KNOT_S", "INLET_WANDER_K"]
 
 #: The least uncertainty a calibrated constant keeps (the model's stated accuracy,
 #: and what a plant drifts by between calibrations): same units.
@@ -171,13 +170,49 @@ def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior):
     return S, P
 
 
+class NuisanceBasis:
+    """The factor of ``(I + M M')^(-1/2)`` for one validity mask (``M = B L``, module doc).
+
+    With the eigen-decomposition of the small Gram matrix ``M'M = V diag(e) V'`` and
+    ``A = M V`` (n, q) (columns orthogonal, of squared norms ``e``; zero rows at
+    invalid samples),
+
+        (I + M M')^(-1/2) = I - A diag(f) A',   f = 1 / (sqrt(1 + e) (1 + sqrt(1 + e))),
+        (I + M M')^(-1)   = I - A diag(g) A',   g = 1 / (1 + e),
+
+    both smooth at e = 0 (no division by a singular value). So the objective of a
+    residual ``w`` with the nuisances taken out is ``w'w - sum_i g_i z_i^2`` with ``z =
+    A'w`` (:meth:`coords`): a fit needs the q coordinates of each residual, not the
+    residual with its nuisance part subtracted.
+    """
+
+    __slots__ = ("A", "At", "f", "g")
+
+    def __init__(self, M: np.ndarray):
+        e, V = np.linalg.eigh(M.T @ M)
+        e = np.maximum(e, 0.0)
+        self.A = np.ascontiguousarray(M @ V)
+        self.At = np.ascontiguousarray(self.A.T)
+        r = np.sqrt(1.0 + e)
+        self.f = 1.0 / (r * (1.0 + r))
+        self.g = 1.0 / (1.0 + e)
+
+    def coords(self, w: np.ndarray) -> np.ndarray:
+        """``A'w`` (q,) of a whitened residual ``w`` (n,)."""
+        return self.At @ w
+
+    def taken_out(self, w: np.ndarray, z: np.ndarray | None = None) -> np.ndarray:
+        """``(I + M M')^(-1/2) w`` (``z`` = :meth:`coords` of ``w``, when known)."""
+        return w - self.A @ (self.f * (self.coords(w) if z is None else z))
+
+
 class NuisanceTransform:
     """``r -> (I + B P B')^(-1/2) r`` for whitened, noise-normalised residuals (module doc).
 
     ``S`` (n, q) raw sensitivities [K per unit], ``P`` their prior covariance,
     ``phi`` the AR whitening model, ``sigma`` the whitened noise std [K]. The
-    factor is built per validity mask (a residual cut short, or with missing
-    samples, has other valid rows) and cached.
+    factor (:class:`NuisanceBasis`) is built per validity mask (a residual cut
+    short, or with missing samples, has other valid rows) and cached.
     """
 
     def __init__(self, S: np.ndarray, P: np.ndarray, phi: np.ndarray, sigma: float):
@@ -188,28 +223,23 @@ class NuisanceTransform:
         self.L = np.linalg.cholesky(P + 1e-18 * np.eye(P.shape[0]))
         self._cache: dict = {}
 
-    def _factor(self, n: int, ok: np.ndarray):
+    def basis(self, n: int, ok: np.ndarray) -> NuisanceBasis:
+        """The factor for residuals of ``n`` samples with validity mask ``ok`` (cached by
+        length and valid count)."""
         key = (n, int(ok.sum()))
         f = self._cache.get(key)
         if f is None:
-            every = key[1] == n         # all samples valid (the usual window): no masking
-            M = np.nan_to_num(self.Bw[:n] if every else self.Bw[:n][ok]) @ self.L
-            U, s, _ = np.linalg.svd(M, full_matrices=False)
-            c = 1.0 - 1.0 / np.sqrt(1.0 + s ** 2)
-            if every:
-                Ufull = U
-            else:
-                Ufull = np.zeros((n, U.shape[1]))
-                Ufull[ok] = U
-            f = (np.ascontiguousarray(Ufull), c, np.ascontiguousarray((Ufull * c).T))
+            M = np.nan_to_num(self.Bw[:n]) @ self.L
+            if key[1] != n:             # invalid samples carry no nuisance either
+                M[~ok] = 0.0
+            f = NuisanceBasis(M)
             self._cache[key] = f
         return f
 
     def apply(self, w: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """``w`` (whitened, noise-normalised; invalid samples 0) with the nuisances'
         allowed part taken out of its valid samples."""
-        U, _, Uc = self._factor(w.size, ok)
-        return w - U @ (Uc @ w)
+        return self.basis(w.size, ok).taken_out(w)
 
     def estimate(self, w: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """The nuisance deviations ``nu`` that best explain ``w`` under the prior (q,)."""
