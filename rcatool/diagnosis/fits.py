@@ -185,7 +185,7 @@ class FluidContext:
             self.tau if tau is None else float(tau))
 
     def lag_sensitivity(self, valve: ValveParams, pc, x0, a: int, b: int,
-                        dtau: float) -> np.ndarray:
+                        dtau: float, y0=None) -> np.ndarray:
         """d(reading)/d(sensor lag) over [a, b) [K/s], by a finite step ``dtau`` [s].
 
         A longer lag makes the replayed reading trail its fluid, and the other
@@ -193,9 +193,11 @@ class FluidContext:
         so both move: the input by ``dtau`` times its rate, the output through
         the sensor. Where the lag is below a few integration sub-steps the sensor
         is not replayed (RK4 would be unstable there) and its first-order effect,
-        ``-dtau dS/dt``, is used instead.
+        ``-dtau dS/dt``, is used instead. ``y0``: the nominal replayed reading, when the
+        caller has it.
         """
-        _, _, y0 = self.replay(valve, pc, x0, a, b)
+        if y0 is None:
+            _, _, y0 = self.replay(valve, pc, x0, a, b)
         rate0 = float(self.dTm0[a]) if self.dTm0 is not None else 0.0
         To = self.T_other[a:b] + dtau * self.dT_other[a:b]
         fluid0 = (self.T0[a] + dtau * rate0, self.Tm0[a])
@@ -329,7 +331,6 @@ class FitProblem:
         self.a, self.b = a, b
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
         self.bounds = change_bounds(valve)
-        self.evals = 0
         # nominal replay of the whole window: states to restart faulty replays at the onset
         F, T, S, V, X, stuck = ctx.replay_states(valve, pc, x0, a, b)
         self.c0 = flow_gain(valve)
@@ -341,20 +342,26 @@ class FitProblem:
         self._w0 = None
         self.nuisance = None
         if prior is not None:
-            Smat, P = sensitivities(valve, pc, ctx, x0, a, b, prior)
+            Smat, P = sensitivities(valve, pc, ctx, x0, a, b, prior, y0=S)
             self.nuisance = NuisanceTransform(Smat, P, phi, self.sigma)
 
     def residual(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
         """Measured minus replayed reading [K] over the window (up to ``stop``)."""
         b = self.b if stop is None else self.a + stop
-        k = int(min(max(onset, 0), b - self.a - 1))
-        self.evals += 1
         X1, X2, T, S, st = self.nom
         if delta == 0.0:
             return self.y[: b - self.a] - S[: b - self.a]
+        k, Tm = self._changed(ci, delta, onset, ramp_n, b)
+        return self.y[: b - self.a] - np.concatenate([S[:k], Tm])
+
+    def _changed(self, ci: int, delta: float, onset: int, ramp_n: float, b: int):
+        """(k, Tm): the reading replayed with the change from window sample k (the onset,
+        within the window) to history row b, restarted from the nominal replay's state."""
+        k = int(min(max(onset, 0), b - self.a - 1))
+        X1, X2, T, S, st = self.nom
         _, _, Tm = self.ctx.replay(self.valve, self.pc, (X1[k], X2[k], st[k]), self.a + k, b,
                                    ci, delta, onset - k, ramp_n, fluid0=(T[k], S[k]))
-        return self.y[: b - self.a] - np.concatenate([S[:k], Tm])
+        return k, Tm
 
     def wres(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
         """The whitened, noise-normalised residual with the nuisances taken out, and its
@@ -364,8 +371,32 @@ class FitProblem:
 
     def _whitened(self, ci: int, delta: float, onset: int, ramp_n: float,
                   stop=None) -> "_Whitened":
-        """:meth:`wres` in the nuisance basis's coordinates (no subtraction: :class:`_Whitened`)."""
-        w, ok = whitened(self.residual(ci, delta, onset, ramp_n, stop), self.phi)
+        """:meth:`wres` in the nuisance basis's coordinates (:class:`_Whitened`).
+
+        Over the whole window a change leaves the residual as it is before its onset k:
+        the whitening (a causal filter) and the coordinates are updated from the no-change
+        residual's over samples k.. only, which is what makes screening late onsets cheap.
+        """
+        if stop is not None:
+            return self._whiten(self.residual(ci, delta, onset, ramp_n, stop))
+        if self._w0 is None:
+            self._w0 = self._whiten(self.residual(0, 0.0, 0, 0.0))
+        w0 = self._w0
+        if delta == 0.0:
+            return w0
+        k, Tm = self._changed(ci, delta, onset, ramp_n, self.b)
+        if not np.isfinite(Tm).all():
+            return self._whiten(self.y - np.concatenate([self.nom[3][:k], Tm]))
+        p = self.phi.shape[0]
+        dr = np.concatenate([np.zeros(p), self.nom[3][k:] - Tm])   # the residual's change
+        dw = whitened(dr, self.phi)[0][p:] * (w0.ok[k:] / self.sigma)
+        w = w0.w.copy()
+        w[k:] += dw
+        z = None if w0.basis is None else w0.z + w0.basis.At[:, k:] @ dw
+        return _Whitened(w, w0.ok, z, w0.basis)
+
+    def _whiten(self, r: np.ndarray) -> "_Whitened":
+        w, ok = whitened(r, self.phi)
         w = w / self.sigma
         if self.nuisance is None:
             return _Whitened(w, ok, None, None)
@@ -426,9 +457,7 @@ class FitProblem:
         Screens onsets cheaply: the shape of a change's signature, which ranks the
         onsets, is what the first order keeps.
         """
-        if self._w0 is None:
-            self._w0 = self._whitened(0, 0.0, 0, 0.0)
-        w0 = self._w0
+        w0 = self._whitened(0, 0.0, 0, 0.0)
         _, _, nominal = self.bounds[CAUSE_IDS[ci]]
         h = 1e-3 * nominal
         g = self._whitened(ci, h, onset, ramp_n).minus(w0, 1.0 / h)
@@ -604,8 +633,8 @@ def _moved(pc: np.ndarray, valve: ValveParams) -> bool:
 
 def _candidate(prob: FitProblem, ci: int, fit, dt: float) -> CandidateFit:
     d, k, rn, s, cnt, jj = fit
-    res = prob.residual(ci, d, k, rn)
-    F, _, _ = prob.ctx.replay(prob.valve, prob.pc, prob.x0, prob.a, prob.b, ci, d, k, rn)
+    F, _, Tm = prob.ctx.replay(prob.valve, prob.pc, prob.x0, prob.a, prob.b, ci, d, k, rn)
+    res = prob.y - Tm
     return CandidateFit(cause=CAUSE_IDS[ci], delta=float(d), onset_index=prob.a + k,
                         ramp_s=rn * dt, J=float(s), n=int(cnt), curvature=float(jj),
                         residual_rms=float(np.sqrt(np.nanmean(res ** 2))), flow=F)
@@ -630,12 +659,12 @@ def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
     w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
 
     def search(ci):
-        return _search_cause(prob, ci, lo, hi, ramp_end, dt, max_ramp_s, near)
+        abrupt, ramp = _search_cause(prob, ci, lo, hi, ramp_end, dt, max_ramp_s, near)
+        return (_candidate(prob, ci, abrupt, dt),
+                None if ramp is None else _candidate(prob, ci, ramp, dt))
 
     fits = _per_cause(search)
-    return WindowFits(candidates=tuple(_candidate(prob, ci, f[0], dt) for ci, f in enumerate(fits)),
-                      ramps=tuple(None if f[1] is None else _candidate(prob, ci, f[1], dt)
-                                  for ci, f in enumerate(fits)),
+    return WindowFits(candidates=tuple(f[0] for f in fits), ramps=tuple(f[1] for f in fits),
                       J0=float(w0 @ w0), n=int(ok0.sum()), window=(prob.a, prob.b),
                       commands_moved=_moved(prob.pc[prob.a:prob.b], prob.valve), problem=prob)
 

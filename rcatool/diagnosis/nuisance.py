@@ -125,7 +125,7 @@ def _hats(n: int, dt: float) -> list[np.ndarray]:
     return [np.clip(1.0 - np.abs(x - j), 0.0, None) for j in range(m)]
 
 
-def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior):
+def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior, y0=None):
     """Columns ``S`` (n, q) of the reading's response to each nuisance over [a, b), and
     their prior covariance ``P`` (q, q).
 
@@ -134,9 +134,11 @@ def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior):
     start (:meth:`rcatool.diagnosis.fits.FluidContext.replay`); the inlet columns
     are exact (the balance is linear in the inlet temperature). A lag makes the
     reading trail the fluid and the *other* fluid's measured temperature, an
-    input of the replay, trail its fluid too: both are shifted.
+    input of the replay, trail its fluid too: both are shifted. ``y0``: the nominal
+    replayed reading over [a, b), when the caller has it.
     """
-    _, _, y0 = ctx.replay(valve, pc, x0, a, b)
+    if y0 is None:
+        _, _, y0 = ctx.replay(valve, pc, x0, a, b)
     cols, var = [], []
     _, _, y = ctx.replay(valve, pc, x0, a, b, hx_scale=1.0 + REL_STEP)
     cols.append((y - y0) / REL_STEP)
@@ -145,7 +147,7 @@ def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior):
     _, _, y = ctx.replay(v2, pc, x0, a, b)
     cols.append((y - y0) / REL_STEP)
     var.append(prior.Cv ** 2)
-    cols.append(ctx.lag_sensitivity(valve, pc, x0, a, b, TAU_STEP_S))
+    cols.append(ctx.lag_sensitivity(valve, pc, x0, a, b, TAU_STEP_S, y0=y0))
     var.append(prior.sensor_tau ** 2)
     dpc = REL_STEP * valve.pc_nominal
     _, _, y = ctx.replay(valve, np.ascontiguousarray(pc + dpc), x0, a, b)
