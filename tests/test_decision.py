@@ -210,3 +210,50 @@ def test_started_after_alarm_by_the_fitted_onset_alone():
     assert "after the alarm" in started_after_alarm(fits, best, 600, 0.1, 1.0, rank_threshold())
     assert started_after_alarm(fits, _fit("pressure_drop", 1e4, 900.0, onset=605), 600, 0.1,
                                1.0, rank_threshold()) == ""
+
+
+
+class _OnsetProblem:
+    """A stand-in fit problem for the change-point checks: the best change's objective is
+    ``J_best + slope * |onset - best_onset|`` (``older``: flat for onsets before
+    ``best_onset``, as when the data before the onset cannot tell the change from one
+    present all along), and the transformed residuals of different onsets differ (the data
+    before an onset could tell, had the change started there)."""
+
+    def __init__(self, best_onset, J_best, slope, older, n=1200):
+        self.a, self.b = 0, n
+        self.best_onset, self.J_best, self.slope, self.older = best_onset, J_best, slope, older
+        self.ctx = type("Ctx", (), {"dt": 0.1})()
+        self.bounds = {c: (-1e9, 1e9, 1.0) for c in CAUSE_IDS}
+
+    def correlation_factor(self, fit, block_n):
+        return 1.0
+
+    def fit_delta(self, ci, onset, ramp_n, stop=None, start=None):
+        d = onset - self.best_onset
+        return start, self.J_best + self.slope * (max(0, d) if self.older else abs(d)), 1000, 1.0
+
+    def wres(self, ci, delta, onset, ramp_n, stop=None):
+        w = np.zeros(self.b)
+        w[: max(onset, 0)] = 1.0
+        w[max(onset, 0):] += delta
+        return w, np.ones(self.b, dtype=bool)
+
+
+@pytest.mark.parametrize("older", [True, False])
+def test_a_change_as_good_from_the_window_start_widens_the_window(older):
+    # G = 1100 >> eta and the change starts before the alarm; when the same change from
+    # sample 1 fits as well, it may have begun before the window: the verdict is "older"
+    # (the engine judges a window twice as long, undetermined when it cannot), not
+    # confirmed; when the data before the onset contradict it (J(1) = 900 + 499), it is
+    # confirmed
+    best = _fit("pressure_drop", 0.1 * VALVE.dP, 900.0, onset=500)
+    cands = tuple(best if c == "pressure_drop" else _fit(c, 0.0, 2000.0) for c in CAUSE_IDS)
+    fits = WindowFits(candidates=cands, ramps=(None,) * len(CAUSE_IDS), J0=2000.0, n=1000,
+                      window=(0, 1200), commands_moved=True,
+                      problem=_OnsetProblem(500, 900.0, 1.0, older))
+    v = decide(fits, VALVE, 600, 100, 0.005)
+    if older:
+        assert v.kind == "older" and "fits the data before its onset as well" in v.reason
+    else:
+        assert v.kind == "confirmed" and v.best.cause == "pressure_drop"

@@ -290,9 +290,11 @@ class Verdict:
     ``kind``: ``confirmed`` (a change of ``best.cause``), ``dismissed`` (examined:
     no change that matters), ``undetermined`` (the data cannot tell), ``later``
     (the change found starts after the alarm), ``short`` (a change, but too
-    little data before it in the window to call it one) or ``weak`` (no change,
-    but without the power to dismiss one); after ``short`` or ``weak`` the caller
-    judges a longer window if it can, else the window is undetermined.
+    little data before it in the window to call it one), ``older`` (a change that
+    fits the whole window as well as from its onset: it began before the window,
+    or the model misfits there) or ``weak`` (no change, but without the power to
+    dismiss one); after ``short``, ``older`` or ``weak`` the caller judges a longer
+    window if it can, else the window is undetermined.
     ``candidates`` are the causes' chosen fits (abrupt or ramp), best first, with their posterior ``score``;
     ``ambiguous_with`` the rivals the best cannot rule out. ``statistic`` is
     ``G_best``, ``threshold`` ``eta``, ``inflation`` ``kappa``, ``power`` the
@@ -427,7 +429,7 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
                                         f"to tell it from a model that did not fit")
             why = not_a_change_point(fits, best, kappa, eta1)
             if why:
-                return verdict("undetermined", why)
+                return verdict("older", why)
         why = immaterial(valve, best, floor_fraction)
         if why:
             return verdict("dismissed", why)

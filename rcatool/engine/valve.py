@@ -474,16 +474,17 @@ class Channel:
         limit = max(self.floor_g - g0, al.index - g0 - self.n(FIT_MAX_BEFORE_S), 0)
         while True:
             prob, fits, v = self._judge(al, ctx, pc, x0, a, b)
-            if v.kind not in ("short", "weak"):
+            if v.kind not in ("short", "older", "weak"):
                 break
             # a change with too little before it, or a test without the power to dismiss
-            # one: reach back twice as far (at least FIT_BEFORE_S more)
-            k0 = a + (v.best.onset_index if v.kind == "short" else ka - a)
+            # one: reach back twice as far (at least FIT_BEFORE_S more); a change that may
+            # have begun before the window: a window twice as long
+            k0 = a + {"short": v.best.onset_index, "older": b - a}.get(v.kind, ka - a)
             a2 = max(limit, min(k0 - 2 * (k0 - a), a - self.n(FIT_BEFORE_S)))
             if a2 >= a:
                 v = dataclasses.replace(v, kind="undetermined", reason=v.reason + (
                     " (the record holds no earlier healthy stretch for it)"
-                    if v.kind == "short" else ""))
+                    if v.kind in ("short", "older") else ""))
                 break
             a = a2
             ctx, pc = self._context(a, b)
@@ -694,7 +695,7 @@ class Channel:
             fits = fit_quasi_static(prob)
         v = decide(fits, model, ka, 1.0, floor, self.reference_fraction)
         self.last_fit_window = (float(t[a]), float(t[c]))
-        if v.kind in ("undetermined", "weak"):   # a drift window is already the longest
+        if v.kind in ("undetermined", "older", "weak"):   # a drift window is the longest
             self._undetermined(a, c, v.reason)
             return
         if v.kind != "confirmed" and not (growing and v.statistic >= v.threshold):
