@@ -348,11 +348,15 @@ class FitProblem:
     def residual(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
         """Measured minus replayed reading [K] over the window (up to ``stop``)."""
         b = self.b if stop is None else self.a + stop
-        X1, X2, T, S, st = self.nom
+        S = self.nom[3]
         if delta == 0.0:
             return self.y[: b - self.a] - S[: b - self.a]
-        k, Tm = self._changed(ci, delta, onset, ramp_n, b)
-        return self.y[: b - self.a] - np.concatenate([S[:k], Tm])
+        return self._residual_of(*self._changed(ci, delta, onset, ramp_n, b))
+
+    def _residual_of(self, k: int, Tm: np.ndarray) -> np.ndarray:
+        """Measured minus replayed reading [K]: the nominal replay up to window sample k,
+        ``Tm`` (a changed replay from k) after it."""
+        return self.y[: k + Tm.size] - np.concatenate([self.nom[3][:k], Tm])
 
     def _changed(self, ci: int, delta: float, onset: int, ramp_n: float, b: int):
         """(k, Tm): the reading replayed with the change from window sample k (the onset,
@@ -386,7 +390,7 @@ class FitProblem:
             return w0
         k, Tm = self._changed(ci, delta, onset, ramp_n, self.b)
         if not np.isfinite(Tm).all():
-            return self._whiten(self.y - np.concatenate([self.nom[3][:k], Tm]))
+            return self._whiten(self._residual_of(k, Tm))
         p = self.phi.shape[0]
         dr = np.concatenate([np.zeros(p), self.nom[3][k:] - Tm])   # the residual's change
         dw = whitened(dr, self.phi)[0][p:] * (w0.ok[k:] / self.sigma)
