@@ -140,6 +140,25 @@ def test_a_deviation_well_above_the_noise_is_not_identifiable(temperatures):
                                       scan=0.1).identifiable
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_stepped_command_shows_no_compression(seed):
+    """A raw 10-Hz command that only steps (and a held export of its archive) makes the
+    same knots as a compressed tag, bounded by its smallest step: no estimate."""
+    from rcatool.model.simulate import Scenario, simulate
+    log = simulate(Scenario(duration=300.0, noise=0.01, excitation="steps", seed=seed)).log
+    t, pc = log["time"].to_numpy(), log["pc1"].to_numpy()
+    assert np.count_nonzero(np.diff(pc)) >= 5           # it does step
+    est = estimate_deviation(t, pc)
+    assert not est.identifiable and np.isnan(est.value)
+    k = swinging_door(t, pc, 4000.0)
+    assert not estimate_deviation(t, interpolated_export(t[k], pc[k], t, hold=True)).identifiable
+    # the same command with analogue noise on it is a compressed tag again
+    rng = np.random.default_rng(seed)
+    noisy = pc + rng.normal(0.0, 2000.0, pc.size)
+    k = swinging_door(t, noisy, 2000.0)
+    assert estimate_deviation(t[k], noisy[k]).identifiable
+
+
 def _archived(log):
     return {c: swinging_door(log["time"].to_numpy(), log[c].to_numpy(),
                              0.02 if c.startswith("T") else 4000.0) for c in ("Tp", "Tu", "pc1", "pc2")}

@@ -224,6 +224,16 @@ def _knots(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.r_[0, inner, y.size - 1]
 
 
+def _stepwise(t: np.ndarray, y: np.ndarray, scan: float) -> bool:
+    """Whether the points show a tag that only jumps: every segment longer than one scan
+    is level (a set command, a held export). The jumps then bound the deviation only as
+    any step does, which a raw stepwise tag shows just the same: no evidence of
+    compression at all (a compressed analogue tag's long segments slope)."""
+    long = np.diff(t) > scan * (1.0 + 1e-6)
+    scale = max(float(np.max(np.abs(y))), 1.0)
+    return bool(long.any()) and bool(np.all(np.abs(np.diff(y)[long]) <= KNOT_TOL * scale))
+
+
 def _constraints(t: np.ndarray, y: np.ndarray, scan: float, factor: float) -> np.ndarray:
     """Exact upper bounds of the deviation [unit of y] found in archived points (see
     :func:`estimate_deviation`)."""
@@ -275,7 +285,9 @@ def estimate_deviation(t, y, *, scan: float | None = None, strict: bool = True,
     are then one scan apart, and the estimate is NaN); its knots are archived
     points only when the export period is the scan period (a grid more than
     MAX_KNOT_FRACTION of whose samples are knots shows none: NaN). An exception test
-    before the door (``swinging_door(exception=...)``) voids the constraints.
+    before the door (``swinging_door(exception=...)``) voids the constraints. A tag
+    whose long segments are all level (a stepped command, a held export) shows its
+    steps, not a compression: NaN as well (:func:`_stepwise`).
     """
     t, y = _checked(t, y, 0.0, "the deviation")
     if t.size >= 3:
@@ -288,6 +300,8 @@ def estimate_deviation(t, y, *, scan: float | None = None, strict: bool = True,
     if t.size < 3:
         return DeviationEstimate(np.nan, 0, np.nan, False)
     scan = float(np.min(np.diff(t))) if scan is None else float(scan)
+    if _stepwise(t, y, scan):
+        return DeviationEstimate(np.nan, 0, scan, False)
     bounds = _constraints(t, y, scan, 1.0 if strict else 1.5)
     ok = bounds.size >= min_evidence
     return DeviationEstimate(float(bounds.min()) if ok else np.nan, int(bounds.size), scan, ok)
