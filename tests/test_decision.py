@@ -130,6 +130,52 @@ def test_dismissed_only_with_power_else_undetermined():
     assert "cannot tell" in weak.reason
 
 
+class _BandProblem:
+    """A stand-in fit problem whose change of each cause shows only beyond a dead band:
+    ``w(Delta) = (|Delta| - band)+ sign(Delta) s`` after the onset, ``s`` = ``a`` per sample
+    (so its linearisation at Delta = 0 sees nothing where the band is not zero)."""
+
+    def __init__(self, bands, a=1.0, n=1200):
+        self.a, self.b, self.bands, self.amp = 0, n, bands, a
+        self.ctx = type("Ctx", (), {"dt": 0.1})()
+        self.bounds = {c: (-1e9, 1e9, 1.0) for c in CAUSE_IDS}
+        self.steps = {c: 1e-3 for c in CAUSE_IDS}
+
+    def correlation_factor(self, fit, block_n):
+        return 1.0
+
+    def wres(self, ci, delta, onset, ramp_n, stop=None):
+        w = np.zeros(self.b)
+        shown = max(0.0, abs(delta) - self.bands.get(CAUSE_IDS[ci], 0.0))
+        w[max(onset, 0):] = math.copysign(shown, delta) * self.amp
+        return w, np.ones(self.b, dtype=bool)
+
+
+def test_power_is_the_evidence_of_the_replayed_reference_change():
+    # a spring change shows only beyond half its reference size (a stem stuck in its dead
+    # band absorbs the rest): the evidence of the reference change is (ref/2)^2 a^2 (n - k)
+    # for an onset at k (the earliest of the evidence's onsets, the alarm here), a quarter of
+    # its linearisation ref^2 a^2 (n - k); the spring is then the weakest cause and bounds
+    # the power, and the window is not dismissed though the linearisation would be
+    from rcatool.diagnosis.decision import reference_change, required_evidence
+    eta = confirm_threshold(len(CAUSE_IDS) * 100)
+    ref = reference_change(VALVE, "spring_stiffness", 0.005)
+    n, alarm = 1200, 600
+    amp = math.sqrt(2.0 * required_evidence(eta) / (ref ** 2 * (n - alarm)))  # linear: 2x
+    Js = {c: 995.0 for c in CAUSE_IDS}
+    fits = dataclasses.replace(_fits(Js, J0=1000.0), problem=_BandProblem(
+        {"spring_stiffness": 0.5 * ref}, a=amp, n=n))
+    # (the other causes' references, in their own units, are far larger than the spring's)
+    v = decide(fits, VALVE, alarm, 100, 0.005)
+    assert v.power == pytest.approx(0.25 * ref ** 2 * amp ** 2 * (n - alarm), rel=1e-9)
+    assert v.power == pytest.approx(0.5 * required_evidence(eta), rel=1e-9)
+    assert v.kind == "weak"
+    # without the band the same window has twice the evidence it needs: dismissed
+    fits = dataclasses.replace(fits, problem=_BandProblem({}, a=amp, n=n))
+    v = decide(fits, VALVE, alarm, 100, 0.005)
+    assert v.kind == "dismissed" and v.power == pytest.approx(2.0 * required_evidence(eta))
+
+
 def test_named_checks_later_and_immaterial():
     Js = {"stem_friction": 1390.0, "pressure_drop": 990.0, "pneumatic_leak": 1200.0,
           "spring_stiffness": 1100.0}
@@ -225,6 +271,7 @@ class _OnsetProblem:
         self.best_onset, self.J_best, self.slope, self.older = best_onset, J_best, slope, older
         self.ctx = type("Ctx", (), {"dt": 0.1})()
         self.bounds = {c: (-1e9, 1e9, 1.0) for c in CAUSE_IDS}
+        self.steps = {c: 1e-3 for c in CAUSE_IDS}
 
     def correlation_factor(self, fit, block_n):
         return 1.0

@@ -10,12 +10,15 @@ AR whitening model and with missing samples.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from rcatool.diagnosis.fits import FitProblem, FluidContext
 from rcatool.diagnosis.nuisance import NuisanceBasis, NuisancePrior
-from rcatool.model.faults import CAUSE_IDS, change_bounds
+from rcatool.model.faults import CAUSE_IDS, change_bounds, sensitivity_step
+from rcatool.model.friction import coulomb_from_dead_band
 from rcatool.model.plant import default_plant
 from rcatool.model.simulate import Scenario, simulate
 from rcatool.signal.noise import whitened
@@ -24,9 +27,9 @@ PRIOR = NuisancePrior(hA=0.05, Cv=0.05, inlet=0.5, wander=0.3, sensor_tau=0.5, s
                       pc_offset=0.01)
 
 
-def _problem(seed: int, gaps: bool):
-    plant = default_plant()
-    sim = simulate(Scenario(name="algebra", duration=90.0, noise=0.02, excitation="steps",
+def _problem(seed: int, gaps: bool, plant=None, excitation: str = "steps"):
+    plant = plant or default_plant()
+    sim = simulate(Scenario(name="algebra", duration=90.0, noise=0.02, excitation=excitation,
                             seed=seed), plant)
     tr, dt, proc = sim.truth, 0.1, plant.process
     Tp, Tu = tr["Tp_true"].to_numpy(), tr["Tu_true"].to_numpy()
@@ -69,13 +72,57 @@ def test_a_change_residual_from_the_no_change_one_is_the_direct_one(seed, gaps):
         wd, okd = _direct(prob, phi, ci, d, onset, ramp_n)
         assert J == pytest.approx(float(wd @ wd), rel=1e-9)
         assert cnt == int(okd.sum())
-        # the first-order screen: J0 - (g'w0)^2 / g'g with g = dw/dDelta by a 1e-3 step
-        h = 1e-3 * change_bounds(prob.valve)[cause][2]
+        # the first-order screen: J0 - (g'w0)^2 / g'g with g = dw/dDelta by the signature
+        # step (1e-3 of the scale on this frictionless valve)
+        h = prob.steps[cause]
+        assert h == pytest.approx(1e-3 * change_bounds(prob.valve)[cause][2], rel=1e-12)
         g = (_direct(prob, phi, ci, h, onset, ramp_n)[0] - w0) / h
         J_lin, d_lin = prob.linear_fit(ci, onset, ramp_n)
         assert J_lin == pytest.approx(float(w0 @ w0) - float(g @ w0) ** 2 / float(g @ g),
                                       rel=1e-9)
         assert d_lin == pytest.approx(-float(g @ w0) / float(g @ g), rel=1e-6)
+
+
+def _friction_plant(dead_band_percent: float = 0.6, ratio: float = 1.2):
+    base = default_plant()
+    valves = []
+    for v in base.valves:
+        Fc = coulomb_from_dead_band(v, dead_band_percent)
+        valves.append(dataclasses.replace(v, coulomb_friction=Fc, static_friction=ratio * Fc))
+    return dataclasses.replace(base, valves=tuple(valves))
+
+
+def test_the_signature_step_of_the_force_causes_clears_the_friction_band():
+    """Hand-derived: a leak moves the stem's force by Aa dpc, a spring by X dk; the step is
+    the change that moves it by Fc + Fs (1e-3 of the scale without friction)."""
+    v = _friction_plant().valve("utility")
+    band = v.coulomb_friction + v.static_friction
+    assert sensitivity_step(v, "pneumatic_leak") == pytest.approx(band / v.Aa, rel=1e-12)
+    assert sensitivity_step(v, "spring_stiffness") == pytest.approx(band / v.travel_nominal,
+                                                                    rel=1e-12)
+    for cause in ("pressure_drop", "stem_friction", "stiction"):
+        assert sensitivity_step(v, cause) == pytest.approx(1e-3 * change_bounds(v)[cause][2])
+    assert sensitivity_step(default_plant().valve("utility"), "pneumatic_leak") == \
+        pytest.approx(1e-3 * default_plant().valve("utility").pc_nominal)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_stuck_stem_hides_a_change_smaller_than_the_signature_step(seed):
+    """Under a still command a stem stuck in its dead band does not move for a leak or
+    spring change of 1e-3 of the scale: that step sees no signature; the signature step does."""
+    prob, _ = _problem(seed, False, _friction_plant(), excitation="constant")
+    w0, _ = prob.wres(0, 0.0, 0, 0.0)
+    for cause in ("pneumatic_leak", "spring_stiffness"):
+        ci = CAUSE_IDS.index(cause)
+        small = 1e-3 * change_bounds(prob.valve)[cause][2]
+        assert prob.steps[cause] > 10 * small
+        for onset in (50, 350, 500):
+            ws, _ = prob.wres(ci, small, onset, 0.0)
+            wb, _ = prob.wres(ci, prob.steps[cause], onset, 0.0)
+            assert float((ws - w0) @ (ws - w0)) == 0.0
+            assert float((wb - w0) @ (wb - w0)) > 1.0      # above the whitened noise
+            J_lin, d_lin = prob.linear_fit(ci, onset, 0.0)
+            assert np.isfinite(d_lin) and J_lin < float(w0 @ w0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

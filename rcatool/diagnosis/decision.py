@@ -330,20 +330,21 @@ def _chosen(fits: WindowFits, kappa: float, pen: float) -> list[tuple[CandidateF
     return out
 
 
-def _information(fits: WindowFits, ci: int, onset: int) -> float:
-    """Fisher information of a change of cause ``ci`` starting at window-local sample
-    ``onset``, ``||dr/dDelta||^2`` at Delta = 0 [per unit^2]; from the abrupt fit's
-    curvature when the window has no problem to replay."""
+def _reference_evidence(fits: WindowFits, ci: int, onset: int, delta: float,
+                        w0: np.ndarray | None) -> float:
+    """Evidence ``||w(delta) - w(0)||^2`` a change ``delta`` of cause ``ci`` starting at
+    window-local sample ``onset`` would add against no change (``w0`` the no-change
+    transformed residual): the noncentrality of the test for that change, from its
+    replayed signature (with dry friction the signature is not linear in the change: a
+    stem stuck in its band absorbs part of it). Without a problem to replay, the abrupt
+    fit's curvature times ``delta^2``."""
     prob = fits.problem
-    if prob is None:
-        return fits.candidates[ci].curvature
+    if prob is None or w0 is None:
+        return fits.candidates[ci].curvature * delta * delta
     k = int(min(max(onset, 1), prob.b - prob.a - 2))
-    _, _, nominal = prob.bounds[CAUSE_IDS[ci]]
-    h = 1e-3 * nominal
-    w0, _ = prob.wres(ci, 0.0, k, 0.0)
-    w1, _ = prob.wres(ci, h, k, 0.0)
-    g = (w1 - w0) / h
-    return float(g @ g)
+    w1, _ = prob.wres(ci, delta, k, 0.0)
+    d = w1 - w0
+    return float(d @ d)
 
 
 def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float,
@@ -409,8 +410,9 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
     onsets = sorted({k_ev, (k_ev + alarm_rel) // 2, alarm_rel})
     seen = [(cid, ci) for ci, cid in enumerate(CAUSE_IDS)
             if not CAUSES[cid].needs_moving_command or (friction_alarm and fits.commands_moved)]
-    per_cause = {cid: max(reference_change(valve, cid, ref) ** 2 * _information(fits, ci, k) for k in onsets)
-                 / kappa for cid, ci in seen}
+    w0 = fits.problem.wres(0, 0.0, 0, 0.0)[0] if fits.problem is not None else None
+    per_cause = {cid: max(_reference_evidence(fits, ci, k, reference_change(valve, cid, ref), w0)
+                          for k in onsets) / kappa for cid, ci in seen}
     weakest = min(per_cause, key=per_cause.get)
     power = per_cause[weakest]
 

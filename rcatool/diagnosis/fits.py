@@ -43,7 +43,7 @@ from rcatool.diagnosis.nuisance import NuisancePrior, NuisanceTransform, sensiti
 from rcatool.model.actuator import characteristic_args, flow_gain
 from rcatool.model.friction import (friction_args, friction_travel, has_dry_friction,
                                     initially_stuck)
-from rcatool.model.faults import CAUSE_IDS, change_bounds
+from rcatool.model.faults import CAUSE_IDS, change_bounds, sensitivity_step
 from rcatool.model.plant import ValveParams
 from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import whitened
@@ -331,6 +331,8 @@ class FitProblem:
         self.a, self.b = a, b
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
         self.bounds = change_bounds(valve)
+        #: finite-difference step of each cause's signature [SI unit of its parameter]
+        self.steps = {cid: sensitivity_step(valve, cid) for cid in CAUSE_IDS}
         # nominal replay of the whole window: states to restart faulty replays at the onset
         F, T, S, V, X, stuck = ctx.replay_states(valve, pc, x0, a, b)
         self.c0 = flow_gain(valve)
@@ -416,8 +418,8 @@ class FitProblem:
         the local quadratic model promises for it is below GN_J_TOL (dry friction
         makes J ripple at that scale, where the secants only chase the ripple).
         """
-        lo, hi, nominal = self.bounds[CAUSE_IDS[ci]]
-        h = 1e-3 * nominal
+        lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
+        h = self.steps[CAUSE_IDS[ci]]
         d = 0.0 if start is None else float(np.clip(start, lo, hi))
         w = self._whitened(ci, d, onset, ramp_n, stop)
         ssr = w.dot(w)
@@ -462,8 +464,7 @@ class FitProblem:
         onsets, is what the first order keeps.
         """
         w0 = self._whitened(0, 0.0, 0, 0.0)
-        _, _, nominal = self.bounds[CAUSE_IDS[ci]]
-        h = 1e-3 * nominal
+        h = self.steps[CAUSE_IDS[ci]]
         g = self._whitened(ci, h, onset, ramp_n).minus(w0, 1.0 / h)
         gg = g.dot(g)
         J0 = w0.dot(w0)
@@ -487,8 +488,8 @@ class FitProblem:
         k = fit.onset_index - self.a
         rn = fit.ramp_s / self.ctx.dt
         w, ok = self.wres(ci, fit.delta, k, rn)
-        lo, hi, nominal = self.bounds[fit.cause]
-        h = 1e-3 * nominal
+        lo, hi, _ = self.bounds[fit.cause]
+        h = self.steps[fit.cause]
         hd = h if fit.delta + h <= hi else -h
         w2, _ = self.wres(ci, fit.delta + hd, k, rn)
         Jv = (w2 - w) / hd

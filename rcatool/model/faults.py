@@ -217,3 +217,31 @@ def change_bounds(valve) -> dict[str, tuple[float, float, float]]:
         "stiction": (-Fc, coulomb_from_dead_band(valve, STICTION_MAX_PERCENT) - Fc,
                      max(Fc, coulomb_from_dead_band(valve, STICTION_SCALE_PERCENT))),
     }
+
+
+#: Finite-difference step of a change's signature, as a fraction of the parameter's scale.
+SENSITIVITY_STEP_FRACTION = 1e-3
+
+
+def sensitivity_step(valve, cause_id: str) -> float:
+    """The finite-difference step [SI unit of the cause's parameter] for the signature of a
+    change (its residual's derivative with respect to the change).
+
+    ``SENSITIVITY_STEP_FRACTION`` of the parameter's scale (:func:`change_bounds`), or, for
+    the causes that act through the stem's force balance
+    ``Aa (pc + pc_offset) = k X +- friction`` (model notes §7), the change that moves that
+    force by ``Fc + Fs`` at the nominal operating point, whichever is larger: a leak
+    ``(Fc + Fs) / Aa`` [Pa], a spring ``(Fc + Fs) / X`` [N/m] (X the nominal travel). A stem
+    stops with a net force within the kinetic band (``|f| <= Fc``) and breaks away beyond
+    ``Fs``; a smaller change leaves a stem stuck under a still command where it is, so the
+    replay does not move and a smaller step measures no signature at all.
+    """
+    scale = change_bounds(valve)[cause_id][2]
+    step = SENSITIVITY_STEP_FRACTION * scale
+    band = max(0.0, valve.coulomb_friction) + max(0.0, valve.static_friction)
+    if band > 0.0:
+        if cause_id == "pneumatic_leak":
+            step = max(step, band / valve.Aa)
+        elif cause_id == "spring_stiffness" and valve.travel_nominal > 0:
+            step = max(step, band / valve.travel_nominal)
+    return step
