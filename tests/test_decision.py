@@ -144,6 +144,10 @@ class _BandProblem:
     def correlation_factor(self, fit, block_n):
         return 1.0
 
+    def distance(self, ci, delta, onset, ramp_n, delta_b=0.0, onset_b=0):
+        d = self.wres(ci, delta, onset, ramp_n)[0] - self.wres(ci, delta_b, onset_b, ramp_n)[0]
+        return float(d @ d)
+
     def wres(self, ci, delta, onset, ramp_n, stop=None):
         w = np.zeros(self.b)
         shown = max(0.0, abs(delta) - self.bands.get(CAUSE_IDS[ci], 0.0))
@@ -279,6 +283,10 @@ class _OnsetProblem:
     def fit_delta(self, ci, onset, ramp_n, stop=None, start=None):
         d = onset - self.best_onset
         return start, self.J_best + self.slope * (max(0, d) if self.older else abs(d)), 1000, 1.0
+
+    def distance(self, ci, delta, onset, ramp_n, delta_b=0.0, onset_b=0):
+        d = self.wres(ci, delta, onset, ramp_n)[0] - self.wres(ci, delta_b, onset_b, ramp_n)[0]
+        return float(d @ d)
 
     def wres(self, ci, delta, onset, ramp_n, stop=None):
         w = np.zeros(self.b)

@@ -67,6 +67,10 @@ def test_a_change_residual_from_the_no_change_one_is_the_direct_one(seed, gaps):
         ref, ok_ref = _direct(prob, phi, ci, delta, onset, ramp_n)
         assert np.array_equal(ok, ok_ref) and np.array_equal(ok, ok0)
         np.testing.assert_allclose(w, ref, rtol=0, atol=1e-9 * max(1.0, np.abs(ref).max()))
+        # the distance of two hypotheses, in the basis coordinates: the direct norm
+        ref0 = _direct(prob, phi, ci, 0.0, onset, ramp_n)[0]
+        assert prob.distance(ci, delta, onset, ramp_n) == pytest.approx(
+            float((ref - ref0) @ (ref - ref0)), rel=1e-9)
         # the Gauss-Newton objective at a fitted change is the squared norm of its residual
         d, J, cnt, _ = prob.fit_delta(ci, onset, ramp_n)
         wd, okd = _direct(prob, phi, ci, d, onset, ramp_n)

@@ -254,9 +254,7 @@ def too_little_before(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: f
     if k < int(round(ONSET_RESOLUTION_S / prob.ctx.dt)):
         return True
     rn = fit.ramp_s / prob.ctx.dt
-    w_k, _ = prob.wres(ci, fit.delta, k, rn)
-    w_1, _ = prob.wres(ci, fit.delta, 1, rn)
-    return float((w_k - w_1) @ (w_k - w_1)) / kappa < eta1
+    return prob.distance(ci, fit.delta, k, rn, fit.delta, 1) / kappa < eta1
 
 
 def required_evidence(eta: float) -> float:
@@ -330,21 +328,17 @@ def _chosen(fits: WindowFits, kappa: float, pen: float) -> list[tuple[CandidateF
     return out
 
 
-def _reference_evidence(fits: WindowFits, ci: int, onset: int, delta: float,
-                        w0: np.ndarray | None) -> float:
+def _reference_evidence(fits: WindowFits, ci: int, onset: int, delta: float) -> float:
     """Evidence ``||w(delta) - w(0)||^2`` a change ``delta`` of cause ``ci`` starting at
-    window-local sample ``onset`` would add against no change (``w0`` the no-change
-    transformed residual): the noncentrality of the test for that change, from its
-    replayed signature (with dry friction the signature is not linear in the change: a
-    stem stuck in its band absorbs part of it). Without a problem to replay, the abrupt
-    fit's curvature times ``delta^2``."""
+    window-local sample ``onset`` would add against no change: the noncentrality of the
+    test for that change, from its replayed signature (with dry friction the signature
+    is not linear in the change: a stem stuck in its band absorbs part of it). Without a
+    problem to replay, the abrupt fit's curvature times ``delta^2``."""
     prob = fits.problem
-    if prob is None or w0 is None:
+    if prob is None:
         return fits.candidates[ci].curvature * delta * delta
     k = int(min(max(onset, 1), prob.b - prob.a - 2))
-    w1, _ = prob.wres(ci, delta, k, 0.0)
-    d = w1 - w0
-    return float(d @ d)
+    return prob.distance(ci, delta, k, 0.0)
 
 
 def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float,
@@ -410,8 +404,7 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
     onsets = sorted({k_ev, (k_ev + alarm_rel) // 2, alarm_rel})
     seen = [(cid, ci) for ci, cid in enumerate(CAUSE_IDS)
             if not CAUSES[cid].needs_moving_command or (friction_alarm and fits.commands_moved)]
-    w0 = fits.problem.wres(0, 0.0, 0, 0.0)[0] if fits.problem is not None else None
-    per_cause = {cid: max(_reference_evidence(fits, ci, k, reference_change(valve, cid, ref), w0)
+    per_cause = {cid: max(_reference_evidence(fits, ci, k, reference_change(valve, cid, ref))
                           for k in onsets) / kappa for cid, ci in seen}
     weakest = min(per_cause, key=per_cause.get)
     power = per_cause[weakest]

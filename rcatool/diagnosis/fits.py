@@ -332,7 +332,8 @@ class FitProblem:
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
         self.bounds = change_bounds(valve)
         #: finite-difference step of each cause's signature [SI unit of its parameter]
-        self.steps = {cid: sensitivity_step(valve, cid) for cid in CAUSE_IDS}
+        self.steps = {cid: sensitivity_step(valve, cid, self.bounds[cid][2])
+                      for cid in CAUSE_IDS}
         # nominal replay of the whole window: states to restart faulty replays at the onset
         F, T, S, V, X, stuck = ctx.replay_states(valve, pc, x0, a, b)
         self.c0 = flow_gain(valve)
@@ -374,6 +375,16 @@ class FitProblem:
         validity mask: ``||w||^2`` is the objective J."""
         r = self._whitened(ci, delta, onset, ramp_n, stop)
         return r.full(), r.ok
+
+    def distance(self, ci: int, delta: float, onset: int, ramp_n: float,
+                 delta_b: float = 0.0, onset_b: int = 0) -> float:
+        """``||w(delta, onset) - w(delta_b, onset_b)||^2`` over the window: how far apart
+        two hypotheses of cause ``ci`` (same ramp) leave the transformed residual; with the
+        defaults, the evidence the change adds against no change. Computed in the
+        nuisance basis's coordinates (no full transform of either residual)."""
+        d = self._whitened(ci, delta, onset, ramp_n).minus(
+            self._whitened(ci, delta_b, onset_b, ramp_n), 1.0)
+        return d.dot(d)
 
     def _whitened(self, ci: int, delta: float, onset: int, ramp_n: float,
                   stop=None) -> "_Whitened":

@@ -223,7 +223,7 @@ def change_bounds(valve) -> dict[str, tuple[float, float, float]]:
 SENSITIVITY_STEP_FRACTION = 1e-3
 
 
-def sensitivity_step(valve, cause_id: str) -> float:
+def sensitivity_step(valve, cause_id: str, scale: float | None = None) -> float:
     """The finite-difference step [SI unit of the cause's parameter] for the signature of a
     change (its residual's derivative with respect to the change).
 
@@ -234,9 +234,11 @@ def sensitivity_step(valve, cause_id: str) -> float:
     ``(Fc + Fs) / Aa`` [Pa], a spring ``(Fc + Fs) / X`` [N/m] (X the nominal travel). A stem
     stops with a net force within the kinetic band (``|f| <= Fc``) and breaks away beyond
     ``Fs``; a smaller change leaves a stem stuck under a still command where it is, so the
-    replay does not move and a smaller step measures no signature at all.
+    replay does not move and a smaller step measures no signature at all. ``scale``: the
+    parameter's scale, when the caller has :func:`change_bounds` already.
     """
-    scale = change_bounds(valve)[cause_id][2]
+    if scale is None:
+        scale = change_bounds(valve)[cause_id][2]
     step = SENSITIVITY_STEP_FRACTION * scale
     band = max(0.0, valve.coulomb_friction) + max(0.0, valve.static_friction)
     if band > 0.0:

@@ -213,14 +213,18 @@ class DeviationEstimate:
     identifiable: bool
 
 
+def _level_tol(y: np.ndarray) -> float:
+    """A difference of the tag's values still taken for zero: KNOT_TOL of its scale."""
+    return KNOT_TOL * max(float(np.max(np.abs(y))), 1.0)
+
+
 def _knots(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Indices of the samples of a regular, linearly interpolated export that are not on
     the line through their neighbours (second difference above :data:`KNOT_TOL` of the
     tag's scale), plus the end points: the archived points, when the archive's scan
     period is the export's."""
-    scale = max(float(np.max(np.abs(y))), 1.0)
     d2 = np.abs(y[2:] - 2.0 * y[1:-1] + y[:-2])
-    inner = np.flatnonzero(d2 > KNOT_TOL * scale) + 1
+    inner = np.flatnonzero(d2 > _level_tol(y)) + 1
     return np.r_[0, inner, y.size - 1]
 
 
@@ -230,8 +234,7 @@ def _stepwise(t: np.ndarray, y: np.ndarray, scan: float) -> bool:
     any step does, which a raw stepwise tag shows just the same: no evidence of
     compression at all (a compressed analogue tag's long segments slope)."""
     long = np.diff(t) > scan * (1.0 + 1e-6)
-    scale = max(float(np.max(np.abs(y))), 1.0)
-    return bool(long.any()) and bool(np.all(np.abs(np.diff(y)[long]) <= KNOT_TOL * scale))
+    return bool(long.any()) and bool(np.all(np.abs(np.diff(y)[long]) <= _level_tol(y)))
 
 
 def _constraints(t: np.ndarray, y: np.ndarray, scan: float, factor: float) -> np.ndarray:
