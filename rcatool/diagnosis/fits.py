@@ -665,6 +665,13 @@ def _per_cause(fit) -> list:
     return [fit(ci) for ci in range(len(CAUSE_IDS))]
 
 
+def _no_change(prob: FitProblem) -> tuple[float, int]:
+    """(J0, n): the no-change objective, computed like every candidate's J (basis
+    coordinates), and the window's valid samples."""
+    w0 = prob._whitened(0, 0.0, 0, 0.0)
+    return w0.dot(w0), int(w0.ok.sum())
+
+
 def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
                max_ramp_s: float, near: tuple[tuple[int, int], ...] = ()) -> WindowFits:
     """Each cause's best change over ``prob``'s window, with the onset in ``onsets`` =
@@ -672,7 +679,7 @@ def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
     ``near`` are the ranges where the detectors place the onset (searched densely)."""
     lo, hi = onsets
     dt = prob.ctx.dt
-    w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
+    J0, n = _no_change(prob)
 
     def search(ci):
         abrupt, ramp = _search_cause(prob, ci, lo, hi, ramp_end, dt, max_ramp_s, near)
@@ -681,7 +688,7 @@ def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
 
     fits = _per_cause(search)
     return WindowFits(candidates=tuple(f[0] for f in fits), ramps=tuple(f[1] for f in fits),
-                      J0=float(w0 @ w0), n=int(ok0.sum()), window=(prob.a, prob.b),
+                      J0=J0, n=n, window=(prob.a, prob.b),
                       commands_moved=_moved(prob.pc[prob.a:prob.b], prob.valve), problem=prob)
 
 
@@ -694,7 +701,7 @@ def fit_quasi_static(prob: FitProblem, starts=None) -> WindowFits:
         return _candidate(prob, ci, (d, 0, 0.0, s, cnt, jj), prob.ctx.dt)
 
     fits = _per_cause(fit)
-    w0, ok0 = prob.wres(0, 0.0, 0, 0.0)
-    return WindowFits(candidates=tuple(fits), ramps=(None,) * len(fits), J0=float(w0 @ w0),
-                      n=int(ok0.sum()), window=(prob.a, prob.b),
+    J0, n = _no_change(prob)
+    return WindowFits(candidates=tuple(fits), ramps=(None,) * len(fits), J0=J0,
+                      n=n, window=(prob.a, prob.b),
                       commands_moved=_moved(prob.pc[prob.a:prob.b], prob.valve), problem=prob)
