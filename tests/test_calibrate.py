@@ -177,7 +177,9 @@ def test_ideal_sensor_is_fitted_as_one(seed, noise):
     """A plant whose sensors have no lag: tau may reach 0, so hA and Cv are not biased.
 
     (With tau bounded below at the smallest replayed lag, 0.05 s, the fit put
-    hA and Cv ~2 % off -- 10 sigma -- to mimic a lag that was not there.)
+    hA and Cv ~2 % off -- 10 sigma -- to mimic a lag that was not there.) The
+    process valve's Cv is known to about 2 % here: the inlets may wander (the
+    calibration's wander nuisance), and Tpi trades against Cv_process.
     """
     true, _, sim = _sim(seed, excitation="steps", noise=noise, plant_kw={"tau": None})
     assert true.process.sensor_tau == 0.0
@@ -191,7 +193,7 @@ def test_ideal_sensor_is_fitted_as_one(seed, noise):
         if noise == 0.0:
             assert abs(err) < 1e-4, p               # noise-free: the model is the simulator's
         else:
-            assert abs(p["value"] - truth[name]) <= 3 * p["std"] and abs(err) < 0.01, p
+            assert abs(p["value"] - truth[name]) <= 3 * p["std"] and abs(err) < 0.02, p
     assert cal.plant.process.sensor_tau == 0.0      # below 0.05 s a plant file has an ideal sensor
 
 

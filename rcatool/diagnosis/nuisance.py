@@ -44,7 +44,8 @@ from rcatool.model.plant import DATASHEET_SD, Plant
 from rcatool.signal.noise import whitened
 
 __all__ = ["NuisancePrior", "NuisanceTransform", "NuisanceBasis", "sensitivities",
-           "nuisance_prior", "ACCURACY_SD", "INLET_KNOT_S", "INLET_WANDER_K"]
+           "nuisance_prior", "inlet_hats", "inlet_covariance", "ACCURACY_SD", "INLET_KNOT_S",
+           "INLET_WANDER_K"]
 
 #: The least uncertainty a calibrated constant keeps (the model's stated accuracy,
 #: and what a plant drifts by between calibrations): same units.
@@ -117,12 +118,22 @@ def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
                          pc_offset=sd["pc_offset"])
 
 
-def _hats(n: int, dt: float) -> list[np.ndarray]:
+def inlet_hats(n: int, dt: float) -> list[np.ndarray]:
     """Hat functions on ``n`` samples, knots evenly spaced at most INLET_KNOT_S apart
     (their span: the piecewise-linear functions on those knots)."""
     m = max(2, int(math.ceil(n * dt / INLET_KNOT_S)) + 1)
     x = np.linspace(0.0, m - 1.0, n)
     return [np.clip(1.0 - np.abs(x - j), 0.0, None) for j in range(m)]
+
+
+def inlet_covariance(m: int, span_s: float, constant_sd: float, wander_sd: float) -> np.ndarray:
+    """Prior covariance (m, m) [K^2] of an unlogged inlet's offset at ``m`` knots evenly
+    spread over ``span_s`` [s] (:func:`inlet_hats`): a constant part of 1-sigma
+    ``constant_sd`` plus the Ornstein-Uhlenbeck wander, ``wander_sd^2 exp(-|t_j - t_k| /
+    INLET_WANDER_S)`` (module doc)."""
+    knots = np.linspace(0.0, span_s, m)
+    return constant_sd ** 2 + wander_sd ** 2 * np.exp(
+        -np.abs(knots[:, None] - knots[None, :]) / INLET_WANDER_S)
 
 
 def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior, y0=None):
@@ -158,13 +169,11 @@ def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior, y0=N
     if prior.inlet is not None:
         _, _, y = ctx.replay(valve, pc, x0, a, b, inlet_offset=1.0)
         s_in = y - y0
-        hats = _hats(b - a, ctx.dt)
+        hats = inlet_hats(b - a, ctx.dt)
         cols += [s_in * h for h in hats]
         m = len(hats)
-        knots = np.linspace(0.0, (b - a - 1) * ctx.dt, m)
         P = np.zeros((q0 + m, q0 + m))
-        P[q0:, q0:] = prior.inlet ** 2 + prior.wander ** 2 * np.exp(
-            -np.abs(knots[:, None] - knots[None, :]) / INLET_WANDER_S)
+        P[q0:, q0:] = inlet_covariance(m, (b - a - 1) * ctx.dt, prior.inlet, prior.wander)
     S = np.column_stack(cols)
     if P is None:
         P = np.zeros((q0, q0))

@@ -115,6 +115,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from rcatool.engine.inlet_wander import InletWander
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
                                     dead_band_percent, faulty_friction, friction_ratio)
@@ -450,6 +451,8 @@ class _Problem:
         self.phi = [np.zeros(0), np.zeros(0)]
         self.sigma = np.array([_diff_noise(windows, 0), _diff_noise(windows, 1)])
         self.nfev = 0
+        self.wander: InletWander | None = None
+        self.fit_wander(self.theta0)
 
     def plant_at(self, theta) -> Plant:
         p = self.plant
@@ -519,10 +522,16 @@ class _Problem:
         return out
 
     def residuals(self, theta) -> np.ndarray:
-        """Whitened, noise-normalised residual vector (fixed length; invalid samples 0)."""
+        """Whitened, noise-normalised residual vector (fixed length; invalid samples 0), the
+        unlogged inlets' wander taken out (:class:`rcatool.engine.inlet_wander.InletWander`):
+        its squared norm is ``-2 ln L`` up to a constant."""
+        v = self._whitened(self.raw_residuals(theta))
+        return self.wander.apply(v) if self.wander is not None else v
+
+    def _whitened(self, raw: list[np.ndarray]) -> np.ndarray:
         from rcatool.signal.noise import whitened
         parts = []
-        for r in self.raw_residuals(theta):
+        for r in raw:
             for j in range(2):
                 if self.phi[j].size:
                     wr, ok = whitened(np.ascontiguousarray(r[:, j]), self.phi[j])
@@ -530,6 +539,26 @@ class _Problem:
                     wr, ok = r[:, j], np.isfinite(r[:, j])
                 parts.append(np.where(ok, wr, 0.0) / self.sigma[j])
         return np.concatenate(parts)
+
+    def fit_wander(self, theta) -> None:
+        """The wander nuisance of the unlogged inlets at theta with the current noise model:
+        the readings' response to +1 K of each unlogged inlet (exact: they are linear in
+        it), one replay per window and inlet."""
+        responses, valid = [], []
+        for w in self.windows:
+            y0 = self.readings(theta, w)
+            r = w.y - y0
+            r[: w.burn] = np.nan
+            valid.append(np.isfinite(r))
+            free = [j for j in range(2) if not w.logged[j]]
+            cols = []
+            for j in free:
+                t = np.array(theta, dtype=float)
+                t[3 + j] += 1.0
+                cols.append(self.readings(t, w) - y0)
+            responses.append(np.stack(cols, axis=2) if cols else None)
+        self.wander = InletWander.build(responses, valid, [w.dt for w in self.windows],
+                                        self.phi, self.sigma)
 
     def jacobian(self, theta, idx: Sequence[int], r0=None) -> np.ndarray:
         r0 = self.residuals(theta) if r0 is None else r0
@@ -544,9 +573,14 @@ class _Problem:
         return J
 
     def fit_noise(self, theta) -> None:
-        """AR model and innovation std of each fluid's residual at theta."""
+        """AR model and innovation std of each fluid's residual at theta, the inlets' most
+        likely wander removed first (it is a nuisance, not noise); then the wander nuisance
+        rebuilt with that noise model."""
         from rcatool.signal.noise import fit_ar, whitened
         raw = self.raw_residuals(theta)
+        if self.wander is not None and self.wander.blocks:
+            eff = self.wander.estimate(self._whitened(raw))
+            raw = [r - e for r, e in zip(raw, eff)]
         for j in range(2):
             r = _joined(raw, j)
             phi = fit_ar(r)
@@ -557,6 +591,7 @@ class _Problem:
                 wr = r[np.isfinite(r)] - np.nanmean(r)
             self.phi[j] = phi
             self.sigma[j] = max(float(np.std(wr)), 1e-9)
+        self.fit_wander(theta)
 
     def noise_summary(self, theta) -> dict:
         raw = self.raw_residuals(theta)
@@ -1202,6 +1237,7 @@ def characteristic_findings(prob: _Problem, theta: np.ndarray, kept: list[int],
             alt = dataclasses.replace(alt, Cv=alt.Cv * v.flow_nominal / alt.flow_nominal)
             p_alt = _Problem(prob.plant.replace_valve(alt), prob.windows)
             p_alt.phi, p_alt.sigma = list(prob.phi), prob.sigma.copy()
+            p_alt.fit_wander(theta)
             t_alt = _fit(p_alt, theta, kept, max_nfev)
             r = p_alt.residuals(t_alt)
             G = (J0 - float(r @ r)) / s2
