@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import pytest
 
+import dataclasses
+
+import numpy as np
+
 from rcatool.engine.calibrate import calibrate
-from rcatool.model.friction import dead_band_percent
+from rcatool.model.friction import coulomb_from_dead_band, dead_band_percent, friction_ratio
 from rcatool.model.plant import default_plant
-from rcatool.model.simulate import Scenario, simulate
+from rcatool.model.simulate import Scenario, simulate, wandering_inlet
 from test_diagnosis_real_valves import real_plant
 
 
@@ -33,6 +37,46 @@ def test_calibration_learns_each_valves_dead_band(seed):
         assert err <= 4 * p["std"] and err <= 0.15, p
         assert dead_band_percent(cal.plant.valve(v.name)) == pytest.approx(p["value"])
     assert not any("dead band" in w for w in cal.drift_warnings)   # a healthy band
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_loop_calibration_learns_dead_band_and_friction_ratio(seed):
+    """30 min in closed loop (PI on Tp through the utility valve, two set-point steps,
+    operator steps of 3-10 % on the process valve), both inlets unlogged and wandering by
+    0.3 K, dead bands 0.5 / 0.8 %, Fs / Fc 1.15 / 1.3. Each band within 0.05 % of travel
+    (the wander, fitted as a constant, had put the process band at 1.4-2.6 %; measured now
+    0.50-0.53 and 0.78-0.83 %). The utility valve's small controller moves make its
+    breakaway jumps visible: its Fs / Fc is fitted by its profile, within 4 sigma and 0.25
+    of the truth (measured 1.07-1.23); the process valve's large steps are not and hold it
+    at the plant file's 1 (the jump is invisible behind a 3-10 % move)."""
+    base = default_plant()
+    valves = []
+    for v, band, ratio in zip(base.valves, (0.5, 0.8), (1.15, 1.3)):
+        fc = coulomb_from_dead_band(v, band)
+        valves.append(dataclasses.replace(v, coulomb_friction=fc, static_friction=ratio * fc))
+    true = dataclasses.replace(base, valves=tuple(valves))
+    dur = 1800.0
+    inlet = wandering_inlet(int(dur * 10) + 1, 0.1, true.process.Tpi, true.process.Tui, 0.3,
+                            900.0, seed)
+    rng = np.random.default_rng(seed)
+    p0 = base.valves[0].pc_nominal
+    steps = tuple((float(t), p0 * (1 + rng.choice([-1, 1]) * rng.uniform(0.03, 0.1)))
+                  for t in np.arange(60.0, dur, 120.0))
+    sc = Scenario(duration=dur, noise=0.03, seed=seed, controller="pi", excitation="constant",
+                  setpoint=((600.0, 25.2), (1200.0, 24.5)), operator_steps=steps,
+                  resolution=0.01)
+    cal = calibrate(simulate(sc, true, inlet=inlet).log, base)
+    for v in true.valves:
+        band = cal.parameter(f"dead_band_{v.name}")
+        assert band["status"] == "fitted"
+        assert abs(band["value"] - dead_band_percent(v)) <= 0.05, band
+    r = cal.parameter("friction_ratio_utility")
+    assert r["status"] == "fitted" and r["unit"] == "-"
+    err = abs(r["value"] - friction_ratio(true.valves[1]))
+    assert err <= 4 * r["std"] and err <= 0.25, r
+    assert friction_ratio(cal.plant.valves[1]) == pytest.approx(r["value"])
+    assert cal.parameter("friction_ratio_process")["value"] == 1.0
 
 
 @pytest.mark.slow

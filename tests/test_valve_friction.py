@@ -312,3 +312,22 @@ def test_friction_is_examined_only_with_the_power_the_rule_promises(z):
     assert mt.could_show(v.mu) == (expected - margin >= mt.h)
     if z == 1.0:
         assert expected >= mt.h > expected - margin   # the case the margin is for
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_travel_does_not_depend_on_the_substep(seed):
+    """A controller's small moves with reversals (a random walk of the command, 0.15 % of
+    nominal per 0.1-s sample) through a 0.9 % dead band, Fs = 1.07 Fc: the stops inside a
+    step are located in closed form, so 100-ms, 50-ms and 10-ms sub-steps give the 2-ms
+    travel to round-off (sticking where the step left the stem instead made a 100-ms replay
+    lag as if its dead band were 14 % wider)."""
+    rng = np.random.default_rng(seed)
+    v = PLANT.valve("utility")
+    fc = coulomb_from_dead_band(v, 0.9)
+    v = dataclasses.replace(v, coulomb_friction=fc, static_friction=1.07 * fc)
+    pc = v.pc_nominal * (1.0 + np.cumsum(rng.normal(0.0, 0.0015, 6000)))
+    X0, _, stuck0 = simulate_valve_friction(pc, 0.1, v, substep_s=0.002)
+    assert 0.2 < stuck0.mean() < 0.95            # it sticks and slips, both
+    for h in (0.1, 0.05, 0.01):
+        X, _, _ = simulate_valve_friction(pc, 0.1, v, substep_s=h)
+        assert np.abs(X - X0).max() < 1e-9 * v.travel_full, h

@@ -46,7 +46,7 @@ import math
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.model.actuator import travel_flow, zoh_closed_form
+from rcatool.model.actuator import stem_step, travel_flow, zoh_closed_form
 from rcatool.model.replay import advance_period
 
 # layout of the parameter vector P of valve_chunk
@@ -172,7 +172,7 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     V, a_hx, tau, dt = P[P_V], P[P_AHX], P[P_TAU], P[P_DT]
     nsub = int(P[P_NSUB])
     h = dt / nsub
-    A = zoh_closed_form(m, mu, kk, Aa, h)
+    A = stem_step(m, mu, kk, Aa, h)
     Ah = zoh_closed_form(m, mu, kk, Aa, 0.5 * h)
     order = int(P[P_KF_ORDER])
     Fk = P[P_KF_F:P_KF_F + 9]

@@ -141,11 +141,15 @@ PARAMETERS: dict[str, tuple[str, str, str]] = {
     "pc_offset_utility": ("valves.utility.pc_offset", "Pa",
                           "utility-valve command offset (positioner zero error, or a leak)"),
     "dead_band_process": ("valves.process.coulomb_friction", "%",
-                          "process-valve dry-friction dead band 2 Fc / k in % of travel (Fs "
-                          "keeps its ratio to Fc)"),
+                          "process-valve dry-friction dead band 2 Fc / k in % of travel"),
     "dead_band_utility": ("valves.utility.coulomb_friction", "%",
-                          "utility-valve dry-friction dead band 2 Fc / k in % of travel (Fs "
-                          "keeps its ratio to Fc)"),
+                          "utility-valve dry-friction dead band 2 Fc / k in % of travel"),
+    "friction_ratio_process": ("valves.process.static_friction", "-",
+                               "process-valve static over Coulomb friction Fs / Fc (breakaway "
+                               "jump (Fs - Fc) / k)"),
+    "friction_ratio_utility": ("valves.utility.static_friction", "-",
+                               "utility-valve static over Coulomb friction Fs / Fc (breakaway "
+                               "jump (Fs - Fc) / k)"),
 }
 _NAMES = tuple(PARAMETERS)
 #: Names accepted in ``fit`` and the parameters they stand for.
@@ -160,8 +164,14 @@ FIT_GROUPS: dict[str, tuple[str, ...]] = {
     "dead_band": ("dead_band_process", "dead_band_utility"),
     "dead_band.process": ("dead_band_process",), "dead_band.utility": ("dead_band_utility",),
     "dead_band_process": ("dead_band_process",), "dead_band_utility": ("dead_band_utility",),
+    "friction_ratio": ("friction_ratio_process", "friction_ratio_utility"),
+    "friction_ratio.process": ("friction_ratio_process",),
+    "friction_ratio.utility": ("friction_ratio_utility",),
+    "friction_ratio_process": ("friction_ratio_process",),
+    "friction_ratio_utility": ("friction_ratio_utility",),
 }
-DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau", "pc_offset", "dead_band")
+DEFAULT_FIT = ("hA", "flow_gain", "inlet", "sensor_tau", "pc_offset", "dead_band",
+               "friction_ratio")
 
 #: Typical uncertainty of a nominal value before calibration: relative for hA (fouling) and
 #: Cv (data-sheet tolerance), K for the inlet temperatures, s for the sensor lag, a
@@ -172,7 +182,9 @@ PRIOR_SD: dict[str, float] = {"hA": DATASHEET_SD["hA"], "Cv_process": DATASHEET_
                               "pc_offset_process": DATASHEET_SD["pc_offset"],
                               "pc_offset_utility": DATASHEET_SD["pc_offset"],
                               "dead_band_process": DATASHEET_SD["dead_band"],
-                              "dead_band_utility": DATASHEET_SD["dead_band"]}
+                              "dead_band_utility": DATASHEET_SD["dead_band"],
+                              "friction_ratio_process": DATASHEET_SD["friction_ratio"],
+                              "friction_ratio_utility": DATASHEET_SD["friction_ratio"]}
 #: A parameter whose 1-sigma uncertainty from the data exceeds this fraction of its
 #: PRIOR_SD is not identifiable (the data would not even halve what is known already) ...
 MAX_REL_STD = 0.5
@@ -189,6 +201,8 @@ DRIFT_WARN_INLET_K = 2.0
 DRIFT_WARN_TAU_S = 3.0
 #: Largest dead band the fit may reach [% of travel] (beyond it the stem barely moves).
 _DEAD_BAND_MAX = 20.0
+#: Largest Fs / Fc the fit may reach [-] (packings measure 1-2).
+_RATIO_MAX = 5.0
 #: Replay integration step [s] (exact valve + RK4; at 50 ms the replayed readings of the
 #: pilot differ from the 2 ms simulator by < 1e-5 K, far below any sensor noise).
 REPLAY_STEP_S = 0.05
@@ -434,11 +448,12 @@ def _make_windows(k: int, log, ranges: list[tuple[int, int]], burn_s: float,
 # Model and residuals
 # =========================================================================
 class _Problem:
-    """Output-error residuals of all windows as a function of the 10-vector theta.
+    """Output-error residuals of all windows as a function of the 12-vector theta.
 
-    theta = [hA/hA0, Cv1/Cv1_0, Cv2/Cv2_0, Tpi, Tui, sensor_tau, off1, off2, db1, db2],
-    off_i valve i's command offset as a fraction of its nominal command, db_i its dry-friction
-    dead band ``2 Fc / k`` in % of travel (:func:`valve_friction`).
+    theta = [hA/hA0, Cv1/Cv1_0, Cv2/Cv2_0, Tpi, Tui, sensor_tau, off1, off2, db1, db2, fr1,
+    fr2], off_i valve i's command offset as a fraction of its nominal command, db_i its
+    dry-friction dead band ``2 Fc / k`` in % of travel, fr_i its ratio Fs / Fc
+    (:func:`valve_friction`).
     """
 
     def __init__(self, plant: Plant, windows: list[_Window]):
@@ -447,7 +462,8 @@ class _Problem:
         proc = plant.process
         self.theta0 = np.array([1.0, 1.0, 1.0, proc.Tpi, proc.Tui, proc.sensor_tau,
                                 *(v.pc_offset / v.pc_nominal for v in plant.valves),
-                                *(dead_band_percent(v) for v in plant.valves)])
+                                *(dead_band_percent(v) for v in plant.valves),
+                                *(friction_ratio(v) for v in plant.valves)])
         self.phi = [np.zeros(0), np.zeros(0)]
         self.sigma = np.array([_diff_noise(windows, 0), _diff_noise(windows, 1)])
         self.nfev = 0
@@ -462,7 +478,7 @@ class _Problem:
                                    sensor_tau=_tau_eff(theta[5]))
         valves = tuple(dataclasses.replace(v, Cv=float(v.Cv * theta[1 + i]),
                                            pc_offset=float(v.pc_nominal * theta[6 + i]),
-                                           **valve_friction(v, theta[8 + i]))
+                                           **valve_friction(v, theta[8 + i], theta[10 + i]))
                        for i, v in enumerate(p.valves))
         return dataclasses.replace(p, process=proc, valves=valves)
 
@@ -494,7 +510,7 @@ class _Problem:
             if not w.logged[j]:
                 tin[:, j] = theta[3 + j]
         # the valves with theta's dead band (the characteristic as the plant has it)
-        valves = [dataclasses.replace(v, **valve_friction(v, theta[8 + i]))
+        valves = [dataclasses.replace(v, **valve_friction(v, theta[8 + i], theta[10 + i]))
                   for i, v in enumerate(self.plant.valves)]
         # per valve [m, mu, k, Aa, flow gain, X_full, code, R, Fc, Fs, v_eps]
         # (replay.VPAR_COLUMNS)
@@ -606,12 +622,16 @@ class _Problem:
         return out
 
 
-def valve_friction(valve, dead_band_pct: float) -> dict[str, float]:
+def valve_friction(valve, dead_band_pct: float, ratio: float | None = None) -> dict[str, float]:
     """The dry friction giving ``valve`` a dead band of ``dead_band_pct`` [% of travel], as
     ValveParams fields: ``Fc = k X_full dead_band / 200``
-    (:func:`rcatool.model.friction.coulomb_from_dead_band`), ``Fs`` in the valve's ratio Fs/Fc
-    (:func:`rcatool.model.friction.faulty_friction`: the change is a stiction change)."""
+    (:func:`rcatool.model.friction.coulomb_from_dead_band`) and ``Fs = ratio Fc`` (``ratio``
+    at least 1: static friction is never below Coulomb friction, model notes §7); with
+    ``ratio`` None, Fs as a stiction change of Fc leaves it
+    (:func:`rcatool.model.friction.faulty_friction`)."""
     fc = coulomb_from_dead_band(valve, max(float(dead_band_pct), 0.0))
+    if ratio is not None:
+        return {"coulomb_friction": float(fc), "static_friction": float(fc * max(ratio, 1.0))}
     Fc, Fs = faulty_friction(valve.coulomb_friction, valve.static_friction,
                              friction_ratio(valve), fc - valve.coulomb_friction)
     return {"coulomb_friction": float(Fc), "static_friction": float(Fs)}
@@ -624,7 +644,7 @@ def _tau_eff(tau: float) -> float:
 
 
 #: Finite-difference steps of theta's components.
-_STEP = np.array([1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-2, 1e-2])
+_STEP = np.array([1e-4, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-2, 1e-2, 2e-2, 2e-2])
 
 
 def _joined(raw: list[np.ndarray], j: int) -> np.ndarray:
@@ -752,10 +772,12 @@ def _select(J: np.ndarray, cand: list[int], scale: np.ndarray, s2: float, max_co
 
 
 #: Tie-break of the removal (first = removed first).
-_DROP_ORDER = [9, 8, 7, 6, 5, 0, 4, 3, 2, 1]
+_DROP_ORDER = [11, 10, 9, 8, 7, 6, 5, 0, 4, 3, 2, 1]
 
 
 def _std_text(i: int, v: float) -> str:
+    if i >= 10:
+        return f"{v:.2g}" if math.isfinite(v) else "unbounded"
     if i >= 8:
         return f"{v:.2g} % of travel" if math.isfinite(v) else "unbounded"
     if i < 3 or i >= 6:
@@ -767,16 +789,16 @@ def _std_text(i: int, v: float) -> str:
 # =========================================================================
 # Fitting
 # =========================================================================
-_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, 0.0, -0.5, -0.5, 0.0, 0.0])
+_LO = np.array([0.2, 0.2, 0.2, -np.inf, -np.inf, 0.0, -0.5, -0.5, 0.0, 0.0, 1.0, 1.0])
 _HI = np.array([5.0, 5.0, 5.0, np.inf, np.inf, _TAU_MAX, 0.5, 0.5, _DEAD_BAND_MAX,
-                _DEAD_BAND_MAX])
-_XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3, 0.05, 0.05, 0.3, 0.3])
+                _DEAD_BAND_MAX, _RATIO_MAX, _RATIO_MAX])
+_XSCALE = np.array([0.05, 0.05, 0.05, 0.5, 0.5, 0.3, 0.05, 0.05, 0.3, 0.3, 0.1, 0.1])
 
 
 #: Weak prior of the first pass only (theta units: relative for hA and Cv, K, s, fraction
 #: of the nominal command, % of travel): keeps the first fit finite along directions the
 #: data do not determine; the final fit has none.
-_PRIOR_SD = np.array([0.25, 0.25, 0.25, 2.0, 2.0, 1.0, 0.25, 0.25, 2.0, 2.0])
+_PRIOR_SD = np.array([0.25, 0.25, 0.25, 2.0, 2.0, 1.0, 0.25, 0.25, 2.0, 2.0, 0.5, 0.5])
 
 
 def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
@@ -818,10 +840,14 @@ def _fit(prob: _Problem, theta: np.ndarray, idx: list[int], max_nfev: int,
 def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_std: float,
             max_corr: float, max_nfev: int, rounds: int, prior: np.ndarray,
             map_fit: bool = False):
-    """First pass, select, final fit; returns (theta, kept, dropped, cov, prob, conditional, n).
+    """First pass, select, final fit; returns (theta, kept, dropped, cov, cov_given, prob,
+    conditional, n, profiled).
 
-    1. all candidates, weak prior, first-pass noise weights (difference-based);
-    2. noise model (AR + innovation std) of each fluid from that fit's residual;
+    1. all candidates but the friction ratios, weak prior, first-pass noise weights
+       (difference-based);
+    2. noise model (AR + innovation std) of each fluid from that fit's residual; each
+       requested friction ratio by its profile (:func:`_profile_ratio`; ``profiled``:
+       index -> 1-sigma of those kept, held at the profile's value from here on);
     3. identifiability (whitened Fisher information of all candidates at that point);
     4. the identifiable set, whitened residuals (held parameters at nominal), no prior,
        or with ``map_fit`` the data-sheet prior ``prior`` (a maximum a posteriori fit: a
@@ -830,13 +856,27 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
        (at most ``rounds`` times).
     """
     prob = _Problem(plant, windows)
+    ratios = [i for i in cand if i in _RATIOS]
+    cand = [i for i in cand if i not in _RATIOS]
     theta = _fit(prob, prob.theta0.copy(), cand, max_nfev, prior=True)
     prob.fit_noise(theta)
+    profiled: dict[int, float] = {}
+    dropped: dict[int, str] = {}
+    scale = _scales(prior, max_rel_std)
+    for i in ratios:
+        value, sd, why = _profile_ratio(prob, theta, i, scale[i])
+        if why:
+            dropped[i] = why
+        else:
+            theta[i] = value
+            profiled[i] = sd
     J = prob.jacobian(theta, cand)
-    kept, dropped = _select(J, cand, _scales(prior, max_rel_std), 1.0, max_corr)
+    kept, dropped_gn = _select(J, cand, scale, 1.0, max_corr)
+    dropped.update(dropped_gn)
     Jk = None
     for _ in range(max(rounds, 1)):
         start = prob.theta0.copy()
+        start[list(profiled)] = theta[list(profiled)]
         start[kept] = theta[kept]
         theta = _fit(prob, start, kept, max_nfev, prior_sd=_theta_sd(prior) if map_fit else None)
         if not kept:
@@ -862,7 +902,9 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
         cov_given, _, _ = _covariance(Jp, s2)
         cov_given = _robust_inflation(cov_given, Jk, r, prob.windows)
         cov = cov_given
-        held = sorted(dropped)
+        # (a held friction ratio's finite difference measures the objective's ripple, not
+        # its slope: _profile_ratio)
+        held = sorted(i for i in dropped if i not in _RATIOS)
         if held:
             # the held parameters are only known to their prior uncertainty: propagate it
             # through the regression of the fitted ones on them, B = -(Jk'Jk)^-1 Jk'Jh
@@ -877,7 +919,55 @@ def _engine(plant: Plant, windows: list[_Window], cand: list[int], *, max_rel_st
                     order = sorted(held, key=lambda j: -share[j])
                     tot = sum(share.values()) or 1.0
                     conditional[i] = [j for j in order if share[j] > 0.2 * tot] or order[:1]
-    return theta, kept, dropped, cov, cov_given, prob, conditional, n_ok
+    return theta, kept, dropped, cov, cov_given, prob, conditional, n_ok, profiled
+
+
+#: theta indices of the friction ratios Fs / Fc (profiled, not fitted by Gauss-Newton).
+_RATIOS = (10, 11)
+#: Fs / Fc values a ratio's profile visits [-] (a packing's 1-2, and beyond).
+RATIO_GRID = (1.0, 1.1, 1.2, 1.35, 1.5, 1.75, 2.0, 2.5, 3.0)
+
+
+def _profile_ratio(prob: _Problem, theta: np.ndarray, i: int, limit: float):
+    """(value, 1-sigma, reason held or "") of friction ratio ``theta[i]`` by its profile.
+
+    The ratio acts only through the breakaway jump ``(Fs - Fc) / k``, a few hundredths of
+    a percent of travel on a healthy valve: the objective in it is flat to within a
+    chi-square unit or so and rippled at that scale, as each stick-slip event moves by a
+    sub-step, so a finite-difference Jacobian measures the ripple (a Gauss-Newton fit put
+    Fs / Fc at 1.34 +- 0.02 for a true 1.07). The objective is evaluated instead on
+    RATIO_GRID, the others held, and a parabola through the lowest point and its two
+    neighbours gives the value (within the grid) and the 1-sigma ``sqrt(s2 / a)``
+    (``J = a (r - r0)^2 + c`` in chi-square units, ``s2`` the mean square of the residual:
+    ``Delta J = s2`` is one standard deviation). Held (reason given) when the valve's dead
+    band is zero or that 1-sigma exceeds ``limit``.
+    """
+    band = theta[i - 2]
+    if band <= 0.0:
+        return theta[i], math.inf, ("it has no effect on the readings: the fitted dead band "
+                                    "is zero")
+    grid = np.array(RATIO_GRID)
+    J = np.empty(grid.size)
+    for g, r in enumerate(grid):
+        t = theta.copy()
+        t[i] = r
+        v = prob.residuals(t)
+        J[g] = float(v @ v)
+    s2 = float(J.min()) / max(int(np.count_nonzero(v)), 1)
+    b = int(np.clip(np.argmin(J), 1, grid.size - 2))
+    x, y = grid[b - 1:b + 2], J[b - 1:b + 2]
+    a2, a1, _ = np.polyfit(x, y, 2)
+    if a2 <= 0.0:
+        sd = math.inf
+        value = float(grid[int(np.argmin(J))])
+    else:
+        value = float(np.clip(-a1 / (2.0 * a2), grid[0], grid[-1]))
+        sd = math.sqrt(s2 / a2)
+    if not sd <= limit:
+        return theta[i], sd, (f"its 1-sigma uncertainty would be {_std_text(i, sd)}, more "
+                              f"than the limit {_std_text(i, limit)}: the data add little to "
+                              "the nominal value")
+    return value, sd, ""
 
 
 # =========================================================================
@@ -1119,15 +1209,15 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
                      "state, two numbers (Tp, Tu) for hA, two flow gains and two inlet "
                      "temperatures, and the sensor lag has no effect; fit on windows where the "
                      "commands move (steps, PRBS) to identify them separately")
-    theta, kept, dropped, cov, cov_given, prob, conditional, n_ok = _engine(
+    theta, kept, dropped, cov, cov_given, prob, conditional, n_ok, profiled = _engine(
         plant, wins, cand, max_rel_std=max_rel_std, max_corr=max_corr, max_nfev=max_nfev,
         rounds=rounds, prior=prior, map_fit=map_fit)
     if not allow_conditional and conditional:
         for i, partners in conditional.items():
             dropped[i] = ("collinear with " + ", ".join(_NAMES[j] for j in partners)
                           + ", which the data could not identify (allow_conditional=False)")
-        kept2 = [i for i in kept if i not in conditional]
-        theta, kept, dropped2, cov, cov_given, prob, conditional, n_ok = _engine(
+        kept2 = [i for i in kept if i not in conditional] + list(profiled)
+        theta, kept, dropped2, cov, cov_given, prob, conditional, n_ok, profiled = _engine(
             plant, wins, kept2, max_rel_std=max_rel_std, max_corr=max_corr,
             max_nfev=max_nfev, rounds=1, prior=prior, map_fit=map_fit)
         dropped.update(dropped2)
@@ -1136,6 +1226,8 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
     for c, i in enumerate(kept):
         std[i] = math.sqrt(max(cov[c, c], 0.0))
         std_given[i] = math.sqrt(max(cov_given[c, c], 0.0))
+    for i, sd in profiled.items():
+        std[i] = std_given[i] = sd
     for i in dropped:
         status[i], reasons[i] = "held", f"not identifiable, held at nominal: {dropped[i]}"
         theta[i] = prob.theta0[i]
@@ -1152,6 +1244,10 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
             status[i] = "fitted"
             reasons[i] = (f"1-sigma includes the prior uncertainty of the held {held_names}"
                           if dropped else "")
+    for i in profiled:
+        status[i] = "fitted"
+        reasons[i] = ("by its profile, the other parameters held (the objective is rippled in "
+                      "it at the scale of a chi-square unit)")
     fitted_plant = prob.plant_at(theta)
     if 5 not in kept:   # held: exactly the nominal lag (plant_at rounds tiny lags to 0)
         fitted_plant = dataclasses.replace(fitted_plant, process=dataclasses.replace(
@@ -1160,15 +1256,18 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
     v0, v1 = plant.valves
     f0, f1 = fitted_plant.valves
     nominal = [base.hA, v0.Cv, v1.Cv, base.Tpi, base.Tui, base.sensor_tau, v0.pc_offset,
-               v1.pc_offset, dead_band_percent(v0), dead_band_percent(v1)]
+               v1.pc_offset, dead_band_percent(v0), dead_band_percent(v1), friction_ratio(v0),
+               friction_ratio(v1)]
     value = [fitted_plant.process.hA, f0.Cv, f1.Cv, fitted_plant.process.Tpi,
              fitted_plant.process.Tui, fitted_plant.process.sensor_tau, f0.pc_offset,
-             f1.pc_offset, dead_band_percent(f0), dead_band_percent(f1)]
-    scale = [base.hA, v0.Cv, v1.Cv, 1.0, 1.0, 1.0, v0.pc_nominal, v1.pc_nominal, 1.0, 1.0]
+             f1.pc_offset, dead_band_percent(f0), dead_band_percent(f1), friction_ratio(f0),
+             friction_ratio(f1)]
+    scale = [base.hA, v0.Cv, v1.Cv, 1.0, 1.0, 1.0, v0.pc_nominal, v1.pc_nominal, 1.0, 1.0, 1.0,
+             1.0]
     params = []
     for i, nm in enumerate(_NAMES):
         key, unit, _ = PARAMETERS[nm]
-        fitted = i in kept
+        fitted = i in kept or i in profiled
         drift = value[i] - nominal[i]
         pct = None
         if i < 3 or (i == 5 and nominal[i] > 0):

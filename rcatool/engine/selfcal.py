@@ -51,11 +51,11 @@ SELF_CAL_MAX_PRIOR = 4.0
 FAULT_STATES = ("pc_offset_process", "pc_offset_utility", "dead_band_process",
                 "dead_band_utility")
 #: What the self-calibration fits: :data:`rcatool.engine.calibrate.DEFAULT_FIT` without the
-#: dead band, whose fit on a baseline of a minute or two is not trustworthy (a plant file's
-#: correct 0.5 % band came out at 0.1-0.2 % on 75-s baselines of +-10 % steps). The plant
-#: file's band is kept, and ``rcatool calibrate`` on a long healthy log learns it.
-#: (:func:`_apply` applies a fitted band when the list holds it.)
-SELF_CAL_FIT = tuple(f for f in DEFAULT_FIT if f != "dead_band")
+#: dry friction (dead band and Fs / Fc), whose fit on a baseline of a minute or two is not
+#: trustworthy (a plant file's correct 0.5 % band came out at 0.1-0.2 % on 75-s baselines
+#: of +-10 % steps). The plant file's friction is kept, and ``rcatool calibrate`` on a long
+#: healthy log learns it. (:func:`_apply` applies a fitted band when the list holds it.)
+SELF_CAL_FIT = tuple(f for f in DEFAULT_FIT if f not in ("dead_band", "friction_ratio"))
 #: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
 #: the window; ten minutes identify what a baseline can).
 SELF_CAL_MAX_S = 600.0

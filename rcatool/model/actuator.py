@@ -44,7 +44,7 @@ from rcatool.model.characteristic import (CHAR_EQUAL_PERCENTAGE, CHAR_LINEAR, CH
 from rcatool.model.plant import CHARACTERISTICS, ValveParams
 
 __all__ = [
-    "valve_state_space", "zoh_expm", "zoh_closed_form", "steady_travel", "valve_flow",
+    "valve_state_space", "zoh_expm", "zoh_closed_form", "stem_step", "steady_travel", "valve_flow",
     "simulate_valve", "flow_gain", "valve_poles", "characteristic_code", "travel_flow",
     "travel_flow_slope", "valve_flow_slope", "relative_gain", "CHAR_LINEAR",
     "CHAR_EQUAL_PERCENTAGE", "CHAR_QUICK_OPENING", "flow_travel", "characteristic_args",
@@ -175,6 +175,16 @@ def zoh_closed_form(m, mu, k, Aa, h):
     b1 = (-c / w2) * (a12 * g) + (-1.0 / w2) * ((a22 - 1.0) * g)
     b2 = a12 * g
     return a11, a12, a21, a22, b1, b2
+
+
+@njit(cache=True)
+def stem_step(m, mu, k, Aa, h):
+    """The coefficients a dry-friction step of length h [s] needs
+    (:func:`rcatool.model.friction.karnopp_substep`): the ZOH ones of
+    :func:`zoh_closed_form` followed by ``m`` [kg], ``mu`` [N s/m] and ``h``, with which a
+    stop inside the step is located exactly."""
+    a11, a12, a21, a22, b1, b2 = zoh_closed_form(m, mu, k, Aa, h)
+    return a11, a12, a21, a22, b1, b2, m, mu, h
 
 
 def steady_travel(pc, valve: ValveParams, *, dk: float = 0.0, dpc: float = 0.0):

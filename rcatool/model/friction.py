@@ -22,9 +22,13 @@ Integration (:func:`karnopp_substep`): on the simulator's fine grid ``h``, the l
 part is exact (zero-order hold, :func:`rcatool.model.actuator.zoh_closed_form`) and the
 friction force is frozen over each step, so a sliding step is the ZOH response to the
 effective command ``u - sign Fc / Aa`` (the Coulomb force is a constant input offset
-over the step). A velocity reversal inside a step ends the slip: the stem sticks
-where the step leaves it (``X' = 0``, ``X`` kept, the stuck flag set) and the next step
-decides between staying stuck and breaking away. ``Fs = 0`` (hence ``Fc = 0``) takes
+over the step). A velocity reversal inside a step ends the slip where the velocity
+crosses zero, located in closed form (:func:`_rest_point`): the stem sticks there, or,
+when the force at rest already exceeds ``Fs`` the other way, breaks away for the rest
+of the step. So the result does not depend on the step: the 100-ms sub-steps of the
+diagnosis's replays follow a controller's reversals as the simulator's 2-ms ones do
+(sticking where the step left the stem instead made a 50-ms replay of a closed-loop
+utility valve act as if its dead band were 9 % wider, a 100-ms one 14 %). ``Fs = 0`` (hence ``Fc = 0``) takes
 the plain linear ZOH step, bit for bit the frictionless valve of eq. 12.
 
 Velocity window ``v_eps`` (:func:`velocity_window`): ``V_EPS_REL * X_full`` [model
@@ -44,10 +48,12 @@ State layout, carried across calls so that a record can be simulated in chunks:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.model.actuator import substeps, valve_flow, zoh_closed_form
+from rcatool.model.actuator import stem_step, substeps, valve_flow, zoh_closed_form
 from rcatool.model.plant import ValveParams
 
 __all__ = [
@@ -162,8 +168,9 @@ def karnopp_substep(X, V, stuck, u, Fc, Fs, k, Aa, A, Ah, v_eps):
     k, Aa : float
         Spring stiffness [N/m] (the faulty one, if any) and diaphragm area [m^2].
     A, Ah : arrays (6,)
-        :func:`~rcatool.model.actuator.zoh_closed_form` coefficients for the step ``h``
-        and for ``h/2`` (the midpoint travel, for the RK4 stage of the process).
+        :func:`~rcatool.model.actuator.stem_step` coefficients for the step ``h`` and
+        :func:`~rcatool.model.actuator.zoh_closed_form` ones for ``h/2`` (the midpoint
+        travel, for the RK4 stage of the process).
     v_eps : float
         Stick velocity window [model units/s] (> 0).
 
@@ -189,9 +196,57 @@ def karnopp_substep(X, V, stuck, u, Fc, Fs, k, Aa, A, Ah, v_eps):
     Xm = Ah[0] * X + Ah[1] * V + Ah[4] * ue
     X1 = A[0] * X + A[1] * V + A[4] * ue
     V1 = A[2] * X + A[3] * V + A[5] * ue
-    if s * V1 < 0.0:
-        return X1, 0.0, True, Xm          # velocity reversal: the slip ends, the stem sticks
-    return X1, V1, False, Xm
+    if s * V1 >= 0.0:
+        return X1, V1, False, Xm
+    # the velocity reverses inside the step: the slip ends where it crosses zero
+    m, mu, h = A[6], A[7], A[8]
+    tr, Xr = _rest_point(X, V, Aa * ue / k, m, mu, k, h)
+    if tr < 0.0:
+        return X1, 0.0, True, Xm          # not located (no real poles): stick at the end
+    Xmid = Xm if tr >= 0.5 * h else Xr
+    Fr = Aa * u - k * Xr
+    if abs(Fr) <= Fs:
+        return Xr, 0.0, True, Xmid        # stuck where the slip ended
+    # the force at rest exceeds Fs the other way: it breaks away for the rest of the step
+    s2 = 1.0 if Fr > 0.0 else -1.0
+    ue2 = u - s2 * Fc / Aa
+    b11, _, b21, _, c1, c2 = zoh_closed_form(m, mu, k, Aa, h - tr)
+    X2 = b11 * Xr + c1 * ue2
+    V2 = b21 * Xr + c2 * ue2
+    if s2 * V2 < 0.0:
+        return X2, 0.0, True, Xmid
+    return X2, V2, False, Xmid
+
+
+@njit(cache=True, inline="always")
+def _rest_point(X, V, Xeq, m, mu, k, t_max):
+    """(t, X(t)): the first time in (0, t_max] [s] at which a stem sliding from (X, V)
+    towards ``Xeq`` under ``m X'' + mu X' + k (X - Xeq) = 0`` has zero velocity, and its
+    travel then; t = -1 when there is none or the poles are not real.
+
+    With real poles ``p1 > p2``, ``X(t) = Xeq + c1 e^{p1 t} + c2 e^{p2 t}`` and
+    ``X'(t) = 0`` at ``e^{(p1 - p2) t} = -p2 c2 / (p1 c1)``.
+    """
+    c = mu / m
+    d = 0.25 * c * c - k / m
+    if d <= 0.0:
+        return -1.0, X
+    q = math.sqrt(d)
+    p1 = -0.5 * c + q
+    p2 = -0.5 * c - q
+    e0 = X - Xeq
+    c1 = (V - p2 * e0) / (p1 - p2)
+    c2 = (p1 * e0 - V) / (p1 - p2)
+    den = p1 * c1
+    if den == 0.0:
+        return -1.0, X
+    ratio = -p2 * c2 / den
+    if ratio <= 1.0:
+        return -1.0, X
+    t = math.log(ratio) / (p1 - p2)
+    if t > t_max:
+        return -1.0, X
+    return t, Xeq + c1 * math.exp(p1 * t) + c2 * math.exp(p2 * t)
 
 
 @njit(cache=True)
@@ -214,7 +269,7 @@ def friction_travel(u, dt, nsub, m, mu, k, Aa, Fc, Fs, v_eps, state):
     """
     n = u.shape[0]
     h = dt / nsub
-    A = np.array(zoh_closed_form(m, mu, k, Aa, h))
+    A = np.array(stem_step(m, mu, k, Aa, h))
     Ah = np.array(zoh_closed_form(m, mu, k, Aa, 0.5 * h))
     X = state[0]
     V = state[1]

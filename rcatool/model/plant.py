@@ -283,11 +283,12 @@ class Plant:
 #: the self-calibration's 4-sigma bound), and a fraction of the nominal command for a
 #: command offset (a positioner's zero, or a leak the record begins with), and % of travel
 #: for a valve's dry-friction dead band (a data sheet rarely states it; a healthy valve's
-#: is a few tenths of a percent, model notes §7). Calibration starts from it
+#: is a few tenths of a percent, model notes §7) and the ratio Fs / Fc of its static to its
+#: Coulomb friction (1-1.5 on a healthy packing). Calibration starts from it
 #: (identifiability, self-calibration's prior) and the decision rule uses it for the
 #: nuisance parameters a calibration did not determine.
 DATASHEET_SD = {"hA": 0.10, "Cv": 0.10, "inlet": 1.0, "sensor_tau": 1.5, "pc_offset": 0.02,
-                "dead_band": 0.5}
+                "dead_band": 0.5, "friction_ratio": 0.5}
 
 _NOMINAL_FLOW = {"process": 4.17e-6, "utility": 4.22e-5}
 _NOMINAL = {"process": dict(pc_nominal=1.2e6, dP=60e3), "utility": dict(pc_nominal=1.0e6, dP=0.6e6)}

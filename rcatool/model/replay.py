@@ -39,7 +39,7 @@ import math
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.model.actuator import travel_flow, zoh_closed_form
+from rcatool.model.actuator import stem_step, travel_flow, zoh_closed_form
 from rcatool.model.friction import faulty_friction, karnopp_substep
 
 __all__ = ["replay_temperature", "advance_period", "replay_plant", "VPAR_COLUMNS"]
@@ -95,7 +95,7 @@ def _substep(T, S, x1, x2, st, u, c, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h, k,
     """One sub-step h [s]: valve state (x1, x2, stuck flag st) by its exact ZOH response to
     the command u [Pa], with Karnopp dry friction when ``Fs > 0``
     (:func:`rcatool.model.friction.karnopp_substep`; ``A``, ``Ah``:
-    :func:`rcatool.model.actuator.zoh_closed_form` for h and h/2; ``k`` [N/m], ``Aa`` [m^2],
+    :func:`rcatool.model.actuator.stem_step` for h, ``zoh_closed_form`` for h/2; ``k`` [N/m], ``Aa`` [m^2],
     ``Fc``, ``Fs`` [N], ``v_eps`` [model units/s]); flow through the characteristic
     ``travel_flow(X, c, X_full, code, R)`` [m^3/s] at the start, middle and end (``c`` the
     flow gain ``Cv sqrt(dP/sg)``), fluid T and sensor S [degC] by RK4 (:func:`_rk4_fluid`)
@@ -142,7 +142,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
     st = stuck
     mu = mu0
     kk = k0
-    A = zoh_closed_form(m, mu, kk, Aa, h)
+    A = stem_step(m, mu, kk, Aa, h)
     Ah = zoh_closed_form(m, mu, kk, Aa, 0.5 * h)
     ratio = Fs / Fc if Fc > 0.0 else 1.0   # friction_ratio: what a stiction change keeps
     for i in range(n):
@@ -186,7 +186,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
             if nmu != mu or nk != kk:
                 mu = nmu
                 kk = nk
-                A = zoh_closed_form(m, mu, kk, Aa, h)
+                A = stem_step(m, mu, kk, Aa, h)
                 Ah = zoh_closed_form(m, mu, kk, Aa, 0.5 * h)
             o0 = _hermite(To0, Do0, To1, Do1, dt, s / nsub)
             om = _hermite(To0, Do0, To1, Do1, dt, (s + 0.5) / nsub)
@@ -202,8 +202,8 @@ def advance_period(T, S, x1, x2, st, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a
     """One sample period of valve + fluid, without fault; returns (T, S, x1, x2, st) at its end.
 
     The valve state (x1, x2) and stuck flag ``st`` follow the constant command ``u`` [Pa]
-    by exact ZOH sub-steps (``A``, ``Ah``: :func:`rcatool.model.actuator.zoh_closed_form`
-    for the sub-step and its half), with Karnopp dry friction when ``Fs > 0`` (``k`` [N/m],
+    by exact ZOH sub-steps (``A``, ``Ah``: :func:`rcatool.model.actuator.stem_step`
+    for the sub-step, ``zoh_closed_form`` for its half), with Karnopp dry friction when ``Fs > 0`` (``k`` [N/m],
     ``Aa`` [m^2], ``Fc``, ``Fs`` [N], ``v_eps`` [model units/s]; ``Fs = 0`` is the plain ZOH
     step, bit for bit); the flow is ``travel_flow(x1, c0, X_full, code, R)`` [m^3/s] (the
     characteristic, model notes §7; ``code = 0``: ``c0 x1``); the fluid temperature
@@ -274,9 +274,9 @@ def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
     n = pc.shape[0]
     out = np.empty((n, 2))
     h = dt / nsub
-    A1 = zoh_closed_form(vpar[0, 0], vpar[0, 1], vpar[0, 2], vpar[0, 3], h)
+    A1 = stem_step(vpar[0, 0], vpar[0, 1], vpar[0, 2], vpar[0, 3], h)
     H1 = zoh_closed_form(vpar[0, 0], vpar[0, 1], vpar[0, 2], vpar[0, 3], 0.5 * h)
-    A2 = zoh_closed_form(vpar[1, 0], vpar[1, 1], vpar[1, 2], vpar[1, 3], h)
+    A2 = stem_step(vpar[1, 0], vpar[1, 1], vpar[1, 2], vpar[1, 3], h)
     H2 = zoh_closed_form(vpar[1, 0], vpar[1, 1], vpar[1, 2], vpar[1, 3], 0.5 * h)
     g1 = vpar[0, 4]
     g2 = vpar[1, 4]

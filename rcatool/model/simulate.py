@@ -59,7 +59,8 @@ import numpy as np
 import pandas as pd
 
 from rcatool.jit import njit
-from rcatool.model.actuator import characteristic_code, substeps, travel_flow, zoh_closed_form
+from rcatool.model.actuator import (characteristic_code, stem_step, substeps, travel_flow,
+                                    zoh_closed_form)
 from rcatool.atomic import atomic_path, atomic_write_text
 from rcatool.errors import ConfigError
 from rcatool.model.control import CONTROLLERS, pi_tuning, pi_update, schedule_values
@@ -439,7 +440,7 @@ def _plant_kernel(pc, tin, dt, nsub, vpar, fpar_i, fpar_f, proc, state, i0, aux,
     umin, umax, off2, res = ctrl[5], ctrl[6], ctrl[7], ctrl[8]
     off = np.zeros(5)
     last = np.full((2, 5), np.nan)
-    Ah = np.zeros((2, 6))   # full step coefficients per valve
+    Ah = np.zeros((2, 9))   # full step coefficients per valve (stem_step)
     Ahh = np.zeros((2, 6))  # half step coefficients
     gain = np.zeros(2)
     kcur = np.zeros(2)      # spring stiffness with its fault [N/m]
@@ -502,10 +503,11 @@ def _plant_kernel(pc, tin, dt, nsub, vpar, fpar_i, fpar_f, proc, state, i0, aux,
                     mu = vpar[v, 2] + off[0]
                     kk = vpar[v, 3] + off[3]
                     kcur[v] = kk
-                    c = zoh_closed_form(vpar[v, 0], mu, kk, vpar[v, 1], h)
+                    c = stem_step(vpar[v, 0], mu, kk, vpar[v, 1], h)
                     ch = zoh_closed_form(vpar[v, 0], mu, kk, vpar[v, 1], 0.5 * h)
-                    for j in range(6):
+                    for j in range(9):
                         Ah[v, j] = c[j]
+                    for j in range(6):
                         Ahh[v, j] = ch[j]
                 if off[1] != last[v, 1]:
                     dPv = vpar[v, 6] + off[1]
