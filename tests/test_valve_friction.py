@@ -272,32 +272,38 @@ def test_plant_check_separates_stiction_only_where_the_command_moves():
 
 def test_move_test_counts_only_the_moves_since_the_valve_settled():
     """What a healthy verdict rests on is the moves after the baseline or the last repair
-    (``since``): earlier moves examined a valve that has since changed."""
+    (``since``): earlier moves examined a valve that has since changed; and of those, the
+    moves after a change's onset (the evidence of the j-th to the last move)."""
     from rcatool.diagnosis.decision import reference_change
     from rcatool.diagnosis.movetest import MoveTest
     v = default_plant().valve("process")
     mt = MoveTest(v, 0.1, np.zeros(0), 0.01, 1.0, 4, 1e-3, 0.1, 0.0,
                   stiction_step=reference_change(v, "stiction", 0.01))
     assert mt.stiction_step == pytest.approx(coulomb_from_dead_band(v, 3.0))
-    assert mt.could_show(v.mu) is None and mt.stiction_evidence() == (0.0, 0)
+    assert mt.friction_shown(v.mu)[0].size == 0 and mt.stiction_evidence()[1].size == 0
     mt.spread = 2.0
-    mt.examined = {100: (1e-3, 40.0), 900: (2e-3, 8.0), 1500: (3e-3, 4.0)}
-    assert mt.stiction_evidence(0) == (pytest.approx(52.0 / 4.0), 3)
-    assert mt.stiction_evidence(900) == (pytest.approx(12.0 / 4.0), 2)
-    assert mt.stiction_evidence(1501) == (0.0, 0)
-    assert mt.could_show(v.mu, 1501) is None
-    # the expected CUSUM increments of a doubling grow with the moves counted
-    big = {m: (1.0, 0.0) for m in range(0, 10000, 100)}
-    mt.examined = big
-    assert mt.could_show(v.mu, 0) and not mt.could_show(v.mu, 9900)
+    mt.examined = {900: (2e-3, 8.0), 100: (1e-3, 40.0), 1500: (3e-3, 4.0)}
+    m, lam = mt.stiction_evidence(0)
+    assert list(m) == [100, 900, 1500]
+    assert_allclose(lam, [52.0 / 4.0, 12.0 / 4.0, 4.0 / 4.0])
+    m, lam = mt.stiction_evidence(900)
+    assert list(m) == [900, 1500]
+    assert_allclose(lam, [12.0 / 4.0, 1.0])
+    assert mt.stiction_evidence(1501)[0].size == 0
+    assert mt.friction_shown(v.mu, 1501)[0].size == 0
+    # the expected CUSUM increments of a doubling grow with the moves after its onset
+    mt.examined = {m: (1.0, 0.0) for m in range(0, 10000, 100)}
+    m, shown = mt.friction_shown(v.mu, 0)
+    assert shown[0] and not shown[-1]
+    assert not mt.friction_shown(v.mu, 9900)[1].any()
 
 
 @pytest.mark.parametrize("z", [0.9, 1.0, 1.5, 2.0])
 def test_friction_is_examined_only_with_the_power_the_rule_promises(z):
-    """``could_show`` asks the expected CUSUM sum of a doubling to clear the decision
-    interval by z_0.95 sqrt(n) (each move's score has unit variance), not merely to reach
-    it: 15 moves each expected at z have the sum 15 (z - kappa); an expected sum of h is
-    crossed only about half the time."""
+    """``friction_shown`` asks the expected CUSUM sum of a doubling to clear the decision
+    interval by z_0.95 sqrt(k) over the k moves after its onset (each move's score has unit
+    variance), not merely to reach it: k moves each expected at z have the sum k (z -
+    kappa); an expected sum of h is crossed only about half the time."""
     import math
     from rcatool.diagnosis.detection import CUSUM_KAPPA, norm_isf
     from rcatool.diagnosis.movetest import DEAD_ZONE_FRACTION, MoveTest
@@ -307,11 +313,13 @@ def test_friction_is_examined_only_with_the_power_the_rule_promises(z):
     # the signature norm that makes a doubling's expected score z (module doc of movetest)
     norm = z * sigma_w / ((1.0 - DEAD_ZONE_FRACTION) * v.mu)
     mt.examined = {100 * k: (norm, 0.0) for k in range(15)}
-    expected = 15 * (z - CUSUM_KAPPA)
-    margin = norm_isf(0.05) * math.sqrt(15)
-    assert mt.could_show(v.mu) == (expected - margin >= mt.h)
+    _, shown = mt.friction_shown(v.mu)
+    for j in range(15):
+        k = 15 - j
+        expected = k * (z - CUSUM_KAPPA)
+        assert shown[j] == (expected - norm_isf(0.05) * math.sqrt(k) >= mt.h), j
     if z == 1.0:
-        assert expected >= mt.h > expected - margin   # the case the margin is for
+        assert 15 * (z - CUSUM_KAPPA) >= mt.h > 15 * (z - CUSUM_KAPPA) - norm_isf(0.05) * math.sqrt(15)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

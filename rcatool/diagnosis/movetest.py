@@ -266,7 +266,7 @@ class MoveTest:
     engine reads them from its history). Call :meth:`calibrate` with the
     baseline's moves once, then :meth:`scan` on each new stretch. Every move scored
     after the baseline is kept in ``examined`` with what it could show of the two causes
-    that only moves reveal (:meth:`could_show`, :meth:`could_show_stiction`).
+    that only moves reveal (:meth:`friction_shown`, :meth:`stiction_evidence`).
     """
 
     valve: ValveParams
@@ -358,35 +358,41 @@ class MoveTest:
             self.center, self.spread = center, spread
         self._pending = scored
 
-    def examined_since(self, since: int) -> list:
-        """(||w(s_m)||, lambda_Fc) of the moves scored after the baseline from global sample
-        ``since`` on."""
-        return [v for m, v in self.examined.items() if m >= since]
+    def examined_since(self, since: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(samples, ||w(s_m)||, lambda_Fc) of the moves scored after the baseline from global
+        sample ``since`` on, in time order."""
+        items = sorted((m, v) for m, v in self.examined.items() if m >= since)
+        return (np.array([m for m, _ in items], dtype=np.int64),
+                np.array([v[0] for _, v in items], dtype=float),
+                np.array([v[1] for _, v in items], dtype=float))
 
-    def could_show(self, change: float, since: int = 0) -> bool | None:
-        """Whether the moves after the baseline from global sample ``since`` on could have
-        shown a friction change ``change`` [N s/m] present at all of them, with probability
-        POWER: the expected CUSUM increments of its per-move scores (spread-normalised,
-        beyond the dead zone, minus kappa) sum to the decision interval with the margin
-        their noise needs, ``sum(E incr) - z_POWER sqrt(n) >= h`` (each score has unit
-        variance, so the sum of n has sqrt(n); an expected sum of just ``h`` is crossed
-        half the time). None when no move was scored (friction is then not observable)."""
-        norms = np.array([nrm for nrm, _ in self.examined_since(since)])
-        if not norms.size:
-            return None
+    def friction_shown(self, change: float, since: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(samples, shown) of the moves scored after the baseline from global sample
+        ``since`` on: ``shown[j]`` says whether the moves from the j-th to the last could show
+        a friction change ``change`` [N s/m] that began just before the j-th, with
+        probability POWER. The expected CUSUM increments of its per-move scores
+        (spread-normalised, beyond the dead zone, minus kappa) must sum to the decision
+        interval with the margin their noise needs, ``sum(E incr) - z_POWER sqrt(k) >= h``
+        over those k moves (each score has unit variance; an expected sum of just ``h`` is
+        crossed half the time). A change begun later than the last ``shown`` move has too
+        few moves behind it to be seen: its onset was not examined."""
+        m, norms, _ = self.examined_since(since)
+        if not m.size:
+            return m, np.zeros(0, dtype=bool)
         dead = DEAD_ZONE_FRACTION * self.valve.mu
         z = (abs(change) - dead) * norms / (self.sigma_w * self.spread)
-        expected = float(np.sum(np.minimum(z, CUSUM_CLIP) - CUSUM_KAPPA))
-        return expected - norm_isf(1.0 - POWER) * math.sqrt(norms.size) >= self.h
+        total = np.cumsum((np.minimum(z, CUSUM_CLIP) - CUSUM_KAPPA)[::-1])[::-1]
+        k = np.arange(m.size, 0, -1)
+        return m, total - norm_isf(1.0 - POWER) * np.sqrt(k) >= self.h
 
-    def stiction_evidence(self, since: int = 0) -> tuple[float, int]:
-        """(sum of lambda_Fc, number of moves) over the moves scored after the baseline from
-        global sample ``since`` on: the expected evidence [-] the responses to those moves
-        hold for the stiction change ``stiction_step``, present at all of them (the
-        noncentrality of its chi-square(1) test; the spread the baseline's scores showed
-        beyond the noise model inflates the variance)."""
-        evs = [ev for _, ev in self.examined_since(since)]
-        return float(np.sum(evs)) / self.spread ** 2 if evs else 0.0, len(evs)
+    def stiction_evidence(self, since: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(samples, lam) of the moves scored after the baseline from global sample ``since``
+        on: ``lam[j]`` is the expected evidence [-] the responses to the j-th to the last
+        move hold for the stiction change ``stiction_step`` begun just before the j-th (the
+        noncentrality of its chi-square(1) test, summed over those moves; the spread the
+        baseline's scores showed beyond the noise model inflates the variance)."""
+        m, _, evs = self.examined_since(since)
+        return m, np.cumsum(evs[::-1])[::-1] / self.spread ** 2
 
     def scan(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> Alarm | None:
         """Score the new moves whose windows end by global sample ``hi`` and run the

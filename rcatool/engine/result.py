@@ -8,9 +8,10 @@ A valve's status is honest (docs/decision.md):
   flow reconstruction is ill-conditioned on most of the record, when the
   baseline itself looked faulty, when a cause could not be examined (stem
   friction and stiction show only in command moves large and many enough to
-  reveal a doubling of friction or a 3 % dead band, counted since the valve last
-  settled: the baseline's end or the last repair; a constant command examines
-  them not at all), or when the model
+  reveal a doubling of friction or a 3 % dead band begun at any time more than
+  YOUNG_CHANGE_S before the end, counted since the valve last settled: the
+  baseline's end or the last repair; a constant command examines them not at
+  all), or when the model
   fits the plant so loosely that the detectors are tuned coarser than the
   smallest fault the tool promises (:data:`PROMISED_FLOW_FRACTION`);
 * ``healthy`` only when all of it was examined, for every cause, and no change
@@ -30,15 +31,21 @@ from rcatool.diagnosis.decision import (FRICTION_REFERENCE_FRACTION, STICTION_RE
                                         confirm_threshold, required_evidence)
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.engine.episodes import detection_of, episode_result, root_cause_of
-from rcatool.engine.valve import MAX_ILL_FRACTION, Channel
+from rcatool.engine.valve import FIT_AFTER_S, MAX_ILL_FRACTION, Channel
 
-__all__ = ["diagnosis_of", "valve_verdict", "dataclass_dict", "PROMISED_FLOW_FRACTION"]
+__all__ = ["diagnosis_of", "valve_verdict", "dataclass_dict", "PROMISED_FLOW_FRACTION",
+           "YOUNG_CHANGE_S"]
 
 #: The smallest steady-flow change a ``healthy`` verdict must have been able to see [-]: the
 #: catalog's smallest moderate fault, a leak of 5 % of the nominal command, moves the flow of
 #: a linear valve by 5 %. Detectors tuned coarser (a model that fits the plant loosely, e.g.
 #: a thermowell lag the self-calibration could not pin) cannot claim a valve is healthy.
 PROMISED_FLOW_FRACTION = 0.05
+
+
+#: A change begun less than this before the end of the record [s] is judged by no verdict:
+#: the fits size and name a change on FIT_AFTER_S of data after it.
+YOUNG_CHANGE_S = FIT_AFTER_S
 
 
 def _fmt_range(a: float, b: float) -> str:
@@ -58,32 +65,67 @@ def _since_settled(ch: Channel) -> tuple[float, float]:
     return max([a] + [e.end_s for e in ch.episodes if e.end_s is not None]), b
 
 
-def _moves_unexamined(ch: Channel) -> list[str]:
-    """Why each cause that only command moves reveal was not examined since the valve last
-    settled (``Channel.settled``: the baseline's end or the last repair); empty when the
-    moves since could have shown both a doubling of stem friction (the move test's CUSUM,
-    :meth:`MoveTest.could_show`) and a dead band of STICTION_REFERENCE_PERCENT (its
+def _time_of(ch: Channel, g: int) -> float:
+    """Time [s] of global sample ``g`` (the record's rows are on one grid of step dt)."""
+    t = ch.hist.a["t"]
+    last = ch.hist.g0 + ch.hist.n - 1
+    return float(t[ch.hist.n - 1]) - (last - g) * ch.dt
+
+
+def _moves_unexamined(ch: Channel) -> tuple[list[tuple[float, float, str]], list[str]]:
+    """(unexamined, notes): (from_s, to_s, why) for each cause that only command moves
+    reveal and whose change could have begun, since the valve last settled
+    (``Channel.settled``: the baseline's end or the last repair), with too few or too small
+    moves behind it to show: a doubling of stem friction (the move test's CUSUM,
+    :meth:`MoveTest.friction_shown`) or a dead band of STICTION_REFERENCE_PERCENT (its
     evidence, :meth:`MoveTest.stiction_evidence`, reaching what the decision rule needs to
-    confirm it with probability POWER, Bonferroni over the causes and the moves)."""
+    confirm it with probability POWER, Bonferroni over the causes and the moves).
+
+    Both tests add evidence move by move, so the moves after a change's onset are what
+    count, and a change begun in the last few moves has too few behind it. Onsets younger
+    than YOUNG_CHANGE_S are outside every verdict's reach (the fits judge a change on that
+    much data after it), so such a tail only gets a note saying from when; an older
+    unexamined onset makes the range undetermined."""
     move = ch.move
     if move is None:
-        return []
-    shown = move.could_show(FRICTION_REFERENCE_FRACTION * ch.chain.model.mu, ch.settled)
+        return [], []
+    a, b = _since_settled(ch)
     since = ("after the baseline" if ch.settled <= ch.baseline_end
              else "after the last fault episode ended")
-    if shown is None:
+    m, shown = move.friction_shown(FRICTION_REFERENCE_FRACTION * ch.chain.model.mu, ch.settled)
+    if not m.size:
         still = f"the command did not move {since}"
-        return [f"stem friction not examined: {still}", f"stiction not examined: {still}"]
-    out = []
-    n = len(move.examined_since(ch.settled))
-    if not shown:
-        out.append(f"stem friction not examined: the command moves {since} ({n}) are too "
-                   "small or few to show a doubling of it")
-    lam, n = move.stiction_evidence(ch.settled)
-    if move.stiction_step > 0 and lam < required_evidence(confirm_threshold(len(CAUSE_IDS) * n)):
-        out.append(f"stiction not examined: the command moves {since} ({n}) are too small or "
-                   f"few to show a dead band of {STICTION_REFERENCE_PERCENT:g} % of travel")
-    return out
+        return [(a, b, f"stem friction not examined: {still}"),
+                (a, b, f"stiction not examined: {still}")], []
+    out, notes = [], []
+    if move.stiction_step > 0:
+        _, lam = move.stiction_evidence(ch.settled)
+        k = np.arange(m.size, 0, -1)
+        need = np.array([required_evidence(confirm_threshold(len(CAUSE_IDS) * n)) for n in k])
+        stiction_lacking = lam < need
+    else:
+        stiction_lacking = np.zeros(m.size, dtype=bool)
+    for cause, bad, what in (("stem friction", ~shown, "a doubling of it"),
+                             ("stiction", stiction_lacking,
+                              f"a dead band of {STICTION_REFERENCE_PERCENT:g} % of travel")):
+        j = np.flatnonzero(bad)
+        if not j.size:
+            continue
+        j = int(j[0])
+        n = m.size - j
+        if j == 0:
+            out.append((a, b, f"{cause} not examined: the command moves {since} ({n}) are "
+                              f"too small or few to show {what}"))
+        else:
+            t = _time_of(ch, int(m[j - 1]))
+            why = (f"{cause} not examined after {t:.1f} s: the {n} command moves since are "
+                   f"too small or few to show {what} begun then")
+            if t < b - YOUNG_CHANGE_S:
+                out.append((t, b, why))
+            else:
+                notes.append(f"{why} (a change younger than {YOUNG_CHANGE_S:g} s is judged by "
+                             "no verdict)")
+    return out, notes
 
 
 def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
@@ -119,7 +161,9 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
     if und:
         return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
                               notes=tuple(notes), **common)
-    unexamined = tuple((*_since_settled(ch), why) for why in _moves_unexamined(ch))
+    unexamined, young = _moves_unexamined(ch)
+    unexamined = tuple(unexamined)
+    notes += young
     for a, b, why in unexamined:
         notes.append(f"{why} ({_fmt_range(a, b)}); no change of the other causes was found")
     if baseline_faulty:
