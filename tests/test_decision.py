@@ -144,6 +144,9 @@ class _BandProblem:
     def correlation_factor(self, fit, block_n):
         return 1.0
 
+    def objective(self, ci, delta, onset, ramp_n=0.0):
+        return self.J_best + 1e3        # no healthy dead band explains this window
+
     def distance(self, ci, delta, onset, ramp_n, delta_b=0.0, onset_b=0):
         d = self.wres(ci, delta, onset, ramp_n)[0] - self.wres(ci, delta_b, onset_b, ramp_n)[0]
         return float(d @ d)
@@ -190,7 +193,8 @@ def test_named_checks_later_and_immaterial():
     assert immaterial(VALVE, _fit("stem_friction", 0.05 * VALVE.mu, 0.0), 0.005)
     assert not immaterial(VALVE, _fit("stem_friction", 0.2 * VALVE.mu, 0.0), 0.005)
     assert [name for name, _ in CHECKS] == ["started_after_alarm", "too_little_before",
-                                            "not_a_change_point", "immaterial", "without_power"]
+                                            "not_a_change_point", "healthy_band", "immaterial",
+                                            "without_power"]
     assert all(why for _, why in CHECKS)
 
 
@@ -284,6 +288,9 @@ class _OnsetProblem:
         d = onset - self.best_onset
         return start, self.J_best + self.slope * (max(0, d) if self.older else abs(d)), 1000, 1.0
 
+    def objective(self, ci, delta, onset, ramp_n=0.0):
+        return self.J_best + 1e3        # no healthy dead band explains this window
+
     def distance(self, ci, delta, onset, ramp_n, delta_b=0.0, onset_b=0):
         d = self.wres(ci, delta, onset, ramp_n)[0] - self.wres(ci, delta_b, onset_b, ramp_n)[0]
         return float(d @ d)
@@ -312,3 +319,51 @@ def test_a_change_as_good_from_the_window_start_widens_the_window(older):
         assert v.kind == "older" and "fits the data before its onset as well" in v.reason
     else:
         assert v.kind == "confirmed" and v.best.cause == "pressure_drop"
+
+
+def _band_window(seed: int, band_percent: float, fault: bool):
+    """A 180-s window of the utility valve under +-10 % steps, simulated with a healthy dead
+    band of ``band_percent`` (Fs = 1.2 Fc) and judged with the frictionless data-sheet
+    model; with ``fault`` a -25 % pressure drop at 100 s."""
+    from rcatool.diagnosis.fits import FitProblem, FluidContext, fit_window
+    from rcatool.diagnosis.nuisance import NuisancePrior
+    from rcatool.model.friction import coulomb_from_dead_band
+    from rcatool.model.simulate import FaultSpec, Scenario, simulate
+    model = default_plant()
+    v = model.valve("utility")
+    Fc = coulomb_from_dead_band(v, band_percent)
+    true = dataclasses.replace(model, valves=(model.valves[0], dataclasses.replace(
+        v, coulomb_friction=Fc, static_friction=1.2 * Fc)))
+    faults = (FaultSpec("utility", "pressure_drop", 100.0, -0.25 * v.dP),) if fault else ()
+    sim = simulate(Scenario(name="band", duration=200.0, noise=0.02, excitation="steps",
+                            seed=seed, faults=faults), true)
+    tr, dt, proc = sim.truth, 0.1, model.process
+    Tp, Tu = tr["Tp_true"].to_numpy(), tr["Tu_true"].to_numpy()
+    ctx = FluidContext(T_meas=sim.log["Tu"].to_numpy(), T0=Tu, Tm0=Tu, T_other=Tp,
+                       dT_other=np.gradient(Tp, dt), T_in=np.full(Tu.size, proc.Tui),
+                       V=proc.Vu, a_hx=proc.b, tau=0.0, nsub=1, dt=dt)
+    x = tr["X2"].to_numpy()
+    a, b = 100, 1900
+    prior = NuisancePrior(hA=0.05, Cv=0.05, inlet=0.5, wander=0.3, sensor_tau=0.5,
+                          source="test", pc_offset=0.01)
+    prob = FitProblem(v, sim.log["pc2"].to_numpy(), ctx, (x[a], (x[a + 1] - x[a - 1]) / (2 * dt)),
+                      np.zeros(0), 0.02, a, b, prior)
+    return v, fit_window(prob, (10, 1700), 1000, max_ramp_s=100.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_flow_step_a_healthy_dead_band_explains_is_not_a_fault(seed):
+    """With a 0.8 % band the model does not know, the best flow change (a pressure drop,
+    significant: G > eta_1) is explained as well by a band within the healthy reach there
+    all along: the check names it. A -25 % pressure drop on the same valve is not."""
+    from rcatool.diagnosis.decision import healthy_band
+    eta1 = rank_threshold()
+    ci = CAUSE_IDS.index("pressure_drop")
+    v, fits = _band_window(seed, 0.8, fault=False)
+    pd = fits.candidates[ci]
+    assert fits.J0 - pd.J > eta1
+    assert "healthy dead band" in healthy_band(fits, v, pd, 1.0, eta1)
+    v, fits = _band_window(seed, 0.8, fault=True)
+    v_fault = decide(fits, v, 1000, 170.0, 0.005)
+    assert v_fault.kind == "confirmed"
+    assert healthy_band(fits, v, fits.candidates[ci], 1.0, eta1) == ""

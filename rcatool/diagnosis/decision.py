@@ -241,6 +241,42 @@ def not_a_change_point(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: 
     return ""
 
 
+#: Healthy dead bands the no-fault explanation is replayed with, as fractions of the way
+#: from the model's band to :func:`healthy_band_reach` (the band is one-dimensional and
+#: the objective ripples in it, so a grid, not a fit).
+HEALTHY_BAND_GRID = (0.25, 0.5, 0.75, 1.0)
+
+
+def healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit, kappa: float,
+                 eta1: float) -> str:
+    """A change is a fault only if no healthy dead band the model does not know, present all
+    along, explains the window as well: such a band steps the flow at every reversal of
+    the command, which a change at one of them imitates.
+
+    The band is the one nuisance of the valve not linear in the data: the no-change
+    hypothesis is replayed with a dead band from the window start at each of
+    HEALTHY_BAND_GRID's points up to :func:`healthy_band_reach`, and when the best of them
+    is within eta_1 of ``fit``, the window is judged again over a longer stretch (more
+    reversals tell a band from a change)."""
+    prob = fits.problem
+    if prob is None or not fits.commands_moved or CAUSES[fit.cause].parameter == "Fc":
+        return ""
+    d_m = dead_band_percent(valve)
+    reach = healthy_band_reach(valve)
+    ci = CAUSE_IDS.index("stiction")
+    J_band, band = math.inf, d_m
+    for f in HEALTHY_BAND_GRID:
+        b = d_m + f * (reach - d_m)
+        J = prob.objective(ci, coulomb_from_dead_band(valve, b) - valve.coulomb_friction, 1)
+        if J < J_band:
+            J_band, band = J, b
+    if (J_band - fit.J) / kappa < eta1:
+        return (f"a healthy dead band of {band:.2g} % of travel, there all along, explains "
+                f"the data as well as the {CAUSES[fit.cause].title} (it steps the flow at "
+                "every reversal of the command)")
+    return ""
+
+
 def too_little_before(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: float) -> bool:
     """The change-point test needs data before the onset that could tell the change from the
     same change present all along (for friction: command moves): the distance between
@@ -274,6 +310,7 @@ CHECKS = (
     ("started_after_alarm", started_after_alarm.__doc__.split("\n")[0]),
     ("too_little_before", too_little_before.__doc__.split("\n")[0]),
     ("not_a_change_point", not_a_change_point.__doc__.split("\n")[0]),
+    ("healthy_band", healthy_band.__doc__.split("\n")[0]),
     ("immaterial", immaterial.__doc__.split("\n")[0]),
     ("without_power", without_power.__doc__.split("\n")[0]),
 )
@@ -423,6 +460,9 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
                 return verdict("short", f"too little data before the fitted {best.cause} change "
                                         f"to tell it from a model that did not fit")
             why = not_a_change_point(fits, best, kappa, eta1)
+            if why:
+                return verdict("older", why)
+            why = healthy_band(fits, valve, best, kappa, eta1)
             if why:
                 return verdict("older", why)
         why = immaterial(valve, best, floor_fraction)

@@ -376,6 +376,12 @@ class FitProblem:
         r = self._whitened(ci, delta, onset, ramp_n, stop)
         return r.full(), r.ok
 
+    def objective(self, ci: int, delta: float, onset: int, ramp_n: float = 0.0) -> float:
+        """``J`` of one hypothesis (cause ``ci`` changed by ``delta`` from window-local
+        sample ``onset``) over the window [chi-square units]."""
+        w = self._whitened(ci, delta, onset, ramp_n)
+        return w.dot(w)
+
     def distance(self, ci: int, delta: float, onset: int, ramp_n: float,
                  delta_b: float = 0.0, onset_b: int = 0) -> float:
         """``||w(delta, onset) - w(delta_b, onset_b)||^2`` over the window: how far apart
