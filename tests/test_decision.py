@@ -193,7 +193,7 @@ def test_named_checks_later_and_immaterial():
     assert immaterial(VALVE, _fit("stem_friction", 0.05 * VALVE.mu, 0.0), 0.005)
     assert not immaterial(VALVE, _fit("stem_friction", 0.2 * VALVE.mu, 0.0), 0.005)
     assert [name for name, _ in CHECKS] == ["started_after_alarm", "too_little_before",
-                                            "not_a_change_point", "healthy_band", "immaterial",
+                                            "not_a_change_point", "immaterial", "healthy_band",
                                             "without_power"]
     assert all(why for _, why in CHECKS)
 

@@ -310,8 +310,8 @@ CHECKS = (
     ("started_after_alarm", started_after_alarm.__doc__.split("\n")[0]),
     ("too_little_before", too_little_before.__doc__.split("\n")[0]),
     ("not_a_change_point", not_a_change_point.__doc__.split("\n")[0]),
-    ("healthy_band", healthy_band.__doc__.split("\n")[0]),
     ("immaterial", immaterial.__doc__.split("\n")[0]),
+    ("healthy_band", healthy_band.__doc__.split("\n")[0]),
     ("without_power", without_power.__doc__.split("\n")[0]),
 )
 
@@ -462,12 +462,14 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
             why = not_a_change_point(fits, best, kappa, eta1)
             if why:
                 return verdict("older", why)
-            why = healthy_band(fits, valve, best, kappa, eta1)
-            if why:
-                return verdict("older", why)
         why = immaterial(valve, best, floor_fraction)
         if why:
             return verdict("dismissed", why)
+        if n_onsets > 1:
+            # after immaterial: a change too small to matter is dismissed whatever explains it
+            why = healthy_band(fits, valve, best, kappa, eta1)
+            if why:
+                return verdict("older", why)
         return verdict("confirmed", "")
     if without_power(power, eta):
         if kappa > MISFIT_INFLATION:
