@@ -31,7 +31,7 @@ import pytest
 
 from rcatool.engine.calibrate import Calibration, calibrate, self_calibrate
 from rcatool.errors import ConfigError
-from rcatool.model.friction import dead_band_percent
+from rcatool.model.friction import dead_band_percent, friction_ratio
 from rcatool.model.plant import default_plant, load_plant
 from rcatool.model.simulate import (FaultSpec, Scenario, mismatched_plant, simulate, wandering_inlet,
                               write_simulation)
@@ -47,7 +47,9 @@ def _truth(true, sim) -> dict:
             "pc_offset_process": true.valves[0].pc_offset,
             "pc_offset_utility": true.valves[1].pc_offset,
             "dead_band_process": dead_band_percent(true.valves[0]),
-            "dead_band_utility": dead_band_percent(true.valves[1])}
+            "dead_band_utility": dead_band_percent(true.valves[1]),
+            "friction_ratio_process": friction_ratio(true.valves[0]),
+            "friction_ratio_utility": friction_ratio(true.valves[1])}
 
 
 def _sim(seed, *, excitation="prbs", noise=0.03, kind="white", resolution=0.0, duration=600.0,
@@ -128,6 +130,10 @@ def test_calibration_recovers_mismatched_plant(case):
                 assert abs(err) < 0.02 * NOM.valve(name[10:]).pc_nominal, p
             else:
                 assert p["status"] == "held" and p["value"] == 0.0
+            continue
+        if name.startswith("friction_ratio_"):
+            # Fs / Fc of a frictionless valve: no band to break away from, held at nominal
+            assert not p["fitted"] and p["value"] == p["nominal"] == 1.0, p
             continue
         if name == "Tpi" or name.startswith("dead_band_"):
             # Tpi, and the dead band of these frictionless valves: fitted within 3 sigma of

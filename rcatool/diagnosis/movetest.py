@@ -423,7 +423,7 @@ class MoveTest:
         new = (np.isfinite(nrms[:end]) & (nrms[:end] > 0)) & (ms[:end] >= self.baseline_stop)
         for m, nrm, ev in zip(ms[:end][new].tolist(), nrms[:end][new].tolist(),
                               evs[:end][new].tolist()):
-            self.examined.setdefault(m, (nrm, ev))
+            self.examined[m] = (nrm, ev)      # the latest model's score: a re-arm re-scores
         if k < 0:
             return None
         m = int(ms[k])

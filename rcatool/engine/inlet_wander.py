@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rcatool.diagnosis.nuisance import (INLET_WANDER_K, NuisanceBasis, inlet_covariance,
-                                        inlet_hats)
+from rcatool.diagnosis.nuisance import (INLET_WANDER_K, INLET_WANDER_S, NuisanceBasis,
+                                        inlet_covariance, inlet_hats)
 from rcatool.signal.noise import whitened
 
 __all__ = ["InletWander", "WANDER_BLOCK_S"]
@@ -81,7 +81,9 @@ class InletWander:
         off = 0
         for wi, (s, ok, dt) in enumerate(zip(responses, valid, dts)):
             n = ok.shape[0]
-            if s is not None and s.shape[2]:
+            # a window shorter than the wander's correlation time holds no wander the fitted
+            # inlet constant does not already take (it would only blur hA and Cv)
+            if s is not None and s.shape[2] and n * dt >= INLET_WANDER_S:
                 nb = max(1, int(np.ceil(n * dt / WANDER_BLOCK_S)))
                 edges = np.linspace(0, n, nb + 1).round().astype(int)
                 for a, b in zip(edges[:-1], edges[1:]):
