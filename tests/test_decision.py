@@ -325,7 +325,8 @@ def _band_window(seed: int, band_percent: float, fault: bool):
     """A 180-s window of the utility valve under +-10 % steps, simulated with a healthy dead
     band of ``band_percent`` (Fs = 1.2 Fc) and judged with the frictionless data-sheet
     model; with ``fault`` a -25 % pressure drop at 100 s."""
-    from rcatool.diagnosis.fits import FitProblem, FluidContext, fit_window
+    from rcatool.diagnosis.fits import FitProblem, fit_window
+    from truth_context import utility_truth_context
     from rcatool.diagnosis.nuisance import NuisancePrior
     from rcatool.model.friction import coulomb_from_dead_band
     from rcatool.model.simulate import FaultSpec, Scenario, simulate
@@ -337,17 +338,11 @@ def _band_window(seed: int, band_percent: float, fault: bool):
     faults = (FaultSpec("utility", "pressure_drop", 100.0, -0.25 * v.dP),) if fault else ()
     sim = simulate(Scenario(name="band", duration=200.0, noise=0.02, excitation="steps",
                             seed=seed, faults=faults), true)
-    tr, dt, proc = sim.truth, 0.1, model.process
-    Tp, Tu = tr["Tp_true"].to_numpy(), tr["Tu_true"].to_numpy()
-    ctx = FluidContext(T_meas=sim.log["Tu"].to_numpy(), T0=Tu, Tm0=Tu, T_other=Tp,
-                       dT_other=np.gradient(Tp, dt), T_in=np.full(Tu.size, proc.Tui),
-                       V=proc.Vu, a_hx=proc.b, tau=0.0, nsub=1, dt=dt)
-    x = tr["X2"].to_numpy()
     a, b = 100, 1900
+    ctx, x0 = utility_truth_context(sim, model.process, a)
     prior = NuisancePrior(hA=0.05, Cv=0.05, inlet=0.5, wander=0.3, sensor_tau=0.5,
                           source="test", pc_offset=0.01)
-    prob = FitProblem(v, sim.log["pc2"].to_numpy(), ctx, (x[a], (x[a + 1] - x[a - 1]) / (2 * dt)),
-                      np.zeros(0), 0.02, a, b, prior)
+    prob = FitProblem(v, sim.log["pc2"].to_numpy(), ctx, x0, np.zeros(0), 0.02, a, b, prior)
     return v, fit_window(prob, (10, 1700), 1000, max_ramp_s=100.0)
 
 

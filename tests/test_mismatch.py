@@ -128,7 +128,8 @@ def _inlet_offset_fits(fault=None, seed=11, window=(1000, 2400), det=2300):
     state), so only the inlet is wrong. Returns (G without, G with the nuisance,
     the fits with it) [chi-square units, kappa = 1]."""
     import dataclasses
-    from rcatool.diagnosis.fits import FitProblem, FluidContext, fit_window
+    from rcatool.diagnosis.fits import FitProblem, fit_window
+    from truth_context import utility_truth_context
     from rcatool.diagnosis.nuisance import NuisancePrior
     from rcatool.model.plant import default_plant
     nominal = default_plant()
@@ -137,14 +138,8 @@ def _inlet_offset_fits(fault=None, seed=11, window=(1000, 2400), det=2300):
     scen = Scenario(name="offset", duration=300.0, noise=0.02, excitation="steps",
                     seed=seed, faults=() if fault is None else (fault,))
     sim = simulate(scen, true)
-    tr, dt, proc = sim.truth, 0.1, nominal.process
-    Tp, Tu = tr["Tp_true"].to_numpy(), tr["Tu_true"].to_numpy()
-    ctx = FluidContext(T_meas=sim.log["Tu"].to_numpy(), T0=Tu, Tm0=Tu, T_other=Tp,
-                       dT_other=np.gradient(Tp, dt), T_in=np.full(Tu.size, proc.Tui),
-                       V=proc.Vu, a_hx=proc.b, tau=0.0, nsub=1, dt=dt)
-    x = tr["X2"].to_numpy()
     a, b = window
-    x0 = (x[a], (x[a + 1] - x[a - 1]) / (2 * dt))
+    ctx, x0 = utility_truth_context(sim, nominal.process, a)
     pc = sim.log["pc2"].to_numpy()
     valve = nominal.valve("utility")
     inlet_only = NuisancePrior(hA=1e-9, Cv=1e-9, inlet=0.5, wander=0.3, sensor_tau=1e-9,
