@@ -59,6 +59,31 @@ def test_same_report_for_any_chunk_size(two_hour):
 
 
 @pytest.mark.slow
+def test_the_moves_examined_do_not_depend_on_the_chunk_size(two_hour, monkeypatch):
+    """What the friction claims rest on, the moves scored in each valve's move test, is the
+    same set with the same scores for any chunking (the alarms at 3000 s and 4000 s are
+    followed by moves that a chunk ending just after the alarm has not scored yet)."""
+    import rcatool.engine.api as api
+    engines = []
+
+    class Recording(api.Engine):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            engines.append(self)
+
+    monkeypatch.setattr(api, "Engine", Recording)
+
+    def examined(rows):
+        diagnose_stream(two_hour, stream=StreamSettings(chunk_rows=rows))
+        return [dict(ch.move.examined) for ch in engines[-1].channels]
+
+    ref = examined(10**9)
+    assert all(len(e) > 100 for e in ref)
+    for rows in (1000, 7777):
+        assert examined(rows) == ref, rows
+
+
+@pytest.mark.slow
 def test_repair_ends_the_episode_and_rearms(two_hour):
     d = diagnose_stream(two_hour)
     eps = {(e.valve, e.cause): e for e in d.episodes}

@@ -298,6 +298,22 @@ def test_move_test_counts_only_the_moves_since_the_valve_settled():
     assert not mt.friction_shown(v.mu, 9900)[1].any()
 
 
+def test_an_alarm_keeps_only_the_moves_any_chunking_has_scored_by_then():
+    """Another rule alarms at global sample g: a move counts as examined before it only
+    when its whole response window (window_n samples from the move) ends by g, because a
+    chunk may end right after g, and the moves after g are scored again once the alarm is
+    judged. With a 3-s window at 0.1 s (30 samples) and g = 1000, the moves at 900 and 970
+    stay (windows end at 930 and 1000), the ones at 971 and 1200 go."""
+    from rcatool.diagnosis.movetest import MoveTest
+    v = default_plant().valve("process")
+    mt = MoveTest(v, 0.1, np.zeros(0), 0.01, 1.0, 4, 1e-3, 0.1, 0.0)
+    assert mt.window_n == 30
+    mt.examined = {m: (1e-3, 1.0) for m in (900, 970, 971, 1200)}
+    mt.moves = {m: 0.5 for m in (900, 970, 971, 1200)}
+    mt.forget_from(1000)
+    assert sorted(mt.examined) == [900, 970] and sorted(mt.moves) == [900, 970]
+
+
 @pytest.mark.parametrize("z", [0.9, 1.0, 1.5, 2.0])
 def test_friction_is_examined_only_with_the_power_the_rule_promises(z):
     """``friction_shown`` asks the expected CUSUM sum of a doubling to clear the decision

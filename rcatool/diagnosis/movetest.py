@@ -358,6 +358,17 @@ class MoveTest:
             self.center, self.spread = center, spread
         self._pending = scored
 
+    def forget_from(self, g: int) -> None:
+        """Drop the scores of the moves whose response windows end after global sample
+        ``g``, where another rule alarmed. The record of a stretch that an alarm ends
+        holds only what any chunking of the record has scored by then: a move after the
+        alarm is scored again once the alarm is judged (under the model that judgement
+        leaves), or not at all when the detectors re-arm past it."""
+        last = g - self.window_n
+        for rec in (self.examined, self.moves):
+            for m in [m for m in rec if m > last]:
+                del rec[m]
+
     def examined_since(self, since: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(samples, ||w(s_m)||, lambda_Fc) of the moves scored after the baseline from global
         sample ``since`` on, in time order."""

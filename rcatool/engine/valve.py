@@ -373,7 +373,12 @@ class Channel:
             a = self.move.scan(A[self.cmd], g0, g0 + hi, self._move_arrays)
             if a is not None:
                 found.append(a)
-        return min(found, key=lambda a: a.alarm_index) if found else None
+        if not found:
+            return None
+        first = min(found, key=lambda a: a.alarm_index)
+        if self.move is not None and first.rule != "move_test":
+            self.move.forget_from(first.alarm_index)
+        return first
 
     def _conditioning(self, lo: int, hi: int) -> np.ndarray:
         """``|T_in - T|`` [K] over history rows [lo, hi): the flow inverse divides the
