@@ -366,7 +366,14 @@ class MoveTest:
         leaves), or not at all when the detectors re-arm past it."""
         last = g - self.window_n
         for rec in (self.examined, self.moves):
-            for m in [m for m in rec if m > last]:
+            # the moves are recorded in time order (a scan starts where the last one, or the
+            # re-arm, left off), so the ones to drop are the newest
+            late = []
+            for m in reversed(rec):
+                if m <= last:
+                    break
+                late.append(m)
+            for m in late:
                 del rec[m]
 
     def examined_since(self, since: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
