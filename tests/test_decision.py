@@ -144,7 +144,7 @@ class _BandProblem:
     def correlation_factor(self, fit, block_n):
         return 1.0
 
-    def objective(self, ci, delta, onset, ramp_n=0.0):
+    def objective_all_along(self, valve):
         return self.J_best + 1e3        # no healthy dead band explains this window
 
     def distance(self, ci, delta, onset, ramp_n, delta_b=0.0, onset_b=0):
@@ -288,7 +288,7 @@ class _OnsetProblem:
         d = onset - self.best_onset
         return start, self.J_best + self.slope * (max(0, d) if self.older else abs(d)), 1000, 1.0
 
-    def objective(self, ci, delta, onset, ramp_n=0.0):
+    def objective_all_along(self, valve):
         return self.J_best + 1e3        # no healthy dead band explains this window
 
     def distance(self, ci, delta, onset, ramp_n, delta_b=0.0, onset_b=0):

@@ -273,6 +273,26 @@ def test_window_start_state_follows_the_command_history_through_the_dead_band():
     assert window_start_state(v0, pc[:a + 1], wrong[:a + 1], DT, 1) == (wrong[a, 0], wrong[a, 1])
 
 
+@pytest.mark.parametrize("up", [True, False])
+def test_window_start_state_remembers_a_move_minutes_before_the_window(up):
+    """An operator's step 200 s before the window, then a constant command: the stem rests
+    on the side of its band the step left it on, ``X = (Aa u - sign Fc) / k`` (stuck once
+    the Coulomb force balances the actuator's, model notes sec. 7; in travel units
+    X = force / k), however the observer guessed it; a start only a minute back, with no
+    move in it, could not know which side."""
+    v = dataclasses.replace(BASE.valve("process"), static_friction=None,
+                            coulomb_friction=coulomb_from_dead_band(BASE.valve("process"), 1.0))
+    n = 4000                                   # 400 s at 0.1 s
+    u0 = v.pc_nominal
+    u1 = u0 * (1.05 if up else 0.95)
+    pc = np.where(np.arange(n) < 1500, u0, u1)             # the step at 150 s
+    guess = np.column_stack([np.full(n, v.Aa * u1 / v.k), np.zeros(n)])   # band centre
+    Xs, Vs, st = window_start_state(v, pc, guess, DT, 1)
+    side = 1.0 if up else -1.0
+    assert Xs == pytest.approx((v.Aa * u1 - side * v.coulomb_friction) / v.k, rel=1e-6)
+    assert abs(Vs) * 1.0 < 1e-6 * v.travel_full            # at rest: < 1e-6 of travel per s
+
+
 # ------------------------------------------------------------------ observers
 
 @pytest.mark.parametrize("char", NONLINEAR)

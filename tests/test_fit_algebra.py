@@ -85,6 +85,15 @@ def test_a_change_residual_from_the_no_change_one_is_the_direct_one(seed, gaps):
         assert J_lin == pytest.approx(float(w0 @ w0) - float(g @ w0) ** 2 / float(g @ g),
                                       rel=1e-9)
         assert d_lin == pytest.approx(-float(g @ w0) / float(g @ g), rel=1e-6)
+    # the model itself, there all along: the no-change objective; a stiction change there
+    # all along: the direct norm of the change from the first sample (a frictionless valve
+    # starts from x0 whatever its model)
+    from rcatool.model.friction import with_stiction
+    assert prob.objective_all_along(prob.valve) == pytest.approx(float(w0 @ w0), rel=1e-9)
+    dfc = 0.3 * change_bounds(prob.valve)["stiction"][2]
+    ref = _direct(prob, phi, CAUSE_IDS.index("stiction"), dfc, 0, 0.0)[0]
+    assert prob.objective_all_along(with_stiction(prob.valve, dfc)) == pytest.approx(
+        float(ref @ ref), rel=1e-9)
 
 
 def _friction_plant(dead_band_percent: float = 0.6, ratio: float = 1.2):

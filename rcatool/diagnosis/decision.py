@@ -46,7 +46,7 @@ from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
 from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
-                                    dead_band_percent)
+                                    dead_band_percent, with_stiction)
 from rcatool.model.plant import ValveParams
 
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
@@ -254,20 +254,21 @@ def healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit, kappa:
     the command, which a change at one of them imitates.
 
     The band is the one nuisance of the valve not linear in the data: the no-change
-    hypothesis is replayed with a dead band from the window start at each of
-    HEALTHY_BAND_GRID's points up to :func:`healthy_band_reach`, and when the best of them
-    is within eta_1 of ``fit``, the window is judged again over a longer stretch (more
-    reversals tell a band from a change)."""
+    hypothesis is replayed with a dead band at each of HEALTHY_BAND_GRID's points up to
+    :func:`healthy_band_reach`, there before the window too (so the stem starts where the
+    moves before the window left it in that band), and when the best of them is within
+    eta_1 of ``fit``, the window is judged again over a longer stretch (more reversals
+    tell a band from a change)."""
     prob = fits.problem
     if prob is None or not fits.commands_moved or CAUSES[fit.cause].parameter == "Fc":
         return ""
     d_m = dead_band_percent(valve)
     reach = healthy_band_reach(valve)
-    ci = CAUSE_IDS.index("stiction")
     J_band, band = math.inf, d_m
     for f in HEALTHY_BAND_GRID:
         b = d_m + f * (reach - d_m)
-        J = prob.objective(ci, coulomb_from_dead_band(valve, b) - valve.coulomb_friction, 1)
+        J = prob.objective_all_along(with_stiction(
+            valve, coulomb_from_dead_band(valve, b) - valve.coulomb_friction))
         if J < J_band:
             J_band, band = J, b
     if (J_band - fit.J) / kappa < eta1:

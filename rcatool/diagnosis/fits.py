@@ -49,7 +49,7 @@ from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import whitened
 
 __all__ = ["FluidContext", "FitProblem", "CandidateFit", "WindowFits", "fit_window",
-           "fit_quasi_static", "window_start_state", "ONSET_SEARCH_S", "MIN_RAMP_S",
+           "fit_quasi_static", "window_start_state", "PREROLL_MAX_S", "ONSET_SEARCH_S", "MIN_RAMP_S",
            "PREROLL_S"]
 
 #: Ramp onsets are searched this long before the ramp's end at the detection [s].
@@ -70,9 +70,12 @@ FIT_THREADS = 2
 #: A sensor lag is replayed only when it spans this many integration sub-steps (RK4's
 #: stability and accuracy); shorter lags enter to first order.
 LAG_REPLAY_STEPS = 3.0
-#: The valve of a window with dry friction starts from its model replayed over (at most)
-#: this long before the window [s] (:func:`window_start_state`).
+#: The valve of a window with dry friction starts from its model replayed from this long
+#: [s] before the last command move that broke its stem away (:func:`window_start_state`).
 PREROLL_S = 60.0
+#: ... looked for over at most this long before the window [s] (the history the engine
+#: keeps for its fits).
+PREROLL_MAX_S = 1800.0
 
 
 def window_start_state(valve: ValveParams, pc: np.ndarray, X: np.ndarray, dt: float,
@@ -87,9 +90,13 @@ def window_start_state(valve: ValveParams, pc: np.ndarray, X: np.ndarray, dt: fl
     frictionless observer does not know (it sits part of the way between the flow's travel
     and its own frictionless model). So its start is its own model's: the valve alone
     (Karnopp, :func:`rcatool.model.friction.friction_travel`, ``nsub`` sub-steps per period
-    ``dt`` [s], as the replay integrates it) replayed over the commands of rows [lo, a)
-    from the observer's state at ``lo`` (stuck by :func:`initially_stuck`); after the first
-    move there that breaks the stem away, its position no longer depends on that start.
+    ``dt`` [s], as the replay integrates it) replayed over the commands up to ``a`` from
+    the observer's state at a start ``lo`` (stuck by :func:`initially_stuck`). After a
+    move that breaks the stem away its position no longer depends on that start, so
+    ``lo`` is PREROLL_S before the last row whose command differs from the window's first
+    by more than the ``2 Fs / Aa`` a stuck stem can hold (between the two the stem must
+    have moved), or the first row given when there is none: a band's position is set by
+    the last moves, minutes before the window when they come from an operator.
     Returns ``(X, X', stuck)`` (a single row: the observer's state with
     :func:`initially_stuck`).
     """
@@ -99,10 +106,12 @@ def window_start_state(valve: ValveParams, pc: np.ndarray, X: np.ndarray, dt: fl
     if X.shape[0] < 2:
         return (*x0, initially_stuck(valve, x0[1]))
     Fc, Fs, v_eps = friction_args(valve)
-    state = np.array([float(X[0, 0]), float(X[0, 1]),
-                      1.0 if initially_stuck(valve, X[0, 1]) else 0.0])
-    friction_travel(np.ascontiguousarray(pc[:-1], dtype=float), float(dt), int(nsub), valve.m,
-                    valve.mu, valve.k, valve.Aa, Fc, Fs, v_eps, state)
+    moved = np.flatnonzero(np.abs(pc[:-1] - pc[-1]) > 2.0 * Fs / valve.Aa)
+    lo = max(0, int(moved[-1]) - int(round(PREROLL_S / dt))) if moved.size else 0
+    state = np.array([float(X[lo, 0]), float(X[lo, 1]),
+                      1.0 if initially_stuck(valve, X[lo, 1]) else 0.0])
+    friction_travel(np.ascontiguousarray(pc[lo:-1], dtype=float), float(dt), int(nsub),
+                    valve.m, valve.mu, valve.k, valve.Aa, Fc, Fs, v_eps, state)
     return (float(state[0]), float(state[1]), bool(state[2] != 0.0))
 
 
@@ -322,11 +331,16 @@ class FitProblem:
         The window.
     prior : NuisancePrior or None
         The nuisances' prior (None: the model is taken as exact).
+    start_of : callable or None
+        ``start_of(valve)``: the state at sample ``a`` of a valve model that was there
+        before the window too (:func:`window_start_state` over the rows before it);
+        None: ``x0`` for any model.
     """
 
     def __init__(self, valve: ValveParams, pc, ctx: FluidContext, x0, phi, sigma: float,
-                 a: int, b: int, prior: NuisancePrior | None = None):
+                 a: int, b: int, prior: NuisancePrior | None = None, start_of=None):
         self.valve, self.pc, self.ctx, self.x0, self.phi = valve, pc, ctx, x0, phi
+        self.start_of = start_of if start_of is not None else (lambda _valve: x0)
         self.sigma = float(sigma)
         self.a, self.b = a, b
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
@@ -376,10 +390,13 @@ class FitProblem:
         r = self._whitened(ci, delta, onset, ramp_n, stop)
         return r.full(), r.ok
 
-    def objective(self, ci: int, delta: float, onset: int, ramp_n: float = 0.0) -> float:
-        """``J`` of one hypothesis (cause ``ci`` changed by ``delta`` from window-local
-        sample ``onset``) over the window [chi-square units]."""
-        w = self._whitened(ci, delta, onset, ramp_n)
+    def objective_all_along(self, valve: ValveParams) -> float:
+        """``J`` of the hypothesis that the window's valve is ``valve`` (the model with some
+        of its constants changed), and was so before the window too: replayed from the
+        state ``start_of(valve)`` that model leaves at the window start (a dead band's
+        position is set by the moves before it), from the window's first sample."""
+        _, _, Tm = self.ctx.replay(valve, self.pc, self.start_of(valve), self.a, self.b)
+        w = self._whiten(self.y - Tm)
         return w.dot(w)
 
     def distance(self, ci: int, delta: float, onset: int, ramp_n: float,

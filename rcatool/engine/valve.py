@@ -34,7 +34,7 @@ from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmatio
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          compression_floor, covering_threshold, cusum_chunk,
                                          fit_cusum, fit_flow_thresholds, median_chunk)
-from rcatool.diagnosis.fits import (ONSET_SEARCH_S, PREROLL_S, FitProblem, fit_quasi_static,
+from rcatool.diagnosis.fits import (ONSET_SEARCH_S, PREROLL_MAX_S, FitProblem, fit_quasi_static,
                                     fit_window, window_start_state)
 from rcatool.diagnosis.movetest import MoveArrays, MoveTest
 from rcatool.diagnosis.nuisance import NuisancePrior
@@ -425,15 +425,17 @@ class Channel:
         pc = np.ascontiguousarray(A[self.cmd][a:b] + self.chain.pc_offset)
         return ctx, pc
 
-    def _start_state(self, a: int, nsub: int) -> tuple:
-        """The valve state a fit window starting at history row ``a`` replays from: the
-        observer's, or with dry friction the valve model's over the PREROLL_S before
-        (:func:`rcatool.diagnosis.fits.window_start_state`; never before a chain restart)."""
+    def _start_of(self, a: int, nsub: int):
+        """``start_of(valve)``: the state a fit window starting at history row ``a`` replays
+        a valve model from: the observer's, or with dry friction that model's over the
+        rows before (at most PREROLL_MAX_S; :func:`rcatool.diagnosis.fits.window_start_state`
+        picks its start in them; never before a chain restart)."""
         A = self.hist.a
         # back to the chain's last restart at most (floor_g is warm_n after it)
-        lo = min(a, max(a - self.n(PREROLL_S), self.floor_g - self.warm_n - self.hist.g0, 0))
-        return window_start_state(self.chain.model, A[self.cmd][lo:a + 1] + self.chain.pc_offset,
-                                  A["X:" + self.name][lo:a + 1], self.dt, nsub)
+        lo = min(a, max(a - self.n(PREROLL_MAX_S), self.floor_g - self.warm_n - self.hist.g0, 0))
+        pc = A[self.cmd][lo:a + 1] + self.chain.pc_offset
+        X = A["X:" + self.name][lo:a + 1]
+        return lambda valve: window_start_state(valve, pc, X, self.dt, nsub)
 
     def _window_start(self, al: Alarm, growing: bool) -> int:
         """First history row of the fit window of alarm ``al``.
@@ -472,13 +474,14 @@ class Channel:
             self._undetermined(a, c, "too little data around the alarm to judge it")
             return
         ctx, pc = self._context(a, b)
-        x0 = self._start_state(a, ctx.nsub)
+        start_of = self._start_of(a, ctx.nsub)
+        x0 = start_of(self.chain.model)
         if al.rule == "slow_drift" or growing:
             self._confirm_slow(al, ctx, pc, x0, a, b, c, hi, growing)
             return
         limit = max(self.floor_g - g0, al.index - g0 - self.n(FIT_MAX_BEFORE_S), 0)
         while True:
-            prob, fits, v = self._judge(al, ctx, pc, x0, a, b)
+            prob, fits, v = self._judge(al, ctx, pc, start_of, a, b)
             if v.kind not in ("short", "older", "weak"):
                 break
             # a change with too little before it, or a test without the power to dismiss
@@ -493,7 +496,8 @@ class Channel:
                 break
             a = a2
             ctx, pc = self._context(a, b)
-            x0 = self._start_state(a, ctx.nsub)
+            start_of = self._start_of(a, ctx.nsub)
+            x0 = start_of(self.chain.model)
         self.last_fit_window = (float(t[a]), float(t[c]))
         if v.kind == "confirmed":
             self._confirmed(al, v, prob, ctx, pc, x0, a, b, c, hi)
@@ -505,12 +509,12 @@ class Channel:
             # dismissed: no change in the window; later: none up to the alarm
             self._dismissed(al, v, a, c if v.kind == "dismissed" else ka)
 
-    def _judge(self, al: Alarm, ctx, pc, x0, a: int, b: int):
+    def _judge(self, al: Alarm, ctx, pc, start_of, a: int, b: int):
         """Fit every cause over history rows [a, b) and apply the decision rule."""
         g0 = self.hist.g0
         model = self.chain.model
-        prob = FitProblem(model, pc, ctx, x0, self.noise.phi, self.noise.sigma, 0, b - a,
-                          self.prior)
+        prob = FitProblem(model, pc, ctx, start_of(model), self.noise.phi, self.noise.sigma,
+                          0, b - a, self.prior, start_of=start_of)
         lo_on = max(1, self.baseline_end - g0 - a)
         hi_on = max(lo_on, (b - a) - 1 - self.n(MIN_AFTER_ONSET_S))
         kd = al.index - g0 - a

@@ -60,7 +60,7 @@ __all__ = [
     "V_EPS_REL", "velocity_window", "dead_band_percent", "coulomb_from_dead_band",
     "stick_slip_jump_percent", "faulty_friction", "friction_ratio", "karnopp_substep",
     "friction_travel", "simulate_valve_friction", "has_dry_friction", "friction_args",
-    "initially_stuck", "DEAD_BAND_HEALTHY_PERCENT",
+    "initially_stuck", "DEAD_BAND_HEALTHY_PERCENT", "with_stiction",
 ]
 
 #: Dead band [% of travel] a healthy valve should stay below (ISA-75.25 / EnTech-style
@@ -129,6 +129,15 @@ def friction_ratio(valve: ValveParams) -> float:
     """Fs / Fc of the healthy valve, the ratio a stiction fault keeps [-]; 1 when Fc = 0."""
     Fc = valve.coulomb_friction
     return valve.static_friction / Fc if Fc > 0.0 else 1.0
+
+
+def with_stiction(valve: ValveParams, dFc: float) -> ValveParams:
+    """The valve after a stiction change ``dFc`` [N]: its frictions as
+    :func:`faulty_friction` makes them (Fs keeps its ratio to Fc), the rest unchanged."""
+    import dataclasses
+    Fc, Fs = faulty_friction(valve.coulomb_friction, valve.static_friction,
+                             friction_ratio(valve), float(dFc))
+    return dataclasses.replace(valve, coulomb_friction=float(Fc), static_friction=float(Fs))
 
 
 @njit(cache=True, inline="always")
