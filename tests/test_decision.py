@@ -349,16 +349,18 @@ def _band_window(seed: int, band_percent: float, fault: bool):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_flow_step_a_healthy_dead_band_explains_is_not_a_fault(seed):
     """With a 0.8 % band the model does not know, the best flow change (a pressure drop,
-    significant: G > eta_1) is explained as well by a band within the healthy reach there
-    all along: the check names it. A -25 % pressure drop on the same valve is not."""
+    significant: G > eta_1) does not beat a band within the healthy reach there all along
+    by the threshold eta it must beat no change by (the band is a nuisance of no change):
+    the check names it. A -25 % pressure drop on the same valve beats every band."""
     from rcatool.diagnosis.decision import healthy_band
     eta1 = rank_threshold()
+    eta = confirm_threshold(len(CAUSE_IDS) * 170.0)
     ci = CAUSE_IDS.index("pressure_drop")
     v, fits = _band_window(seed, 0.8, fault=False)
     pd = fits.candidates[ci]
     assert fits.J0 - pd.J > eta1
-    assert "healthy dead band" in healthy_band(fits, v, pd, 1.0, eta1)
+    assert "healthy dead band" in healthy_band(fits, v, pd, 1.0, eta)
     v, fits = _band_window(seed, 0.8, fault=True)
     v_fault = decide(fits, v, 1000, 170.0, 0.005)
     assert v_fault.kind == "confirmed"
-    assert healthy_band(fits, v, fits.candidates[ci], 1.0, eta1) == ""
+    assert healthy_band(fits, v, fits.candidates[ci], 1.0, eta) == ""

@@ -248,17 +248,19 @@ HEALTHY_BAND_GRID = (0.25, 0.5, 0.75, 1.0)
 
 
 def healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit, kappa: float,
-                 eta1: float) -> str:
-    """A change is a fault only if no healthy dead band the model does not know, present all
-    along, explains the window as well: such a band steps the flow at every reversal of
-    the command, which a change at one of them imitates.
+                 eta: float) -> str:
+    """A change is a fault only if it beats every healthy dead band the model does not know,
+    present all along, by the threshold ``eta`` it must beat no change by: the band is a
+    nuisance of the no-change hypothesis, which the rule maximises over its nuisances
+    (such a band steps the flow at every reversal of the command, which a change at one
+    of them imitates).
 
     The band is the one nuisance of the valve not linear in the data: the no-change
     hypothesis is replayed with a dead band at each of HEALTHY_BAND_GRID's points up to
     :func:`healthy_band_reach`, there before the window too (so the stem starts where the
-    moves before the window left it in that band), and when the best of them is within
-    eta_1 of ``fit``, the window is judged again over a longer stretch (more reversals
-    tell a band from a change)."""
+    moves before the window left it in that band), and when ``fit`` does not beat the
+    best of them by ``eta``, the window is judged again over a longer stretch (more
+    reversals tell a band from a change)."""
     prob = fits.problem
     if prob is None or not fits.commands_moved or CAUSES[fit.cause].parameter == "Fc":
         return ""
@@ -271,10 +273,12 @@ def healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit, kappa:
             valve, coulomb_from_dead_band(valve, b) - valve.coulomb_friction))
         if J < J_band:
             J_band, band = J, b
-    if (J_band - fit.J) / kappa < eta1:
+    gain = (J_band - fit.J) / kappa
+    if gain < eta:
         return (f"a healthy dead band of {band:.2g} % of travel, there all along, explains "
-                f"the data as well as the {CAUSES[fit.cause].title} (it steps the flow at "
-                "every reversal of the command)")
+                f"the data nearly as well as the {CAUSES[fit.cause].title} (evidence "
+                f"{gain:.1f} for the change against the band, below the threshold {eta:.1f}; "
+                "a band steps the flow at every reversal of the command)")
     return ""
 
 
@@ -468,7 +472,7 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
             return verdict("dismissed", why)
         if n_onsets > 1:
             # after immaterial: a change too small to matter is dismissed whatever explains it
-            why = healthy_band(fits, valve, best, kappa, eta1)
+            why = healthy_band(fits, valve, best, kappa, eta)
             if why:
                 return verdict("older", why)
         return verdict("confirmed", "")
