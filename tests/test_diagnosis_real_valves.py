@@ -275,7 +275,7 @@ def test_window_start_state_follows_the_command_history_through_the_dead_band():
 
 @pytest.mark.parametrize("up", [True, False])
 def test_window_start_state_remembers_a_move_minutes_before_the_window(up):
-    """An operator's step 200 s before the window, then a constant command: the stem rests
+    """An operator's step 250 s before the window, then a constant command: the stem rests
     on the side of its band the step left it on, ``X = (Aa u - sign Fc) / k`` (stuck once
     the Coulomb force balances the actuator's, model notes sec. 7; in travel units
     X = force / k), however the observer guessed it; a start only a minute back, with no
