@@ -30,8 +30,7 @@ from rcatool.diagnosis import kernels as K
 from rcatool.diagnosis.observers import design_observer
 from rcatool.model.actuator import (characteristic_args, flow_gain, flow_travel, steady_travel,
                                     substeps, travel_flow)
-from rcatool.model.friction import (faulty_friction, friction_args, friction_ratio,
-                                    initially_stuck)
+from rcatool.model.friction import friction_args, initially_stuck, with_stiction
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.plant import ProcessParams, ValveParams
 from rcatool.signal import derivative
@@ -139,13 +138,11 @@ class ValveChain:
         """The nominal valve with the parameter changes ``dev`` (the leak is a command offset,
         :attr:`pc_offset`, not a valve parameter; a spring fault keeps the nominal full
         travel of the characteristic, ``x_full``; stiction moves Fs with Fc,
-        :func:`rcatool.model.friction.faulty_friction`)."""
+        :func:`rcatool.model.friction.with_stiction`)."""
         v = self.nominal
-        Fc, Fs = faulty_friction(v.coulomb_friction, v.static_friction, friction_ratio(v),
-                                 dev["stiction"])
-        return dataclasses.replace(v, mu=v.mu + dev["stem_friction"], dP=v.dP + dev["pressure_drop"],
-                                   k=v.k + dev["spring_stiffness"], x_full=v.travel_full,
-                                   coulomb_friction=float(Fc), static_friction=float(Fs))
+        return dataclasses.replace(with_stiction(v, dev["stiction"]),
+                                   mu=v.mu + dev["stem_friction"], dP=v.dP + dev["pressure_drop"],
+                                   k=v.k + dev["spring_stiffness"], x_full=v.travel_full)
 
     def offset_for(self, dev: dict) -> float:
         """Command offset [Pa] the actuator adds with the changes ``dev``: the valve's own

@@ -49,8 +49,8 @@ from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import whitened
 
 __all__ = ["FluidContext", "FitProblem", "CandidateFit", "WindowFits", "fit_window",
-           "fit_quasi_static", "window_start_state", "PREROLL_MAX_S", "ONSET_SEARCH_S", "MIN_RAMP_S",
-           "PREROLL_S"]
+           "fit_quasi_static", "window_start_state", "ONSET_SEARCH_S", "MIN_RAMP_S",
+           "PREROLL_S", "PREROLL_MAX_S"]
 
 #: Ramp onsets are searched this long before the ramp's end at the detection [s].
 ONSET_SEARCH_S = 5.0

@@ -118,7 +118,7 @@ import numpy as np
 from rcatool.engine.inlet_wander import InletWander
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
-                                    dead_band_percent, faulty_friction, friction_ratio)
+                                    dead_band_percent, friction_ratio, with_stiction)
 from rcatool.model.plant import DATASHEET_SD, Plant, default_plant, load_plant, plant_to_toml
 from rcatool.signal.noise import robust_spread
 
@@ -628,13 +628,12 @@ def valve_friction(valve, dead_band_pct: float, ratio: float | None = None) -> d
     (:func:`rcatool.model.friction.coulomb_from_dead_band`) and ``Fs = ratio Fc`` (``ratio``
     at least 1: static friction is never below Coulomb friction, model notes §7); with
     ``ratio`` None, Fs as a stiction change of Fc leaves it
-    (:func:`rcatool.model.friction.faulty_friction`)."""
+    (:func:`rcatool.model.friction.with_stiction`)."""
     fc = coulomb_from_dead_band(valve, max(float(dead_band_pct), 0.0))
     if ratio is not None:
         return {"coulomb_friction": float(fc), "static_friction": float(fc * max(ratio, 1.0))}
-    Fc, Fs = faulty_friction(valve.coulomb_friction, valve.static_friction,
-                             friction_ratio(valve), fc - valve.coulomb_friction)
-    return {"coulomb_friction": float(Fc), "static_friction": float(Fs)}
+    w = with_stiction(valve, fc - valve.coulomb_friction)
+    return {"coulomb_friction": w.coulomb_friction, "static_friction": w.static_friction}
 
 
 def _tau_eff(tau: float) -> float:

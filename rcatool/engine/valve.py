@@ -475,9 +475,8 @@ class Channel:
             return
         ctx, pc = self._context(a, b)
         start_of = self._start_of(a, ctx.nsub)
-        x0 = start_of(self.chain.model)
         if al.rule == "slow_drift" or growing:
-            self._confirm_slow(al, ctx, pc, x0, a, b, c, hi, growing)
+            self._confirm_slow(al, ctx, pc, start_of(self.chain.model), a, b, c, hi, growing)
             return
         limit = max(self.floor_g - g0, al.index - g0 - self.n(FIT_MAX_BEFORE_S), 0)
         while True:
@@ -497,10 +496,10 @@ class Channel:
             a = a2
             ctx, pc = self._context(a, b)
             start_of = self._start_of(a, ctx.nsub)
-            x0 = start_of(self.chain.model)
         self.last_fit_window = (float(t[a]), float(t[c]))
         if v.kind == "confirmed":
-            self._confirmed(al, v, prob, ctx, pc, x0, a, b, c, hi)
+            # the last window judged is [a, b): its problem holds the valve's start state
+            self._confirmed(al, v, prob, ctx, pc, prob.x0, a, b, c, hi)
         elif v.kind == "undetermined":
             # the stretch not judged: from where the detector's evidence starts
             self._undetermined(max(a, (al.onset_index if al.onset_index is not None

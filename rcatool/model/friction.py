@@ -48,6 +48,7 @@ State layout, carried across calls so that a record can be simulated in chunks:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -134,7 +135,6 @@ def friction_ratio(valve: ValveParams) -> float:
 def with_stiction(valve: ValveParams, dFc: float) -> ValveParams:
     """The valve after a stiction change ``dFc`` [N]: its frictions as
     :func:`faulty_friction` makes them (Fs keeps its ratio to Fc), the rest unchanged."""
-    import dataclasses
     Fc, Fs = faulty_friction(valve.coulomb_friction, valve.static_friction,
                              friction_ratio(valve), float(dFc))
     return dataclasses.replace(valve, coulomb_friction=float(Fc), static_friction=float(Fs))
