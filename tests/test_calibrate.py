@@ -364,34 +364,40 @@ def test_bad_arguments():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_the_baseline_calibration_applies_the_dead_band_it_fits(seed, monkeypatch):
-    """With the dead band in the self-calibration's fit list (SELF_CAL_FIT leaves it out by
-    default), a band the baseline identifies goes into the plant the record is diagnosed
-    with (Fc = k X_full band / 200, Fs in the valve's ratio), not only into the report (it
-    once did not): the utility valve's 0.8 % band under +-10 % steps, within 4 sigma."""
+def test_the_baseline_calibration_fits_the_dead_band_as_a_nuisance(seed):
+    """The self-calibration fits the valves' dead bands beside the sensor lag, so that the
+    lag does not imitate them (a band delays the response at every reversal as a lag
+    does), and does not apply them (BAND_NUISANCE). Closed loop (PI on Tp through the
+    utility valve, operator steps of 3-10 % on the process valve every minute), a 0.9 %
+    band the plant file does not know, a 1.0 s lag: on a 150-s baseline the lag comes out
+    within 0.1 s (measured 0.01-0.05 s; fitted without the bands 1.21-1.62 s), and the
+    diagnosed plant keeps the plant file's frictionless valves."""
     import dataclasses
-    import rcatool.engine.selfcal as selfcal
-    from rcatool.engine.calibrate import DEFAULT_FIT
+    from rcatool.engine.calibrate import DEFAULT_FIT, self_calibrate
     from rcatool.engine.logs import load_log
-    from rcatool.engine.selfcal import calibrate_on_baseline
-    assert "dead_band" not in selfcal.SELF_CAL_FIT
-    monkeypatch.setattr(selfcal, "SELF_CAL_FIT", DEFAULT_FIT)
-    from rcatool.model.friction import coulomb_from_dead_band, dead_band_percent
+    from rcatool.engine.selfcal import BAND_NUISANCE, calibrate_on_baseline
+    from rcatool.model.friction import coulomb_from_dead_band
     from rcatool.model.simulate import Scenario, simulate
-    band = 0.8
-    true = dataclasses.replace(NOM, valves=tuple(
-        dataclasses.replace(v, coulomb_friction=coulomb_from_dead_band(v, band),
-                            static_friction=1.2 * coulomb_from_dead_band(v, band))
-        for v in NOM.valves))
-    sim = simulate(Scenario(duration=600.0, noise=0.02, excitation="steps", resolution=0.01,
-                            seed=seed), true)
-    log = load_log(sim.log, NOM)
-    bc = calibrate_on_baseline(log, NOM, (20, 1500), True, False, [])
-    assert "dead_band_utility" in bc.applied
+    band, tau = 0.9, 1.0
+    true = dataclasses.replace(NOM, process=dataclasses.replace(NOM.process, sensor_tau=tau),
+                               valves=tuple(dataclasses.replace(
+                                   v, coulomb_friction=coulomb_from_dead_band(v, band),
+                                   static_friction=1.2 * coulomb_from_dead_band(v, band))
+                                   for v in NOM.valves))
+    rng = np.random.default_rng(seed)
+    p0 = NOM.valves[0].pc_nominal
+    steps = tuple((float(t), p0 * (1 + rng.choice([-1, 1]) * rng.uniform(0.03, 0.1)))
+                  for t in np.arange(30.0, 300.0, 60.0))
+    sc = Scenario(duration=300.0, noise=0.03, seed=seed, controller="pi", excitation="constant",
+                  operator_steps=steps, resolution=0.01)
+    log = load_log(simulate(sc, true).log, NOM)
+    bc = calibrate_on_baseline(log, NOM, (0, 1500), True, False, [])
+    assert not set(BAND_NUISANCE) & set(bc.applied)
+    assert [v.coulomb_friction for v in bc.plant.valves] == [0.0, 0.0]
     p = bc.cal.parameter("dead_band_utility")
-    v = bc.plant.valve("utility")
-    assert dead_band_percent(v) == pytest.approx(p["value"], rel=1e-9)
-    assert v.static_friction == pytest.approx(v.coulomb_friction)   # the data sheet's ratio
-    assert abs(p["value"] - band) <= 4 * p["std"]
-    if "dead_band_process" not in bc.applied:
-        assert bc.plant.valve("process").coulomb_friction == 0.0
+    assert p["status"] == "fitted" and abs(p["value"] - band) <= 4 * p["std"]
+    lag = bc.cal.parameter("sensor_tau")
+    assert "sensor_tau" in bc.applied and abs(lag["value"] - tau) <= 0.1
+    without = self_calibrate(log, NOM, (0, 1500), fit=[f for f in DEFAULT_FIT if f not in
+                                                       ("dead_band", "friction_ratio")])
+    assert without.parameter("sensor_tau")["value"] - tau > 0.15

@@ -4,19 +4,20 @@
 data-sheet uncertainty as a prior (:func:`rcatool.engine.calibrate.self_calibrate`,
 a maximum a posteriori fit), what the baseline identifies: hA, the valves'
 flow gains and command offsets, the inlet temperatures that are not logged, the
-sensor lag (not the dry-friction dead band: SELF_CAL_FIT). Its
-posterior covariance is then the prior of the decision rule's nuisance
-parameters (:func:`nuisance_rows`).
+sensor lag, and the valves' dry-friction dead bands as nuisance parameters
+(fitted so that the lag and the flow gains do not absorb them, not applied:
+BAND_NUISANCE). Its posterior covariance is then the prior of the decision
+rule's nuisance parameters (:func:`nuisance_rows`).
 
 A fitted value is applied only when it is more than SELF_CAL_SIGMA standard
 deviations and the model's stated accuracy away from nominal (an exact plant
 keeps its nominal model). A fit that would move a constant more than
 SELF_CAL_MAX_PRIOR prior standard deviations from its data sheet is a misfit
 of the model, not a calibration: it is refused, and the report says that the
-model does not fit this plant. A command offset and a dead band are exempt
-(FAULT_STATES): a pneumatic leak or stiction already present when the record
-begins moves them as far as the fault goes, and the record is then diagnosed
-relative to that faulty valve, with a drift warning that names it.
+model does not fit this plant. A command offset is exempt
+(FAULT_STATES): a pneumatic leak already present when the record begins moves
+it as far as the fault goes, and the record is then diagnosed relative to that
+faulty valve, with a drift warning that names it.
 """
 
 from __future__ import annotations
@@ -25,12 +26,12 @@ import dataclasses
 
 import numpy as np
 
-from rcatool.engine.calibrate import DEFAULT_FIT, PRIOR_SD, self_calibrate, valve_friction
+from rcatool.engine.calibrate import DEFAULT_FIT, PRIOR_SD, self_calibrate
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.plant import Plant
 
 __all__ = ["BaselineCalibration", "calibrate_on_baseline", "SELF_CAL_SIGMA", "FAULT_STATES",
-           "SELF_CAL_FIT",
+           "BAND_NUISANCE",
            "SELF_CAL_MAX_PRIOR", "SELF_CAL_MAX_S"]
 
 #: Applied only when more than this many standard deviations from nominal ...
@@ -48,14 +49,18 @@ SELF_CAL_MAX_PRIOR = 4.0
 #: Parameters a fault moves (a leak is a command offset), so no data sheet bounds them: a
 #: large fitted value is a fault the record begins with, reported by a drift warning, not
 #: a misfit of the model.
-FAULT_STATES = ("pc_offset_process", "pc_offset_utility", "dead_band_process",
-                "dead_band_utility")
-#: What the self-calibration fits: :data:`rcatool.engine.calibrate.DEFAULT_FIT` without the
-#: dry friction (dead band and Fs / Fc), whose fit on a baseline of a minute or two is not
-#: trustworthy (a plant file's correct 0.5 % band came out at 0.1-0.2 % on 75-s baselines
-#: of +-10 % steps). The plant file's friction is kept, and ``rcatool calibrate`` on a long
-#: healthy log learns it. (:func:`_apply` applies a fitted band when the list holds it.)
-SELF_CAL_FIT = tuple(f for f in DEFAULT_FIT if f not in ("dead_band", "friction_ratio"))
+FAULT_STATES = ("pc_offset_process", "pc_offset_utility")
+#: Fitted, never applied: the dry friction (dead band and Fs / Fc). A band the model does
+#: not know delays the response at every reversal of the command as a sensor lag does,
+#: so a fit without it moves the lag to imitate it (a 0.91 % band fitted as a 1.97 s lag
+#: for a true 1.07 s); fitted with it, the lag is the lag. The band itself is not
+#: trustworthy enough on a baseline of a minute or two to diagnose with (a plant file's
+#: correct 0.5 % band came out at 0.1-0.2 % on 75-s baselines of +-10 % steps): the
+#: plant file's friction is kept, the decision rule replays the healthy bands it does not
+#: know (:func:`rcatool.diagnosis.decision.healthy_band`), and ``rcatool calibrate`` on a
+#: long healthy log learns them.
+BAND_NUISANCE = tuple(f"{f}_{v}" for f in ("dead_band", "friction_ratio")
+                      for v in ("process", "utility"))
 #: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
 #: the window; ten minutes identify what a baseline can).
 SELF_CAL_MAX_S = 600.0
@@ -98,9 +103,6 @@ def _apply(plant: Plant, params: list[dict]) -> Plant:
             valves[name[3:]] = dc.replace(valves[name[3:]], Cv=value)
         elif name.startswith("pc_offset_") and name[10:] in valves:
             valves[name[10:]] = dc.replace(valves[name[10:]], pc_offset=value)
-        elif name.startswith("dead_band_") and name[10:] in valves:
-            v = valves[name[10:]]
-            valves[name[10:]] = dc.replace(v, **valve_friction(v, value))
         else:
             raise ValueError(f"self-calibration cannot apply {name!r}")
     return dc.replace(plant, process=proc, valves=tuple(valves[v.name] for v in plant.valves))
@@ -158,11 +160,12 @@ def calibrate_on_baseline(log, plant: Plant, window: tuple[int, int], enabled: b
     a, b = window
     a = max(a, b - int(round(SELF_CAL_MAX_S / log.dt)))
     try:
-        cal = self_calibrate(log, plant, (a, b), fit=SELF_CAL_FIT)
+        cal = self_calibrate(log, plant, (a, b), fit=DEFAULT_FIT)
     except (ConfigError, InputError, ValueError, np.linalg.LinAlgError) as exc:
         warnings.append(f"self-calibration on the baseline skipped: {exc}")
         return BaselineCalibration(plant)
-    fitted = [p for p in cal.parameters if p.get("status") == "fitted" and p.get("std")]
+    fitted = [p for p in cal.parameters if p.get("status") == "fitted" and p.get("std")
+              and p["name"] not in BAND_NUISANCE]
     far = [p for p in fitted if p["name"] not in FAULT_STATES
            and abs(p["value"] - p["nominal"]) > SELF_CAL_MAX_PRIOR * _prior_sd(p, plant)]
     if far:
