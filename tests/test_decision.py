@@ -364,3 +364,26 @@ def test_a_flow_step_a_healthy_dead_band_explains_is_not_a_fault(seed):
     v_fault = decide(fits, v, 1000, 170.0, 0.005)
     assert v_fault.kind == "confirmed"
     assert healthy_band(fits, v, fits.candidates[ci], 1.0, eta) == ""
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_no_change_hypothesis_is_maximised_over_the_healthy_friction(seed):
+    """A 0.7 % band (Fs = 1.2 Fc) the model does not know, between the points of a coarse
+    grid (the old 0.5, 1, 1.5, 2 %): the search finds it to 0.1 % of travel, and the
+    no-change objective there is within 2 chi-square units of the true friction's (the
+    ratio grid's 1.25 for the true 1.2), where the coarse grid's best at the model's
+    Fs / Fc = 1 is 7-11 units worse (measured)."""
+    from rcatool.diagnosis.decision import best_healthy_band
+    from rcatool.model.friction import coulomb_from_dead_band
+    v, fits = _band_window(seed, 0.7, fault=False)
+    prob = fits.problem
+    fc = coulomb_from_dead_band(v, 0.7)
+    J_true = prob.objective_all_along(dataclasses.replace(v, coulomb_friction=fc,
+                                                          static_friction=1.2 * fc))
+    J, band, ratio = best_healthy_band(prob, v)
+    assert abs(band - 0.7) <= 0.1 and ratio in (1.0, 1.25, 1.5)
+    assert J <= J_true + 2.0
+    coarse = min(prob.objective_all_along(dataclasses.replace(
+        v, coulomb_friction=coulomb_from_dead_band(v, b),
+        static_friction=coulomb_from_dead_band(v, b))) for b in (0.5, 1.0, 1.5, 2.0))
+    assert coarse - J > 5.0

@@ -40,19 +40,21 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from rcatool.diagnosis.detection import CONFIRM_ALPHA, POWER, chi2_ppf, norm_isf
 from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
 from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
-                                    dead_band_percent, with_stiction)
+                                    dead_band_percent, friction_ratio)
 from rcatool.model.plant import ValveParams
 
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
            "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
-           "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach"]
+           "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach",
+           "best_healthy_band", "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
 ALPHA = CONFIRM_ALPHA
@@ -241,10 +243,54 @@ def not_a_change_point(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: 
     return ""
 
 
-#: Healthy dead bands the no-fault explanation is replayed with, as fractions of the way
-#: from the model's band to :func:`healthy_band_reach` (the band is one-dimensional and
-#: the objective ripples in it, so a grid, not a fit).
-HEALTHY_BAND_GRID = (0.25, 0.5, 0.75, 1.0)
+#: The healthy dry friction the no-change hypothesis is replayed with: dead bands from the
+#: model's band to :func:`healthy_band_reach` every HEALTHY_BAND_STEP_PERCENT [% of
+#: travel], each at the Fs / Fc ratios of HEALTHY_RATIO_GRID (a healthy packing's 1-1.5,
+#: :data:`rcatool.model.plant.DATASHEET_SD`'s note). A grid, because the objective is not
+#: smooth in them: a stuck stem's response at a small reversal hinges on whether it
+#: breaks away, so it is sharply curved and has several minima (15.6 chi-square units at
+#: a true 0.7 % band against 24.0 at 0.75 % and 32.8 at 0.5 %), which a local search
+#: from a coarse grid misses.
+HEALTHY_BAND_STEP_PERCENT = 0.05
+HEALTHY_RATIO_GRID = (1.0, 1.25, 1.5)
+#: The best grid point is refined by a bounded scalar search (Brent) between its
+#: neighbours, to this tolerance [% of travel] (the objective's ripple as stick-slip
+#: events shift is about 0.001 units, far below what the refinement gains).
+HEALTHY_BAND_XTOL_PERCENT = 0.005
+
+
+def best_healthy_band(prob: FitProblem, valve: ValveParams) -> tuple[float, float, float]:
+    """(the no-change objective at the best healthy dry friction, its dead band [% of
+    travel], its Fs / Fc): the no-change hypothesis maximised over the valve's unknown
+    healthy friction.
+
+    The friction is the one nuisance of the valve not linear in the data, so it is
+    replayed, not linearised: present all along (``FitProblem.objective_all_along``, each
+    friction from its own start state) on the grid of HEALTHY_BAND_STEP_PERCENT and
+    HEALTHY_RATIO_GRID (with the model's own ratio), the best point then refined in the
+    band between its neighbours. A coarser grid under-maximises the no-change hypothesis
+    and so confirms changes that a band between its points, or a stiffer breakaway,
+    explains."""
+    d_m = dead_band_percent(valve)
+    reach = healthy_band_reach(valve)
+
+    def objective(band: float, ratio: float) -> float:
+        fc = coulomb_from_dead_band(valve, band)
+        return prob.objective_all_along(replace(valve, coulomb_friction=fc,
+                                                static_friction=ratio * fc))
+
+    n = max(2, int(math.ceil(abs(reach - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
+    bands = np.linspace(d_m, reach, n)[1:]
+    ratios = sorted({friction_ratio(valve), *HEALTHY_RATIO_GRID})
+    J, band, ratio = min((objective(float(b), r), float(b), r) for r in ratios for b in bands)
+    step = abs(reach - d_m) / (n - 1)
+    lo, hi = max(min(d_m, reach), band - step), min(max(d_m, reach), band + step)
+    if hi - lo > HEALTHY_BAND_XTOL_PERCENT:
+        res = minimize_scalar(lambda b: objective(b, ratio), bounds=(lo, hi), method="bounded",
+                              options={"xatol": HEALTHY_BAND_XTOL_PERCENT})
+        if res.fun < J:
+            J, band = float(res.fun), float(res.x)
+    return J, band, ratio
 
 
 def healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit, kappa: float,
@@ -256,23 +302,15 @@ def healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit, kappa:
     of them imitates).
 
     The band is the one nuisance of the valve not linear in the data: the no-change
-    hypothesis is replayed with a dead band at each of HEALTHY_BAND_GRID's points up to
-    :func:`healthy_band_reach`, there before the window too (so the stem starts where the
-    moves before the window left it in that band), and when ``fit`` does not beat the
-    best of them by ``eta``, the window is judged again over a longer stretch (more
-    reversals tell a band from a change)."""
+    hypothesis is replayed with the best band up to :func:`healthy_band_reach`
+    (:func:`best_healthy_band`), there before the window too (so the stem starts where the
+    moves before the window left it in that band), and when ``fit`` does not beat it by
+    ``eta``, the window is judged again over a longer stretch (more reversals tell a band
+    from a change)."""
     prob = fits.problem
     if prob is None or not fits.commands_moved or CAUSES[fit.cause].parameter == "Fc":
         return ""
-    d_m = dead_band_percent(valve)
-    reach = healthy_band_reach(valve)
-    J_band, band = math.inf, d_m
-    for f in HEALTHY_BAND_GRID:
-        b = d_m + f * (reach - d_m)
-        J = prob.objective_all_along(with_stiction(
-            valve, coulomb_from_dead_band(valve, b) - valve.coulomb_friction))
-        if J < J_band:
-            J_band, band = J, b
+    J_band, band, _ = best_healthy_band(prob, valve)
     gain = (J_band - fit.J) / kappa
     if gain < eta:
         return (f"a healthy dead band of {band:.2g} % of travel, there all along, explains "
