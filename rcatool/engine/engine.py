@@ -267,21 +267,18 @@ class Engine:
         self-calibrated model sees it: a command move on a plant off its data sheet steps
         the residual of the declared model, so a change that the nuisance constants (hA, Cv,
         lag, inlets, fitted on the whole baseline) explain is no change (the decision
-        rule's principle, docs/decision.md: the no-change hypothesis maximised over the
-        constants, so every value the fit determined counts here, applied or not); a fault
-        inside the baseline still leaves a step the constant constants cannot absorb.
-        Without self-calibration ``cp`` stands.
+        rule's principle, docs/decision.md); a fault inside the baseline still leaves a step
+        the constant constants cannot absorb. Without self-calibration ``cp`` stands.
 
         Returns (change point or None, (calibration, its warnings, ``baseline(...)`` with
         the calibrated plant or None)): the baseline is calibrated once, and when it is
         kept whole that calibration is the record's."""
         warnings: list = []
         trial = calibrate_on_baseline(lb, self.plant, window, self.s.calibrate, False, warnings)
-        if trial.fitted_plant is None:
+        if not trial.applied:
             return cp, (trial, warnings, None)
-        rebuilt = baseline(window[1], trial.fitted_plant)
-        same = trial.applied and trial.fitted_plant is trial.plant
-        return baseline_change_point(rebuilt[2], dt), (trial, warnings, rebuilt if same else None)
+        rebuilt = baseline(window[1], trial.plant)
+        return baseline_change_point(rebuilt[2], dt), (trial, warnings, rebuilt)
 
     def _compression_K(self, own: str, other: str) -> float:
         """Bound [K] of the compression error in a valve's temperature residual: its own

@@ -112,16 +112,12 @@ def _apply(plant: Plant, params: list[dict]) -> Plant:
 class BaselineCalibration:
     """What the baseline calibration did: the ``plant`` to diagnose with, the
     :class:`rcatool.engine.calibrate.Calibration` (None when not run), the names of the
-    parameters ``applied``, whether the fit was ``refused`` (a model misfit), and the
-    ``fitted_plant``: the plant with every value the fit determined, applied or not (the
-    no-change hypothesis maximised over the constants, which the baseline's own
-    change-point check asks; None when nothing was fitted or the fit was refused)."""
+    parameters ``applied``, and whether the fit was ``refused`` (a model misfit)."""
 
     plant: Plant
     cal: object = None
     applied: tuple = ()
     refused: bool = False
-    fitted_plant: Plant | None = None
 
     def nuisance_rows(self) -> tuple[list[dict] | None, str]:
         """The calibrated parameters the decision rule's nuisance prior starts from, and
@@ -181,10 +177,7 @@ def calibrate_on_baseline(log, plant: Plant, window: tuple[int, int], enabled: b
         return BaselineCalibration(plant, cal, (), refused=True)
     used = [p for p in fitted
             if abs(p["value"] - p["nominal"]) > max(SELF_CAL_SIGMA * p["std"], _floor(p, plant))]
-    whole = _apply(plant, fitted) if fitted else None
     if not used:
-        return BaselineCalibration(plant, cal, fitted_plant=whole)
+        return BaselineCalibration(plant, cal)
     warnings.extend(f"calibration: {w}" for w in cal.drift_warnings)
-    applied = _apply(plant, used)
-    return BaselineCalibration(applied, cal, tuple(p["name"] for p in used),
-                               fitted_plant=applied if len(used) == len(fitted) else whole)
+    return BaselineCalibration(_apply(plant, used), cal, tuple(p["name"] for p in used))
