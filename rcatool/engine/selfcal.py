@@ -31,7 +31,7 @@ from rcatool.errors import ConfigError, InputError
 from rcatool.model.plant import Plant
 
 __all__ = ["BaselineCalibration", "calibrate_on_baseline", "SELF_CAL_SIGMA", "FAULT_STATES",
-           "BAND_NUISANCE",
+           "BAND_NUISANCE", "BAND_AT_BOUND_PERCENT",
            "SELF_CAL_MAX_PRIOR", "SELF_CAL_MAX_S"]
 
 #: Applied only when more than this many standard deviations from nominal ...
@@ -61,6 +61,27 @@ FAULT_STATES = ("pc_offset_process", "pc_offset_utility")
 #: long healthy log learns them.
 BAND_NUISANCE = tuple(f"{f}_{v}" for f in ("dead_band", "friction_ratio")
                       for v in ("process", "utility"))
+#: A dead band fitted within this much of its lower bound 0 [% of travel] is held there
+#: and the baseline fitted again without it (the active constraint of a bounded fit: the
+#: others' optimum is then the fit without it, and its one-sided uncertainty is no
+#: Gaussian to widen their posterior with; on a frictionless plant a band fitted at 0
+#: +- 0.2 % had widened the flow gains' uncertainty, and sized a leak ramp 9 % small).
+BAND_AT_BOUND_PERCENT = 1e-3
+
+
+def _baseline_fit(log, plant: Plant, window: tuple[int, int]):
+    """The self-calibration's fit (module doc): :data:`DEFAULT_FIT`, then again without the
+    friction of each valve whose dead band came out at its bound (BAND_AT_BOUND_PERCENT)."""
+    cal = self_calibrate(log, plant, window, fit=DEFAULT_FIT)
+    at_bound = [v.name for v in plant.valves
+                if (p := cal.parameter(f"dead_band_{v.name}")).get("status") == "fitted"
+                and p["value"] <= BAND_AT_BOUND_PERCENT]
+    if not at_bound:
+        return cal
+    fit = [f for f in DEFAULT_FIT if f not in ("dead_band", "friction_ratio")]
+    fit += [f"{f}.{v.name}" for f in ("dead_band", "friction_ratio") for v in plant.valves
+            if v.name not in at_bound]
+    return self_calibrate(log, plant, window, fit=fit)
 #: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
 #: the window; ten minutes identify what a baseline can).
 SELF_CAL_MAX_S = 600.0
@@ -160,7 +181,7 @@ def calibrate_on_baseline(log, plant: Plant, window: tuple[int, int], enabled: b
     a, b = window
     a = max(a, b - int(round(SELF_CAL_MAX_S / log.dt)))
     try:
-        cal = self_calibrate(log, plant, (a, b), fit=DEFAULT_FIT)
+        cal = _baseline_fit(log, plant, (a, b))
     except (ConfigError, InputError, ValueError, np.linalg.LinAlgError) as exc:
         warnings.append(f"self-calibration on the baseline skipped: {exc}")
         return BaselineCalibration(plant)
