@@ -47,7 +47,7 @@ from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
 from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
-                                    dead_band_percent, friction_ratio)
+                                    dead_band_percent, friction_ratio, with_dead_band)
 from rcatool.model.plant import ValveParams
 
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
@@ -275,9 +275,7 @@ def best_healthy_band(prob: FitProblem, valve: ValveParams) -> tuple[float, floa
     reach = healthy_band_reach(valve)
 
     def objective(band: float, ratio: float) -> float:
-        fc = coulomb_from_dead_band(valve, band)
-        return prob.objective_all_along(replace(valve, coulomb_friction=fc,
-                                                static_friction=ratio * fc))
+        return prob.objective_all_along(with_dead_band(valve, band, ratio))
 
     n = max(2, int(math.ceil(abs(reach - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
     bands = np.linspace(d_m, reach, n)[1:]

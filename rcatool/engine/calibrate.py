@@ -118,7 +118,8 @@ import numpy as np
 from rcatool.engine.inlet_wander import InletWander
 from rcatool.errors import ConfigError, InputError
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
-                                    dead_band_percent, friction_ratio, with_stiction)
+                                    dead_band_percent, friction_ratio, with_dead_band,
+                                    with_stiction)
 from rcatool.model.plant import DATASHEET_SD, Plant, default_plant, load_plant, plant_to_toml
 from rcatool.signal.noise import robust_spread
 
@@ -629,10 +630,11 @@ def valve_friction(valve, dead_band_pct: float, ratio: float | None = None) -> d
     at least 1: static friction is never below Coulomb friction, model notes §7); with
     ``ratio`` None, Fs as a stiction change of Fc leaves it
     (:func:`rcatool.model.friction.with_stiction`)."""
-    fc = coulomb_from_dead_band(valve, max(float(dead_band_pct), 0.0))
+    band = max(float(dead_band_pct), 0.0)
     if ratio is not None:
-        return {"coulomb_friction": float(fc), "static_friction": float(fc * max(ratio, 1.0))}
-    w = with_stiction(valve, fc - valve.coulomb_friction)
+        w = with_dead_band(valve, band, ratio)
+    else:
+        w = with_stiction(valve, coulomb_from_dead_band(valve, band) - valve.coulomb_friction)
     return {"coulomb_friction": w.coulomb_friction, "static_friction": w.static_friction}
 
 

@@ -59,14 +59,18 @@ FAULT_STATES = ("pc_offset_process", "pc_offset_utility")
 #: plant file's friction is kept, the decision rule replays the healthy bands it does not
 #: know (:func:`rcatool.diagnosis.decision.healthy_band`), and ``rcatool calibrate`` on a
 #: long healthy log learns them.
-BAND_NUISANCE = tuple(f"{f}_{v}" for f in ("dead_band", "friction_ratio")
-                      for v in ("process", "utility"))
+FRICTION_FIT = ("dead_band", "friction_ratio")
+BAND_NUISANCE = tuple(f"{f}_{v}" for f in FRICTION_FIT for v in ("process", "utility"))
 #: A dead band fitted within this much of its lower bound 0 [% of travel] is held there
 #: and the baseline fitted again without it (the active constraint of a bounded fit: the
 #: others' optimum is then the fit without it, and its one-sided uncertainty is no
 #: Gaussian to widen their posterior with; on a frictionless plant a band fitted at 0
 #: +- 0.2 % had widened the flow gains' uncertainty, and sized a leak ramp 9 % small).
 BAND_AT_BOUND_PERCENT = 1e-3
+
+#: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
+#: the window; ten minutes identify what a baseline can).
+SELF_CAL_MAX_S = 600.0
 
 
 def _baseline_fit(log, plant: Plant, window: tuple[int, int]):
@@ -78,13 +82,10 @@ def _baseline_fit(log, plant: Plant, window: tuple[int, int]):
                 and p["value"] <= BAND_AT_BOUND_PERCENT]
     if not at_bound:
         return cal
-    fit = [f for f in DEFAULT_FIT if f not in ("dead_band", "friction_ratio")]
-    fit += [f"{f}.{v.name}" for f in ("dead_band", "friction_ratio") for v in plant.valves
+    fit = [f for f in DEFAULT_FIT if f not in FRICTION_FIT]
+    fit += [f"{f}.{v.name}" for f in FRICTION_FIT for v in plant.valves
             if v.name not in at_bound]
     return self_calibrate(log, plant, window, fit=fit)
-#: Longest stretch of the baseline the self-calibration fits [s] (its cost grows with
-#: the window; ten minutes identify what a baseline can).
-SELF_CAL_MAX_S = 600.0
 
 
 def _scale(p: dict, plant: Plant) -> float:

@@ -59,7 +59,7 @@ from rcatool.model.plant import ValveParams
 
 __all__ = [
     "V_EPS_REL", "velocity_window", "dead_band_percent", "coulomb_from_dead_band",
-    "stick_slip_jump_percent", "faulty_friction", "friction_ratio", "karnopp_substep",
+    "stick_slip_jump_percent", "faulty_friction", "friction_ratio", "with_dead_band", "karnopp_substep",
     "friction_travel", "simulate_valve_friction", "has_dry_friction", "friction_args",
     "initially_stuck", "DEAD_BAND_HEALTHY_PERCENT", "with_stiction",
 ]
@@ -130,6 +130,15 @@ def friction_ratio(valve: ValveParams) -> float:
     """Fs / Fc of the healthy valve, the ratio a stiction fault keeps [-]; 1 when Fc = 0."""
     Fc = valve.coulomb_friction
     return valve.static_friction / Fc if Fc > 0.0 else 1.0
+
+
+def with_dead_band(valve: ValveParams, percent: float, ratio: float) -> ValveParams:
+    """The valve with a dead band of ``percent`` [% of travel] and ``Fs = ratio Fc``: Fc from
+    :func:`coulomb_from_dead_band`, the ratio at least 1 (static friction is never below
+    Coulomb friction, model notes §7); the rest unchanged."""
+    fc = coulomb_from_dead_band(valve, percent)
+    return dataclasses.replace(valve, coulomb_friction=float(fc),
+                               static_friction=float(fc * max(ratio, 1.0)))
 
 
 def with_stiction(valve: ValveParams, dFc: float) -> ValveParams:
