@@ -387,3 +387,32 @@ def test_the_no_change_hypothesis_is_maximised_over_the_healthy_friction(seed):
         v, coulomb_friction=coulomb_from_dead_band(v, b),
         static_friction=coulomb_from_dead_band(v, b))) for b in (0.5, 1.0, 1.5, 2.0))
     assert coarse - J > 5.0
+
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_leak_on_a_valve_with_dry_friction_is_named_and_sized(seed):
+    """A -20 kPa pneumatic leak on a utility valve with dry friction the plant file declares
+    (Fc = 116 N, Fs = 1.2 Fc, the friction month plant's), +-10 % steps every 20 s: the
+    objective has a kink at no change there (a stuck stem answers an offset of either
+    sign), and the fits, which took their first slope from above only, named a pressure
+    drop on seeds 0 and 1 and a spring on seed 2 (measured; the leak, sized -15.4 kPa on
+    seed 0, in the candidate set on seed 1 only). Fitted from both sides of no change,
+    the leak is named and sized within 10 %."""
+    from rcatool import diagnose
+    from rcatool.model.simulate import FaultSpec, Scenario, simulate
+    base = default_plant()
+    v = dataclasses.replace(base.valve("utility"), coulomb_friction=116.0,
+                            static_friction=139.2)
+    plant = dataclasses.replace(base, valves=(base.valves[0], v))
+    sim = simulate(Scenario(name="leak", duration=1800.0, noise=0.02, excitation="steps",
+                            excitation_amp=0.1, excitation_period=20.0, seed=seed,
+                            faults=(FaultSpec("utility", "pneumatic_leak", 600.0, -20e3),)),
+                   plant)
+    d = diagnose(sim.log, plant, calibrate=False)
+    u = d.valve("utility")
+    assert u.status == "faulty" and u.root_cause.cause == "pneumatic_leak", u.root_cause
+    assert abs(u.root_cause.estimated_change + 20e3) <= 2e3
+    assert d.valve("process").status == "healthy"
+

@@ -345,6 +345,9 @@ class FitProblem:
         self.a, self.b = a, b
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
         self.bounds = change_bounds(valve)
+        #: the objective's first-order model is taken from both sides of no change (see
+        #: :meth:`_side_slopes`): a valve with dry friction has a kink there
+        self.two_sided = has_dry_friction(valve)
         #: finite-difference step of each cause's signature [SI unit of its parameter]
         self.steps = {cid: sensitivity_step(valve, cid, self.bounds[cid][2])
                       for cid in CAUSE_IDS}
@@ -455,10 +458,14 @@ class FitProblem:
         lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
         h = self.steps[CAUSE_IDS[ci]]
         d = 0.0 if start is None else float(np.clip(start, lo, hi))
-        w = self._whitened(ci, d, onset, ramp_n, stop)
+        if d == 0.0 and self.two_sided:
+            # from no change, start on the side whose first-order model promises more
+            d, w, Jv = self._best_side(ci, onset, ramp_n, stop)
+        else:
+            w = self._whitened(ci, d, onset, ramp_n, stop)
+            hd = h if d + h <= hi else -h
+            Jv = self._whitened(ci, d + hd, onset, ramp_n, stop).minus(w, 1.0 / hd)
         ssr = w.dot(w)
-        hd = h if d + h <= hi else -h
-        Jv = self._whitened(ci, d + hd, onset, ramp_n, stop).minus(w, 1.0 / hd)
         jj = Jv.dot(Jv)
         for _ in range(GN_MAX_ITER):
             if jj <= 0:
@@ -498,14 +505,60 @@ class FitProblem:
         onsets, is what the first order keeps.
         """
         w0 = self._whitened(0, 0.0, 0, 0.0)
-        h = self.steps[CAUSE_IDS[ci]]
-        g = self._whitened(ci, h, onset, ramp_n).minus(w0, 1.0 / h)
-        gg = g.dot(g)
         J0 = w0.dot(w0)
-        if gg <= 0:
-            return J0, 0.0
-        gw = g.dot(w0)
-        return J0 - gw * gw / gg, -gw / gg
+        best = (J0, 0.0)
+        for _, g in self._side_slopes(ci, onset, ramp_n, None, w0):
+            gg = g.dot(g)
+            if gg <= 0:
+                continue
+            gw = g.dot(w0)
+            cand = (J0 - gw * gw / gg, -gw / gg)
+            if cand[0] < best[0]:
+                best = cand
+        return best
+
+    def _side_slopes(self, ci: int, onset: int, ramp_n: float, stop, w0):
+        """``[(side, g)]``: the secant slopes ``g = (w(side h) - w(0)) / (side h)`` of the
+        transformed residual from no change, ``side`` = +1 and, when :attr:`two_sided`,
+        -1 (within the cause's bounds; ``h`` its finite-difference step).
+
+        Why two: a stuck stem (dry friction) answers a change of either sign from the
+        position its band left it at, so the objective has a kink at no change (measured:
+        a -20 kPa leak of a utility valve with Fc = 116 N, Fs = 139 N: J falls by 36
+        going 2 kPa down and by 16 going 2 kPa up, so the slope from above pointed the fit
+        to +8.3 kPa). A slope from one side then points the fit, and the onset screening,
+        to the wrong sign. Each side's slope is valid on its own side only.
+        """
+        lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
+        h = self.steps[CAUSE_IDS[ci]]
+        if not self.two_sided:
+            return [(1.0, self._whitened(ci, h, onset, ramp_n, stop).minus(w0, 1.0 / h))]
+        out = []
+        for side in (1.0, -1.0):
+            d = side * h
+            if lo <= d <= hi:
+                out.append((side, self._whitened(ci, d, onset, ramp_n, stop).minus(w0, 1.0 / d)))
+        return out
+
+    def _best_side(self, ci: int, onset: int, ramp_n: float, stop):
+        """(Delta, w(Delta), Jacobian) to start a fit from no change: the step of the side
+        whose first-order model lowers J most, and that side's slope (:meth:`_side_slopes`);
+        no change itself (with the first side's slope) when neither lowers it."""
+        w0 = self._whitened(ci, 0.0, onset, ramp_n, stop)
+        h = self.steps[CAUSE_IDS[ci]]
+        best, gain = None, 0.0
+        sides = self._side_slopes(ci, onset, ramp_n, stop, w0)
+        for side, g in sides:
+            gg = g.dot(g)
+            if gg <= 0:
+                continue
+            gw = g.dot(w0)
+            if -gw / gg * side > 0 and gw * gw / gg > gain:
+                best, gain = (side, g), gw * gw / gg
+        if best is None:
+            return 0.0, w0, sides[0][1] if sides else w0.minus(w0, 1.0)
+        side, g = best
+        return side * h, self._whitened(ci, side * h, onset, ramp_n, stop), g
 
     def correlation_factor(self, fit: "CandidateFit", block_n: int) -> float:
         """How much the residual's correlation inflates the variance of ``fit.delta`` [-].
