@@ -497,9 +497,12 @@ class FitProblem:
         return d, ssr, int(w.ok.sum()), jj
 
 
-    def linear_fit(self, ci: int, onset: int, ramp_n: float) -> tuple[float, float]:
+    def linear_fit(self, ci: int, onset: int, ramp_n: float,
+                   side: float | None = None) -> tuple[float, float]:
         """(J, Delta) of the best change of cause ``ci`` at a fixed onset, to first order in
-        Delta: ``J0 - (g'w0)^2 / g'g`` with ``g = dw/dDelta`` at Delta = 0 (one replay).
+        Delta: ``J0 - (g'w0)^2 / g'g`` with ``g = dw/dDelta`` at Delta = 0 (one replay per
+        side of no change, :meth:`_side_slopes`; ``side`` = +1 or -1: that side only, for
+        a screening that knows the change's sign).
 
         Screens onsets cheaply: the shape of a change's signature, which ranks the
         onsets, is what the first order keeps.
@@ -507,7 +510,7 @@ class FitProblem:
         w0 = self._whitened(0, 0.0, 0, 0.0)
         J0 = w0.dot(w0)
         best = (J0, 0.0)
-        for _, g in self._side_slopes(ci, onset, ramp_n, None, w0):
+        for _, g in self._side_slopes(ci, onset, ramp_n, None, w0, side):
             gg = g.dot(g)
             if gg <= 0:
                 continue
@@ -517,10 +520,11 @@ class FitProblem:
                 best = cand
         return best
 
-    def _side_slopes(self, ci: int, onset: int, ramp_n: float, stop, w0):
+    def _side_slopes(self, ci: int, onset: int, ramp_n: float, stop, w0, only=None):
         """``[(side, g)]``: the secant slopes ``g = (w(side h) - w(0)) / (side h)`` of the
         transformed residual from no change, ``side`` = +1 and, when :attr:`two_sided`,
-        -1 (within the cause's bounds; ``h`` its finite-difference step).
+        -1 (within the cause's bounds; ``h`` its finite-difference step); ``only``: that
+        side alone.
 
         Why two: a stuck stem (dry friction) answers a change of either sign from the
         position its band left it at, so the objective has a kink at no change (measured:
@@ -534,7 +538,7 @@ class FitProblem:
         if not self.two_sided:
             return [(1.0, self._whitened(ci, h, onset, ramp_n, stop).minus(w0, 1.0 / h))]
         out = []
-        for side in (1.0, -1.0):
+        for side in (1.0, -1.0) if only is None else (only,):
             d = side * h
             if lo <= d <= hi:
                 out.append((side, self._whitened(ci, d, onset, ramp_n, stop).minus(w0, 1.0 / d)))
@@ -612,9 +616,9 @@ def _refine_onset(prob: FitProblem, ci: int, lo: int, hi: int, ramp_n: float,
     """
     lin: dict[int, tuple] = {}
 
-    def screen(k):
+    def screen(k, side=None):
         if k not in lin:
-            lin[k] = prob.linear_fit(ci, k, ramp_n)
+            lin[k] = prob.linear_fit(ci, k, ramp_n, side)
         return lin[k][0]
 
     step0 = max(1, (hi - lo) // 24)
@@ -628,15 +632,18 @@ def _refine_onset(prob: FitProblem, ci: int, lo: int, hi: int, ramp_n: float,
     starts = sorted(lin, key=lambda k: lin[k][0])[:REFINE_STARTS]
     ends = []
     for k in starts:
+        # onsets next to a screened one keep its change's sign (one side replayed where the
+        # objective has a kink, FitProblem.two_sided; the grids above try both)
+        side = _sign(lin[k][1]) if prob.two_sided else None
         step = step0
         while step > 1:
             step = max(1, step // 4)
             for kk in _onset_grid(max(lo, k - 4 * step), min(hi, k + 4 * step), step):
-                screen(kk)
+                screen(kk, side)
             k = min((kk for kk in lin if abs(kk - k) <= 4 * step), key=lambda kk: lin[kk][0])
         for kk in (k - 1, k + 1):
             if lo <= kk <= hi:
-                screen(kk)
+                screen(kk, side)
         ends.append(min((kk for kk in lin if abs(kk - k) <= 1), key=lambda kk: lin[kk][0]))
     full: dict[int, tuple] = {}
 
@@ -655,6 +662,11 @@ def _refine_onset(prob: FitProblem, ci: int, lo: int, hi: int, ramp_n: float,
         best = nxt
 
 
+def _sign(delta: float) -> float | None:
+    """The side of no change a screened change lies on (None: none found)."""
+    return None if delta == 0.0 else math.copysign(1.0, delta)
+
+
 def _polish_ramp(prob: FitProblem, ci: int, fit, lo: int, hi: int, dt: float,
                  max_ramp_s: float):
     """Local search of onset and ramp length around a grid fit (pattern search, screened
@@ -666,7 +678,8 @@ def _polish_ramp(prob: FitProblem, ci: int, fit, lo: int, hi: int, dt: float,
     the ramp length moves by factors starting at 1.25 and shrinking to 1.02.
     """
     d, k, rn, s, cnt, jj = fit
-    cur = prob.linear_fit(ci, k, rn)[0]
+    side = _sign(d) if prob.two_sided else None     # the fitted ramp's sign, kept nearby
+    cur = prob.linear_fit(ci, k, rn, side)[0]
     step = max(1, int(rn // 8))
     fac = 1.25
     while True:
@@ -675,7 +688,7 @@ def _polish_ramp(prob: FitProblem, ci: int, fit, lo: int, hi: int, dt: float,
                        (k - step, rn + step), (k + step, rn - step)):
             if not (lo <= kk <= hi) or not (MIN_RAMP_S / dt <= rr <= max_ramp_s / dt):
                 continue
-            ss = prob.linear_fit(ci, kk, rr)[0]
+            ss = prob.linear_fit(ci, kk, rr, side)[0]
             if ss < cur:
                 k, rn, cur = kk, rr, ss
                 improved = True
