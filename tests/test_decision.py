@@ -389,7 +389,6 @@ def test_the_no_change_hypothesis_is_maximised_over_the_healthy_friction(seed):
     assert coarse - J > 5.0
 
 
-
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_leak_on_a_valve_with_dry_friction_is_named_and_sized(seed):
@@ -415,4 +414,3 @@ def test_a_leak_on_a_valve_with_dry_friction_is_named_and_sized(seed):
     assert u.status == "faulty" and u.root_cause.cause == "pneumatic_leak", u.root_cause
     assert abs(u.root_cause.estimated_change + 20e3) <= 2e3
     assert d.valve("process").status == "healthy"
-

@@ -510,19 +510,16 @@ class FitProblem:
         w0 = self._whitened(0, 0.0, 0, 0.0)
         J0 = w0.dot(w0)
         best = (J0, 0.0)
-        for _, g in self._side_slopes(ci, onset, ramp_n, None, w0, side):
-            gg = g.dot(g)
-            if gg <= 0:
-                continue
-            gw = g.dot(w0)
-            cand = (J0 - gw * gw / gg, -gw / gg)
-            if cand[0] < best[0]:
-                best = cand
+        for _, _, g in self._side_slopes(ci, onset, ramp_n, None, w0, side):
+            gain, delta = _first_order(g, w0)
+            if J0 - gain < best[0]:
+                best = (J0 - gain, delta)
         return best
 
     def _side_slopes(self, ci: int, onset: int, ramp_n: float, stop, w0, only=None):
-        """``[(side, g)]``: the secant slopes ``g = (w(side h) - w(0)) / (side h)`` of the
-        transformed residual from no change, ``side`` = +1 and, when :attr:`two_sided`,
+        """``[(side, w(side h), g)]``: the transformed residual a step ``side h`` from no
+        change and its secant slope ``g = (w(side h) - w(0)) / (side h)``, ``side`` = +1
+        and, when :attr:`two_sided`,
         -1 (within the cause's bounds; ``h`` its finite-difference step); ``only``: that
         side alone.
 
@@ -535,13 +532,14 @@ class FitProblem:
         """
         lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
         h = self.steps[CAUSE_IDS[ci]]
-        if not self.two_sided:
-            return [(1.0, self._whitened(ci, h, onset, ramp_n, stop).minus(w0, 1.0 / h))]
+        if self.two_sided:
+            sides = [x for x in ((1.0, -1.0) if only is None else (only,)) if lo <= x * h <= hi]
+        else:
+            sides = [1.0]
         out = []
-        for side in (1.0, -1.0) if only is None else (only,):
-            d = side * h
-            if lo <= d <= hi:
-                out.append((side, self._whitened(ci, d, onset, ramp_n, stop).minus(w0, 1.0 / d)))
+        for side in sides:
+            w = self._whitened(ci, side * h, onset, ramp_n, stop)
+            out.append((side, w, w.minus(w0, 1.0 / (side * h))))
         return out
 
     def _best_side(self, ci: int, onset: int, ramp_n: float, stop):
@@ -550,19 +548,16 @@ class FitProblem:
         no change itself (with the first side's slope) when neither lowers it."""
         w0 = self._whitened(ci, 0.0, onset, ramp_n, stop)
         h = self.steps[CAUSE_IDS[ci]]
-        best, gain = None, 0.0
+        best, most = None, 0.0
         sides = self._side_slopes(ci, onset, ramp_n, stop, w0)
-        for side, g in sides:
-            gg = g.dot(g)
-            if gg <= 0:
-                continue
-            gw = g.dot(w0)
-            if -gw / gg * side > 0 and gw * gw / gg > gain:
-                best, gain = (side, g), gw * gw / gg
+        for side, w, g in sides:
+            gain, delta = _first_order(g, w0)
+            if delta * side > 0 and gain > most:
+                best, most = (side, w, g), gain
         if best is None:
-            return 0.0, w0, sides[0][1] if sides else w0.minus(w0, 1.0)
-        side, g = best
-        return side * h, self._whitened(ci, side * h, onset, ramp_n, stop), g
+            return 0.0, w0, sides[0][2] if sides else w0.minus(w0, 1.0)
+        side, w, g = best
+        return side * h, w, g
 
     def correlation_factor(self, fit: "CandidateFit", block_n: int) -> float:
         """How much the residual's correlation inflates the variance of ``fit.delta`` [-].
@@ -590,6 +585,16 @@ class FitProblem:
             return 1.0
         g = (Jv[: nb * block_n] * w[: nb * block_n]).reshape(nb, block_n).sum(axis=1)
         return max(1.0, float(g @ g) / jj * nb / (nb - 1))
+
+
+def _first_order(g: "_Whitened", w0: "_Whitened") -> tuple[float, float]:
+    """(decrease of J, Delta) of the best change along the slope ``g`` from the residual
+    ``w0``: ``(g'w0)^2 / g'g`` at ``Delta = -g'w0 / g'g``; (0, 0) for a zero slope."""
+    gg = g.dot(g)
+    if gg <= 0:
+        return 0.0, 0.0
+    gw = g.dot(w0)
+    return gw * gw / gg, -gw / gg
 
 
 def _onset_grid(lo: int, hi: int, step: int) -> list[int]:
