@@ -122,6 +122,13 @@ def write_export(sim, hist: Historian, path: str | Path, plant=None) -> list[Pat
     return write_simulation(dataclasses.replace(sim, log=frame, meta=meta), path)
 
 
+#: Period of the open-loop step tests [s]. Not a divisor of any export period: a plant's
+#: moves keep no time with the historian's export grid, and with the simulator's default
+#: 20 s (first steps at 5 and 15 s) every move of a 1-s or 5-s export fell on a grid time,
+#: where a held command is exact by construction and no real export is.
+OPEN_LOOP_PERIOD_S = 20.37
+
+
 def historian_case(seed: int, duration: float, *, closed_loop: bool, noise: float = 0.02,
                    fault: tuple[str, str] | None = None, draw_fault=None,
                    calibrate_first: bool = False, plant_seed: int | None = None):
@@ -133,7 +140,7 @@ def historian_case(seed: int, duration: float, *, closed_loop: bool, noise: floa
             "lag": (0.3, 1.5), "calibrate_first": calibrate_first}
     plant = real_family.true_plant(opts["real"], opts["char"], opts["lag"])
     extra = real_family.loop_fields(rng, plant, duration) if closed_loop else \
-        {"excitation": "steps"}
+        {"excitation": "steps", "excitation_period": OPEN_LOOP_PERIOD_S}
     faults = ()
     if fault is not None:
         cause, valve = fault

@@ -132,6 +132,17 @@ drift_option = click.option(
          "then judged beyond such a drift), 'level' only offsets (ramps stay visible; a "
          "wander alarms); 'auto' = level when the log has both Tpi and Tui, else inlet.")
 
+#: How the logged commands behave between samples (rcatool.model.replay.command_ramps).
+timing_option = click.option(
+    "--command-timing", type=click.Choice(["auto", "held", "ramp"]), default="auto",
+    show_default=True,
+    help="The logged commands between samples: 'held' (the log is recorded on the "
+         "controller's clock: a command changes at its sample), 'ramp' (each sample is the "
+         "command after a change at an unknown time in the period before it, as in a "
+         "historian export: the replays take the straight line between samples, its "
+         "expected path); 'auto' = ramp when the sample period exceeds 0.5 s. Calibrate and "
+         "diagnose a plant with the same choice.")
+
 
 @cli.command()
 @click.option("--scenario", type=click.Choice(["healthy", "case-a", "case-b", "custom"]),
@@ -321,10 +332,11 @@ def _mapping(maps) -> dict[str, str]:
                    "--plant carries a stored calibration (`rcatool calibrate` on a longer "
                    "healthy log is more accurate).")
 @drift_option
+@timing_option
 @handle_errors
 def diagnose(logs, plant_path, maps, tz, time_format, stream, concat, chunk_rows, quiet, as_json,
              baseline_until, false_alarm_rate, fail_on_fault, output_dir, formats,
-             self_calibrate, drift_model):
+             self_calibrate, drift_model, command_timing):
     """Diagnose both valves of one log: which valve, why, since when, how badly.
 
     LOG is a .csv, .csv.gz or .parquet file with the columns time, Tp, Tu, pc1,
@@ -347,7 +359,7 @@ def diagnose(logs, plant_path, maps, tz, time_format, stream, concat, chunk_rows
     if formats and output_dir is None:
         raise click.BadParameter("needs --output DIR", param_hint="--format")
     settings = DiagnoseSettings(baseline_until_s=baseline_until, calibrate=self_calibrate,
-                                drift_model=drift_model)
+                                drift_model=drift_model, command_timing=command_timing)
     if false_alarm_rate is not None:
         if not false_alarm_rate > 0:
             raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")
@@ -490,9 +502,11 @@ def _run_stream(paths, plant, settings, mapping, tz, time_format, chunk_rows, qu
                    "diagnosis is the same as without it.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar and no final line.")
 @drift_option
+@timing_option
 @handle_errors
 def batch(inputs, output, plant_path, maps, tz, time_format, formats, window, overlap, baseline_until,
-          false_alarm_rate, jobs, executor, scheduler, resume, stream, quiet, drift_model):
+          false_alarm_rate, jobs, executor, scheduler, resume, stream, quiet, drift_model,
+          command_timing):
     """Diagnose many logs, in parallel, into one output directory.
 
     INPUT is a log file, a glob, a directory (searched recursively for *.parquet,
@@ -521,7 +535,7 @@ def batch(inputs, output, plant_path, maps, tz, time_format, formats, window, ov
     if overlap_s is not None and window_s is None:
         raise click.BadParameter("needs --window", param_hint="--overlap")
     settings = DiagnoseSettings(baseline_until_s=None if window_s else baseline_until,
-                                drift_model=drift_model)
+                                drift_model=drift_model, command_timing=command_timing)
     if false_alarm_rate is not None:
         if not false_alarm_rate > 0:
             raise click.BadParameter("must be > 0", param_hint="--false-alarm-rate")
@@ -567,8 +581,9 @@ def _window(text: str) -> tuple[float, float]:
                    "default: the whole of each log).")
 @plant_option
 @log_options
+@timing_option
 @handle_errors
-def calibrate(logs, output, windows, plant_path, maps, tz, time_format):
+def calibrate(logs, output, windows, plant_path, maps, tz, time_format, command_timing):
     """Fit the plant to logs you declare healthy, so its own model raises no false alarms.
 
     Fits what the data identify (heat-transfer coefficient, each valve's flow
@@ -583,7 +598,7 @@ def calibrate(logs, output, windows, plant_path, maps, tz, time_format):
     sources = [load_log(p, plant_cfg, mapping=mapping, tz=tz, time_format=time_format)
                for p in logs]
     wins = [_window(w) for w in windows] or None
-    cal = run(sources, plant_cfg, windows=wins)
+    cal = run(sources, plant_cfg, windows=wins, command_timing=command_timing)
     cal.write(output)
     click.echo(cal.summary_text())
     click.echo(f"wrote {output}", err=True)

@@ -249,7 +249,7 @@ def file_calibration(tmp_path_factory):
 
 def test_windows_exclude_a_fault(file_calibration):
     cal, _, true, sim, _ = file_calibration
-    assert cal.windows == [{"source": 0, "start_s": 0.0, "stop_s": 440.0}]
+    assert cal.windows == [{"source": 0, "start_s": 0.0, "stop_s": 440.0, "commands": "held"}]
     truth = _truth(true, sim)
     for name in RELATIVE:
         p = cal.parameter(name)
@@ -271,7 +271,7 @@ def test_toml_round_trip_and_provenance(file_calibration):
     assert table["schema"] == "rcatool.calibration/1"
     assert table["sources"][0]["path"].endswith("healthy_then_fault.csv")
     assert table["sources"][0]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
-    assert table["windows"] == [{"source": 0, "start_s": 0.0, "stop_s": 440.0}]
+    assert table["windows"] == [{"source": 0, "start_s": 0.0, "stop_s": 440.0, "commands": "held"}]
     stamp = datetime.fromisoformat(table["date"])
     assert stamp.utcoffset().total_seconds() == 0
     from rcatool.version import __version__
@@ -331,7 +331,7 @@ def test_self_calibrate_on_a_baseline_window():
     true, _, sim = _sim(11, excitation="steps", noise=0.03, resolution=0.01, duration=300.0)
     log = load_log(sim.log, NOM)
     cal = self_calibrate(log, NOM, (0, 750))
-    assert cal.windows == [{"source": 0, "start_s": 0.0, "stop_s": 74.9}]
+    assert cal.windows == [{"source": 0, "start_s": 0.0, "stop_s": 74.9, "commands": "held"}]
     assert cal.plant.calibration["method"].startswith("self-calibration")
     assert cal.plant.calibration["sources"][0]["path"] == "<in-memory data>"
     assert len(cal.plant.calibration["sources"][0]["data_sha256"]) == 64

@@ -247,7 +247,7 @@ def test_coupled_replay_of_calibration_is_the_simulator(char, dead_band):
                                                     for v in plant.valves)])
     T0 = np.array([tr.Tp_true[0], tr.Tu_true[0], tr.Tp_true[0], tr.Tu_true[0]])
     out = replay_plant(vpar, DT, NSUB, np.ascontiguousarray(sim.log[["pc1", "pc2"]].to_numpy()),
-                       np.tile([proc.Tpi, proc.Tui], (len(tr), 1)), x0, T0, proc.Vp, proc.Vu,
+                       False, np.tile([proc.Tpi, proc.Tui], (len(tr), 1)), x0, T0, proc.Vp, proc.Vu,
                        proc.a, proc.b, 0.0)
     assert_allclose(out[:, 0], tr.Tp_sensor, atol=1e-10, rtol=0)
     assert_allclose(out[:, 1], tr.Tu_sensor, atol=1e-10, rtol=0)

@@ -66,9 +66,11 @@ def default_baseline_s(duration_s: float | None, dt: float | None = None) -> flo
 
 
 def baseline_residuals(log, plant: Plant, front: SmoothedFront, start: int, replay_step_s: float,
-                       ) -> dict:
+                       ramp: bool = False) -> dict:
     """Output-error residual [K] of each fluid over samples [start, len(log)) of the
-    baseline ``log``, with ``plant``'s model: {"Tp"/"Tu": (first sample, residual)}.
+    baseline ``log``, with ``plant``'s model: {"Tp"/"Tu": (first sample, residual)};
+    ``ramp``: the commands go in a straight line between samples
+    (:func:`rcatool.model.replay.command_ramps`).
 
     The detection observer runs from the first sample (its state at ``start``
     starts the replay); the replay's first REPLAY_SKIP_S are dropped.
@@ -88,7 +90,7 @@ def baseline_residuals(log, plant: Plant, front: SmoothedFront, start: int, repl
         To = other_input(log.signals[other], arr[other + "m"], arr["d" + other + "m"],
                          plant.process.sensor_tau)   # (the smoothed rate of the whole baseline)
         ctx = stretch_context(j, log.signals[own], To, T_in, est[own], plant.process, log.dt,
-                              replay_step_s)
+                              replay_step_s, ramp)
         F = arr["Fp_c" if j == 0 else "Fu_c"]
         pc = log.signals[valve.command_column] + valve.pc_offset   # the acting command
         _, X, _ = run_detection_observer(design_observer(valve, log.dt), pc, F,

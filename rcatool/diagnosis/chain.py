@@ -101,11 +101,14 @@ class ValveChain:
         start-up transient would seed them with a slope that is not there).
     drift_window_s : float
         Memory of the drift trackers [s].
+    ramp : bool
+        The replays' commands go in a straight line between samples
+        (:func:`rcatool.model.replay.command_ramps`).
     """
 
     def __init__(self, j: int, valve: ValveParams, process: ProcessParams, dt: float,
                  estimator: dict, kernel_step_s: float, speedup: float, drift: DriftModes,
-                 warm_n: int, drift_window_s: float):
+                 warm_n: int, drift_window_s: float, ramp: bool = False):
         self.j = j
         self.nominal = valve
         self.name = valve.name
@@ -118,6 +121,7 @@ class ValveChain:
         self.warm_n = warm_n
         self.est = estimator
         self.nsub = substeps(dt, kernel_step_s)
+        self.ramp = ramp
         self.block_n = max(1, int(round(1.0 / dt)))
         self.nb = max(1, int(round(drift_window_s / (self.block_n * dt))))
         self.tau_s = tracker_tau(drift_window_s, dt)
@@ -173,6 +177,7 @@ class ValveChain:
         P[K.P_V] = proc.Vp if self.j == 0 else proc.Vu
         P[K.P_AHX] = proc.a if self.j == 0 else proc.b
         P[K.P_TAU], P[K.P_DT], P[K.P_NSUB] = proc.sensor_tau, self.dt, self.nsub
+        P[K.P_RAMP] = 1.0 if self.ramp else 0.0
 
     def _set_filter(self) -> None:
         e = self.est

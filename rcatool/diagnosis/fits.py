@@ -79,7 +79,7 @@ PREROLL_MAX_S = 1800.0
 
 
 def window_start_state(valve: ValveParams, pc: np.ndarray, X: np.ndarray, dt: float,
-                       nsub: int) -> tuple:
+                       nsub: int, ramp: bool = False) -> tuple:
     """The valve state a fit window replays from, at the last of the rows given.
 
     ``X`` (n, 2) is the detection observer's state over the rows [lo, a] (travel [model
@@ -97,6 +97,8 @@ def window_start_state(valve: ValveParams, pc: np.ndarray, X: np.ndarray, dt: fl
     by more than the ``2 Fs / Aa`` a stuck stem can hold (between the two the stem must
     have moved), or the first row given when there is none: a band's position is set by
     the last moves, minutes before the window when they come from an operator.
+    The commands hold over each period, or with ``ramp`` go in a straight line between
+    samples, as the fit's replay takes them.
     Returns ``(X, X', stuck)`` (a single row: the observer's state with
     :func:`initially_stuck`).
     """
@@ -110,8 +112,9 @@ def window_start_state(valve: ValveParams, pc: np.ndarray, X: np.ndarray, dt: fl
     lo = max(0, int(moved[-1]) - int(round(PREROLL_S / dt))) if moved.size else 0
     state = np.array([float(X[lo, 0]), float(X[lo, 1]),
                       1.0 if initially_stuck(valve, X[lo, 1]) else 0.0])
-    friction_travel(np.ascontiguousarray(pc[lo:-1], dtype=float), float(dt), int(nsub),
-                    valve.m, valve.mu, valve.k, valve.Aa, Fc, Fs, v_eps, state)
+    friction_travel(np.ascontiguousarray(pc[lo:] if ramp else pc[lo:-1], dtype=float),
+                    float(dt), int(nsub), valve.m, valve.mu, valve.k, valve.Aa, Fc, Fs, v_eps,
+                    state, bool(ramp))
     return (float(state[0]), float(state[1]), bool(state[2] != 0.0))
 
 
@@ -142,6 +145,9 @@ class FluidContext:
         Sample period [s].
     dTm0 : ndarray, optional
         Rate of the smoothed reading [K/s] (for a perturbed sensor lag).
+    ramp : bool
+        The command goes in a straight line between samples instead of holding
+        (:func:`rcatool.model.replay.command_ramps`).
     """
 
     T_meas: np.ndarray
@@ -156,6 +162,7 @@ class FluidContext:
     nsub: int
     dt: float
     dTm0: np.ndarray | None = None
+    ramp: bool = False
 
     def replay(self, valve: ValveParams, pc, x0, a: int, b: int, cause_idx: int = 0,
                delta: float = 0.0, onset: int = 0, ramp_n: float = 0.0, *, fluid0=None,
@@ -187,7 +194,8 @@ class FluidContext:
         return replay_temperature(
             cause_idx, valve.m, valve.mu, valve.k, valve.Aa, flow_gain(valve), valve.dP,
             X_full, code, R, Fc, Fs, v_eps,
-            self.dt, self.nsub, np.ascontiguousarray(pc[a:b]), float(x0[0]), float(x0[1]),
+            self.dt, self.nsub, np.ascontiguousarray(pc[a:b]), bool(self.ramp), float(x0[0]),
+            float(x0[1]),
             stuck, float(delta), int(onset), float(ramp_n), float(T0), float(S0),
             np.ascontiguousarray(To), np.ascontiguousarray(self.dT_other[a:b]),
             np.ascontiguousarray(T_in), self.V, self.a_hx * hx_scale,

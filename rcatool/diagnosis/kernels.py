@@ -12,7 +12,8 @@ over the whole record (the equivalence :mod:`rcatool.engine.engine` relies on).
   for the linear valve) and L designed on the characteristic's local slope at the
   operating point (:func:`rcatool.diagnosis.observers.design_observer`);
 * matched flow: the fluid heat balance (eq. 11, one row) integrated over each
-  period with the valve reset to the observer's state (exact ZOH sub-steps,
+  period with the valve reset to the observer's state (exact ZOH sub-steps of the
+  command, held or ramping to the next sample: :func:`rcatool.model.replay.command_ramps`,
   RK4 on the temperature and sensor), read through the same steady-state
   Kalman filter, sensor inverse and inversion ``F = V (dT - a_hx (T_o - T)) /
   (T_in - T)`` as the log (model.md sec. 5); residual ``e = F~ - F_matched``
@@ -60,7 +61,8 @@ P_KF_F = 20       # 9 entries, row-major 3x3
 P_KF_K = 29       # 3 entries
 P_XFULL, P_CODE, P_R = 32, 33, 34   # characteristic: full travel, kernel code, rangeability
 P_FC, P_FS, P_VEPS = 35, 36, 37     # dry friction of the open-loop replay (Fs = 0: none)
-P_SIZE = 38
+P_RAMP = 38       # 1: the replays' command ramps between samples (replay.command_ramps)
+P_SIZE = 39
 
 # layout of the state vector S
 S_X1, S_X2 = 0, 1                 # observer
@@ -158,7 +160,8 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
 
     P: parameters (layout P_*: valve ``m, mu, k, Aa``, flow gain ``c0``, command offset,
     observer ``Ad, Bd, L``, fluid ``V, a_hx, tau``, ``dt``, ``nsub``, the Kalman model, the
-    characteristic ``X_full, code, R`` and the dry friction ``Fc, Fs, v_eps``); S: state
+    characteristic ``X_full, code, R``, the dry friction ``Fc, Fs, v_eps`` and the command's
+    path between samples, held or a ramp, for both replays); S: state
     (layout S_*). Inputs per sample: ``pc`` command
     [Pa], ``Fc`` causal reconstructed flow [m^3/s] (NaN = unavailable),
     ``Tmeas`` raw reading of this fluid [degC], ``To`` other fluid's
@@ -188,6 +191,7 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
     X_full, code, R = P[P_XFULL], int(P[P_CODE]), P[P_R]
     Fcf, Fsf, veps = P[P_FC], P[P_FS], P[P_VEPS]
     ost = S[S_OSTUCK] != 0.0
+    ramp = P[P_RAMP] != 0.0
     for i in range(n):
         to_i = To[i]
         if have:
@@ -197,24 +201,26 @@ def valve_chunk(P, S, pc, Fc, Tmeas, To, Toc, Tin, out_e, out_eTraw, out_X, out_
             # sub-step fractions and length are compile-time constants: the same
             # numbers (x/1, 0.5/1 are exact), ~20 % less time for the whole kernel
             # (the matched replay is frictionless, Fs = 0: module doc)
+            # the command at the period's end: held, or the next sample's (a ramp)
+            u1 = pc[i] if ramp else ppc
             if nsub == 1:
-                mT, mS, _a, _b, _c = advance_period(mT, mS, px1, px2, False, ppc, c0, A, Ah,
-                                                    pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
-                                                    1, True, kk, Aa, X_full, code, R, 0.0, 0.0,
-                                                    veps)
-                oT, oS, ox1, ox2, ost = advance_period(oT, oS, ox1, ox2, ost, ppc + pcoff, c0,
-                                                       A, Ah, pTo, 0.0, to_i, 0.0, pTin, V,
-                                                       a_hx, tau, dt, 1, True, kk, Aa, X_full,
-                                                       code, R, Fcf, Fsf, veps)
-            else:
-                mT, mS, _a, _b, _c = advance_period(mT, mS, px1, px2, False, ppc, c0, A, Ah,
-                                                    pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau, dt,
-                                                    nsub, True, kk, Aa, X_full, code, R, 0.0,
+                mT, mS, _a, _b, _c = advance_period(mT, mS, px1, px2, False, ppc, u1, c0, A,
+                                                    Ah, pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau,
+                                                    dt, 1, True, kk, Aa, X_full, code, R, 0.0,
                                                     0.0, veps)
-                oT, oS, ox1, ox2, ost = advance_period(oT, oS, ox1, ox2, ost, ppc + pcoff, c0,
-                                                       A, Ah, pTo, 0.0, to_i, 0.0, pTin, V,
-                                                       a_hx, tau, dt, nsub, True, kk, Aa,
-                                                       X_full, code, R, Fcf, Fsf, veps)
+                oT, oS, ox1, ox2, ost = advance_period(oT, oS, ox1, ox2, ost, ppc + pcoff,
+                                                       u1 + pcoff, c0, A, Ah, pTo, 0.0, to_i,
+                                                       0.0, pTin, V, a_hx, tau, dt, 1, True, kk,
+                                                       Aa, X_full, code, R, Fcf, Fsf, veps)
+            else:
+                mT, mS, _a, _b, _c = advance_period(mT, mS, px1, px2, False, ppc, u1, c0, A,
+                                                    Ah, pTo, 0.0, to_i, 0.0, pTin, V, a_hx, tau,
+                                                    dt, nsub, True, kk, Aa, X_full, code, R,
+                                                    0.0, 0.0, veps)
+                oT, oS, ox1, ox2, ost = advance_period(oT, oS, ox1, ox2, ost, ppc + pcoff,
+                                                       u1 + pcoff, c0, A, Ah, pTo, 0.0, to_i,
+                                                       0.0, pTin, V, a_hx, tau, dt, nsub, True,
+                                                       kk, Aa, X_full, code, R, Fcf, Fsf, veps)
             # inlet sensitivity over the period: exact for the period's mean flow (through
             # the characteristic at the mean travel)
             g = travel_flow(0.5 * (ox1_prev + ox1), c0, X_full, code, R) / V

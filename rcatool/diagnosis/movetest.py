@@ -172,7 +172,8 @@ class MoveArrays:
 
 @njit(cache=True)
 def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_full, code, R,
-                Fc, Fs, v_eps, dt, nsub, V, a_hx, tau, phi, window_n, pre_n, dmu, sigma_w, dFc):
+                Fc, Fs, v_eps, dt, nsub, ramp, V, a_hx, tau, phi, window_n, pre_n, dmu, sigma_w,
+                dFc):
     """(z, ||w(s)||, lambda_Fc) of each move (row indices ``moves`` of the arrays; module doc).
 
     Per move m: the valve + fluid replayed over [m, m + window_n) from the observer's
@@ -180,7 +181,8 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
     (:func:`rcatool.model.replay.replay_temperature`, with the valve's characteristic
     ``X_full, code, R`` and dry friction ``Fc, Fs, v_eps``; a valve with dry friction
     starts stuck when the observer's rate is below ``v_eps``,
-    :func:`rcatool.model.friction.initially_stuck`), the other fluid's rate by
+    :func:`rcatool.model.friction.initially_stuck`; the command held or, with ``ramp``, going
+    in a straight line between samples), the other fluid's rate by
     central differences; the signature and the residual (minus its median over the
     ``pre_n`` samples before the move, PRE_S) AR-whitened with ``phi``. NaN where a move cannot
     be scored.
@@ -213,21 +215,21 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
         seg_in = np.ascontiguousarray(Tin[m:b])
         st0 = Fs > 0.0 and abs(X[m, 1]) < v_eps
         _, _, Tr0, _, _, _ = replay_temperature(0, m_, mu, k, Aa, c0, dP, X_full, code, R, Fc,
-                                                Fs, v_eps, dt, nsub, seg_pc, X[m, 0], X[m, 1],
-                                                st0, 0.0, 0, 0.0, T0[m], Tm0[m], seg_To, dTo,
-                                                seg_in, V, a_hx, tau)
+                                                Fs, v_eps, dt, nsub, seg_pc, ramp, X[m, 0],
+                                                X[m, 1], st0, 0.0, 0, 0.0, T0[m], Tm0[m],
+                                                seg_To, dTo, seg_in, V, a_hx, tau)
         _, _, Tr1, _, _, _ = replay_temperature(0, m_, mu, k, Aa, c0, dP, X_full, code, R, Fc,
-                                                Fs, v_eps, dt, nsub, seg_pc, X[m, 0], X[m, 1],
-                                                st0, dmu, 0, 0.0, T0[m], Tm0[m], seg_To, dTo,
-                                                seg_in, V, a_hx, tau)
+                                                Fs, v_eps, dt, nsub, seg_pc, ramp, X[m, 0],
+                                                X[m, 1], st0, dmu, 0, 0.0, T0[m], Tm0[m],
+                                                seg_To, dTo, seg_in, V, a_hx, tau)
         sig = np.zeros(p + window_n)
         for i in range(window_n):
             sig[p + i] = (Tr1[i] - Tr0[i]) / dmu
         if dFc > 0.0:
             _, _, Tr4, _, _, _ = replay_temperature(4, m_, mu, k, Aa, c0, dP, X_full, code, R,
-                                                    Fc, Fs, v_eps, dt, nsub, seg_pc, X[m, 0],
-                                                    X[m, 1], st0, dFc, 0, 0.0, T0[m], Tm0[m],
-                                                    seg_To, dTo, seg_in, V, a_hx, tau)
+                                                    Fc, Fs, v_eps, dt, nsub, seg_pc, ramp,
+                                                    X[m, 0], X[m, 1], st0, dFc, 0, 0.0, T0[m],
+                                                    Tm0[m], seg_To, dTo, seg_in, V, a_hx, tau)
             sf = np.zeros(p + window_n)
             for i in range(window_n):
                 sf[p + i] = Tr4[i] - Tr0[i]
@@ -279,6 +281,7 @@ class MoveTest:
     a_hx: float         # heat-exchange rate of the fluid [1/s]
     tau: float          # sensor lag [s]
     stiction_step: float = 0.0  # the stiction change [N] whose evidence each move records
+    ramp: bool = False  # the replays' commands go in a straight line between samples
     window_s: float = WINDOW_S
     center: float = 0.0
     spread: float = 1.0
@@ -336,7 +339,7 @@ class MoveTest:
             zs[sl], norms[sl], evs[sl] = move_scores(
                 np.ascontiguousarray(grp - arr.a, dtype=np.int64), arr.pc, arr.X, arr.T0,
                 arr.Tm0, arr.To, arr.Tin, arr.e_T, v.m, v.mu, v.k, v.Aa, flow_gain(v), v.dP,
-                X_full, code, R, Fc, Fs, v_eps, self.dt, self.nsub, self.V, self.a_hx,
+                X_full, code, R, Fc, Fs, v_eps, self.dt, self.nsub, self.ramp, self.V, self.a_hx,
                 self.tau, self.phi, self.window_n, self.pre_n, SIGNATURE_STEP * v.mu,
                 self.sigma_w, self.stiction_step)
         return rel, zs, norms, evs

@@ -13,6 +13,7 @@ from rcatool.diagnosis.detection import DetectionSettings
 from rcatool.diagnosis.observers import DEFAULT_GAMMA, DEFAULT_SPEEDUP
 from rcatool.errors import ConfigError
 from rcatool.model.process import DEFAULT_MIN_DRIVE_K
+from rcatool.model.replay import COMMAND_TIMINGS, command_ramps
 
 __all__ = ["DiagnoseSettings", "DRIFT_MODELS"]
 
@@ -66,6 +67,12 @@ class DiagnoseSettings:
         Integration step of the per-sample detection replays [s].
     slow_block_s : float
         Block length of the slow-drift detector [s].
+    command_timing : str
+        How the logged commands behave between samples in every replay: ``held`` (the
+        log is on the controller's clock), ``ramp`` (a straight line between samples:
+        the expected path of a command that changed at an unknown time in the period,
+        as in a historian's export) or ``auto`` (``ramp`` when the sample period exceeds
+        a controller's scan; :func:`rcatool.model.replay.command_ramps`).
     """
 
     baseline_until_s: float | None = None
@@ -83,11 +90,20 @@ class DiagnoseSettings:
     replay_step_s: float = 0.1
     kernel_step_s: float = 0.1
     slow_block_s: float = 30.0
+    command_timing: str = "auto"
 
     def __post_init__(self):
         if self.drift_model not in DRIFT_MODELS:
             raise ConfigError(f"drift model {self.drift_model!r}: expected one of "
                               f"{', '.join(DRIFT_MODELS)}")
+        if self.command_timing not in COMMAND_TIMINGS:
+            raise ConfigError(f"command timing {self.command_timing!r}: expected one of "
+                              f"{', '.join(COMMAND_TIMINGS)}")
+
+    def ramps(self, dt: float) -> bool:
+        """Whether the replays ramp the commands between samples at sample period ``dt``
+        [s] (:attr:`command_timing`)."""
+        return command_ramps(self.command_timing, dt)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

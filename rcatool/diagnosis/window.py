@@ -46,12 +46,14 @@ def smoothed_other_input(raw: np.ndarray, fallback: np.ndarray, estimator: dict,
 
 def stretch_context(j: int, y: np.ndarray, T_other: np.ndarray, T_in: np.ndarray,
                     estimator: dict, process: ProcessParams, dt: float,
-                    replay_step_s: float) -> FluidContext:
+                    replay_step_s: float, ramp: bool = False) -> FluidContext:
     """Replay context of valve ``j`` (0 process, 1 utility) over a stretch.
 
     ``y`` is the own fluid's raw reading [degC], ``T_other`` the other fluid's
     input (:func:`other_input`) and ``T_in`` the inlet temperature [degC];
-    ``estimator`` the own fluid's tuned model (``model``, ``q``, ``r``).
+    ``estimator`` the own fluid's tuned model (``model``, ``q``, ``r``); ``ramp``: the
+    commands go in a straight line between samples
+    (:func:`rcatool.model.replay.command_ramps`).
     """
     y = np.ascontiguousarray(y, dtype=float)
     xs, _ = derivative.kalman_smooth(y, dt, estimator["model"], estimator["q"], estimator["r"])
@@ -65,4 +67,4 @@ def stretch_context(j: int, y: np.ndarray, T_other: np.ndarray, T_in: np.ndarray
                         V=process.Vp if j == 0 else process.Vu,
                         a_hx=process.a if j == 0 else process.b, tau=process.sensor_tau,
                         nsub=substeps(dt, replay_step_s), dt=dt,
-                        dTm0=np.ascontiguousarray(xs[:, 1]))
+                        dTm0=np.ascontiguousarray(xs[:, 1]), ramp=bool(ramp))

@@ -356,6 +356,7 @@ class _Window:
     b: int
     dt: float
     nsub: int
+    ramp: bool              # commands in a straight line between samples (command_ramps)
     burn: int
     pc: np.ndarray          # (n, 2) [Pa]
     y: np.ndarray           # (n, 2) measured Tp, Tu [degC], NaN = missing
@@ -387,9 +388,11 @@ def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _make_windows(k: int, log, ranges: list[tuple[int, int]], burn_s: float,
-                  notes: list[str]) -> list[_Window]:
+                  notes: list[str], command_timing: str) -> list[_Window]:
+    from rcatool.model.replay import command_ramps
     dt = float(log.dt)
     nsub = max(1, int(math.ceil(dt / REPLAY_STEP_S - 1e-9)))
+    ramp = command_ramps(command_timing, dt)
     pc = np.column_stack([log.signals["pc1"], log.signals["pc2"]])
     y = np.column_stack([log.signals["Tp"], log.signals["Tu"]])
     n = len(log)
@@ -436,7 +439,7 @@ def _make_windows(k: int, log, ranges: list[tuple[int, int]], burn_s: float,
                     ti[:, j] = np.nan
             starts = [_line_start(yy[:, j], dt) for j in range(2)]
             burn = min(int(round(burn_s / dt)), (b - a) // 5)
-            out.append(_Window(source=k, a=a, b=b, dt=dt, nsub=nsub, burn=burn,
+            out.append(_Window(source=k, a=a, b=b, dt=dt, nsub=nsub, ramp=ramp, burn=burn,
                                pc=np.ascontiguousarray(pc[a:b]), y=yy, tin=ti,
                                logged=(logged[0], logged[1]),
                                y0=np.array([s[0] for s in starts]),
@@ -526,7 +529,7 @@ class _Problem:
                        float(initially_stuck(valves[1], 0.0))])
         T0 = np.array([w.y0[0] + tau * w.dy0[0], w.y0[1] + tau * w.dy0[1], w.y0[0], w.y0[1]])
         self.nfev += 1
-        return replay_plant(vpar, w.dt, w.nsub, pc, tin, x0, T0, proc.Vp, proc.Vu,
+        return replay_plant(vpar, w.dt, w.nsub, pc, w.ramp, tin, x0, T0, proc.Vp, proc.Vu,
                             proc.a * theta[0], proc.b * theta[0], tau)
 
     def raw_residuals(self, theta) -> list[np.ndarray]:
@@ -1053,7 +1056,7 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
               burn_s: float = BURN_S, drift_warn_pct: float = DRIFT_WARN_PCT,
               allow_conditional: bool = True, max_nfev: int = 60,
               prior_sd: dict[str, float] | None = None,
-              method_note: str | None = None) -> Calibration:
+              method_note: str | None = None, command_timing: str = "auto") -> Calibration:
     """Fit the plant constants the healthy data can identify (output-error least squares).
 
     Parameters
@@ -1090,6 +1093,10 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
         (default; flagged ``conditional``). False holds such parameters too.
     max_nfev : int
         Evaluation limit of each least-squares run.
+    command_timing : str
+        How the commands behave between samples in the replays: ``auto``, ``held`` or
+        ``ramp`` (:func:`rcatool.model.replay.command_ramps`; the diagnosis must take them
+        the same way, DiagnoseSettings.command_timing).
 
     Returns
     -------
@@ -1134,7 +1141,7 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
                     raise ConfigError(f"window ({t0:g}, {t1:g}) s holds no samples of "
                                       f"{entry['path']} (0-{log.time_s[-1]:g} s)")
                 ranges.append((a, b))
-        wins += _make_windows(k, log, ranges, burn_s, notes)
+        wins += _make_windows(k, log, ranges, burn_s, notes, command_timing)
     return _calibrate_windows(plant, wins, names, prov, notes, max_rel_std=max_rel_std,
                               max_corr=max_corr, drift_warn_pct=drift_warn_pct,
                               allow_conditional=allow_conditional, max_nfev=max_nfev,
@@ -1146,7 +1153,8 @@ def self_calibrate(log, plant: Plant, window: tuple[int, int], *,
                    fit: Iterable[str] = DEFAULT_FIT, max_rel_std: float = MAX_REL_STD,
                    max_corr: float = MAX_CORR, burn_s: float = BURN_S,
                    allow_conditional: bool = True, max_nfev: int = 30,
-                   prior_sd: dict[str, float] | None = None) -> Calibration:
+                   prior_sd: dict[str, float] | None = None,
+                   command_timing: str = "auto") -> Calibration:
     """Calibrate ``plant`` on a log's own healthy baseline, samples ``[start_idx, stop_idx)``.
 
     For the diagnosis: fits only what that window identifies (a constant-command
@@ -1160,7 +1168,7 @@ def self_calibrate(log, plant: Plant, window: tuple[int, int], *,
     if not 0 <= a < b <= n:
         raise ConfigError(f"self_calibrate: window {window!r} outside the log's 0..{n} samples")
     notes: list[str] = []
-    wins = _make_windows(0, log, [(a, b)], burn_s, notes)
+    wins = _make_windows(0, log, [(a, b)], burn_s, notes, command_timing)
     entry = {"path": str(log.path) if log.path else "<in-memory data>"}
     if log.sha256:
         entry["sha256"] = log.sha256
@@ -1288,7 +1296,10 @@ def _calibrate_windows(plant: Plant, wins: list[_Window], names: list[str], prov
     if check_characteristic:
         warn += characteristic_findings(prob, theta, kept, max_nfev)
     noise = prob.noise_summary(theta)
-    win_list = [{"source": w.source, "start_s": w.t0, "stop_s": w.t1} for w in wins]
+    # how each window's commands were replayed between samples (command_ramps): a diagnosis
+    # of this plant must take its log's commands the same way
+    win_list = [{"source": w.source, "start_s": w.t0, "stop_s": w.t1,
+                 "commands": "ramp" if w.ramp else "held"} for w in wins]
     table = _calibration_table(params, noise, warn, prov, win_list, n_ok // 2, method_note)
     fitted_plant = dataclasses.replace(fitted_plant, calibration=table)
     return Calibration(plant=fitted_plant, nominal=plant, parameters=params, noise=noise,

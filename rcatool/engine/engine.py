@@ -197,7 +197,8 @@ class Engine:
                          t0=None, dt=dt, signals={key: v[:nb] for key, v in first.items()
                                                   if key != "t"}, segments=[(0, nb)])
             front = smoothed_front(lb, plant, s, [(0, nb)], r_fixed=r_fixed)
-            return lb, front, baseline_residuals(lb, plant, front, warm, s.replay_step_s)
+            return lb, front, baseline_residuals(lb, plant, front, warm, s.replay_step_s,
+                                                 s.ramps(dt))
 
         lb, front, res = baseline(nb, self.plant)
         cp = baseline_change_point(res, dt)
@@ -220,13 +221,21 @@ class Engine:
             self.warnings.extend(cal_warnings)
         else:
             self.calibration = calibrate_on_baseline(lb, self.plant, (warm, nb), s.calibrate,
-                                                     faulty, self.warnings)
+                                                     faulty, self.warnings, s.command_timing)
         if self.calibration.applied:
             self.plant = self.calibration.plant
             lb, front, res = rebuilt or baseline(nb, self.plant)
         if self.plant.calibration:
             self.warnings.extend(f"stored calibration: {w}" for w in
                                  self.plant.calibration.get("drift_warnings", []) or [])
+            mine = "ramp" if s.ramps(dt) else "held"
+            theirs = {w.get("commands") for w in self.plant.calibration.get("windows", []) or []
+                      if isinstance(w, dict)} - {None, mine}
+            if theirs:
+                self.warnings.append(f"stored calibration: it replayed the commands as "
+                                     f"{'/'.join(sorted(theirs))} between samples, this "
+                                     f"diagnosis as {mine} (--command-timing): its constants "
+                                     "may not fit this log")
         if s.estimator_r is None:
             r_fix = noise_from_baseline(front, res)
             if r_fix:
@@ -274,7 +283,8 @@ class Engine:
         the calibrated plant or None)): the baseline is calibrated once, and when it is
         kept whole that calibration is the record's."""
         warnings: list = []
-        trial = calibrate_on_baseline(lb, self.plant, window, self.s.calibrate, False, warnings)
+        trial = calibrate_on_baseline(lb, self.plant, window, self.s.calibrate, False, warnings,
+                                      self.s.command_timing)
         if not trial.applied:
             return cp, (trial, warnings, None)
         rebuilt = baseline(window[1], trial.plant)

@@ -73,10 +73,10 @@ BAND_AT_BOUND_PERCENT = 1e-3
 SELF_CAL_MAX_S = 600.0
 
 
-def _baseline_fit(log, plant: Plant, window: tuple[int, int]):
+def _baseline_fit(log, plant: Plant, window: tuple[int, int], command_timing: str):
     """The self-calibration's fit (module doc): :data:`DEFAULT_FIT`, then again without the
     friction of each valve whose dead band came out at its bound (BAND_AT_BOUND_PERCENT)."""
-    cal = self_calibrate(log, plant, window, fit=DEFAULT_FIT)
+    cal = self_calibrate(log, plant, window, fit=DEFAULT_FIT, command_timing=command_timing)
     at_bound = [v.name for v in plant.valves
                 if (p := cal.parameter(f"dead_band_{v.name}")).get("status") == "fitted"
                 and p["value"] <= BAND_AT_BOUND_PERCENT]
@@ -85,7 +85,7 @@ def _baseline_fit(log, plant: Plant, window: tuple[int, int]):
     fit = [f for f in DEFAULT_FIT if f not in FRICTION_FIT]
     fit += [f"{f}.{v.name}" for f in FRICTION_FIT for v in plant.valves
             if v.name not in at_bound]
-    return self_calibrate(log, plant, window, fit=fit)
+    return self_calibrate(log, plant, window, fit=fit, command_timing=command_timing)
 
 
 def _scale(p: dict, plant: Plant) -> float:
@@ -168,8 +168,10 @@ class BaselineCalibration:
 
 
 def calibrate_on_baseline(log, plant: Plant, window: tuple[int, int], enabled: bool,
-                          faulty: bool, warnings: list) -> BaselineCalibration:
-    """Self-calibrate on samples ``window`` of ``log`` (module doc).
+                          faulty: bool, warnings: list,
+                          command_timing: str = "auto") -> BaselineCalibration:
+    """Self-calibrate on samples ``window`` of ``log`` (module doc), with the commands
+    between samples as ``command_timing`` says (DiagnoseSettings.command_timing).
 
     Not run when ``enabled`` is off or the plant file carries a stored
     calibration; skipped, with a warning, when the baseline looks ``faulty``.
@@ -182,7 +184,7 @@ def calibrate_on_baseline(log, plant: Plant, window: tuple[int, int], enabled: b
     a, b = window
     a = max(a, b - int(round(SELF_CAL_MAX_S / log.dt)))
     try:
-        cal = _baseline_fit(log, plant, (a, b))
+        cal = _baseline_fit(log, plant, (a, b), command_timing)
     except (ConfigError, InputError, ValueError, np.linalg.LinAlgError) as exc:
         warnings.append(f"self-calibration on the baseline skipped: {exc}")
         return BaselineCalibration(plant)

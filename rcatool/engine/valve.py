@@ -134,7 +134,7 @@ class Channel:
         self.prior = prior
         self.chain = ValveChain(j, valve, plant.process, dt, estimator[("Tp", "Tu")[j]],
                                 settings.kernel_step_s, settings.observer_speedup, drift,
-                                warm_n, settings.drift_window_s)
+                                warm_n, settings.drift_window_s, ramp=settings.ramps(dt))
         self.own, self.other = self.chain.own, self.chain.other
         self.cmd = valve.command_column
         self.warm_n = warm_n
@@ -286,7 +286,8 @@ class Channel:
                                  proc.a if self.j == 0 else proc.b, proc.sensor_tau,
                                  keep_scores=self.keep_traces,
                                  stiction_step=reference_change(self.chain.model, "stiction",
-                                                                self.floor_fraction))
+                                                                self.floor_fraction),
+                                 ramp=self.chain.ramp)
             self.move.reset(self.warm_n)
             self.move.calibrate(A[self.cmd], h.g0, self.baseline_end, self._move_arrays)
         # the flow change the output-error rule is tuned to see [fraction of nominal]: a
@@ -421,7 +422,8 @@ class Channel:
                                   np.asarray(A[self.other + "_kf0"][a:b]), self.est[self.other],
                                   self.dt, proc.sensor_tau)
         ctx = stretch_context(self.j, A[self.own][a:b], To, A["Tin:" + self.name][a:b],
-                              self.est[self.own], proc, self.dt, self.s.replay_step_s)
+                              self.est[self.own], proc, self.dt, self.s.replay_step_s,
+                              self.chain.ramp)
         pc = np.ascontiguousarray(A[self.cmd][a:b] + self.chain.pc_offset)
         return ctx, pc
 
@@ -435,7 +437,8 @@ class Channel:
         lo = min(a, max(a - self.n(PREROLL_MAX_S), self.floor_g - self.warm_n - self.hist.g0, 0))
         pc = A[self.cmd][lo:a + 1] + self.chain.pc_offset
         X = A["X:" + self.name][lo:a + 1]
-        return lambda valve: window_start_state(valve, pc, X, self.dt, nsub)
+        ramp = self.chain.ramp
+        return lambda valve: window_start_state(valve, pc, X, self.dt, nsub, ramp)
 
     def _window_start(self, al: Alarm, growing: bool) -> int:
         """First history row of the fit window of alarm ``al``.

@@ -268,7 +268,7 @@ def _rest_point(X, V, Xeq, m, mu, k, t_max):
 
 
 @njit(cache=True)
-def friction_travel(u, dt, nsub, m, mu, k, Aa, Fc, Fs, v_eps, state):
+def friction_travel(u, dt, nsub, m, mu, k, Aa, Fc, Fs, v_eps, state, ramp=False):
     """Travel of one valve with dry friction under a sampled command, chunkable.
 
     ``u[i]`` [Pa] (the pressure on the diaphragm: logged command + offset + leak) is held
@@ -278,7 +278,10 @@ def friction_travel(u, dt, nsub, m, mu, k, Aa, Fc, Fs, v_eps, state):
 
     ``state = [X, X', stuck]`` at the first sample is updated in place to the state one
     sample period after the last one, so that consecutive calls continue one record
-    (chunked == one-shot, bit for bit).
+    (chunked == one-shot, bit for bit). With ``ramp`` the command goes in a straight line
+    from ``u[i]`` to ``u[i + 1]`` over period i (:func:`rcatool.model.replay.command_ramps`;
+    each sub-step holds its midpoint value) and the last sample's period, which has no
+    end value, is not integrated: ``state`` is left at the last sample.
 
     Returns
     -------
@@ -297,8 +300,11 @@ def friction_travel(u, dt, nsub, m, mu, k, Aa, Fc, Fs, v_eps, state):
     for i in range(n):
         out[i] = X
         stuck[i] = st
-        for _ in range(nsub):
-            X, V, st, _xm = karnopp_substep(X, V, st, u[i], Fc, Fs, k, Aa, A, Ah, v_eps)
+        if ramp and i == n - 1:
+            break
+        for s in range(nsub):
+            us = u[i] + (s + 0.5) / nsub * (u[i + 1] - u[i]) if ramp else u[i]
+            X, V, st, _xm = karnopp_substep(X, V, st, us, Fc, Fs, k, Aa, A, Ah, v_eps)
     state[0] = X
     state[1] = V
     state[2] = 1.0 if st else 0.0

@@ -42,7 +42,32 @@ from rcatool.jit import njit
 from rcatool.model.actuator import stem_step, travel_flow, zoh_closed_form
 from rcatool.model.friction import faulty_friction, karnopp_substep
 
-__all__ = ["replay_temperature", "advance_period", "replay_plant", "VPAR_COLUMNS"]
+__all__ = ["replay_temperature", "advance_period", "replay_plant", "VPAR_COLUMNS",
+           "COMMAND_TIMINGS", "CONTROLLER_SCAN_S", "command_ramps"]
+
+#: How a logged command behaves between its samples (DiagnoseSettings.command_timing).
+COMMAND_TIMINGS = ("auto", "held", "ramp")
+#: A log sampled slower than this [s] was not recorded on the controller's clock (control
+#: modules execute every 0.1-0.5 s; historians export at 1 s and slower), so its commands
+#: changed at unknown times between samples.
+CONTROLLER_SCAN_S = 0.5
+
+
+def command_ramps(timing: str, dt: float) -> bool:
+    """Whether the replays take a command ``timing`` (:data:`COMMAND_TIMINGS`) at sample
+    period ``dt`` [s] as a straight line between its samples rather than held.
+
+    ``held``: the command changes at its sample and holds (a log on the controller's
+    clock; the simulator's ZOH). ``ramp``: the sample is the tag's value then, after a
+    change at an unknown time within the period before it (a historian's step export or
+    any slower logger): with that time uniform, the expected command over the period is
+    the straight line between the two samples, unbiased, where holding delays every move
+    by dt / 2 on average (at 5 s the replayed move lags the reading by 2.5 s and the
+    residual's spread triples). ``auto``: ``ramp`` when ``dt > CONTROLLER_SCAN_S``.
+    """
+    if timing == "auto":
+        return dt > CONTROLLER_SCAN_S
+    return timing == "ramp"
 
 
 @njit(cache=True)
@@ -110,15 +135,17 @@ def _substep(T, S, x1, x2, st, u, c, A, Ah, o0, om, o1, Tin, V, a_hx, tau, h, k,
 
 @njit(cache=True)
 def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, v_eps, dt, nsub,
-                       pc, x1, x2, stuck, delta, k_on, ramp_n, T0, Tm0, T_other, dT_other, T_in,
-                       V, a_hx, tau):
+                       pc, ramp, x1, x2, stuck, delta, k_on, ramp_n, T0, Tm0, T_other, dT_other,
+                       T_in, V, a_hx, tau):
     """Replay valve + one fluid temperature; returns (F, T, Tm, X', X, stuck) at the samples.
 
     Parameters (SI): valve ``m, mu0, k0, Aa``, nominal flow gain ``c0`` and
     pressure drop ``dP0``; the characteristic ``X_full`` [model units], ``code``, ``R``
     (:func:`rcatool.model.actuator.characteristic_args`) and the dry friction ``Fc``,
     ``Fs`` [N], ``v_eps`` [model units/s] (:func:`rcatool.model.friction.friction_args`;
-    ``Fs = 0``: none); ``dt`` sample period [s]; ``pc`` command [Pa];
+    ``Fs = 0``: none); ``dt`` sample period [s]; ``pc`` command [Pa], held over each
+    period or, with ``ramp``, the straight line to the next sample's (the expected path
+    of a command that changed at an unknown time within the period: :func:`command_ramps`);
     ``x1, x2`` valve state and ``stuck`` its stuck flag at the first sample; ``T0``, ``Tm0``
     fluid and sensor temperature at the first sample [degC]; ``T_other`` the other fluid's
     temperature per sample [degC] and ``dT_other`` its rate [K/s] (cubic
@@ -167,7 +194,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
         for s in range(nsub):
             tm = i + (s + 0.5) / nsub
             fm = _frac(tm - k_on, ramp_n)
-            u = pc[i]
+            u = pc[i] + (s + 0.5) / nsub * (pc[i + 1] - pc[i]) if ramp else pc[i]
             nmu = mu0
             nk = k0
             cg = c0
@@ -177,7 +204,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
             elif cause == 3:
                 nk = k0 + delta * fm
             elif cause == 2:
-                u = pc[i] + delta * fm
+                u = u + delta * fm
             elif cause == 1:
                 r = 1.0 + delta * fm / dP0
                 cg = c0 * math.sqrt(r) if r > 0.0 else 0.0
@@ -197,12 +224,13 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
 
 
 @njit(cache=True, inline="always")
-def advance_period(T, S, x1, x2, st, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx, tau, dt,
-                   nsub, linear, k, Aa, X_full, code, R, Fc, Fs, v_eps):
+def advance_period(T, S, x1, x2, st, u, u1, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a_hx, tau,
+                   dt, nsub, linear, k, Aa, X_full, code, R, Fc, Fs, v_eps):
     """One sample period of valve + fluid, without fault; returns (T, S, x1, x2, st) at its end.
 
-    The valve state (x1, x2) and stuck flag ``st`` follow the constant command ``u`` [Pa]
-    by exact ZOH sub-steps (``A``, ``Ah``: :func:`rcatool.model.actuator.stem_step`
+    The valve state (x1, x2) and stuck flag ``st`` follow the command [Pa] going in a
+    straight line from ``u`` at the period's start to ``u1`` at its end (``u1 = u``: held),
+    each sub-step holding its midpoint value, by exact ZOH sub-steps (``A``, ``Ah``: :func:`rcatool.model.actuator.stem_step`
     for the sub-step, ``zoh_closed_form`` for its half), with Karnopp dry friction when ``Fs > 0`` (``k`` [N/m],
     ``Aa`` [m^2], ``Fc``, ``Fs`` [N], ``v_eps`` [model units/s]; ``Fs = 0`` is the plain ZOH
     step, bit for bit); the flow is ``travel_flow(x1, c0, X_full, code, R)`` [m^3/s] (the
@@ -225,7 +253,8 @@ def advance_period(T, S, x1, x2, st, u, c0, A, Ah, To0, Do0, To1, Do1, Tin, V, a
             o0 = _hermite(To0, Do0, To1, Do1, dt, w0)
             om = _hermite(To0, Do0, To1, Do1, dt, wm)
             o1 = _hermite(To0, Do0, To1, Do1, dt, w1)
-        T, S, x1, x2, st = _substep(T, S, x1, x2, st, u, c0, A, Ah, o0, om, o1, Tin, V, a_hx,
+        us = u + wm * (u1 - u)
+        T, S, x1, x2, st = _substep(T, S, x1, x2, st, us, c0, A, Ah, o0, om, o1, Tin, V, a_hx,
                                     tau, h, k, Aa, X_full, code, R, Fc, Fs, v_eps)
     return T, S, x1, x2, st
 
@@ -245,7 +274,7 @@ VPAR_COLUMNS = ("m", "mu", "k", "Aa", "flow_gain", "X_full", "code", "R", "Fc", 
 
 
 @njit(cache=True)
-def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
+def replay_plant(vpar, dt, nsub, pc, ramp, tin, x0, T0, Vp, Vu, a, b, tau):
     """Replay both valves and both (coupled) fluid temperatures from the commands, no fault.
 
     The full-plant output-error model of :mod:`rcatool.engine.calibrate`: unlike
@@ -260,7 +289,8 @@ def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
     ``[m, mu, k, Aa, flow_gain, X_full, code, R, Fc, Fs, v_eps]`` (:data:`VPAR_COLUMNS`:
     kg, N s/m, N/m, m^2, m^3/s per unit travel, model units, characteristic code, -, N, N,
     model units/s); ``dt`` sample period [s]; ``pc`` (n, 2)
-    commands [Pa]; ``tin`` (n, 2) inlet temperatures Tpi, Tui per sample;
+    commands [Pa] (with ``ramp`` each goes in a straight line to the next sample's over a
+    period, as in :func:`replay_temperature`); ``tin`` (n, 2) inlet temperatures Tpi, Tui per sample;
     ``x0`` = [X1, X1', X2, X2', stuck1, stuck2] (stuck flags 0 or 1) and ``T0`` = [Tp, Tu,
     Tpm, Tum] at the first sample; ``Vp, Vu`` [m^3]; ``a, b`` heat-exchange rates of eq. 11
     [1/s]; ``tau`` sensor time constant [s] (0 = ideal sensor; keep ``dt/nsub``
@@ -298,11 +328,15 @@ def replay_plant(vpar, dt, nsub, pc, tin, x0, T0, Vp, Vu, a, b, tau):
         out[i, 1] = Su
         if i == n - 1:
             break
-        u1 = pc[i, 0]
-        u2 = pc[i, 1]
         Tpi = tin[i, 0]
         Tui = tin[i, 1]
         for s in range(nsub):
+            u1 = pc[i, 0]
+            u2 = pc[i, 1]
+            if ramp:
+                w = (s + 0.5) / nsub
+                u1 += w * (pc[i + 1, 0] - pc[i, 0])
+                u2 += w * (pc[i + 1, 1] - pc[i, 1])
             f10 = travel_flow(x1, g1, xf1, cd1, r1)
             f20 = travel_flow(x2, g2, xf2, cd2, r2)
             nx1, nv1, st1, xm1 = karnopp_substep(x1, v1, st1, u1, fc1, fs1, k1v, aa1, A1, H1, ve1)

@@ -1,0 +1,99 @@
+"""The logged commands between samples: held on the controller's clock, a ramp when slower.
+
+Ground truth: the simulator at 10 Hz with operator moves at times unrelated to any export
+grid, read back every 1, 5 and 10 s as a historian's step export does (each command the
+last value at or before the grid time). Replaying those samples with the command held
+delays every move by half a period on average; the straight line between samples is the
+expected path of a change at an unknown time within the period.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rcatool.diagnosis.settings import DiagnoseSettings
+from rcatool.errors import ConfigError
+from rcatool.model.actuator import characteristic_args, flow_gain
+from rcatool.model.friction import friction_args
+from rcatool.model.plant import default_plant
+from rcatool.model.replay import CONTROLLER_SCAN_S, command_ramps, replay_plant
+from rcatool.model.simulate import Scenario, simulate
+
+
+def _operator_moves(rng, pc_nominal: float, duration: float) -> tuple:
+    """Moves of 3-10 % of the nominal command every 20-60 s, at times off any grid."""
+    t, steps = 20.0 + rng.uniform(0.0, 1.0), []
+    while t < duration - 20.0:
+        steps.append((float(t), pc_nominal * (1.0 + rng.choice([-1.0, 1.0])
+                                              * rng.uniform(0.03, 0.10))))
+        t += rng.uniform(20.0, 60.0)
+    return tuple(steps)
+
+
+def _replay_error(sim, plant, period: float, ramp: bool) -> np.ndarray:
+    """Replayed minus true process reading at the export's samples [K]."""
+    k = int(round(period * sim.scenario.rate))
+    idx = np.arange(0, len(sim.log), k)
+    tr = sim.truth
+    proc = plant.process
+    vpar = np.array([[v.m, v.mu, v.k, v.Aa, flow_gain(v), *characteristic_args(v),
+                      *friction_args(v)] for v in plant.valves])
+    x0 = np.array([tr.X1[0], 0.0, tr.X2[0], 0.0, 0.0, 0.0])
+    T0 = np.array([tr.Tp_true[0], tr.Tu_true[0], tr.Tp_sensor[0], tr.Tu_sensor[0]])
+    pc = np.ascontiguousarray(sim.log[["pc1", "pc2"]].to_numpy()[idx])
+    out = replay_plant(vpar, period, int(round(period / 0.1)), pc, ramp,
+                       np.tile([proc.Tpi, proc.Tui], (idx.size, 1)), x0, T0, proc.Vp, proc.Vu,
+                       proc.a, proc.b, proc.sensor_tau)
+    return out[:, 0] - tr.Tp_sensor.to_numpy()[idx]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_ramped_command_replays_a_slow_export_closer_than_a_held_one(seed):
+    """Measured: the ramp's rms error is 0.40-0.59 of the held command's at 1 s, 0.34-0.51 at
+    5 s and 0.24-0.34 at 10 s (seeds 0-2); the bound leaves room for other seeds."""
+    plant = default_plant()
+    rng = np.random.default_rng(seed)
+    moves = _operator_moves(rng, plant.valves[0].pc_nominal, 600.0)
+    sim = simulate(Scenario(duration=600.0, noise=0.0, excitation="constant",
+                            operator_steps=moves, seed=seed), plant)
+    for period in (1.0, 5.0, 10.0):
+        held = np.sqrt(np.mean(_replay_error(sim, plant, period, False) ** 2))
+        ramp = np.sqrt(np.mean(_replay_error(sim, plant, period, True) ** 2))
+        assert ramp < 0.7 * held, (period, ramp, held)
+
+
+def test_a_constant_command_replays_the_same_held_or_ramped():
+    plant = default_plant()
+    sim = simulate(Scenario(duration=60.0, noise=0.0, excitation="constant", seed=1), plant)
+    a = _replay_error(sim, plant, 5.0, False)
+    b = _replay_error(sim, plant, 5.0, True)
+    assert np.array_equal(a, b)
+
+
+def test_auto_timing_ramps_only_slower_than_a_controller_scan():
+    assert not command_ramps("auto", 0.1)
+    assert not command_ramps("auto", CONTROLLER_SCAN_S)
+    assert command_ramps("auto", 1.0)
+    assert command_ramps("ramp", 0.1) and not command_ramps("held", 10.0)
+    assert DiagnoseSettings().ramps(5.0) and not DiagnoseSettings(command_timing="held").ramps(5.0)
+
+
+def test_an_unknown_command_timing_is_refused():
+    with pytest.raises(ConfigError, match="command timing"):
+        DiagnoseSettings(command_timing="zoh")
+
+
+def test_a_calibration_records_its_command_timing_and_a_diagnosis_warns_when_it_differs():
+    from rcatool.engine.api import diagnose
+    from rcatool.engine.calibrate import calibrate
+    plant = default_plant()
+    sim = simulate(Scenario(duration=400.0, noise=0.02, excitation="steps", rate=1.0,
+                            seed=4), plant)
+    cal = calibrate(sim.log, plant)
+    assert {w["commands"] for w in cal.windows} == {"ramp"}          # 1 s > a controller scan
+    same = diagnose(sim.log, cal.plant)
+    assert not any("replayed the commands" in w for w in same.warnings)
+    other = diagnose(sim.log, cal.plant, settings=DiagnoseSettings(command_timing="held"))
+    assert any("replayed the commands as ramp" in w for w in other.warnings)
+
