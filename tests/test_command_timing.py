@@ -97,3 +97,12 @@ def test_a_calibration_records_its_command_timing_and_a_diagnosis_warns_when_it_
     other = diagnose(sim.log, cal.plant, settings=DiagnoseSettings(command_timing="held"))
     assert any("replayed the commands as ramp" in w for w in other.warnings)
 
+
+def test_the_timing_scale_weighs_a_sample_by_the_reading_change_over_its_period():
+    """V_k = (y_k - y_(k-1))^2 / 12: a reading that moves 0.12 K in a period has a timing
+    variance of 0.0012 K^2, so at sigma = 0.01 K the sample weighs
+    0.01 / sqrt(0.0001 + 0.0012) = 0.2774 of a quiet one."""
+    from rcatool.diagnosis.fits import timing_scale
+    s = timing_scale(np.array([20.0, 20.12, 20.12, 20.10]), 0.01)
+    assert s == pytest.approx([1.0, 0.01 / np.sqrt(1e-4 + 0.0012), 1.0,
+                               0.01 / np.sqrt(1e-4 + 0.0004 / 12)], rel=1e-9)

@@ -50,7 +50,7 @@ from rcatool.signal.noise import whitened
 
 __all__ = ["FluidContext", "FitProblem", "CandidateFit", "WindowFits", "fit_window",
            "fit_quasi_static", "window_start_state", "ONSET_SEARCH_S", "MIN_RAMP_S",
-           "PREROLL_S", "PREROLL_MAX_S"]
+           "PREROLL_S", "PREROLL_MAX_S", "timing_scale"]
 
 #: Ramp onsets are searched this long before the ramp's end at the detection [s].
 ONSET_SEARCH_S = 5.0
@@ -368,9 +368,13 @@ class FitProblem:
             X = F / self.c0 if self.c0 else np.zeros_like(F)
         self.nom = (X, V, T, S, stuck)
         self._w0 = None
+        #: per-sample scale of the residual for the commands' unknown timing (None: known)
+        self.scale = timing_scale(S, self.sigma) if ctx.ramp else None
         self.nuisance = None
         if prior is not None:
             Smat, P = sensitivities(valve, pc, ctx, x0, a, b, prior, y0=S)
+            if self.scale is not None:
+                Smat = Smat * self.scale[:, None]
             self.nuisance = NuisanceTransform(Smat, P, phi, self.sigma)
 
     def residual(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
@@ -440,6 +444,8 @@ class FitProblem:
             return self._whiten(self._residual_of(k, Tm))
         p = self.phi.shape[0]
         dr = np.concatenate([np.zeros(p), self.nom[3][k:] - Tm])   # the residual's change
+        if self.scale is not None:
+            dr[p:] *= self.scale[k:]
         dw = whitened(dr, self.phi)[0][p:] * (w0.ok[k:] / self.sigma)
         w = w0.w.copy()
         w[k:] += dw
@@ -447,6 +453,8 @@ class FitProblem:
         return _Whitened(w, w0.ok, z, w0.basis)
 
     def _whiten(self, r: np.ndarray) -> "_Whitened":
+        if self.scale is not None:
+            r = r * self.scale[:r.size]
         w, ok = whitened(r, self.phi)
         w = w / self.sigma
         if self.nuisance is None:
@@ -593,6 +601,25 @@ class FitProblem:
             return 1.0
         g = (Jv[: nb * block_n] * w[: nb * block_n]).reshape(nb, block_n).sum(axis=1)
         return max(1.0, float(g @ g) / jj * nb / (nb - 1))
+
+
+def timing_scale(reading: np.ndarray, sigma: float) -> np.ndarray:
+    """Per-sample factor ``sigma / sqrt(sigma^2 + V_k)`` [-] that scales a residual whose
+    replay ramps the commands between samples to the noise level ``sigma`` [K].
+
+    A command that changed at an unknown time within a period (uniform) puts the reading
+    anywhere within its change over that period: ``V_k = (y_k - y_(k-1))^2 / 12`` [K^2],
+    ``y`` the replayed reading [K] (a uniform variable's variance). The ramp, the command's
+    expected path, makes the mean right; this is its spread, largest right after a move,
+    where a change of the valve's dynamics (a spring, friction) would otherwise be read
+    from the timing of a move the log cannot show. Scaling each sample by the factor
+    before the whitening weighs it as noise of variance ``sigma^2 + V_k`` would.
+    """
+    y = np.asarray(reading, dtype=float)
+    V = np.zeros(y.size)
+    if y.size > 1:
+        V[1:] = np.nan_to_num(np.diff(y)) ** 2 / 12.0
+    return sigma / np.sqrt(sigma * sigma + V)
 
 
 def _first_order(g: "_Whitened", w0: "_Whitened") -> tuple[float, float]:
