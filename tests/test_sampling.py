@@ -47,6 +47,23 @@ def test_plant_check_sample_period_derives_what_is_lost():
         check_plant(default_plant(), sample_period_s=0.0)
 
 
+def test_what_a_sample_period_loses_keeps_the_causes_in_each_others_candidate_set():
+    from rcatool.diagnosis.decision import _unsampled_rivals
+    from rcatool.model.check import lost_to_sampling
+    plant = default_plant()
+    assert lost_to_sampling(plant, "process", 0.1) == {"constant": frozenset(),
+                                                        "moving": frozenset()}
+    lost = lost_to_sampling(plant, "utility", 1.0)
+    chk = check_plant(plant, sample_period_s=1.0).sampling["utility"]["lost"]
+    assert lost["moving"] == {frozenset(p["causes"]) for p in chk if p["excitation"] == "prbs"}
+    assert frozenset({"pressure_drop", "spring_stiffness"}) in lost["moving"]
+    assert _unsampled_rivals("spring_stiffness", lost, True) == {"pressure_drop"}
+    assert _unsampled_rivals("pressure_drop", lost, False) == {"pneumatic_leak",
+                                                                "spring_stiffness"}
+    assert _unsampled_rivals("stem_friction", lost, True) == set()
+    assert _unsampled_rivals("pressure_drop", None, True) == set()
+
+
 def test_log_compression_deviation_is_validated_and_converted():
     cfg = parse_log_table({"units": {"Tp": "degF", "pc1": "%"},
                            "percent_span": {"pc1": [0.0, 2.0e6]},

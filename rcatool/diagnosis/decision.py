@@ -37,6 +37,7 @@ The named checks (one function each, the same list for every log):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -419,10 +420,24 @@ def _reference_evidence(fits: WindowFits, ci: int, onset: int, delta: float) -> 
     return prob.distance(ci, delta, k, 0.0)
 
 
+def _unsampled_rivals(best: str, unsampled: Mapping[str, frozenset] | None,
+                      moved: bool) -> set[str]:
+    """The causes the log's sample period cannot separate from ``best`` (``unsampled``,
+    under a moving command when ``moved``): what tells them apart is a transient shorter
+    than a period (plant check, "lost at"), so a difference of J between them is the
+    model's misfit or the commands' unknown timing, not evidence. They keep the best's
+    evidence: in its candidate set, sharing its posterior weight."""
+    if not unsampled:
+        return set()
+    pairs = unsampled.get("moving" if moved else "constant", frozenset())
+    return {c for pair in pairs if best in pair for c in pair if c != best}
+
+
 def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float,
            floor_fraction: float, reference_fraction: float | None = None,
            evidence_from: int | None = None, friction_alarm: bool = False,
-           block_s: float = CORRELATION_BLOCK_S) -> Verdict:
+           block_s: float = CORRELATION_BLOCK_S,
+           unsampled: Mapping[str, frozenset] | None = None) -> Verdict:
     """The verdict on a window (module doc).
 
     Parameters
@@ -449,6 +464,11 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
         The alarm came from the friction (move) test: a dismissal must then also
         have had the power to see a doubling of friction; the level rules answer
         for the flow-gain causes.
+    unsampled : mapping, optional
+        The cause pairs the log's sample period cannot separate though a finer grid
+        could, for a ``constant`` and a ``moving`` command
+        (:func:`rcatool.model.check.lost_to_sampling`): such a rival of the best stays in
+        the candidate set, with the best's evidence (see :func:`_unsampled_rivals`).
     """
     dt = fits.problem.ctx.dt if fits.problem is not None else 1.0
     n = max(fits.n, 1)
@@ -471,6 +491,13 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
     cands = tuple(replace(chosen[i][0], score=float(w[i])) for i in order)
     best = cands[0]
     g = float(stats[order[0]])
+    tied = _unsampled_rivals(chosen[order[0]][0].cause, unsampled, fits.commands_moved)
+    if tied:
+        stats = np.array([g if f.cause in tied else s for s, (f, _) in zip(stats, chosen)])
+        w = np.exp(0.5 * (stats - stats.max()))
+        w /= w.sum()
+        cands = tuple(replace(chosen[i][0], score=float(w[i])) for i in order)
+        best = cands[0]
     rivals = tuple(cands[k].cause for k in range(1, len(cands))
                    if g - float(stats[order[k]]) < eta1)
     ref = max(floor_fraction, reference_fraction or 0.0)

@@ -45,6 +45,7 @@ from rcatool.diagnosis.window import smoothed_other_input, stretch_context
 from rcatool.engine.coverage import Coverage
 from rcatool.engine.episodes import (REPAIR_FRACTION, OpenEpisode, candidates_of, grow,
                                      refine_onset)
+from rcatool.model.check import lost_to_sampling
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.plant import Plant
 from rcatool.model.process import flow_sensitivity
@@ -158,6 +159,7 @@ class Channel:
         self.cond_ref: float | None = None
         self.reference_fraction = settings.detection.floor_fraction
         self.compression_K = compression_K
+        self._unsampled: dict | None = None
         # the model's accuracy as a fraction of the nominal flow: the stated one, raised to
         # the compression allowance once the baseline gives the reading's flow sensitivity
         self.floor_fraction = settings.detection.floor_fraction
@@ -414,6 +416,14 @@ class Channel:
                           Tin=col("Tin:" + self.name), e_T=col("eTm:" + self.name))
 
     # the verdict ------------------------------------------------------------------------
+    @property
+    def unsampled(self) -> dict:
+        """The cause pairs this log's sample period cannot separate (plant check's "lost
+        at", :func:`rcatool.model.check.lost_to_sampling`), worked out at the first verdict."""
+        if self._unsampled is None:
+            self._unsampled = lost_to_sampling(self.plant, self.name, self.dt)
+        return self._unsampled
+
     def _context(self, a: int, b: int):
         """Replay context and command (current model's leak added) over history rows [a, b)."""
         A = self.hist.a
@@ -530,7 +540,7 @@ class Channel:
                    (hi_on - lo_on) * self.dt / ONSET_RESOLUTION_S,
                    self.floor_fraction, self.reference_fraction,
                    evidence_from=None if al.onset_index is None else al.onset_index - g0 - a,
-                   friction_alarm=al.rule == "move_test")
+                   friction_alarm=al.rule == "move_test", unsampled=self.unsampled)
         return prob, fits, v
 
     def _ended(self, cause: str, g: int) -> None:
@@ -704,7 +714,8 @@ class Channel:
             prob = FitProblem(model, pc, ctx, x0, self.noise.phi, self.noise.sigma, 0, b - a,
                               self.prior)
             fits = fit_quasi_static(prob)
-        v = decide(fits, model, ka, 1.0, floor, self.reference_fraction)
+        v = decide(fits, model, ka, 1.0, floor, self.reference_fraction,
+                   unsampled=self.unsampled)
         self.last_fit_window = (float(t[a]), float(t[c]))
         if v.kind in ("undetermined", "older", "weak"):   # a drift window is the longest
             self._undetermined(a, c, v.reason)

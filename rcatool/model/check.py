@@ -31,7 +31,7 @@ from rcatool.model.process import decoupling_matrix, process_jacobian, steady_st
 from rcatool.model.simulate import make_command
 
 __all__ = ["PlantCheck", "check_plant", "format_check", "fault_signatures", "DISTINGUISH_LIMIT",
-           "actuator_analysis", "sampled_signature", "friction_lag_s"]
+           "actuator_analysis", "sampled_signature", "friction_lag_s", "lost_to_sampling"]
 
 #: A pair of causes counts as distinguishable when the best fit of one cause's
 #: flow signature by the other leaves more than this fraction of it unexplained.
@@ -237,6 +237,35 @@ def _distinguishability(plant: Plant, valve_name: str, excitation: str, amp: flo
     return {"visible": visible, "pairs": pairs}
 
 
+def _lost(plant: Plant, valve_name: str, period_s: float, excitation_amp: float) -> list:
+    """The cause pairs of one valve that its fine-grid signatures separate and the same
+    signatures sampled every ``period_s`` [s] do not, per excitation (constant, PRBS)."""
+    lost = []
+    for ex in ("constant", "prbs"):
+        fine = _distinguishability(plant, valve_name, ex, excitation_amp)
+        coarse = _distinguishability(plant, valve_name, ex, excitation_amp, period_s)
+        for pf, pc in zip(fine["pairs"], coarse["pairs"]):
+            if pf["distinguishable"] and not pc["distinguishable"]:
+                lost.append({"excitation": ex, "causes": pf["causes"],
+                             "unexplained_fine": pf["unexplained"],
+                             "unexplained_sampled": pc["unexplained"]})
+    return lost
+
+
+def lost_to_sampling(plant: Plant, valve_name: str, period_s: float,
+                     excitation_amp: float = 0.1) -> dict[str, frozenset]:
+    """The cause pairs a log sampled every ``period_s`` [s] cannot separate on valve
+    ``valve_name`` although a fine grid could: ``{"constant": ..., "moving": ...}`` (the
+    command constant, or moving as a PRBS of ``excitation_amp``), each a frozenset of
+    frozenset pairs of cause names. What separated them is a transient shorter than the
+    period (the valve's own dynamics, 0.25 s): the samples do not carry it."""
+    out = {"constant": set(), "moving": set()}
+    for lost in _lost(plant, valve_name, period_s, excitation_amp):
+        key = "constant" if lost["excitation"] == "constant" else "moving"
+        out[key].add(frozenset(lost["causes"]))
+    return {k: frozenset(v) for k, v in out.items()}
+
+
 def _sampling(plant: Plant, period_s: float, excitation_amp: float) -> dict:
     """What a log sampled every ``period_s`` [s] can still separate, per valve: the
     distinguishability of the signatures sampled at that period (:func:`sampled_signature`)
@@ -244,17 +273,9 @@ def _sampling(plant: Plant, period_s: float, excitation_amp: float) -> dict:
     log loses, and the friction lag per move (:func:`friction_lag_s`) against the period."""
     out = {}
     for v in plant.valves:
-        fine = {ex: _distinguishability(plant, v.name, ex, excitation_amp)
-                for ex in ("constant", "prbs")}
         coarse = {ex: _distinguishability(plant, v.name, ex, excitation_amp, period_s)
                   for ex in ("constant", "prbs")}
-        lost = []
-        for ex in ("constant", "prbs"):
-            for pf, pc in zip(fine[ex]["pairs"], coarse[ex]["pairs"]):
-                if pf["distinguishable"] and not pc["distinguishable"]:
-                    lost.append({"excitation": ex, "causes": pf["causes"],
-                                 "unexplained_fine": pf["unexplained"],
-                                 "unexplained_sampled": pc["unexplained"]})
+        lost = _lost(plant, v.name, period_s, excitation_amp)
         lag = friction_lag_s(v)
         out[v.name] = {"distinguishability": coarse, "lost": lost,
                        "friction_lag_per_move_s": lag,
