@@ -106,3 +106,12 @@ def test_the_timing_scale_weighs_a_sample_by_the_reading_change_over_its_period(
     s = timing_scale(np.array([20.0, 20.12, 20.12, 20.10]), 0.01)
     assert s == pytest.approx([1.0, 0.01 / np.sqrt(1e-4 + 0.0012), 1.0,
                                0.01 / np.sqrt(1e-4 + 0.0004 / 12)], rel=1e-9)
+
+
+@pytest.mark.parametrize("rate, expected", [(10.0, "held"), (1.0, "ramp")])
+def test_the_report_says_how_the_commands_were_taken(rate, expected):
+    from rcatool.engine.api import diagnose
+    sim = simulate(Scenario(duration=200.0, noise=0.02, excitation="steps", rate=rate,
+                            seed=2), default_plant())
+    rep = diagnose(sim.log).to_report()
+    assert rep["data_quality"]["commands_between_samples"] == expected

@@ -320,6 +320,8 @@ class Diagnosis:
                    "gaps": [{"from_s": float(a), "to_s": float(b)} for a, b in log.gaps]}
         if log.units_from_headers:   # signal -> unit read from its column header
             quality["units_from_headers"] = dict(log.units_from_headers)
+        if self.extra.get("commands_between_samples"):   # held | ramp (command_timing)
+            quality["commands_between_samples"] = self.extra["commands_between_samples"]
         if self.extra.get("compression_deviation"):   # tag -> value, unit, source
             quality["compression_deviation"] = {
                 k: {**v, "value": v["value"] if math.isfinite(v["value"]) else None}

@@ -250,7 +250,9 @@ def diagnosis_of(engine, info, settings_dict: dict, log=None) -> Diagnosis:
                      warnings=tuple(warnings), baseline=engine.baseline_span,
                      extra={"calibration": engine.calibration.summary(),
                             "estimator": engine.estimator,
-                            "compression_deviation": engine.compression},
+                            "compression_deviation": engine.compression,
+                            "commands_between_samples": "ramp" if engine.s.ramps(engine.dt)
+                            else "held"},
                      episodes=tuple(episodes), timeline=timeline)
 
 
