@@ -8,6 +8,7 @@ import pytest
 import rcatool
 from rcatool.diagnosis.baseline import default_baseline_s
 from rcatool.diagnosis.detection import COMPRESSION_ALLOWANCE, compression_floor
+from rcatool.diagnosis.settings import DiagnoseSettings
 from rcatool.errors import ConfigError
 from rcatool.io.logconfig import parse_log_table
 from rcatool.model.actuator import substeps
@@ -85,6 +86,12 @@ def test_compression_floor_is_an_allowance_not_a_variance():
     assert compression_floor(0.0, 4.0) == (0.0, 0.0)
 
 
+#: The simulator's own logs change each command at a sample and hold it (it is the
+#: controller's clock), so these diagnoses take the commands as held; a historian's
+#: export of the same plant is the hist family's (benchmarks/historian_family.py).
+HELD = DiagnoseSettings(command_timing="held")
+
+
 def _scenario(dt, seed, faults=(), duration=900.0):
     return Scenario(name="sampling", duration=duration, rate=1.0 / dt, noise=0.02,
                     excitation="steps", excitation_period=20.0, seed=seed, faults=faults)
@@ -94,7 +101,7 @@ def _scenario(dt, seed, faults=(), duration=900.0):
 @pytest.mark.parametrize("dt", [1.0, 5.0, 10.0])
 def test_healthy_logs_raise_no_alarm_at_coarse_sampling(dt):
     for seed in (1, 2, 3):
-        d = rcatool.diagnose(simulate(_scenario(dt, seed)).log)
+        d = rcatool.diagnose(simulate(_scenario(dt, seed)).log, settings=HELD)
         assert not d.any_fault, (dt, seed, [v.notes for v in d.valves])
         assert not d.episodes
 
@@ -113,7 +120,7 @@ def test_large_faults_at_coarse_sampling_are_found_or_undetermined(dt, valve, ca
     for seed in (1, 2):
         sim = simulate(_scenario(dt, seed, (FaultSpec(valve, cause, 400.0, change),),
                                  duration=900.0))
-        v = rcatool.diagnose(sim.log).valve(valve)
+        v = rcatool.diagnose(sim.log, settings=HELD).valve(valve)
         assert v.status != "healthy", (dt, seed, v.notes)
         found += v.status == "faulty"
     if dt == 5.0 or valve == "process":
