@@ -521,7 +521,10 @@ class FitProblem:
         a screening that knows the change's sign).
 
         Screens onsets cheaply: the shape of a change's signature, which ranks the
-        onsets, is what the first order keeps.
+        onsets, is what the first order keeps. Unlike :meth:`_best_side`, a side's optimum
+        is kept when it falls on the other side: for ranking onsets, the extrapolated
+        slope still carries the signature's shape (dropping such optima lost the
+        calibrated real strata 6-14 points of top-1 and the candidate set up to 14).
         """
         w0 = self._whitened(0, 0.0, 0, 0.0)
         J0 = w0.dot(w0)
