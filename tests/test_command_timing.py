@@ -115,3 +115,34 @@ def test_the_report_says_how_the_commands_were_taken(rate, expected):
                             seed=2), default_plant())
     rep = diagnose(sim.log).to_report()
     assert rep["data_quality"]["commands_between_samples"] == expected
+
+
+def test_the_command_timing_reaches_diagnose_and_calibrate_from_the_cli(tmp_path):
+    """--command-timing on the CLI: the report and the calibration say what was used, and a
+    plant calibrated one way warns when diagnosed the other."""
+    import json
+
+    from click.testing import CliRunner
+
+    from rcatool.cli import cli
+    sim = simulate(Scenario(duration=300.0, noise=0.02, excitation="steps", rate=1.0,
+                            seed=6), default_plant())
+    log = tmp_path / "log.csv"
+    sim.log.to_csv(log, index=False)
+    runner = CliRunner()
+    plant = tmp_path / "plant.toml"
+    r = runner.invoke(cli, ["calibrate", str(log), "-o", str(plant), "--command-timing", "held"])
+    assert r.exit_code == 0, r.output
+    assert 'commands = "held"' in plant.read_text()
+    r = runner.invoke(cli, ["diagnose", str(log), "--json", "-q", "--plant", str(plant)])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(r.stdout)
+    assert rep["data_quality"]["commands_between_samples"] == "ramp"      # auto at 1 s
+    assert any("replayed the commands as held" in w for w in rep["data_quality"]["warnings"])
+    r = runner.invoke(cli, ["diagnose", str(log), "--json", "-q", "--plant", str(plant),
+                            "--command-timing", "held"])
+    rep = json.loads(r.stdout)
+    assert rep["data_quality"]["commands_between_samples"] == "held"
+    assert not any("replayed the commands" in w for w in rep["data_quality"]["warnings"])
+    r = runner.invoke(cli, ["diagnose", str(log), "--command-timing", "zoh"])
+    assert r.exit_code == 2 and "zoh" in r.output
