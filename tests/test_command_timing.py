@@ -146,3 +146,13 @@ def test_the_command_timing_reaches_diagnose_and_calibrate_from_the_cli(tmp_path
     assert not any("replayed the commands" in w for w in rep["data_quality"]["warnings"])
     r = runner.invoke(cli, ["diagnose", str(log), "--command-timing", "zoh"])
     assert r.exit_code == 2 and "zoh" in r.output
+
+
+def test_the_markdown_report_says_when_the_commands_were_ramped(tmp_path):
+    from rcatool.engine.api import diagnose
+    from rcatool.report.writer import write_reports
+    sim = simulate(Scenario(duration=200.0, noise=0.02, excitation="steps", rate=1.0,
+                            seed=2), default_plant())
+    write_reports(diagnose(sim.log), tmp_path, {"md"})
+    text = next(tmp_path.rglob("*.md")).read_text()
+    assert "straight line between samples" in text

@@ -328,6 +328,10 @@ def header_facts(d, report: dict) -> list[tuple[str, str]]:
                        f"{fmt_quantity(src['sample_period_s'], 's')}")]
     if src.get("t_start_at"):
         rows.append(("Starts at", src["t_start_at"]))
+    if report.get("data_quality", {}).get("commands_between_samples") == "ramp":
+        rows.append(("Commands", "taken as a straight line between samples: each changed at "
+                                 "an unknown time within its sample period "
+                                 "(--command-timing)"))
     rows.append(("Plant", report["plant"]["name"]))
     b = report.get("baseline")
     if b:
