@@ -62,8 +62,9 @@ def command_ramps(timing: str, dt: float) -> bool:
     change at an unknown time within the period before it (a historian's step export or
     any slower logger): with that time uniform, the expected command over the period is
     the straight line between the two samples, unbiased, where holding delays every move
-    by dt / 2 on average (at 5 s the replayed move lags the reading by 2.5 s and the
-    residual's spread triples). ``auto``: ``ramp`` when ``dt > CONTROLLER_SCAN_S``.
+    by dt / 2 on average (on the simulator with moves off the grid, the held command's rms
+    replay error is 2-3 times the line's at 1-10 s: tests/test_command_timing.py).
+    ``auto``: ``ramp`` when ``dt > CONTROLLER_SCAN_S``.
     """
     if timing == "auto":
         return dt > CONTROLLER_SCAN_S
@@ -230,8 +231,9 @@ def advance_period(T, S, x1, x2, st, u, u1, c0, A, Ah, To0, Do0, To1, Do1, Tin, 
 
     The valve state (x1, x2) and stuck flag ``st`` follow the command [Pa] going in a
     straight line from ``u`` at the period's start to ``u1`` at its end (``u1 = u``: held),
-    each sub-step holding its midpoint value, by exact ZOH sub-steps (``A``, ``Ah``: :func:`rcatool.model.actuator.stem_step`
-    for the sub-step, ``zoh_closed_form`` for its half), with Karnopp dry friction when ``Fs > 0`` (``k`` [N/m],
+    each sub-step holding its midpoint value, by exact ZOH sub-steps (``A``, ``Ah``:
+    :func:`rcatool.model.actuator.stem_step` for the sub-step, ``zoh_closed_form`` for its
+    half), with Karnopp dry friction when ``Fs > 0`` (``k`` [N/m],
     ``Aa`` [m^2], ``Fc``, ``Fs`` [N], ``v_eps`` [model units/s]; ``Fs = 0`` is the plain ZOH
     step, bit for bit); the flow is ``travel_flow(x1, c0, X_full, code, R)`` [m^3/s] (the
     characteristic, model notes §7; ``code = 0``: ``c0 x1``); the fluid temperature
