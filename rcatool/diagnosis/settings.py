@@ -105,5 +105,9 @@ class DiagnoseSettings:
         [s] (:attr:`command_timing`)."""
         return command_ramps(self.command_timing, dt)
 
+    def command_path(self, dt: float) -> str:
+        """``"ramp"`` or ``"held"``: :meth:`ramps` as the report and a calibration name it."""
+        return "ramp" if self.ramps(dt) else "held"
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

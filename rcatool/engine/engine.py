@@ -228,7 +228,7 @@ class Engine:
         if self.plant.calibration:
             self.warnings.extend(f"stored calibration: {w}" for w in
                                  self.plant.calibration.get("drift_warnings", []) or [])
-            mine = "ramp" if s.ramps(dt) else "held"
+            mine = s.command_path(dt)
             theirs = {w.get("commands") for w in self.plant.calibration.get("windows", []) or []
                       if isinstance(w, dict)} - {None, mine}
             if theirs:

@@ -251,8 +251,7 @@ def diagnosis_of(engine, info, settings_dict: dict, log=None) -> Diagnosis:
                      extra={"calibration": engine.calibration.summary(),
                             "estimator": engine.estimator,
                             "compression_deviation": engine.compression,
-                            "commands_between_samples": "ramp" if engine.s.ramps(engine.dt)
-                            else "held"},
+                            "commands_between_samples": engine.s.command_path(engine.dt)},
                      episodes=tuple(episodes), timeline=timeline)
 
 

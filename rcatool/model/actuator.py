@@ -48,7 +48,7 @@ __all__ = [
     "simulate_valve", "flow_gain", "valve_poles", "characteristic_code", "travel_flow",
     "travel_flow_slope", "valve_flow_slope", "relative_gain", "CHAR_LINEAR",
     "CHAR_EQUAL_PERCENTAGE", "CHAR_QUICK_OPENING", "flow_travel", "characteristic_args",
-    "valve_travel", "substeps",
+    "valve_travel", "substeps", "command_between",
 ]
 
 
@@ -56,10 +56,19 @@ def substeps(dt: float, step_s: float) -> int:
     """Integration sub-steps per sample period ``dt`` [s] for sub-steps of at most
     ``step_s`` [s]: ``nsub = ceil(dt / step_s)``, so the sub-step ``dt / nsub`` lies in
     (step_s / 2, step_s] at every sample period at or above ``step_s`` (the command is held
-    over the period and the valve's ~0.25 s dynamics are integrated on this grid, whatever
-    the log's sampling; the linear part is exact (ZOH), so only the frozen friction and
-    the RK4 temperature step depend on the sub-step's size)."""
+    over each sub-step, :func:`command_between`, and the valve's ~0.25 s dynamics are
+    integrated on this grid, whatever the log's sampling; the linear part is exact (ZOH),
+    so only the frozen friction and the RK4 temperature step depend on the sub-step's
+    size)."""
     return max(1, int(math.ceil(dt / step_s - 1e-9)))
+
+
+@njit(cache=True, inline="always")
+def command_between(u0, u1, w):
+    """The command [Pa] a sub-step holds at fraction ``w`` of a sample period (its
+    midpoint) when the command goes in a straight line from ``u0`` to ``u1`` over the
+    period (:func:`rcatool.model.replay.command_ramps`); ``u1 = u0``: held, exactly."""
+    return u0 + w * (u1 - u0)
 
 
 

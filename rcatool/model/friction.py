@@ -54,7 +54,8 @@ import math
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.model.actuator import stem_step, substeps, valve_flow, zoh_closed_form
+from rcatool.model.actuator import (command_between, stem_step, substeps, valve_flow,
+                                    zoh_closed_form)
 from rcatool.model.plant import ValveParams
 
 __all__ = [
@@ -303,7 +304,7 @@ def friction_travel(u, dt, nsub, m, mu, k, Aa, Fc, Fs, v_eps, state, ramp=False)
         if ramp and i == n - 1:
             break
         for s in range(nsub):
-            us = u[i] + (s + 0.5) / nsub * (u[i + 1] - u[i]) if ramp else u[i]
+            us = command_between(u[i], u[i + 1], (s + 0.5) / nsub) if ramp else u[i]
             X, V, st, _xm = karnopp_substep(X, V, st, us, Fc, Fs, k, Aa, A, Ah, v_eps)
     state[0] = X
     state[1] = V

@@ -39,7 +39,7 @@ import math
 import numpy as np
 
 from rcatool.jit import njit
-from rcatool.model.actuator import stem_step, travel_flow, zoh_closed_form
+from rcatool.model.actuator import command_between, stem_step, travel_flow, zoh_closed_form
 from rcatool.model.friction import faulty_friction, karnopp_substep
 
 __all__ = ["replay_temperature", "advance_period", "replay_plant", "VPAR_COLUMNS",
@@ -195,7 +195,7 @@ def replay_temperature(cause, m, mu0, k0, Aa, c0, dP0, X_full, code, R, Fc, Fs, 
         for s in range(nsub):
             tm = i + (s + 0.5) / nsub
             fm = _frac(tm - k_on, ramp_n)
-            u = pc[i] + (s + 0.5) / nsub * (pc[i + 1] - pc[i]) if ramp else pc[i]
+            u = command_between(pc[i], pc[i + 1], (s + 0.5) / nsub) if ramp else pc[i]
             nmu = mu0
             nk = k0
             cg = c0
@@ -255,7 +255,7 @@ def advance_period(T, S, x1, x2, st, u, u1, c0, A, Ah, To0, Do0, To1, Do1, Tin, 
             o0 = _hermite(To0, Do0, To1, Do1, dt, w0)
             om = _hermite(To0, Do0, To1, Do1, dt, wm)
             o1 = _hermite(To0, Do0, To1, Do1, dt, w1)
-        us = u + wm * (u1 - u)
+        us = command_between(u, u1, wm)
         T, S, x1, x2, st = _substep(T, S, x1, x2, st, us, c0, A, Ah, o0, om, o1, Tin, V, a_hx,
                                     tau, h, k, Aa, X_full, code, R, Fc, Fs, v_eps)
     return T, S, x1, x2, st
@@ -333,12 +333,9 @@ def replay_plant(vpar, dt, nsub, pc, ramp, tin, x0, T0, Vp, Vu, a, b, tau):
         Tpi = tin[i, 0]
         Tui = tin[i, 1]
         for s in range(nsub):
-            u1 = pc[i, 0]
-            u2 = pc[i, 1]
-            if ramp:
-                w = (s + 0.5) / nsub
-                u1 += w * (pc[i + 1, 0] - pc[i, 0])
-                u2 += w * (pc[i + 1, 1] - pc[i, 1])
+            w = (s + 0.5) / nsub
+            u1 = command_between(pc[i, 0], pc[i + 1, 0], w) if ramp else pc[i, 0]
+            u2 = command_between(pc[i, 1], pc[i + 1, 1], w) if ramp else pc[i, 1]
             f10 = travel_flow(x1, g1, xf1, cd1, r1)
             f20 = travel_flow(x2, g2, xf2, cd2, r2)
             nx1, nv1, st1, xm1 = karnopp_substep(x1, v1, st1, u1, fc1, fs1, k1v, aa1, A1, H1, ve1)
