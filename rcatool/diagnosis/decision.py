@@ -486,18 +486,16 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
     null = fits.J0 / kappa
     stats = np.array([null - s for _, s in chosen])
     order = np.argsort(-stats, kind="stable")
+    g = float(stats[order[0]])
+    # the rivals the sample period cannot separate from the best share its evidence (the
+    # ranking stays the evidence's own)
+    tied = _unsampled_rivals(chosen[order[0]][0].cause, unsampled, fits.commands_moved)
+    if tied:
+        stats = np.array([g if f.cause in tied else s for s, (f, _) in zip(stats, chosen)])
     w = np.exp(0.5 * (stats - stats.max()))
     w /= w.sum()
     cands = tuple(replace(chosen[i][0], score=float(w[i])) for i in order)
     best = cands[0]
-    g = float(stats[order[0]])
-    tied = _unsampled_rivals(chosen[order[0]][0].cause, unsampled, fits.commands_moved)
-    if tied:
-        stats = np.array([g if f.cause in tied else s for s, (f, _) in zip(stats, chosen)])
-        w = np.exp(0.5 * (stats - stats.max()))
-        w /= w.sum()
-        cands = tuple(replace(chosen[i][0], score=float(w[i])) for i in order)
-        best = cands[0]
     rivals = tuple(cands[k].cause for k in range(1, len(cands))
                    if g - float(stats[order[k]]) < eta1)
     ref = max(floor_fraction, reference_fraction or 0.0)
