@@ -224,3 +224,67 @@ def test_tracker_time_constant_is_the_drift_windows_at_fast_sampling():
     from rcatool.signal.drift import TAU_PER_WINDOW, tracker_tau
     for dt in (0.1, 0.5, 1.0):
         assert tracker_tau(120.0, dt) == 120.0 / TAU_PER_WINDOW
+
+
+@pytest.mark.parametrize("dt", [0.1, 1.0, 5.0, 10.0])
+def test_cusum_is_tuned_to_the_smallest_step_the_tracker_leaves_it_to_decide(dt):
+    """decidable_kappa: a noise-free step of the tuned whitened size 2 kappa, passed through
+    the trend tracker, takes the CUSUM past h; 10 % smaller, it does not (below the
+    CUSUM_CLIP / 2 cap, reached at 5-10 s). With no tracker (a persistent step) the
+    reference stays CUSUM_KAPPA."""
+    from rcatool.diagnosis.detection import (CUSUM_CLIP, CUSUM_KAPPA, decidable_kappa,
+                                             siegmund_h)
+    from rcatool.signal.drift import tracker_tau
+    block_n = max(1, int(round(1.0 / dt)))
+    tau = tracker_tau(120.0, dt)
+    n0, n = 4 * block_n, int(10 * tau / dt)
+    unit = np.concatenate([np.zeros(n0), np.ones(n)])
+    out = np.empty_like(unit)
+    trend_chunk(unit, out, block_n, new_trend_state(block_n * dt, tau))
+    step = out[n0:]
+    arl0 = 3600.0 / dt / 1.25e-4
+    kappa = decidable_kappa(step, arl0)
+    h = siegmund_h(kappa, arl0)
+    assert CUSUM_KAPPA <= kappa <= CUSUM_CLIP / 2
+    if kappa < CUSUM_CLIP / 2:
+        for size, decided in ((1.01, True), (0.9, False)):
+            g = 0.0
+            hit = False
+            for x in size * 2 * kappa * step:
+                g = max(0.0, g + min(x, CUSUM_CLIP) - kappa)
+                hit |= g > h
+            assert hit == decided, (dt, size, kappa)
+    assert decidable_kappa(np.ones(n), arl0) == CUSUM_KAPPA
+    assert decidable_kappa(None, arl0) == CUSUM_KAPPA
+    if dt >= 1.0:
+        assert kappa > 2 * CUSUM_KAPPA      # a step is absorbed within a few samples
+
+
+def test_cusum_runs_a_second_reference_for_steps_when_the_tracker_is_short():
+    """fit_cusum: with a tracker that absorbs a step within a few samples (5-s sampling)
+    the rule keeps CUSUM_KAPPA for repeated misfits and adds the decidable reference for
+    steps, each on half the rate (Siegmund h of twice the run length); with a persistent
+    step (no tracker, or the 10-Hz level tracker) one reference of CUSUM_KAPPA on the
+    whole rate."""
+    from rcatool.diagnosis.detection import (CUSUM_KAPPA, KAPPA_SPACING, decidable_kappa,
+                                             fit_cusum, siegmund_h)
+    from rcatool.signal.drift import tracker_tau
+    rng = np.random.default_rng(3)
+    base = rng.normal(0.0, 0.05, 2000)
+    dt, rate = 5.0, 2.5e-4
+    tau = tracker_tau(120.0, dt)
+    unit = np.concatenate([np.zeros(4), np.ones(int(10 * tau / dt))])
+    out = np.empty_like(unit)
+    trend_chunk(unit, out, 1, new_trend_state(dt, tau))
+    arl0 = 3600.0 / dt / (rate / 2)
+    m = fit_cusum(base, dt, 1e-6, rate, out[4:])
+    kd = decidable_kappa(out[4:], arl0)
+    assert kd >= KAPPA_SPACING * CUSUM_KAPPA
+    assert [r[0] for r in m.references] == [CUSUM_KAPPA, kd]
+    assert m.h == pytest.approx(siegmund_h(CUSUM_KAPPA, 2 * arl0))
+    assert m.step_h == pytest.approx(siegmund_h(kd, 2 * arl0))
+    assert m.step_shift == pytest.approx(m.min_shift * kd / CUSUM_KAPPA)
+    one = fit_cusum(base, dt, 1e-6, rate, np.ones(1000))
+    assert [r[0] for r in one.references] == [CUSUM_KAPPA]
+    assert one.h == pytest.approx(siegmund_h(CUSUM_KAPPA, arl0))
+    assert one.step_shift == one.min_shift

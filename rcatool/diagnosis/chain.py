@@ -23,6 +23,7 @@ lives in arrays, so any chunking of the record gives the same numbers.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -191,6 +192,26 @@ class ValveChain:
         self.P[K.P_KF_ORDER] = n
         self.P[K.P_KF_F:K.P_KF_F + 9] = F3.ravel()
         self.P[K.P_KF_K:K.P_KF_K + 3] = K3
+
+    def step_response(self, residual: str) -> np.ndarray:
+        """What the drift tracker of ``residual`` (``flow``: e, ``temperature``: e_T) leaves of
+        a unit step in its input, per sample from the step on: the tracker, started fresh
+        on a zero input, run on the step until it has absorbed it (the trend tracker and
+        the inlet tracker, whose ``d s`` is the trend of e_T at constant ``s``, within 5
+        ``tau``; the level tracker's running median once half its window has passed)."""
+        kind = self.drift.flow if residual == "flow" else self.drift.temperature
+        warm = (self.nb + 1) * self.block_n
+        n = max(int(math.ceil(5.0 * self.tau_s / self.dt)), (self.nb + 1) * self.block_n)
+        x = np.concatenate([np.zeros(warm), np.ones(n)])
+        out = np.empty_like(x)
+        if kind == "level":
+            meta = np.zeros(4)
+            meta[K.D_LEVEL] = np.nan
+            K.drift_chunk(x, out, np.zeros(self.block_n), np.zeros(self.nb), np.zeros(self.nb),
+                          meta, self.block_n, self.nb)
+        else:
+            trend_chunk(x, out, self.block_n, new_trend_state(self.block_n * self.dt, self.tau_s))
+        return out[warm:]
 
     # state ------------------------------------------------------------------------
     def _reset_drift(self) -> None:

@@ -29,7 +29,9 @@ these rules watch them, each with its share of the stated false-alarm rate
   ``g+ = max(0, g+ + u - kappa)``; an alarm when ``g > h``, with h from
   Siegmund's approximation of the in-control average run length
   ``ARL0 = (exp(2 kappa b) - 2 kappa b - 1) / (2 kappa^2)``, ``b = h + 1.166``
-  (Siegmund 1985; Basseville & Nikiforov 1993, sec. 5.2).
+  (Siegmund 1985; Basseville & Nikiforov 1993, sec. 5.2). The reference value
+  kappa is CUSUM_KAPPA, or larger when the residual's drift tracker would absorb
+  a step of that size before the rule decides on it (:func:`decidable_kappa`).
 * the friction **move test** (:mod:`rcatool.diagnosis.movetest`) and the **slow
   drift** CUSUM on 30-s block means (:mod:`rcatool.diagnosis.slowdrift`).
 
@@ -51,7 +53,7 @@ __all__ = ["DetectionSettings", "ScaleThreshold", "FlowThresholds", "CusumModel"
            "BUDGET", "fit_flow_thresholds", "fit_cusum", "siegmund_h", "cusum_chunk",
            "median_chunk", "filtered", "chi2_ppf", "norm_isf", "CUSUM_KAPPA", "CUSUM_CLIP",
            "MIN_WINDOWS", "PEAK_MARGIN", "covering_threshold", "COMPRESSION_ALLOWANCE",
-           "compression_floor", "CONFIRM_ALPHA", "POWER"]
+           "compression_floor", "CONFIRM_ALPHA", "POWER", "decidable_kappa"]
 
 #: Shares of the false-alarm budget per rule (they sum to 1): the flow residual's
 #: multi-scale median and CUSUM, the temperature residual's CUSUM, the friction
@@ -72,6 +74,10 @@ PEAK_MARGIN = 1.25
 #: CUSUM reference value kappa (half the whitened shift it is tuned to) and clip.
 CUSUM_KAPPA = 0.5
 CUSUM_CLIP = 4.0
+#: A CUSUM tuned to a shift twice or half the one it meets detects it within about 1.5
+#: times the delay of one tuned to it (Wald's ``h / (shift - kappa)``), so a rule whose
+#: drift tracker needs a reference this many times CUSUM_KAPPA runs both (fit_cusum).
+KAPPA_SPACING = 2.0
 #: Historian compression (swinging door, Bristol 1990) leaves an error |e(t)| <= d that is
 #: piecewise linear and can sit near one sign for a whole door segment (seconds to
 #: minutes): a persistent offset of up to d, not white noise. A CUSUM with reference value
@@ -180,6 +186,10 @@ class CusumModel:
     min_shift : float
         Persistent residual shift the rule is tuned to, ``2 kappa sigma_w /
         (1 - sum phi)`` [unit] (reported as the threshold when it fires).
+    step_kappa, step_h : float or None
+        A second reference value and its decision interval, run in parallel on the same
+        whitened residual, when the drift tracker leaves the first too little time to
+        decide on a step (:func:`fit_cusum`); None when one reference does both.
     """
 
     center: float
@@ -188,6 +198,23 @@ class CusumModel:
     h: float
     kappa: float
     min_shift: float
+    step_kappa: float | None = None
+    step_h: float | None = None
+
+    @property
+    def references(self) -> list[tuple[float, float, float]]:
+        """(kappa, h, tuned shift [unit]) of each reference the rule runs."""
+        out = [(self.kappa, self.h, self.min_shift)]
+        if self.step_kappa is not None:
+            out.append((self.step_kappa, self.step_h,
+                        self.min_shift * self.step_kappa / self.kappa))
+        return out
+
+    @property
+    def step_shift(self) -> float:
+        """The smallest persistent shift [unit] the rule decides before its drift tracker
+        absorbs it: the tuned shift of its largest reference."""
+        return max(r[2] for r in self.references)
 
 
 @dataclass(frozen=True)
@@ -290,12 +317,13 @@ def _tolerance(n_eff: float) -> float:
 
 
 def fit_flow_thresholds(base: np.ndarray, start: int, dt: float, floor: float,
-                        settings: DetectionSettings = DetectionSettings()) -> FlowThresholds:
+                        settings: DetectionSettings = DetectionSettings(),
+                        step: np.ndarray | None = None) -> FlowThresholds:
     """The flow residual's scales and CUSUM from its baseline values ``base`` [m^3/s].
 
     ``start`` is the baseline's first sample (recorded), ``floor`` the
-    threshold floor [m^3/s]. Scales whose window the baseline holds fewer
-    than MIN_WINDOWS times are left out.
+    threshold floor [m^3/s], ``step`` the drift tracker's step response (:func:`fit_cusum`).
+    Scales whose window the baseline holds fewer than MIN_WINDOWS times are left out.
     """
     notes = []
     tau = _corr_time(base, dt)
@@ -328,12 +356,48 @@ def fit_flow_thresholds(base: np.ndarray, start: int, dt: float, floor: float,
                                      threshold=thr, z=z, k_tol=k_tol, n_eff=n_eff))
     if not scales:
         notes.append(f"baseline of {dur:.1f} s is too short to set a threshold")
-    model = fit_cusum(base, dt, floor, settings.rate("cusum")) if scales else None
+    model = fit_cusum(base, dt, floor, settings.rate("cusum"), step) if scales else None
     return FlowThresholds(start=start, stop=start + base.size, scales=tuple(scales),
                           corr_time_s=tau, floor=floor, notes=tuple(notes), cusum=model)
 
 
-def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> CusumModel | None:
+def decidable_kappa(step: np.ndarray | None, arl0: float) -> float:
+    """The CUSUM's reference value [whitened sigma units] when a drift tracker runs before it.
+
+    The rule is tuned to a persistent shift of ``2 kappa``: its increments ``u - kappa``
+    then climb by ``kappa`` per sample, and it decides in about ``h / kappa`` samples.
+    A tracker that follows slow drift turns every step into a transient, ``step[j]``
+    of it left ``j`` samples after the onset (:meth:`rcatool.diagnosis.chain.ValveChain.
+    step_response`), and a tuned-size step then adds ``kappa (2 step[j] - 1)`` while
+    ``step[j] > 1/2``: on its expected path it reaches at most ``kappa C``, with the
+    tracker's capacity ``C = sum_j max(0, 2 step[j] - 1)`` [samples]. The reference is
+    the smallest ``kappa >= CUSUM_KAPPA`` with ``kappa C >= h(kappa)`` (:func:`siegmund_h`
+    for ``arl0`` samples): a step the rule is tuned to is decided before the tracker
+    absorbs it. At 10 Hz the trend tracker leaves ``C`` = 34 samples and ``kappa`` stays
+    ~0.5; a 5-s log's tracker absorbs a step in a few samples, and the rule is tuned to
+    the larger steps it can still decide there. Capped at ``CUSUM_CLIP / 2`` (a larger
+    tuned shift would be clipped). ``kappa C - h(kappa)`` increases with ``kappa`` (h
+    falls with it), so the root is found by bisection. ``step`` None: no tracker."""
+    if step is None:
+        return CUSUM_KAPPA
+    cap = float(np.sum(np.maximum(0.0, 2.0 * np.asarray(step, dtype=float) - 1.0)))
+    hi = 0.5 * CUSUM_CLIP
+    if cap * CUSUM_KAPPA >= siegmund_h(CUSUM_KAPPA, arl0):
+        return CUSUM_KAPPA
+    if cap * hi < siegmund_h(hi, arl0):
+        return hi
+    lo = CUSUM_KAPPA
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if cap * mid >= siegmund_h(mid, arl0):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float,
+              step: np.ndarray | None = None) -> CusumModel | None:
     """AR whitening and decision interval of a CUSUM rule from a baseline residual.
 
     Parameters
@@ -346,6 +410,9 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> C
         Smallest persistent shift the rule may be tuned to [unit of base].
     rate_per_h : float
         This rule's false alarms per hour of log (both sides together) [1/h].
+    step : ndarray or None
+        What the residual's drift tracker leaves of a unit step, per sample from its
+        onset (None: no tracker); sets the reference value (:func:`decidable_kappa`).
     """
     x = base[np.isfinite(base)]
     if x.size < MIN_NOISE_SAMPLES:
@@ -358,15 +425,24 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float) -> C
         return None
     sigma = max(robust_spread(w), 0.5 * float(np.std(w))) * _tolerance(float(w.size))
     gain = 1.0 - float(phi.sum())
-    kappa = CUSUM_KAPPA
-    h = siegmund_h(kappa, (3600.0 / dt) / (rate_per_h / 2.0))
+    arl0 = (3600.0 / dt) / (rate_per_h / 2.0)
+    kappa = decidable_kappa(step, arl0)
+    step_kappa = step_h = None
+    if kappa >= KAPPA_SPACING * CUSUM_KAPPA:
+        # two references share the rate: CUSUM_KAPPA for what the tracker does not absorb
+        # (a misfit repeated at every command move), the decidable one for a step
+        step_kappa, step_h = kappa, siegmund_h(kappa, 2.0 * arl0)
+        kappa = CUSUM_KAPPA
+        h = siegmund_h(kappa, 2.0 * arl0)
+    else:
+        h = siegmund_h(kappa, arl0)
     min_shift = 2 * kappa * sigma / max(gain, 1e-12)
     if not min_shift >= floor:
         # the model-accuracy floor also bounds the CUSUM: raise sigma to it
         sigma = floor * max(gain, 1e-12) / (2 * kappa)
         min_shift = floor
     return CusumModel(center=center, phi=phi, sigma_w=sigma, h=h, kappa=kappa,
-                      min_shift=min_shift)
+                      min_shift=min_shift, step_kappa=step_kappa, step_h=step_h)
 
 
 def siegmund_h(kappa: float, arl0: float) -> float:

@@ -266,11 +266,12 @@ class Channel:
         comp_K, comp_frac = compression_floor(self.compression_K, sens)
         self.floor_fraction = max(s.detection.floor_fraction, comp_frac)
         floor = self.floor_fraction * self.nominal.flow_nominal
-        self.flow = fit_flow_thresholds(e, self.warm_n, self.dt, floor, s.detection)
+        self.flow = fit_flow_thresholds(e, self.warm_n, self.dt, floor, s.detection,
+                                        self.chain.step_response("flow"))
         self.med_thr = np.array([x.threshold for x in self.flow.scales])
         spread = robust_spread(eT)
         self.oe = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread, comp_K),
-                            s.detection.rate("output_error"))
+                            s.detection.rate("output_error"), self.chain.step_response("temperature"))
         fin = eT[np.isfinite(eT)]
         if fin.size >= MIN_NOISE_SAMPLES:
             phi = self.oe.phi if self.oe is not None else fit_ar(eT)
@@ -295,7 +296,7 @@ class Channel:
         # the flow change the output-error rule is tuned to see [fraction of nominal]: a
         # window that could not confirm one that large cannot dismiss an alarm either
         self.reference_fraction = max(self.floor_fraction,
-                                      self.oe.min_shift / sens if self.oe and sens > 0 else 0.0)
+                                      self.oe.step_shift / sens if self.oe and sens > 0 else 0.0)
         if not self.flow.scales and self.oe is None:
             self.notes.append("baseline too short to set thresholds; not diagnosed")
         self.calibrated = True
@@ -317,7 +318,8 @@ class Channel:
         for key, m in (("cusum", self.flow.cusum if self.flow is not None else None),
                        ("output_error", self.oe)):
             if m is not None:
-                self.cus[key] = (m, np.zeros(5), np.zeros(max(1, len(m.phi))))
+                self.cus[key] = [(m, kappa, h, shift, np.zeros(5), np.zeros(max(1, len(m.phi))))
+                                 for kappa, h, shift in m.references]
         if self.slow is not None:
             self.slow.reset(relearn=model_changed)
         if self.move is not None:
@@ -359,15 +361,15 @@ class Channel:
                                    alarm_index=g0 + lo + i + self.s.detection.persist - 1,
                                    rule="median", threshold=float(self.med_thr[j]), unit="m^3/s",
                                    scale_s=sc.window_s))
-        for key, (m, st, hist) in self.cus.items():
-            x = e if key == "cusum" else A["eT:" + self.name][lo:hi]
-            i, z = cusum_chunk(np.ascontiguousarray(x), m.center, m.phi, m.sigma_w, m.kappa,
-                               CUSUM_CLIP, m.h, st, hist)
-            if i >= 0:
-                found.append(Alarm(index=g0 + lo + i, alarm_index=g0 + lo + i, rule=key,
-                                   threshold=m.min_shift,
-                                   unit="m^3/s" if key == "cusum" else "K",
-                                   onset_index=g0 + lo + z))
+        for key, refs in self.cus.items():
+            x = np.ascontiguousarray(e if key == "cusum" else A["eT:" + self.name][lo:hi])
+            for m, kappa, h, shift, st, hist in refs:
+                i, z = cusum_chunk(x, m.center, m.phi, m.sigma_w, kappa, CUSUM_CLIP, h, st, hist)
+                if i >= 0:
+                    found.append(Alarm(index=g0 + lo + i, alarm_index=g0 + lo + i, rule=key,
+                                       threshold=shift,
+                                       unit="m^3/s" if key == "cusum" else "K",
+                                       onset_index=g0 + lo + z))
         if self.slow is not None:
             a = self.slow.scan(np.ascontiguousarray(A["eTr:" + self.name][lo:hi]), g0 + lo)
             if a is not None:

@@ -306,10 +306,12 @@ def _thresholds(d, valve: str) -> tuple[list[dict[str, str]], list[str]]:
                                f"k_tol = {fmt_number(getattr(sc, 'k_tol', None), 3)}"})
     cu = getattr(base, "cusum", None)
     if cu is not None:
-        rows.append({"rule": "CUSUM", "threshold": f"h = {fmt_number(cu.h, 4)}",
+        refs = getattr(cu, "references", [(cu.kappa, cu.h, None)])
+        rows.append({"rule": "CUSUM",
+                     "threshold": ", ".join(f"h = {fmt_number(h, 4)}" for _, h, _ in refs),
                      "center": fmt_flow(cu.center, signed=True),
-                     "detail": f"kappa = {fmt_number(cu.kappa, 3)}, sigma_w = "
-                               f"{fmt_flow(cu.sigma_w)}, AR order {len(cu.phi)}"})
+                     "detail": "kappa = " + ", ".join(fmt_number(k, 3) for k, _, _ in refs)
+                               + f", sigma_w = {fmt_flow(cu.sigma_w)}, AR order {len(cu.phi)}"})
     notes = list(getattr(base, "notes", ()) or ())
     floor = getattr(base, "floor", None)
     if floor is not None:

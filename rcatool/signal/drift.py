@@ -51,10 +51,11 @@ __all__ = ["TREND_STATE", "new_trend_state", "trend_chunk", "remove_trend",
 #: inlet wander is that of a 60-s trailing linear fit.
 TAU_PER_WINDOW = 6.0
 #: ... but it spans at least this many samples: the tracker absorbs a step within a few
-#: samples of ``tau``, and the detectors' CUSUM (increments clipped at 4 sigma, reference
-#: 0.5 sigma) must decide on it before. With 8 samples a 4-sigma step is decided in 2
-#: samples; with 4 (tau = 20 s at 5-s sampling) no step below 6 sigma is ever decided.
-#: At 10 Hz to 1 s sampling the drift window's tau is longer and this never binds.
+#: samples of ``tau``, and the detectors' CUSUM (increments clipped at 4 sigma) must
+#: decide on it before. With 8 samples a 4-sigma step is decided in 2 samples, by a
+#: CUSUM tuned to it (``rcatool.diagnosis.detection.decidable_kappa``); with 4 (tau =
+#: 20 s at 5-s sampling) no step below the clip is ever decided. At 10 Hz to 1 s
+#: sampling the drift window's tau is longer and this never binds.
 MIN_MEMORY_SAMPLES = 8
 
 
