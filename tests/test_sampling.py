@@ -113,15 +113,11 @@ def test_healthy_logs_raise_no_alarm_at_coarse_sampling(dt):
                                                 ("utility", "spring_stiffness", 1800.0)])
 def test_large_faults_at_coarse_sampling_are_found_or_undetermined(dt, valve, cause, change):
     """A large fault (dP -30 %, leak -17 %, spring +30 %) under 20-s steps, onset 400 s of
-    900 s: never reported healthy; found in at least one of two seeds at 5 s, and at 10 s on
-    the process valve (measured: the utility valve's faults stay undetermined at 10 s, its
-    20-s steps being two samples long)."""
-    found = 0
+    900 s: found in both seeds at 5 and 10 s (measured on seeds 1-3: all found; at 10 s
+    the fit windows reach back to hold MIN_NOISE_SAMPLES samples, and the CUSUMs decide
+    a step before the drift tracker absorbs it)."""
     for seed in (1, 2):
         sim = simulate(_scenario(dt, seed, (FaultSpec(valve, cause, 400.0, change),),
                                  duration=900.0))
         v = rcatool.diagnose(sim.log, settings=HELD).valve(valve)
-        assert v.status != "healthy", (dt, seed, v.notes)
-        found += v.status == "faulty"
-    if dt == 5.0 or valve == "process":
-        assert found >= 1
+        assert v.status == "faulty", (dt, seed, v.notes)

@@ -452,19 +452,22 @@ class Channel:
         ramp = self.chain.ramp
         return lambda valve: window_start_state(valve, pc, X, self.dt, nsub, ramp)
 
-    def _window_start(self, al: Alarm, growing: bool) -> int:
-        """First history row of the fit window of alarm ``al``.
+    def _window_start(self, al: Alarm, growing: bool, b: int) -> int:
+        """First history row of the fit window of alarm ``al`` that ends at row ``b``
+        (exclusive).
 
         FIT_BEFORE_S before the alarm, and, when the detector estimates an onset,
         at least as long before that onset as the detector needed after it (and
         FIT_MARGIN_S): the nuisances are pinned by the healthy data before a
-        change, which must weigh as much as the evidence after it. Never before
+        change, which must weigh as much as the evidence after it. Far enough back
+        that the window holds MIN_NOISE_SAMPLES samples (its variance factor is a
+        statistic of them; a 180-s window at 10-s sampling holds 18). Never before
         a chain restart, nor more than FIT_MAX_BEFORE_S (SLOW_WINDOW_S for a
         drift) before the alarm.
         """
         g0 = self.hist.g0
         kd = al.index - g0
-        back = kd - self.n(FIT_BEFORE_S)
+        back = min(kd - self.n(FIT_BEFORE_S), b - self._min_window_n)
         if al.onset_index is not None:
             k0 = al.onset_index - g0
             back = min(back, k0 - max(self.n(FIT_MARGIN_S), kd - k0))
@@ -474,6 +477,11 @@ class Channel:
         longest = SLOW_WINDOW_S if (al.rule == "slow_drift" or growing) else FIT_MAX_BEFORE_S
         return max(back, kd - self.n(longest), self.floor_g - g0, 0)
 
+    @property
+    def _min_window_n(self) -> int:
+        """The fewest samples a fit window may hold: MIN_NOISE_SAMPLES, and 2 s."""
+        return max(MIN_NOISE_SAMPLES, self.n(2.0))
+
     def _confirm(self, c: int, hi: int) -> None:
         """Judge the pending alarm on history rows up to ``c`` (inclusive); act on it."""
         al = self.pending.alarm
@@ -482,10 +490,10 @@ class Channel:
         g0 = h.g0
         t = h.a["t"]
         growing = any(e.kind == "incipient" for e in self.active.values())
-        a = self._window_start(al, growing)
         b = c + 1
+        a = self._window_start(al, growing, b)
         ka = al.alarm_index - g0
-        if self.noise is None or b - a < max(MIN_NOISE_SAMPLES, self.n(2.0)) or ka <= a:
+        if self.noise is None or b - a < self._min_window_n or ka <= a:
             self._undetermined(a, c, "too little data around the alarm to judge it")
             return
         ctx, pc = self._context(a, b)
