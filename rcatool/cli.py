@@ -140,8 +140,9 @@ timing_option = click.option(
          "controller's clock: a command changes at its sample), 'ramp' (each sample is the "
          "command after a change at an unknown time in the period before it, as in a "
          "historian export: the replays take the straight line between samples, its "
-         "expected path); 'auto' = ramp when the sample period exceeds 0.5 s. Calibrate and "
-         "diagnose a plant with the same choice.")
+         "expected path); 'auto' = the path of the plant file's stored calibration, else "
+         "ramp when the sample period exceeds 0.5 s. A log slower than 0.5 s on the "
+         "controller's own clock needs 'held'.")
 
 
 @cli.command()

@@ -118,8 +118,9 @@ def test_the_report_says_how_the_commands_were_taken(rate, expected):
 
 
 def test_the_command_timing_reaches_diagnose_and_calibrate_from_the_cli(tmp_path):
-    """--command-timing on the CLI: the report and the calibration say what was used, and a
-    plant calibrated one way warns when diagnosed the other."""
+    """--command-timing on the CLI: the report and the calibration say what was used; a
+    diagnosis with ``auto`` takes the path the stored calibration took, and one told the
+    other path warns."""
     import json
 
     from click.testing import CliRunner
@@ -134,16 +135,18 @@ def test_the_command_timing_reaches_diagnose_and_calibrate_from_the_cli(tmp_path
     r = runner.invoke(cli, ["calibrate", str(log), "-o", str(plant), "--command-timing", "held"])
     assert r.exit_code == 0, r.output
     assert 'commands = "held"' in plant.read_text()
+    # auto follows the stored calibration's path (the 1-s default would be a ramp)
     r = runner.invoke(cli, ["diagnose", str(log), "--json", "-q", "--plant", str(plant)])
     assert r.exit_code == 0, r.output
     rep = json.loads(r.stdout)
-    assert rep["data_quality"]["commands_between_samples"] == "ramp"      # auto at 1 s
-    assert any("replayed the commands as held" in w for w in rep["data_quality"]["warnings"])
-    r = runner.invoke(cli, ["diagnose", str(log), "--json", "-q", "--plant", str(plant),
-                            "--command-timing", "held"])
-    rep = json.loads(r.stdout)
     assert rep["data_quality"]["commands_between_samples"] == "held"
     assert not any("replayed the commands" in w for w in rep["data_quality"]["warnings"])
+    # an explicit setting stands, and warns that the calibration took the other path
+    r = runner.invoke(cli, ["diagnose", str(log), "--json", "-q", "--plant", str(plant),
+                            "--command-timing", "ramp"])
+    rep = json.loads(r.stdout)
+    assert rep["data_quality"]["commands_between_samples"] == "ramp"
+    assert any("replayed the commands as held" in w for w in rep["data_quality"]["warnings"])
     r = runner.invoke(cli, ["diagnose", str(log), "--command-timing", "zoh"])
     assert r.exit_code == 2 and "zoh" in r.output
 

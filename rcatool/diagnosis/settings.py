@@ -72,7 +72,8 @@ class DiagnoseSettings:
         log is on the controller's clock), ``ramp`` (a straight line between samples:
         the expected path of a command that changed at an unknown time in the period,
         as in a historian's export) or ``auto`` (``ramp`` when the sample period exceeds
-        a controller's scan; :func:`rcatool.model.replay.command_ramps`).
+        a controller's scan; :func:`rcatool.model.replay.command_ramps`). A diagnosis
+        against a stored calibration resolves ``auto`` to the path the calibration took.
     """
 
     baseline_until_s: float | None = None

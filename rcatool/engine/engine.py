@@ -60,6 +60,22 @@ __all__ = ["Engine", "StreamSettings", "BLOCK_S"]
 BLOCK_S = 3600.0
 
 
+def _with_stored_timing(settings: DiagnoseSettings, plant: Plant) -> DiagnoseSettings:
+    """``settings`` with ``command_timing = "auto"`` resolved by a stored calibration: the
+    path its windows replayed the commands on (each records ``commands``), when they all
+    took one. Its constants were fitted on that path, so a diagnosis on the other would
+    meet a model that does not fit (a calibration made with ``--command-timing held`` on a
+    1-s log of the controller's own clock, diagnosed with ``auto``, would ramp every move
+    half a period early). An explicit setting stands, and warns when it differs."""
+    if settings.command_timing != "auto" or not plant.calibration:
+        return settings
+    paths = {w.get("commands") for w in plant.calibration.get("windows", []) or []
+             if isinstance(w, dict)} - {None}
+    if len(paths) != 1:
+        return settings
+    return dataclasses.replace(settings, command_timing=paths.pop())
+
+
 @dataclass(frozen=True)
 class StreamSettings:
     """How a record is read: memory and parallelism only, never a verdict.
@@ -96,7 +112,7 @@ class Engine:
     def __init__(self, plant: Plant, settings: DiagnoseSettings, stream: StreamSettings,
                  total_rows: int | None, *, keep_all: bool = False):
         self.plant = plant
-        self.s = settings
+        self.s = _with_stored_timing(settings, plant)
         self.stream = stream
         self.total_rows = total_rows
         self.keep_all = keep_all
