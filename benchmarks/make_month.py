@@ -11,9 +11,9 @@ and renamed into place when complete. Columns: ``time`` [s], ``Tp``, ``Tu``
 [degC], ``pc1``, ``pc2`` [Pa], all float64. Commands: steps of +-5-10 % of
 nominal every 20 s on both valves (as ``rcatool simulate --excitation steps``),
 so the causes can be isolated; white measurement noise (``--noise``, degC). The
-commands change at sample times (the simulator is the controller's clock): diagnose a
-record slower than 2 Hz with ``--command-timing held`` (``auto`` takes it for a
-historian export, whose moves fall between samples).
+commands change at sample times (the simulator is the controller's clock), which
+``--command-timing auto`` reads from the baseline of a record slower than 2 Hz
+(``rcatool.diagnosis.command_timing``); ``held`` says so outright.
 
 Episodes, at fractions of the duration D (so ``--days 1`` is a scaled copy):
 

@@ -141,8 +141,8 @@ timing_option = click.option(
          "command after a change at an unknown time in the period before it, as in a "
          "historian export: the replays take the straight line between samples, its "
          "expected path); 'auto' = the path of the plant file's stored calibration, else "
-         "ramp when the sample period exceeds 0.5 s. A log slower than 0.5 s on the "
-         "controller's own clock needs 'held'.")
+         "ramp when the sample period exceeds 0.5 s unless the baseline's readings show "
+         "the moves at their samples.")
 
 
 @cli.command()

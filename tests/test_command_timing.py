@@ -108,13 +108,56 @@ def test_the_timing_scale_weighs_a_sample_by_the_reading_change_over_its_period(
                                0.01 / np.sqrt(1e-4 + 0.0004 / 12)], rel=1e-9)
 
 
-@pytest.mark.parametrize("rate, expected", [(10.0, "held"), (1.0, "ramp")])
-def test_the_report_says_how_the_commands_were_taken(rate, expected):
+def _export(seed: int, period: float, duration: float = 600.0):
+    """A step export every ``period`` [s] of a 10-Hz simulation whose operator moves fall
+    off the export grid (each command the last value at or before the grid time)."""
+    plant = default_plant()
+    moves = _operator_moves(np.random.default_rng(seed), plant.valves[0].pc_nominal, duration)
+    sim = simulate(Scenario(duration=duration, noise=0.02, excitation="constant",
+                            operator_steps=moves, seed=seed), plant)
+    return sim.log.iloc[::int(round(period * sim.scenario.rate))].reset_index(drop=True)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_auto_takes_a_slow_log_on_the_controllers_clock_as_held_and_an_export_as_a_ramp(seed):
+    """rcatool.diagnosis.command_timing: the simulator's own 1-s log changes its commands at
+    the samples (the readings have not responded at the first sample of a move: measured
+    on seeds 0-3, 29 baseline moves each, all taken as held, with the warning); a 1-s and a
+    5-s export of moves off the grid stay ramped; a 10-Hz log is held without a test."""
     from rcatool.engine.api import diagnose
-    sim = simulate(Scenario(duration=200.0, noise=0.02, excitation="steps", rate=rate,
-                            seed=2), default_plant())
-    rep = diagnose(sim.log).to_report()
-    assert rep["data_quality"]["commands_between_samples"] == expected
+    clock = simulate(Scenario(duration=1200.0, noise=0.02, excitation="steps", rate=1.0,
+                              seed=seed), default_plant()).log
+    rep = diagnose(clock).to_report()
+    assert rep["data_quality"]["commands_between_samples"] == "held"
+    assert any("commands taken as held" in w for w in rep["data_quality"]["warnings"])
+    for period in (1.0, 5.0):
+        rep = diagnose(_export(seed, period)).to_report()
+        assert rep["data_quality"]["commands_between_samples"] == "ramp", period
+        assert not any("commands taken as held" in w for w in rep["data_quality"]["warnings"])
+    fast = simulate(Scenario(duration=200.0, noise=0.02, excitation="steps", seed=seed),
+                    default_plant()).log
+    assert diagnose(fast).to_report()["data_quality"]["commands_between_samples"] == "held"
+
+
+def test_the_first_response_coefficient_is_zero_without_a_response_and_one_with_it():
+    """first_response on hand-made residuals: a held replay whose residual jumps by exactly
+    what the ramp adds at each move's first sample gives beta = 1; one that does not move
+    there gives 0 (standard error 0 in both: no noise)."""
+    from rcatool.diagnosis.command_timing import commands_held, first_response
+    plant = default_plant()
+    n = 40
+    pc = np.full(n, plant.valves[0].pc_nominal)
+    pc[10:], pc[25:] = pc[10] * 1.05, pc[10] * 0.97
+    signals = {"pc1": pc, "pc2": np.full(n, plant.valves[1].pc_nominal)}
+    add = np.zeros(n)
+    add[10], add[25] = 0.3, -0.2               # what the ramp's replay adds there [K]
+    ramped = {"Tp": (0, np.zeros(n))}
+    beta, se, moves = first_response({"Tp": (0, add.copy())}, ramped, signals, plant)
+    assert (beta, se, moves) == (pytest.approx(1.0), pytest.approx(0.0, abs=1e-12), 2)
+    assert not commands_held(beta, se)
+    ramped = {"Tp": (0, -add)}                  # the data sit on the held replay
+    beta, se, _ = first_response({"Tp": (0, np.zeros(n))}, ramped, signals, plant)
+    assert beta == pytest.approx(0.0, abs=1e-12) and commands_held(beta, se)
 
 
 def test_the_command_timing_reaches_diagnose_and_calibrate_from_the_cli(tmp_path):
@@ -154,8 +197,6 @@ def test_the_command_timing_reaches_diagnose_and_calibrate_from_the_cli(tmp_path
 def test_the_markdown_report_says_when_the_commands_were_ramped(tmp_path):
     from rcatool.engine.api import diagnose
     from rcatool.report.writer import write_reports
-    sim = simulate(Scenario(duration=200.0, noise=0.02, excitation="steps", rate=1.0,
-                            seed=2), default_plant())
-    write_reports(diagnose(sim.log), tmp_path, {"md"})
+    write_reports(diagnose(_export(2, 1.0)), tmp_path, {"md"})
     text = next(tmp_path.rglob("*.md")).read_text()
     assert "straight line between samples" in text

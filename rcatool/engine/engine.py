@@ -38,6 +38,7 @@ from rcatool.diagnosis.baseline import (baseline_change_point, baseline_residual
                                         baseline_verdict, default_baseline_s,
                                         noise_from_baseline)
 from rcatool.diagnosis.chain import CHAIN_KEYS, resolve_drift_modes
+from rcatool.diagnosis.command_timing import commands_held, first_response
 from rcatool.diagnosis.frontend import CausalFront, smoothed_front
 from rcatool.diagnosis.nuisance import nuisance_prior
 from rcatool.diagnosis.settings import DiagnoseSettings
@@ -196,6 +197,7 @@ class Engine:
         """Tune, check and calibrate on the baseline, then process the buffered pieces."""
         s = self.s
         dt = self.dt
+        declared = self.plant
         pieces = self.baseline_rows
         self.baseline_rows = []
         k = 1
@@ -241,6 +243,25 @@ class Engine:
         if self.calibration.applied:
             self.plant = self.calibration.plant
             lb, front, res = rebuilt or baseline(nb, self.plant)
+        if s.command_timing == "auto" and s.ramps(dt) and not declared.calibration:
+            # a slow log is taken for an export unless its readings show the moves at
+            # their samples (rcatool.diagnosis.command_timing)
+            held = baseline_residuals(lb, self.plant, front, warm, s.replay_step_s, False)
+            beta, se, moves = first_response(held, res, lb.signals, self.plant)
+            if commands_held(beta, se):
+                s = self.s = dataclasses.replace(s, command_timing="held")
+                self.warnings.append(
+                    f"commands taken as held (the log is on the controller's clock): at the "
+                    f"first sample showing each of the baseline's {moves} command moves the "
+                    f"readings had not responded yet ({beta:.2f} +- {se:.2f} of the response "
+                    "a straight line between samples predicts); give --command-timing ramp "
+                    "for a historian export")
+                self.plant = declared
+                self.calibration = calibrate_on_baseline(lb, declared, (warm, nb), s.calibrate,
+                                                         faulty, self.warnings, s.command_timing)
+                if self.calibration.applied:
+                    self.plant = self.calibration.plant
+                lb, front, res = baseline(nb, self.plant)
         if self.plant.calibration:
             self.warnings.extend(f"stored calibration: {w}" for w in
                                  self.plant.calibration.get("drift_warnings", []) or [])
