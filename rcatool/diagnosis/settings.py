@@ -74,8 +74,8 @@ class DiagnoseSettings:
         as in a historian's export) or ``auto`` (``ramp`` when the sample period exceeds
         a controller's scan; :func:`rcatool.model.replay.command_ramps`). A diagnosis
         against a stored calibration resolves ``auto`` to the path the calibration took;
-        without one, a slow log is taken as held when its baseline readings show the
-        moves at their samples (:mod:`rcatool.diagnosis.command_timing`).
+        after a self-calibration, a slow log is taken as held when its baseline readings
+        show the moves at their samples (:mod:`rcatool.diagnosis.command_timing`).
     """
 
     baseline_until_s: float | None = None

@@ -243,9 +243,11 @@ class Engine:
         if self.calibration.applied:
             self.plant = self.calibration.plant
             lb, front, res = rebuilt or baseline(nb, self.plant)
-        if s.command_timing == "auto" and s.ramps(dt) and not declared.calibration:
+        if s.command_timing == "auto" and s.ramps(dt) and self.calibration.applied:
             # a slow log is taken for an export unless its readings show the moves at
-            # their samples (rcatool.diagnosis.command_timing)
+            # their samples (rcatool.diagnosis.command_timing); only with the sensor lag
+            # the self-calibration fitted (an unmodelled lag attenuates the first response
+            # of an export too: 0.16-0.27 of the line's on the nominal plant at 1 s)
             held = baseline_residuals(lb, self.plant, front, warm, s.replay_step_s, False)
             beta, se, moves = first_response(held, res, lb.signals, self.plant)
             if commands_held(beta, se):
