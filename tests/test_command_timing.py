@@ -85,17 +85,25 @@ def test_an_unknown_command_timing_is_refused():
 
 
 def test_a_calibration_records_its_command_timing_and_a_diagnosis_warns_when_it_differs():
+    """rcatool calibrate with auto: a 1-s export stays ramped, the simulator's own 1-s log
+    (its moves at the samples) is calibrated again with held commands, with the warning
+    (measured on seeds 4-6: all three); a diagnosis with auto follows the calibration, one
+    told the other path warns."""
     from rcatool.engine.api import diagnose
     from rcatool.engine.calibrate import calibrate
     plant = default_plant()
-    sim = simulate(Scenario(duration=400.0, noise=0.02, excitation="steps", rate=1.0,
-                            seed=4), plant)
-    cal = calibrate(sim.log, plant)
+    log = _export(4, 1.0)
+    cal = calibrate(log, plant)
     assert {w["commands"] for w in cal.windows} == {"ramp"}          # 1 s > a controller scan
-    same = diagnose(sim.log, cal.plant)
+    same = diagnose(log, cal.plant)
     assert not any("replayed the commands" in w for w in same.warnings)
-    other = diagnose(sim.log, cal.plant, settings=DiagnoseSettings(command_timing="held"))
+    other = diagnose(log, cal.plant, settings=DiagnoseSettings(command_timing="held"))
     assert any("replayed the commands as ramp" in w for w in other.warnings)
+    clock = simulate(Scenario(duration=400.0, noise=0.02, excitation="steps", rate=1.0,
+                              seed=4), plant).log
+    cal = calibrate(clock, plant)
+    assert {w["commands"] for w in cal.windows} == {"held"}
+    assert any("commands taken as held" in w for w in cal.warnings)
 
 
 def test_the_timing_scale_weighs_a_sample_by_the_reading_change_over_its_period():

@@ -28,18 +28,23 @@ A short or quiet baseline keeps the default.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from rcatool.diagnosis.detection import CONFIRM_ALPHA, norm_isf
 from rcatool.diagnosis.movetest import MOVE_FRACTION
 from rcatool.model.plant import Plant
 
-__all__ = ["first_response", "commands_held", "HELD_BOUNDARY"]
+__all__ = ["first_response", "commands_held", "log_clock", "HELD_BOUNDARY", "CLOCK_MAX_S"]
 
 #: The coefficient between "no response at the first sample of a move" (0) and "the
 #: response the straight line predicts" (1) where the least-squares fit of the two
 #: hypotheses is equal.
 HELD_BOUNDARY = 0.5
+#: :func:`log_clock` reads at most this much of a log [s] (an hour of 20-s moves holds
+#: 180 of them).
+CLOCK_MAX_S = 3600.0
 
 
 def first_response(held: dict, ramped: dict, signals: dict, plant: Plant) -> tuple[float, float, int]:
@@ -82,3 +87,22 @@ def commands_held(beta: float, se: float) -> bool:
     the two hypotheses: the commands changed at their samples."""
     return bool(np.isfinite(beta) and np.isfinite(se)
                 and beta + norm_isf(CONFIRM_ALPHA) * se < HELD_BOUNDARY)
+
+
+def log_clock(log, plant: Plant, settings) -> tuple[float, float, int]:
+    """:func:`first_response` over the start of ``log``'s first segment (at most
+    CLOCK_MAX_S) with ``plant``'s model, its front end tuned there with ``settings``
+    (:class:`rcatool.diagnosis.settings.DiagnoseSettings`): the test for a log that is
+    not diagnosed (``rcatool calibrate``'s sources)."""
+    from rcatool.diagnosis.baseline import baseline_residuals
+    from rcatool.diagnosis.frontend import smoothed_front
+    seg = log.segment(0) if log.segments else log
+    n = min(len(seg), max(2, int(round(CLOCK_MAX_S / seg.dt))))
+    lb = dataclasses.replace(seg, time_s=seg.time_s[:n], rows=n, segments=[(0, n)],
+                             signals={k: v[:n] for k, v in seg.signals.items()})
+    front = smoothed_front(lb, plant, settings, [(0, n)])
+    warm = min(n, int(round(settings.detection.warmup_s / lb.dt)))
+    step = settings.replay_step_s
+    return first_response(baseline_residuals(lb, plant, front, warm, step, False),
+                          baseline_residuals(lb, plant, front, warm, step, True),
+                          lb.signals, plant)

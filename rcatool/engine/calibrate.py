@@ -1095,8 +1095,11 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
         Evaluation limit of each least-squares run.
     command_timing : str
         How the commands behave between samples in the replays: ``auto``, ``held`` or
-        ``ramp`` (:func:`rcatool.model.replay.command_ramps`; the diagnosis must take them
-        the same way, DiagnoseSettings.command_timing).
+        ``ramp`` (:func:`rcatool.model.replay.command_ramps`; a diagnosis with ``auto``
+        takes them the same way, DiagnoseSettings.command_timing). With ``auto``, logs
+        slower than a controller's scan are fitted with ramped commands, then again with
+        held ones when every source's readings show the moves at their samples with the
+        constants so fitted (:func:`rcatool.diagnosis.command_timing.log_clock`).
 
     Returns
     -------
@@ -1111,6 +1114,36 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
     """
     if not isinstance(plant, Plant):
         plant = load_plant(plant) if plant is not None else default_plant()
+    args = dict(windows=windows, fit=fit, max_rel_std=max_rel_std, max_corr=max_corr,
+                burn_s=burn_s, drift_warn_pct=drift_warn_pct,
+                allow_conditional=allow_conditional, max_nfev=max_nfev, prior_sd=prior_sd,
+                method_note=method_note)
+    cal = _calibrate_sources(sources, plant, command_timing=command_timing, **args)
+    if command_timing != "auto" or not any(w.get("commands") == "ramp" for w in cal.windows):
+        return cal
+    # a slow log is taken for an export unless its readings show the moves at their
+    # samples, with the lag just fitted (rcatool.diagnosis.command_timing)
+    from rcatool.diagnosis.command_timing import commands_held, log_clock
+    from rcatool.diagnosis.settings import DiagnoseSettings
+    tests = [log_clock(_load(src, plant), cal.plant, DiagnoseSettings())
+             for src in _as_list(sources)]
+    if not all(commands_held(beta, se) for beta, se, _ in tests):
+        return cal
+    held = _calibrate_sources(sources, plant, command_timing="held", **args)
+    held.warnings.append(
+        "commands taken as held (the logs are on the controller's clock): at the first "
+        "sample showing each move the readings had not responded yet ("
+        + ", ".join(f"{b:.2f} +- {e:.2f} over {m} moves" for b, e, m in tests)
+        + " of the response a straight line between samples predicts); give "
+          "--command-timing ramp for a historian export")
+    return held
+
+
+def _calibrate_sources(sources, plant: Plant, *, windows, fit, max_rel_std, max_corr, burn_s,
+                       drift_warn_pct, allow_conditional, max_nfev, prior_sd, method_note,
+                       command_timing: str) -> Calibration:
+    """:func:`calibrate` with the commands' path between samples given (not ``auto``'s
+    test of the readings)."""
     srcs = _as_list(sources)
     if not srcs:
         raise ConfigError("calibrate: no source given")
