@@ -33,7 +33,7 @@ import dataclasses
 import numpy as np
 
 from rcatool.diagnosis.detection import CONFIRM_ALPHA, norm_isf
-from rcatool.diagnosis.movetest import MOVE_FRACTION
+from rcatool.diagnosis.movetest import command_moves
 from rcatool.model.plant import Plant
 
 __all__ = ["first_response", "commands_held", "log_clock", "HELD_BOUNDARY", "CLOCK_MAX_S"]
@@ -47,14 +47,16 @@ HELD_BOUNDARY = 0.5
 CLOCK_MAX_S = 3600.0
 
 
-def first_response(held: dict, ramped: dict, signals: dict, plant: Plant) -> tuple[float, float, int]:
+def first_response(held: dict, ramped: dict, signals: dict,
+                   plant: Plant) -> tuple[float, float, int]:
     """(beta, its standard error, moves) of the module doc over a baseline.
 
     ``held``, ``ramped``: :func:`rcatool.diagnosis.baseline.baseline_residuals` of the
     same baseline and plant with held and with ramped commands ({"Tp"/"Tu": (first
     sample, residual [K])}); ``signals`` the baseline's columns (the commands [Pa]).
-    A move is a command change larger than MOVE_FRACTION of the valve's nominal command;
-    each valve's moves are read on its own fluid's reading. NaN when no move is seen.
+    A move is a command change the move test counts
+    (:func:`rcatool.diagnosis.movetest.command_moves`); each valve's moves are read on its
+    own fluid's reading. NaN when no move is seen.
     """
     dr, dp = [], []
     for j, valve in enumerate(plant.valves):
@@ -63,8 +65,8 @@ def first_response(held: dict, ramped: dict, signals: dict, plant: Plant) -> tup
             continue
         k0, rh = held[own]
         _, rr = ramped[own]
-        pc = np.asarray(signals[valve.command_column], dtype=float)[k0:k0 + rh.size]
-        moves = np.flatnonzero(np.abs(np.diff(pc)) > MOVE_FRACTION * valve.pc_nominal) + 1
+        moves = command_moves(signals[valve.command_column][k0:k0 + rh.size],
+                              valve.pc_nominal, -1)
         p = rh - rr                      # the ramped replay minus the held one [K]
         dr.append(rh[moves] - rh[moves - 1])
         dp.append(p[moves] - p[moves - 1])

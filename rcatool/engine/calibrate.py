@@ -1118,18 +1118,17 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
                 burn_s=burn_s, drift_warn_pct=drift_warn_pct,
                 allow_conditional=allow_conditional, max_nfev=max_nfev, prior_sd=prior_sd,
                 method_note=method_note)
-    cal = _calibrate_sources(sources, plant, command_timing=command_timing, **args)
+    cal, logs = _calibrate_sources(sources, plant, command_timing=command_timing, **args)
     if command_timing != "auto" or not any(w.get("commands") == "ramp" for w in cal.windows):
         return cal
     # a slow log is taken for an export unless its readings show the moves at their
     # samples, with the lag just fitted (rcatool.diagnosis.command_timing)
     from rcatool.diagnosis.command_timing import commands_held, log_clock
     from rcatool.diagnosis.settings import DiagnoseSettings
-    tests = [log_clock(_load(src, plant), cal.plant, DiagnoseSettings())
-             for src in _as_list(sources)]
+    tests = [log_clock(log, cal.plant, DiagnoseSettings()) for log in logs]
     if not all(commands_held(beta, se) for beta, se, _ in tests):
         return cal
-    held = _calibrate_sources(sources, plant, command_timing="held", **args)
+    held, _ = _calibrate_sources(logs, plant, command_timing="held", **args)
     held.warnings.append(
         "commands taken as held (the logs are on the controller's clock): at the first "
         "sample showing each move the readings had not responded yet ("
@@ -1141,9 +1140,10 @@ def calibrate(sources, plant: Plant | str | Path | None = None, *,
 
 def _calibrate_sources(sources, plant: Plant, *, windows, fit, max_rel_std, max_corr, burn_s,
                        drift_warn_pct, allow_conditional, max_nfev, prior_sd, method_note,
-                       command_timing: str) -> Calibration:
+                       command_timing: str) -> tuple[Calibration, list]:
     """:func:`calibrate` with the commands' path between samples given (not ``auto``'s
-    test of the readings)."""
+    test of the readings); also returns the sources as read (LogData), so that a second
+    pass does not read them again."""
     srcs = _as_list(sources)
     if not srcs:
         raise ConfigError("calibrate: no source given")
@@ -1152,8 +1152,10 @@ def _calibrate_sources(sources, plant: Plant, *, windows, fit, max_rel_std, max_
     notes: list[str] = []
     wins: list[_Window] = []
     prov = []
+    logs = []
     for k, (src, wspec) in enumerate(zip(srcs, spec)):
         log = _load(src, plant)
+        logs.append(log)
         entry = {"path": str(log.path) if log.path else "<in-memory data>"}
         if log.sha256:
             entry["sha256"] = log.sha256
@@ -1179,7 +1181,7 @@ def _calibrate_sources(sources, plant: Plant, *, windows, fit, max_rel_std, max_
                               max_corr=max_corr, drift_warn_pct=drift_warn_pct,
                               allow_conditional=allow_conditional, max_nfev=max_nfev,
                               prior_sd=prior_sd, method_note=method_note,
-                              check_characteristic=True)
+                              check_characteristic=True), logs
 
 
 def self_calibrate(log, plant: Plant, window: tuple[int, int], *,

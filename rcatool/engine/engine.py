@@ -61,18 +61,22 @@ __all__ = ["Engine", "StreamSettings", "BLOCK_S"]
 BLOCK_S = 3600.0
 
 
+def _stored_paths(plant: Plant) -> set[str]:
+    """The paths (``held``/``ramp``) the plant's stored calibration replayed its windows'
+    commands on (each window records ``commands``); empty without one."""
+    windows = (plant.calibration or {}).get("windows", []) or []
+    return {w.get("commands") for w in windows if isinstance(w, dict)} - {None}
+
+
 def _with_stored_timing(settings: DiagnoseSettings, plant: Plant) -> DiagnoseSettings:
     """``settings`` with ``command_timing = "auto"`` resolved by a stored calibration: the
-    path its windows replayed the commands on (each records ``commands``), when they all
-    took one. Its constants were fitted on that path, so a diagnosis on the other would
-    meet a model that does not fit (a calibration made with ``--command-timing held`` on a
-    1-s log of the controller's own clock, diagnosed with ``auto``, would ramp every move
-    half a period early). An explicit setting stands, and warns when it differs."""
-    if settings.command_timing != "auto" or not plant.calibration:
-        return settings
-    paths = {w.get("commands") for w in plant.calibration.get("windows", []) or []
-             if isinstance(w, dict)} - {None}
-    if len(paths) != 1:
+    path its windows replayed the commands on, when they all took one. Its constants were
+    fitted on that path, so a diagnosis on the other would meet a model that does not fit
+    (a calibration made with ``--command-timing held`` on a 1-s log of the controller's own
+    clock, diagnosed with ``auto``, would ramp every move half a period early). An explicit
+    setting stands, and warns when it differs."""
+    paths = _stored_paths(plant)
+    if settings.command_timing != "auto" or len(paths) != 1:
         return settings
     return dataclasses.replace(settings, command_timing=paths.pop())
 
@@ -268,8 +272,7 @@ class Engine:
             self.warnings.extend(f"stored calibration: {w}" for w in
                                  self.plant.calibration.get("drift_warnings", []) or [])
             mine = s.command_path(dt)
-            theirs = {w.get("commands") for w in self.plant.calibration.get("windows", []) or []
-                      if isinstance(w, dict)} - {None, mine}
+            theirs = _stored_paths(self.plant) - {mine}
             if theirs:
                 self.warnings.append(f"stored calibration: it replayed the commands as "
                                      f"{'/'.join(sorted(theirs))} between samples, this "

@@ -271,7 +271,8 @@ class Channel:
         self.med_thr = np.array([x.threshold for x in self.flow.scales])
         spread = robust_spread(eT)
         self.oe = fit_cusum(eT, self.dt, max(OE_FLOOR_K, OE_FLOOR_SPREAD * spread, comp_K),
-                            s.detection.rate("output_error"), self.chain.step_response("temperature"))
+                            s.detection.rate("output_error"),
+                            self.chain.step_response("temperature"))
         fin = eT[np.isfinite(eT)]
         if fin.size >= MIN_NOISE_SAMPLES:
             phi = self.oe.phi if self.oe is not None else fit_ar(eT)

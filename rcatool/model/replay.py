@@ -292,7 +292,8 @@ def replay_plant(vpar, dt, nsub, pc, ramp, tin, x0, T0, Vp, Vu, a, b, tau):
     kg, N s/m, N/m, m^2, m^3/s per unit travel, model units, characteristic code, -, N, N,
     model units/s); ``dt`` sample period [s]; ``pc`` (n, 2)
     commands [Pa] (with ``ramp`` each goes in a straight line to the next sample's over a
-    period, as in :func:`replay_temperature`); ``tin`` (n, 2) inlet temperatures Tpi, Tui per sample;
+    period, as in :func:`replay_temperature`); ``tin`` (n, 2) inlet temperatures Tpi, Tui
+    per sample;
     ``x0`` = [X1, X1', X2, X2', stuck1, stuck2] (stuck flags 0 or 1) and ``T0`` = [Tp, Tu,
     Tpm, Tum] at the first sample; ``Vp, Vu`` [m^3]; ``a, b`` heat-exchange rates of eq. 11
     [1/s]; ``tau`` sensor time constant [s] (0 = ideal sensor; keep ``dt/nsub``
