@@ -147,6 +147,29 @@ def test_auto_takes_a_slow_log_on_the_controllers_clock_as_held_and_an_export_as
     assert diagnose(fast).to_report()["data_quality"]["commands_between_samples"] == "held"
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_baseline_taken_as_held_is_checked_again_with_held_commands(seed):
+    """A 1-s log on the controller's clock with a leak (-200 kPa) at 600 s, inside the
+    default baseline of 900 s: once the commands are taken as held, the baseline's
+    change-point check and calibration are redone with them (not kept from the ramp's
+    pass), so the record carries one verdict on the baseline, the held one: shortened
+    before the leak (measured 595-597 s), which is then found at its onset."""
+    from rcatool.engine.api import diagnose
+    from rcatool.model.simulate import FaultSpec
+    sim = simulate(Scenario(duration=3600.0, noise=0.02, excitation="steps", rate=1.0, seed=seed,
+                            faults=(FaultSpec("process", "pneumatic_leak", 600.0, -2.0e5),)),
+                   default_plant())
+    rep = diagnose(sim.log).to_report()
+    warn = rep["data_quality"]["warnings"]
+    assert rep["data_quality"]["commands_between_samples"] == "held"
+    assert [w for w in warn if "commands taken as held" in w] == [warn[0]]
+    assert sum("the default baseline looked faulty" in w for w in warn) == 1
+    assert 590.0 <= rep["baseline"]["to_s"] < 600.0
+    v = next(v for v in rep["valves"] if v["valve"] == "process")
+    assert v["status"] == "faulty" and v["root_cause"]["cause"] == "pneumatic_leak"
+    assert 600.0 <= v["detection"]["time_s"] <= 610.0
+
+
 def test_the_first_response_coefficient_is_zero_without_a_response_and_one_with_it():
     """first_response on hand-made residuals: a held replay whose residual jumps by exactly
     what the ramp adds at each move's first sample gives beta = 1; one that does not move

@@ -208,45 +208,12 @@ class Engine:
         while k < len(pieces) and not pieces[k][1]:
             k += 1
         first = {key: np.concatenate([p[key] for p, _ in pieces[:k]]) for key in pieces[0][0]}
-        nb = min(self.baseline_n, len(first["t"]))
+        nb = self._baseline_n_of(first)
         if nb < derivative.MIN_SAMPLES:
             raise InputError(f"the record's first segment has {nb} samples: too short for a "
                              f"baseline (need {derivative.MIN_SAMPLES})")
-        warm = min(int(round(s.detection.warmup_s / dt)), nb)
-
-        def baseline(nb, plant, r_fixed=None):
-            lb = LogData(path=None, sha256=None, rows=nb, time_s=first["t"][:nb] - first["t"][0],
-                         t0=None, dt=dt, signals={key: v[:nb] for key, v in first.items()
-                                                  if key != "t"}, segments=[(0, nb)])
-            front = smoothed_front(lb, plant, s, [(0, nb)], r_fixed=r_fixed)
-            return lb, front, baseline_residuals(lb, plant, front, warm, s.replay_step_s,
-                                                 s.ramps(dt))
-
-        lb, front, res = baseline(nb, self.plant)
-        cp = baseline_change_point(res, dt)
-        trial = None
-        if cp is not None:
-            cp, trial = self._calibrated_change_point(lb, (warm, nb), baseline, dt, cp)
-        stop, faulty = baseline_verdict(cp, first["t"], dt, s.baseline_until_s is not None,
-                                        self.warnings)
-        if stop is not None:
-            nb = stop
-            warm = min(warm, nb)
-            lb, front, res = baseline(nb, self.plant)
-        self.baseline_faulty = faulty
-        inlets = ("Tpi" in lb.signals, "Tui" in lb.signals)
-        self.drift = resolve_drift_modes(s.drift_model, all(inlets))
-        rebuilt = None
-        if trial is not None and stop is None and not faulty:
-            # the baseline kept is the one the check calibrated: that calibration stands
-            self.calibration, cal_warnings, rebuilt = trial
-            self.warnings.extend(cal_warnings)
-        else:
-            self.calibration = calibrate_on_baseline(lb, self.plant, (warm, nb), s.calibrate,
-                                                     faulty, self.warnings, s.command_timing)
-        if self.calibration.applied:
-            self.plant = self.calibration.plant
-            lb, front, res = rebuilt or baseline(nb, self.plant)
+        noted = len(self.warnings)
+        nb, warm, baseline, (lb, front, res) = self._checked_baseline(first)
         if s.command_timing == "auto" and s.ramps(dt) and self.calibration.applied:
             # a slow log is taken for an export unless its readings show the moves at
             # their samples (rcatool.diagnosis.command_timing); only with the sensor lag
@@ -255,7 +222,9 @@ class Engine:
             held = baseline_residuals(lb, self.plant, front, warm, s.replay_step_s, False)
             beta, se, moves = first_response(held, res, lb.signals, self.plant)
             if commands_held(beta, se):
+                # the baseline is checked and calibrated again, all with held commands
                 s = self.s = dataclasses.replace(s, command_timing="held")
+                del self.warnings[noted:]
                 self.warnings.append(
                     f"commands taken as held (the log is on the controller's clock): at the "
                     f"first sample showing each of the baseline's {moves} command moves the "
@@ -263,11 +232,8 @@ class Engine:
                     "a straight line between samples predicts); give --command-timing ramp "
                     "for a historian export")
                 self.plant = declared
-                self.calibration = calibrate_on_baseline(lb, declared, (warm, nb), s.calibrate,
-                                                         faulty, self.warnings, s.command_timing)
-                if self.calibration.applied:
-                    self.plant = self.calibration.plant
-                lb, front, res = baseline(nb, self.plant)
+                nb, warm, baseline, (lb, front, res) = self._checked_baseline(first)
+        inlets = ("Tpi" in lb.signals, "Tui" in lb.signals)
         if self.plant.calibration:
             self.warnings.extend(f"stored calibration: {w}" for w in
                                  self.plant.calibration.get("drift_warnings", []) or [])
@@ -312,6 +278,56 @@ class Engine:
             self.channels.append(ch)
         for piece, new in pieces:
             self._process(piece, new)
+
+    def _baseline_n_of(self, first: dict) -> int:
+        """Samples of the baseline the record's first segment ``first`` holds."""
+        return min(self.baseline_n, len(first["t"]))
+
+    def _checked_baseline(self, first: dict):
+        """The baseline's change-point check and calibration, with the commands' path of the
+        current settings (``self.s``) from ``self.plant``: sets ``baseline_faulty``,
+        ``drift``, ``calibration`` (and ``plant`` when it applies). Returns (baseline
+        samples, warm-up samples, ``baseline(nb, plant, r_fixed=None)`` that builds a
+        baseline's (LogData, front end, residuals), and that triple as calibrated)."""
+        s = self.s
+        dt = self.dt
+        nb = self._baseline_n_of(first)
+        warm = min(int(round(s.detection.warmup_s / dt)), nb)
+
+        def baseline(nb, plant, r_fixed=None):
+            lb = LogData(path=None, sha256=None, rows=nb, time_s=first["t"][:nb] - first["t"][0],
+                         t0=None, dt=dt, signals={key: v[:nb] for key, v in first.items()
+                                                  if key != "t"}, segments=[(0, nb)])
+            front = smoothed_front(lb, plant, s, [(0, nb)], r_fixed=r_fixed)
+            return lb, front, baseline_residuals(lb, plant, front, warm, s.replay_step_s,
+                                                 s.ramps(dt))
+
+        lb, front, res = baseline(nb, self.plant)
+        cp = baseline_change_point(res, dt)
+        trial = None
+        if cp is not None:
+            cp, trial = self._calibrated_change_point(lb, (warm, nb), baseline, dt, cp)
+        stop, faulty = baseline_verdict(cp, first["t"], dt, s.baseline_until_s is not None,
+                                        self.warnings)
+        if stop is not None:
+            nb = stop
+            warm = min(warm, nb)
+            lb, front, res = baseline(nb, self.plant)
+        self.baseline_faulty = faulty
+        inlets = ("Tpi" in lb.signals, "Tui" in lb.signals)
+        self.drift = resolve_drift_modes(s.drift_model, all(inlets))
+        rebuilt = None
+        if trial is not None and stop is None and not faulty:
+            # the baseline kept is the one the check calibrated: that calibration stands
+            self.calibration, cal_warnings, rebuilt = trial
+            self.warnings.extend(cal_warnings)
+        else:
+            self.calibration = calibrate_on_baseline(lb, self.plant, (warm, nb), s.calibrate,
+                                                     faulty, self.warnings, s.command_timing)
+        if self.calibration.applied:
+            self.plant = self.calibration.plant
+            lb, front, res = rebuilt or baseline(nb, self.plant)
+        return nb, warm, baseline, (lb, front, res)
 
     def _calibrated_change_point(self, lb, window, baseline, dt, cp):
         """The baseline's change point ``cp`` (found with the plant file's constants) as the
