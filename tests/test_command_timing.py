@@ -170,6 +170,24 @@ def test_a_baseline_taken_as_held_is_checked_again_with_held_commands(seed):
     assert 600.0 <= v["detection"]["time_s"] <= 610.0
 
 
+def test_a_loose_fit_on_ramped_commands_names_the_sample_period():
+    """On a slow export the moves' unknown times widen the thresholds, which calibration
+    alone cannot undo: the undetermined reason says so (measured: the utility valve of
+    seed 0's 5-s export and both valves of seed 1's 10-s export are tuned above 5 %). With
+    the commands taken as held (both valves above 5 % then) the reason only advises a
+    calibration."""
+    from rcatool.engine.api import diagnose
+    for seed, period in ((0, 5.0), (1, 10.0)):
+        log = _export(seed, period)
+        loose = [n for v in diagnose(log).valves for n in v.notes if "too loosely" in n]
+        assert loose, (seed, period)
+        assert all(f"at this {period:g}-s sample period" in n and "rcatool calibrate" in n
+                   for n in loose)
+        held = [n for v in diagnose(log, settings=DiagnoseSettings(command_timing="held")).valves
+                for n in v.notes if "too loosely" in n]
+        assert held and all("sample period" not in n and "rcatool calibrate" in n for n in held)
+
+
 def test_the_first_response_coefficient_is_zero_without_a_response_and_one_with_it():
     """first_response on hand-made residuals: a held replay whose residual jumps by exactly
     what the ramp adds at each move's first sample gives beta = 1; one that does not move

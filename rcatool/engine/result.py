@@ -174,7 +174,7 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
         why = (f"the model fits this plant too loosely: the detectors are tuned to changes of "
                f"more than {100.0 * ch.reference_fraction:.1f} % of the nominal flow, coarser than "
                f"the {100.0 * PROMISED_FLOW_FRACTION:g} % of the smallest fault the tool "
-               "promises (calibrate the plant on a healthy log: rcatool calibrate)")
+               f"promises ({_looseness_advice(ch)})")
         span = _after_baseline(ch)
         notes.append(f"{why} ({_fmt_range(*span)}); no change was found")
         unexamined = unexamined + ((span[0], span[1], why),)
@@ -188,6 +188,19 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
                  "detectors are tuned to here")
     return ValveDiagnosis(status="healthy", detection=None, root_cause=None,
                           notes=tuple(notes), **common)
+
+
+def _looseness_advice(ch) -> str:
+    """What may tighten a loose fit: a calibration, and on a log slower than a controller's
+    scan (ramped commands) a faster export too, since each move's time within a period is
+    then unknown (benchmarks/timing_budget.py: at 5-10 s under open-loop steps that alone
+    is 5-11 times the sensor noise)."""
+    advice = "calibrate the plant on a healthy log: rcatool calibrate"
+    if ch.chain.ramp:
+        advice += (f"; at this {ch.dt:g}-s sample period each command move is known only to "
+                   "within a period, and an export on a finer grid, or the archived points, "
+                   "would show smaller changes")
+    return advice
 
 
 def _traces(engine, log) -> tuple[dict, FrontEnd]:
