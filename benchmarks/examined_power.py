@@ -22,33 +22,13 @@ import math
 
 import numpy as np
 
-from rcatool.diagnosis import kernels as K
+from rcatool.diagnosis.chain import tracker_step_response
 from rcatool.diagnosis.detection import (CUSUM_CLIP, CUSUM_KAPPA, KAPPA_SPACING,
                                          decidable_kappa, siegmund_h)
 from rcatool.diagnosis.settings import DiagnoseSettings
-from rcatool.signal.drift import new_trend_state, trend_chunk, tracker_tau
 
 #: One-sided normal quantile of the move test's POWER (0.95).
 Z_POWER = 1.645
-
-
-def tracker_step(kind: str, dt: float, window_s: float) -> np.ndarray:
-    """What the chain's ``kind`` tracker leaves of a unit step, per sample from its onset
-    (as :meth:`rcatool.diagnosis.chain.ValveChain.step_response` runs it)."""
-    block_n = max(1, int(round(1.0 / dt)))
-    tau = tracker_tau(window_s, dt)
-    nb = max(1, int(round(window_s / (block_n * dt))))
-    warm = (nb + 1) * block_n
-    n = max(int(math.ceil(5.0 * tau / dt)), (nb + 1) * block_n)
-    x = np.concatenate([np.zeros(warm), np.ones(n)])
-    out = np.empty_like(x)
-    if kind == "level":
-        meta = np.zeros(4)
-        meta[K.D_LEVEL] = np.nan
-        K.drift_chunk(x, out, np.zeros(block_n), np.zeros(nb), np.zeros(nb), meta, block_n, nb)
-    else:
-        trend_chunk(x, out, block_n, new_trend_state(block_n * dt, tau))
-    return out[warm:]
 
 
 def smallest_shift(g: np.ndarray, kappa: float, h: float, z: float) -> float:
@@ -75,7 +55,7 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|---|")
     for dt in (0.1, 1.0, 5.0, 10.0):
         for kind in ("trend", "level"):
-            g = tracker_step(kind, dt, s.drift_window_s)
+            g = tracker_step_response(kind, dt, s.drift_window_s)
             arl0 = (3600.0 / dt) / (rate / 2.0)
             kappa = decidable_kappa(g, arl0)
             # a reference at least KAPPA_SPACING times CUSUM_KAPPA runs on half the rate

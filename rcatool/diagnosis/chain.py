@@ -37,7 +37,8 @@ from rcatool.model.plant import ProcessParams, ValveParams
 from rcatool.signal import derivative
 from rcatool.signal.drift import InletTracker, new_trend_state, tracker_tau, trend_chunk
 
-__all__ = ["ValveChain", "DriftModes", "resolve_drift_modes", "CHAIN_KEYS", "initial_travel"]
+__all__ = ["ValveChain", "DriftModes", "resolve_drift_modes", "CHAIN_KEYS", "initial_travel",
+           "tracker_geometry", "tracker_step_response"]
 
 #: Per-sample outputs of a chain: flow residual e [m^3/s], drift-tracked e_T and raw e_T
 #: [K], e_T as the move test judges it [K], observer state X and flow Fh, inlet
@@ -77,6 +78,33 @@ def initial_travel(valve: ValveParams, pc: np.ndarray, F: np.ndarray, dt: float)
         X_full, code, R = characteristic_args(valve)
         return (float(flow_travel(float(np.median(f)), flow_gain(valve), X_full, code, R)), 0.0)
     return (float(steady_travel(pc[0], valve)), 0.0)
+
+
+def tracker_geometry(dt: float, drift_window_s: float) -> tuple[int, int, float]:
+    """(samples per 1-s block, blocks in the drift window, tracker time constant [s]) of the
+    drift trackers at sample period ``dt`` [s]."""
+    block_n = max(1, int(round(1.0 / dt)))
+    return (block_n, max(1, int(round(drift_window_s / (block_n * dt)))),
+            tracker_tau(drift_window_s, dt))
+
+
+def tracker_step_response(kind: str, dt: float, drift_window_s: float) -> np.ndarray:
+    """What a fresh drift tracker of ``kind`` (``level``, or ``trend``/``inlet``: the inlet
+    tracker's ``d s`` is the trend of e_T at constant ``s``) leaves of a unit step in its
+    input, per sample from the step on, run until it has absorbed it (the trend trackers
+    within 5 ``tau``; the level tracker's running median once half its window has passed)."""
+    block_n, nb, tau_s = tracker_geometry(dt, drift_window_s)
+    warm = (nb + 1) * block_n
+    n = max(int(math.ceil(5.0 * tau_s / dt)), (nb + 1) * block_n)
+    x = np.concatenate([np.zeros(warm), np.ones(n)])
+    out = np.empty_like(x)
+    if kind == "level":
+        meta = np.zeros(4)
+        meta[K.D_LEVEL] = np.nan
+        K.drift_chunk(x, out, np.zeros(block_n), np.zeros(nb), np.zeros(nb), meta, block_n, nb)
+    else:
+        trend_chunk(x, out, block_n, new_trend_state(block_n * dt, tau_s))
+    return out[warm:]
 
 
 class ValveChain:
@@ -123,9 +151,8 @@ class ValveChain:
         self.est = estimator
         self.nsub = substeps(dt, kernel_step_s)
         self.ramp = ramp
-        self.block_n = max(1, int(round(1.0 / dt)))
-        self.nb = max(1, int(round(drift_window_s / (self.block_n * dt))))
-        self.tau_s = tracker_tau(drift_window_s, dt)
+        self.drift_window_s = drift_window_s
+        self.block_n, self.nb, self.tau_s = tracker_geometry(dt, drift_window_s)
         self.dev = {c: 0.0 for c in CAUSE_IDS}
         self.P = np.zeros(K.P_SIZE)
         self.S = np.zeros(K.S_SIZE)
@@ -194,24 +221,10 @@ class ValveChain:
         self.P[K.P_KF_K:K.P_KF_K + 3] = K3
 
     def step_response(self, residual: str) -> np.ndarray:
-        """What the drift tracker of ``residual`` (``flow``: e, ``temperature``: e_T) leaves of
-        a unit step in its input, per sample from the step on: the tracker, started fresh
-        on a zero input, run on the step until it has absorbed it (the trend tracker and
-        the inlet tracker, whose ``d s`` is the trend of e_T at constant ``s``, within 5
-        ``tau``; the level tracker's running median once half its window has passed)."""
+        """What this chain's drift tracker of ``residual`` (``flow``: e, ``temperature``:
+        e_T) leaves of a unit step in its input (:func:`tracker_step_response`)."""
         kind = self.drift.flow if residual == "flow" else self.drift.temperature
-        warm = (self.nb + 1) * self.block_n
-        n = max(int(math.ceil(5.0 * self.tau_s / self.dt)), (self.nb + 1) * self.block_n)
-        x = np.concatenate([np.zeros(warm), np.ones(n)])
-        out = np.empty_like(x)
-        if kind == "level":
-            meta = np.zeros(4)
-            meta[K.D_LEVEL] = np.nan
-            K.drift_chunk(x, out, np.zeros(self.block_n), np.zeros(self.nb), np.zeros(self.nb),
-                          meta, self.block_n, self.nb)
-        else:
-            trend_chunk(x, out, self.block_n, new_trend_state(self.block_n * self.dt, self.tau_s))
-        return out[warm:]
+        return tracker_step_response(kind, self.dt, self.drift_window_s)
 
     # state ------------------------------------------------------------------------
     def _reset_drift(self) -> None:
