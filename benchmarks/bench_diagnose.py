@@ -13,7 +13,11 @@ each diagnosed in this process by :func:`rcatool.diagnose` after a warm-up run
 written once to ``--dir``) diagnosed by ``rcatool diagnose --json`` in a child
 process, against ``pandas.read_parquet`` of the same file in a child process
 (both including interpreter start-up, as a user sees them); wall and CPU times
-and their ratio, median over ``--repeat`` runs.
+and their ratio, median over ``--repeat`` runs. Both children run with Python's
+bytecode cache on (``PYTHONDONTWRITEBYTECODE`` removed from their environment): an
+installed package has its compiled modules, and with the variable set, as some
+sandboxes and containers do, every start-up recompiles rcatool's sources (pandas'
+were compiled by pip), which would time the compiler, not the diagnosis.
 """
 
 from __future__ import annotations
@@ -53,10 +57,12 @@ def faulty(seeds: int) -> None:
 
 
 def _child(cmd: list[str]) -> tuple[float, float]:
-    """Wall and CPU (user + sys) time of a child process [s]."""
+    """Wall and CPU (user + sys) time of a child process [s], run with the bytecode
+    cache on (module doc)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     t = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out:
-        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.DEVNULL, env=env)
         _, status, ru = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode not in (0, 1):
@@ -75,7 +81,8 @@ def day(directory: Path, repeat: int) -> None:
         pd.concat(parts, ignore_index=True).to_parquet(path, index=False)
     diag = [sys.executable, "-m", "rcatool", "diagnose", str(path), "--json", "-q"]
     read = [sys.executable, "-c", f"import pandas; pandas.read_parquet({str(path)!r})"]
-    _child(diag)                                           # warm the kernel cache
+    _child(diag)                      # warm the kernel and bytecode caches
+    _child(read)
     d = [_child(diag) for _ in range(repeat)]
     r = [_child(read) for _ in range(repeat)]
     dw, dc = np.median([x[0] for x in d]), np.median([x[1] for x in d])
