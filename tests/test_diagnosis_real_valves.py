@@ -443,3 +443,31 @@ def test_real_valves_give_the_same_verdicts_for_any_chunking():
     for rows in (1000, 7777):
         assert _verdicts(diagnose_log_streamed(log, plant,
                                                stream=StreamSettings(chunk_rows=rows))) == ref
+
+
+@pytest.mark.slow
+def test_a_friction_left_unexamined_says_how_much_the_moves_scatter():
+    """Behind a 4-s thermowell the move test's baseline scores scatter beyond its noise model
+    (1.4-3.0 times on 5 of these 6 valve-logs, with the true plant: docs/decision.md, "the
+    moves counted") and every move's evidence is discounted by
+    that; a valve left unexamined for friction says so, with the factor, on its reason
+    (a spread within the noise model, 1, is not mentioned). Healthy 10-min logs of +-10 %
+    steps, noise 0.03 degC, seeds 0-2."""
+    import re
+
+    import rcatool
+    true = real_plant("linear", 0.5)
+    true = dataclasses.replace(true, process=dataclasses.replace(true.process, sensor_tau=4.0))
+    said = []
+    for seed in range(3):
+        sim = simulate(Scenario(duration=600.0, noise=0.03, excitation="steps", seed=seed), true)
+        for v in rcatool.diagnose(sim.log, true).valves:
+            for note in v.notes:
+                if note.startswith(("stem friction not examined", "stiction not examined")):
+                    m = re.search(r"the baseline's moves scattered ([0-9.]+) times as much as "
+                                  r"the noise model says, and every move's evidence is "
+                                  r"discounted by that", note)
+                    if m is not None:
+                        said.append((seed, v.valve, float(m.group(1))))
+    # both causes' reasons of a valve carry it: at least 3 valve-logs, every factor above 1
+    assert len({(s, v) for s, v, _ in said}) >= 3 and min(x for *_, x in said) > 1.0, said

@@ -105,6 +105,11 @@ def _moves_unexamined(ch: Channel) -> tuple[list[tuple[float, float, str]], list
         stiction_lacking = lam < need
     else:
         stiction_lacking = np.zeros(m.size, dtype=bool)
+    # the move test discounts every move's score by the spread the baseline's moves showed
+    # (MoveTest.calibrate): where it did, that is part of why the moves cannot show a change
+    scatter = (f"; the baseline's moves scattered {move.spread:.2g} times as much as the noise "
+               "model says, and every move's evidence is discounted by that"
+               if move.spread > 1.0 else "")
     for cause, bad, what in (("stem friction", ~shown, "a doubling of it"),
                              ("stiction", stiction_lacking,
                               f"a dead band of {STICTION_REFERENCE_PERCENT:g} % of travel")):
@@ -115,11 +120,11 @@ def _moves_unexamined(ch: Channel) -> tuple[list[tuple[float, float, str]], list
         n = m.size - j
         if j == 0:
             out.append((a, b, f"{cause} not examined: the command moves {since} ({n}) are "
-                              f"too small or few to show {what}"))
+                              f"too small or few to show {what}{scatter}"))
         else:
             t = _time_of(ch, int(m[j - 1]))
             why = (f"{cause} not examined after {t:.1f} s: the {n} command moves since are "
-                   f"too small or few to show {what} begun then")
+                   f"too small or few to show {what} begun then{scatter}")
             if t < b - YOUNG_CHANGE_S:
                 out.append((t, b, why))
             else:
