@@ -448,11 +448,10 @@ def test_real_valves_give_the_same_verdicts_for_any_chunking():
 @pytest.mark.slow
 def test_a_friction_left_unexamined_says_how_much_the_moves_scatter():
     """Behind a 4-s thermowell the move test's baseline scores scatter beyond its noise model
-    (1.4-3.0 times on 5 of these 6 valve-logs, with the true plant: docs/decision.md, "the
-    moves counted") and every move's evidence is discounted by
-    that; a valve left unexamined for friction says so, with the factor, on its reason
-    (a spread within the noise model, 1, is not mentioned). Healthy 10-min logs of +-10 %
-    steps, noise 0.03 degC, seeds 0-2."""
+    (1.4-3.0 times on 5 of these 6 valve-logs, with the true plant: docs/decision.md,
+    *Status*) and every move's evidence is discounted by that; a valve left unexamined for
+    friction says so, with the factor, on its reason (a spread within the noise model, 1,
+    is not mentioned). Healthy 10-min logs of +-10 % steps, noise 0.03 degC, seeds 0-2."""
     import re
 
     import rcatool

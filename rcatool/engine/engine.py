@@ -61,6 +61,11 @@ __all__ = ["Engine", "StreamSettings", "BLOCK_S"]
 BLOCK_S = 3600.0
 
 
+def _inlets_logged(log: LogData) -> tuple[bool, bool]:
+    """Whether the log has the process and the utility inlet temperature (Tpi, Tui)."""
+    return ("Tpi" in log.signals, "Tui" in log.signals)
+
+
 def _stored_paths(plant: Plant) -> set[str]:
     """The paths (``held``/``ramp``) the plant's stored calibration replayed its windows'
     commands on (each window records ``commands``); empty without one."""
@@ -233,7 +238,7 @@ class Engine:
                     "for a historian export")
                 self.plant = declared
                 nb, warm, baseline, (lb, front, res) = self._checked_baseline(first)
-        inlets = ("Tpi" in lb.signals, "Tui" in lb.signals)
+        inlets = _inlets_logged(lb)
         if self.plant.calibration:
             self.warnings.extend(f"stored calibration: {w}" for w in
                                  self.plant.calibration.get("drift_warnings", []) or [])
@@ -314,8 +319,7 @@ class Engine:
             warm = min(warm, nb)
             lb, front, res = baseline(nb, self.plant)
         self.baseline_faulty = faulty
-        inlets = ("Tpi" in lb.signals, "Tui" in lb.signals)
-        self.drift = resolve_drift_modes(s.drift_model, all(inlets))
+        self.drift = resolve_drift_modes(s.drift_model, all(_inlets_logged(lb)))
         rebuilt = None
         if trial is not None and stop is None and not faulty:
             # the baseline kept is the one the check calibrated: that calibration stands
