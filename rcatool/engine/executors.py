@@ -74,9 +74,12 @@ class LocalExecutor:
                     try:
                         res = fut.result()
                     except BrokenProcessPool:
-                        msg = _death_message(procs)
-                        self._slots[i].shutdown(wait=False, cancel_futures=True)
+                        # the pool's manager thread reaps the dead worker: wait for it
+                        # first, as a second thread polling the same forkserver process
+                        # races it for the exit status and reads 255 instead
+                        self._slots[i].shutdown(wait=True, cancel_futures=True)
                         self._slots[i] = None
+                        msg = _death_message(procs)
                         on_done(key, None, ("crash", msg))
                     except Exception as exc:  # e.g. an unpicklable result: a bug
                         on_done(key, None, ("internal", f"internal error ({type(exc).__name__}: "
