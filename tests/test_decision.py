@@ -192,7 +192,8 @@ def test_named_checks_later_and_immaterial():
     assert tiny.kind == "dismissed" and "accuracy" in tiny.reason
     assert immaterial(VALVE, _fit("stem_friction", 0.05 * VALVE.mu, 0.0), 0.005)
     assert not immaterial(VALVE, _fit("stem_friction", 0.2 * VALVE.mu, 0.0), 0.005)
-    assert [name for name, _ in CHECKS] == ["started_after_alarm", "too_little_before",
+    assert [name for name, _ in CHECKS] == ["started_after_alarm", "later_on_a_healthy_band",
+                                            "too_little_before",
                                             "not_a_change_point", "immaterial", "healthy_band",
                                             "without_power"]
     assert all(why for _, why in CHECKS)
@@ -414,3 +415,22 @@ def test_a_leak_on_a_valve_with_dry_friction_is_named_and_sized(seed):
     assert u.status == "faulty" and u.root_cause.cause == "pneumatic_leak", u.root_cause
     assert abs(u.root_cause.estimated_change + 20e3) <= 2e3
     assert d.valve("process").status == "healthy"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_problem_on_another_model_keeps_its_window_data_and_nuisances(seed):
+    """``FitProblem.on_model``: the same problem on the same model gives the same objective
+    to rounding; cut at ``stop`` it is the window's first ``stop`` samples; on a model with
+    the true 0.7 % band the no-change objective falls (measured on seed 0: 1774.5 against
+    1874.3 chi-square units on the frictionless model, over 1800 samples)."""
+    from rcatool.model.friction import with_dead_band
+    v, fits = _band_window(seed, 0.7, fault=False)
+    prob = fits.problem
+    same = prob.on_model(v)
+    assert same.objective_all_along(v) == pytest.approx(prob.objective_all_along(v), rel=1e-12)
+    short = prob.on_model(v, 900)
+    assert short.b - short.a == 900 and np.array_equal(short.y, prob.y[:900])
+    banded = prob.on_model(with_dead_band(v, 0.7, 1.25))
+    assert banded.two_sided and not prob.two_sided
+    drop = prob.objective_all_along(v) - banded.objective_all_along(banded.valve)
+    assert drop > 30.0, drop

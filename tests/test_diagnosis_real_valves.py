@@ -470,3 +470,66 @@ def test_a_friction_left_unexamined_says_how_much_the_moves_scatter():
                         said.append((seed, v.valve, float(m.group(1))))
     # both causes' reasons of a valve carry it: at least 3 valve-logs, every factor above 1
     assert len({(s, v) for s, v, _ in said}) >= 3 and min(x for *_, x in said) > 1.0, said
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_growing_dead_band_under_pi_control_is_named_stiction(seed):
+    """The PI-controlled utility valve's dead band grows from 0.5 % to 3-6 % of travel along a
+    150-s ramp (onset 300 s of 600 s; set-point step at 120 s, operator steps of the process
+    valve, noise 0.03 degC), diagnosed with the plant without its dry friction (a data sheet
+    says nothing of it): the valve is flagged before the ramp ends and stiction is named or
+    in the candidate set. Stick-slip makes the fit objective piecewise in Fc
+    (fits.SEARCHED_CAUSES); fitted by slopes from a 0.3-N step, the stiction fit stayed at
+    no change and a pneumatic leak took the window."""
+    import rcatool
+    true = real_plant("linear", 0.5)
+    declared = real_plant("linear")
+    rng = np.random.default_rng(300 + seed)
+    u = true.valve("utility")
+    dFc = coulomb_from_dead_band(u, float(rng.uniform(3.0, 6.0))) - u.coulomb_friction
+    p1 = true.valve("process").pc_nominal
+    steps = tuple((t, p1 * (1.0 + float(rng.choice([-1.0, 1.0]) * rng.uniform(0.03, 0.08))))
+                  for t in np.arange(40.0, 600.0, float(rng.uniform(60.0, 120.0))))
+    sc = Scenario(duration=600.0, noise=0.03, seed=seed, controller="pi",
+                  setpoint=((120.0, 24.3),), operator_steps=steps,
+                  faults=(FaultSpec("utility", "stiction", 300.0, float(dFc), 150.0),))
+    sim = simulate(sc, true)
+    d = rcatool.diagnose(sim.log, declared)
+    res = next(v for v in d.valves if v.valve == "utility")
+    where = f"seed {seed}: dFc {dFc:.0f} N, {res.status}"
+    assert res.status == "faulty", where
+    assert 300.0 <= res.detection.time_s <= 450.0, where
+    rc = res.root_cause
+    assert rc.cause == "stiction" or "stiction" in rc.ambiguous_with, (where, rc.cause)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 4])
+def test_a_healthy_band_the_model_lacks_does_not_pull_a_stiction_onset_before_the_fault(seed):
+    """The operator-stepped process valve (PI loop on the utility valve, set-point step at
+    120 s, noise 0.03 degC) has a healthy 0.5 % dead band the declared plant lacks, and its
+    band grows abruptly to 3-6 % of travel at 300 s of 600 s. A step before the fault
+    misfits the frictionless model, and one stiction change fitted from before that step
+    explains it and the fault after it: without ``decision.later_on_a_healthy_band`` the
+    valve was flagged at 291.7 s (seed 1) and 266.9 s (seed 4), before its fault, and seed
+    0's was named a pressure drop (measured). Refitted on top of the healthy band that the
+    stretch before the alarm shows, the change is placed after the alarm: the valve is
+    flagged after its fault, with stiction named."""
+    import rcatool
+    true = real_plant("linear", 0.5)
+    declared = real_plant("linear")
+    rng = np.random.default_rng(400 + seed)
+    p = true.valve("process")
+    dFc = coulomb_from_dead_band(p, float(rng.uniform(3.0, 6.0))) - p.coulomb_friction
+    steps = tuple((t, p.pc_nominal * (1.0 + float(rng.choice([-1.0, 1.0])
+                                                  * rng.uniform(0.03, 0.08))))
+                  for t in np.arange(40.0, 600.0, float(rng.uniform(30.0, 60.0))))
+    sc = Scenario(duration=600.0, noise=0.03, seed=seed, controller="pi",
+                  setpoint=((120.0, 24.3),), operator_steps=steps,
+                  faults=(FaultSpec("process", "stiction", 300.0, float(dFc)),))
+    res = rcatool.diagnose(simulate(sc, true).log, declared).valve("process")
+    where = f"seed {seed}: dFc {dFc:.0f} N, {res.status}"
+    assert res.status == "faulty", where
+    assert res.detection.time_s >= 300.0, (where, res.detection.time_s)
+    rc = res.root_cause
+    assert rc.cause == "stiction" or "stiction" in rc.ambiguous_with, (where, rc.cause)

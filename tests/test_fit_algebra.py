@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rcatool.diagnosis.fits import FitProblem, FluidContext
+from rcatool.diagnosis.fits import SEARCH_HALVINGS, SEARCHED_CAUSES, FitProblem, FluidContext
 from rcatool.diagnosis.nuisance import NuisanceBasis, NuisancePrior
 from rcatool.model.faults import CAUSE_IDS, change_bounds, sensitivity_step
 from rcatool.model.friction import coulomb_from_dead_band
@@ -76,6 +76,21 @@ def test_a_change_residual_from_the_no_change_one_is_the_direct_one(seed, gaps):
         wd, okd = _direct(prob, phi, ci, d, onset, ramp_n)
         assert J == pytest.approx(float(wd @ wd), rel=1e-9)
         assert cnt == int(okd.sum())
+        if cause in SEARCHED_CAUSES:
+            # a dead band's change is screened at its bound and SEARCH_HALVINGS halvings
+            # of it (each side the bounds allow), exactly: the best of them, or no change
+            lo, hi, _ = change_bounds(prob.valve)[cause]
+            sizes = [b * 0.5 ** j for b in (hi, lo) if b != 0.0
+                     for j in range(SEARCH_HALVINGS + 1)]
+            Js = [float(w0 @ w0)] + [float(r @ r) for r in
+                                     (_direct(prob, phi, ci, x, onset, ramp_n)[0]
+                                      for x in sizes)]
+            J_lin, d_lin = prob.linear_fit(ci, onset, ramp_n)
+            assert J_lin == pytest.approx(min(Js), rel=1e-9)
+            assert d_lin == ([0.0] + sizes)[int(np.argmin(Js))]
+            # ... and its fit is no worse than the best screened size
+            assert J <= J_lin * (1 + 1e-12)
+            continue
         # the first-order screen: J0 - (g'w0)^2 / g'g with g = dw/dDelta by the signature
         # step (1e-3 of the scale on this frictionless valve)
         h = prob.steps[cause]

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from rcatool.diagnosis.detection import CONFIRM_ALPHA, POWER, chi2_ppf, norm_isf
-from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits
+from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits, best_abrupt
 from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
@@ -200,6 +200,44 @@ def started_after_alarm(fits: WindowFits, fit: CandidateFit, alarm_rel: int, dt:
     return ""
 
 
+def later_on_a_healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit,
+                            alarm_rel: int, dt: float, kappa: float, eta1: float) -> str:
+    """A friction change placed before the alarm may be a healthy dead band the model does not
+    know plus a change after the alarm: the band is a nuisance of the change hypothesis too.
+
+    A band the model lacks steps the flow at every reversal of the command; a friction
+    change from before such a reversal imitates that step and, being friction too, the
+    fault after it as well, so one change fitted from before the alarm explains both. The
+    change is refitted on top of the healthy band there all along that best explains the
+    window up to the alarm (:func:`best_healthy_band` there: under this hypothesis that
+    stretch is fault-free, and over the whole window the fault would pull the band up),
+    with its onset after the alarm; if that fits within eta_1 of the change fitted, the
+    data cannot place the change before the alarm, as in :func:`started_after_alarm`. The
+    band is
+    replayed from its own start state all along, so it is at most what a healthy valve
+    has, DEAD_BAND_HEALTHY_PERCENT (not :func:`healthy_band_reach`, the size a *change*
+    fitted from the model's position can make of it)."""
+    prob = fits.problem
+    if prob is None or not fits.commands_moved or CAUSES[fit.cause].parameter != "Fc":
+        return ""
+    res = int(round(ONSET_RESOLUTION_S / dt))
+    late, hi = alarm_rel + res, (prob.b - prob.a) - 1 - res
+    if late > hi:
+        return ""
+    if dead_band_percent(valve) >= DEAD_BAND_HEALTHY_PERCENT:
+        return ""
+    _, band, ratio = best_healthy_band(prob.on_model(valve, late), valve,
+                                       DEAD_BAND_HEALTHY_PERCENT)
+    base = prob.on_model(with_dead_band(valve, band, ratio))
+    after = best_abrupt(base, CAUSE_IDS.index(fit.cause), late, hi)
+    if (after.J - fit.J) / kappa < eta1:
+        return (f"a healthy dead band of {band:.2g} % of travel there all along and a "
+                f"{CAUSES[fit.cause].title} from {(after.onset_index - alarm_rel) * dt:.1f} s "
+                f"after the alarm fit the data as well as the change fitted from before it "
+                "(a later change, left to the re-armed detectors)")
+    return ""
+
+
 def immaterial(valve: ValveParams, fit: CandidateFit, floor_fraction: float) -> str:
     """A change below the model's stated accuracy cannot be told from model error, however
     significant: it is not attributed to the valve."""
@@ -260,7 +298,8 @@ HEALTHY_RATIO_GRID = (1.0, 1.25, 1.5)
 HEALTHY_BAND_XTOL_PERCENT = 0.005
 
 
-def best_healthy_band(prob: FitProblem, valve: ValveParams) -> tuple[float, float, float]:
+def best_healthy_band(prob: FitProblem, valve: ValveParams,
+                      reach: float | None = None) -> tuple[float, float, float]:
     """(the no-change objective at the best healthy dry friction, its dead band [% of
     travel], its Fs / Fc): the no-change hypothesis maximised over the valve's unknown
     healthy friction.
@@ -271,9 +310,10 @@ def best_healthy_band(prob: FitProblem, valve: ValveParams) -> tuple[float, floa
     HEALTHY_RATIO_GRID (with the model's own ratio), the best point then refined in the
     band between its neighbours. A coarser grid under-maximises the no-change hypothesis
     and so confirms changes that a band between its points, or a stiffer breakaway,
-    explains."""
+    explains. ``reach``: the largest band tried [% of travel] (default
+    :func:`healthy_band_reach`)."""
     d_m = dead_band_percent(valve)
-    reach = healthy_band_reach(valve)
+    reach = healthy_band_reach(valve) if reach is None else reach
 
     def objective(band: float, ratio: float) -> float:
         return prob.objective_all_along(with_dead_band(valve, band, ratio))
@@ -350,6 +390,7 @@ def without_power(power: float, eta: float) -> bool:
 #: The checks, with their one-line rationale, in the order they apply.
 CHECKS = (
     ("started_after_alarm", started_after_alarm.__doc__.split("\n")[0]),
+    ("later_on_a_healthy_band", later_on_a_healthy_band.__doc__.split("\n")[0]),
     ("too_little_before", too_little_before.__doc__.split("\n")[0]),
     ("not_a_change_point", not_a_change_point.__doc__.split("\n")[0]),
     ("immaterial", immaterial.__doc__.split("\n")[0]),
@@ -518,7 +559,8 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
                        threshold=eta, inflation=kappa, power=float(power))
 
     if g >= eta:
-        why = started_after_alarm(fits, best, alarm_rel, dt, kappa, eta1)
+        why = (started_after_alarm(fits, best, alarm_rel, dt, kappa, eta1)
+               or later_on_a_healthy_band(fits, valve, best, alarm_rel, dt, kappa, eta1))
         if why:
             return verdict("later", why)
         if n_onsets > 1:

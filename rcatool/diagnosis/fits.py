@@ -25,7 +25,10 @@ an unlogged inlet's offset) are maximised out with their prior
 
 Delta is fitted by a safeguarded 1-D Gauss-Newton for every onset on a grid
 (coarse, then refined to one sample), and ramps of increasing length are
-tried. :func:`fit_window` returns each cause's best hypothesis with ``J``,
+tried. A dead band appearing on a model without one (stiction on a frictionless
+model) is not smooth in its size, so its size is searched instead
+(:data:`SEARCHED_CAUSES`): screened at halvings of its bound, refined by
+shrinking multiplicative steps. :func:`fit_window` returns each cause's best hypothesis with ``J``,
 its curvature in Delta (the Fisher information, which gives the 1-sigma of
 Delta and the power of the test) and the no-change objective ``J_0``;
 :mod:`rcatool.diagnosis.decision` turns them into a verdict.
@@ -50,7 +53,7 @@ from rcatool.signal.noise import whitened
 
 __all__ = ["FluidContext", "FitProblem", "CandidateFit", "WindowFits", "fit_window",
            "fit_quasi_static", "window_start_state", "ONSET_SEARCH_S", "MIN_RAMP_S",
-           "PREROLL_S", "PREROLL_MAX_S", "timing_scale"]
+           "PREROLL_S", "PREROLL_MAX_S", "timing_scale", "best_abrupt", "SEARCHED_CAUSES", "SEARCH_HALVINGS"]
 
 #: Ramp onsets are searched this long before the ramp's end at the detection [s].
 ONSET_SEARCH_S = 5.0
@@ -65,6 +68,24 @@ GN_TOL = 1e-4
 GN_J_TOL = 1e-2
 #: Onset refinements start from this many of the best grid points.
 REFINE_STARTS = 3
+#: Causes fitted by a search over their size when the model has no dry friction: a band
+#: appearing on a frictionless stem is no perturbation of its response but a new
+#: behaviour (it sticks, then slips), so J is piecewise in the band's size and the slope
+#: of a small step (1e-3 of the scale, a band of 0.003 % of travel) says nothing of it
+#: (measured on a closed-loop utility valve whose band grew over 130 s: J = 2066, 2068,
+#: 2074, 2065, 2063, 1997, 1968 for Fc = 0.3, 50, 200, 500, 1000, 2000, 3000 N; fitted by
+#: slopes the change stayed at none while a leak, J = 2018, took the window). A model
+#: with a band has stick-slip already, a change of it moves the stick and slip instants
+#: by amounts the two-sided slopes (FitProblem.two_sided) follow, as for every cause.
+SEARCHED_CAUSES = frozenset({"stiction"})
+#: A searched cause is screened at its bound's size and this many successive halvings of
+#: it, on each side of no change the bounds allow ...
+SEARCH_HALVINGS = 6
+#: ... and its fit refines the best of them by multiplicative steps from sqrt(2) down to
+#: SEARCH_FINEST_FACTOR; its curvature is the secant across SEARCH_SECANT of the size
+#: (J's ripple averages out over it, where a tiny step measures the ripple).
+SEARCH_FINEST_FACTOR = 1.02
+SEARCH_SECANT = 0.1
 #: Threads searching the causes of one window in parallel (the replays release the GIL).
 FIT_THREADS = 2
 #: A sensor lag is replayed only when it spans this many integration sub-steps (RK4's
@@ -348,6 +369,7 @@ class FitProblem:
     def __init__(self, valve: ValveParams, pc, ctx: FluidContext, x0, phi, sigma: float,
                  a: int, b: int, prior: NuisancePrior | None = None, start_of=None):
         self.valve, self.pc, self.ctx, self.x0, self.phi = valve, pc, ctx, x0, phi
+        self.prior = prior
         self.start_of = start_of if start_of is not None else (lambda _valve: x0)
         self.sigma = float(sigma)
         self.a, self.b = a, b
@@ -376,6 +398,14 @@ class FitProblem:
             if self.scale is not None:
                 Smat = Smat * self.scale[:, None]
             self.nuisance = NuisanceTransform(Smat, P, phi, self.sigma)
+
+    def on_model(self, valve: ValveParams, stop: int | None = None) -> "FitProblem":
+        """The same window (up to window sample ``stop``, default its end), data, noise
+        model and nuisances' prior, with the changes relative to ``valve`` (there before
+        the window too: started from ``start_of(valve)``)."""
+        b = self.b if stop is None else self.a + int(stop)
+        return FitProblem(valve, self.pc, self.ctx, self.start_of(valve), self.phi,
+                          self.sigma, self.a, b, self.prior, start_of=self.start_of)
 
     def residual(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
         """Measured minus replayed reading [K] over the window (up to ``stop``)."""
@@ -473,6 +503,8 @@ class FitProblem:
         """
         lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
         h = self.steps[CAUSE_IDS[ci]]
+        if self.searched(ci):
+            return self._search_delta(ci, onset, ramp_n, stop, start)
         d = 0.0 if start is None else float(np.clip(start, lo, hi))
         if d == 0.0 and self.two_sided:
             # from no change, start on the side whose first-order model promises more
@@ -512,6 +544,67 @@ class FitProblem:
                 break
         return d, ssr, int(w.ok.sum()), jj
 
+    def _search_sizes(self, ci: int, side: float | None = None) -> list[float]:
+        """The sizes a searched cause is screened at: each allowed bound and
+        SEARCH_HALVINGS halvings of it (``side`` +1 or -1: that side only)."""
+        lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
+        out = []
+        for b in (hi, lo):
+            if b != 0.0 and (side is None or side * b > 0):
+                out += [b * 0.5 ** j for j in range(SEARCH_HALVINGS + 1)]
+        return out
+
+    def _search_delta(self, ci: int, onset: int, ramp_n: float, stop, start):
+        """:meth:`fit_delta` of a cause in SEARCHED_CAUSES: the best screened size (or
+        ``start``), refined by multiplicative steps (sqrt(2), shrinking to
+        SEARCH_FINEST_FACTOR) while J falls; the curvature is the secant across
+        SEARCH_SECANT of the size found."""
+        lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
+
+        def J(d):
+            w = self._whitened(ci, d, onset, ramp_n, stop)
+            return w.dot(w), w
+
+        d = 0.0 if start is None else float(np.clip(start, lo, hi))
+        cur, w = J(d)
+        for x in self._search_sizes(ci):
+            jx, wx = J(x)
+            if jx < cur:
+                d, cur, w = x, jx, wx
+        fac = math.sqrt(2.0)
+        while d != 0.0:
+            moved = False
+            for x in (d * fac, d / fac):
+                x = float(np.clip(x, lo, hi))
+                if x == d:
+                    continue
+                jx, wx = J(x)
+                if jx < cur:
+                    d, cur, w, moved = x, jx, wx, True
+                    break
+            if not moved:
+                if fac <= SEARCH_FINEST_FACTOR:
+                    break
+                fac = max(SEARCH_FINEST_FACTOR, math.sqrt(fac))
+        hd = self._secant_step(CAUSE_IDS[ci], d)
+        Jv = self._whitened(ci, d + hd, onset, ramp_n, stop).minus(w, 1.0 / hd)
+        return d, cur, int(w.ok.sum()), Jv.dot(Jv)
+
+    def searched(self, ci: int) -> bool:
+        """Whether cause ``ci``'s size is searched in this window: a cause of
+        SEARCHED_CAUSES on a model without dry friction."""
+        return CAUSE_IDS[ci] in SEARCHED_CAUSES and not self.two_sided
+
+    def _secant_step(self, cause: str, delta: float) -> float:
+        """The step of the secant that measures J's curvature at ``delta`` [SI unit]:
+        the cause's finite-difference step, or for a searched cause SEARCH_SECANT of the
+        size (at least that step); towards no change where the bound is near."""
+        lo, hi, _ = self.bounds[cause]
+        h = self.steps[cause]
+        if self.searched(CAUSE_IDS.index(cause)):
+            h = max(h, SEARCH_SECANT * abs(delta))
+        return h if delta + h <= hi else -h
+
 
     def linear_fit(self, ci: int, onset: int, ramp_n: float,
                    side: float | None = None) -> tuple[float, float]:
@@ -529,6 +622,12 @@ class FitProblem:
         w0 = self._whitened(0, 0.0, 0, 0.0)
         J0 = w0.dot(w0)
         best = (J0, 0.0)
+        if self.searched(ci):
+            for d in self._search_sizes(ci, side):
+                w = self._whitened(ci, d, onset, ramp_n)
+                if w.dot(w) < best[0]:
+                    best = (w.dot(w), d)
+            return best
         for _, _, g in self._side_slopes(ci, onset, ramp_n, None, w0, side):
             gain, delta = _first_order(g, w0)
             if J0 - gain < best[0]:
@@ -593,9 +692,7 @@ class FitProblem:
         k = fit.onset_index - self.a
         rn = fit.ramp_s / self.ctx.dt
         w, ok = self.wres(ci, fit.delta, k, rn)
-        lo, hi, _ = self.bounds[fit.cause]
-        h = self.steps[fit.cause]
-        hd = h if fit.delta + h <= hi else -h
+        hd = self._secant_step(fit.cause, fit.delta)
         w2, _ = self.wres(ci, fit.delta + hd, k, rn)
         Jv = (w2 - w) / hd
         jj = float(Jv @ Jv)
@@ -703,6 +800,13 @@ def _refine_onset(prob: FitProblem, ci: int, lo: int, hi: int, ramp_n: float,
         if nxt[2] >= best[2]:
             return best
         best = nxt
+
+
+def best_abrupt(prob: FitProblem, ci: int, lo: int, hi: int) -> CandidateFit:
+    """The best abrupt change of cause ``ci`` with its onset in [lo, hi] (window-local
+    samples), searched as :func:`fit_window` searches it."""
+    d, k, s, cnt, jj = _refine_onset(prob, ci, lo, hi, 0.0)
+    return _candidate(prob, ci, (d, k, 0.0, s, cnt, jj), prob.ctx.dt)
 
 
 def _sign(delta: float) -> float | None:
