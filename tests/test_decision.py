@@ -434,3 +434,23 @@ def test_a_problem_on_another_model_keeps_its_window_data_and_nuisances(seed):
     assert banded.two_sided and not prob.two_sided
     drop = prob.objective_all_along(v) - banded.objective_all_along(banded.valve)
     assert drop > 30.0, drop
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_healthy_band_inside_a_friction_change_is_the_one_before_its_onset(seed):
+    """A stiction change fitted at 100 s on a frictionless model, over data whose valve has a
+    0.7 % band (Fs = 1.2 Fc) all along: ``healthy_base`` finds that band's Fc (203 N) in
+    the 90 s before the onset, within two of its 1-sigma and 0.1 % of travel; the other
+    causes, and a model that has a healthy band, have none."""
+    from rcatool.diagnosis.decision import healthy_base
+    from rcatool.model.friction import coulomb_from_dead_band, with_dead_band
+    v, fits = _band_window(seed, 0.7, fault=False)
+    prob = fits.problem
+    st = _fit("stiction", 500.0, 0.0, onset=900)
+    base, sd = healthy_base(prob, v, st, 1.0)
+    true = coulomb_from_dead_band(v, 0.7)
+    assert abs(base - true) <= max(2.0 * sd, 1e-9) and abs(base - true) <= 0.1 * 290.0, (base, sd)
+    assert 0.0 < sd <= 0.5 * true
+    assert healthy_base(prob, v, _fit("pressure_drop", -0.1 * v.dP, 0.0, onset=900), 1.0) == (0.0, 0.0)
+    banded = with_dead_band(v, 1.0, 1.2)
+    assert healthy_base(prob.on_model(banded), banded, st, 1.0) == (0.0, 0.0)

@@ -514,7 +514,9 @@ def test_a_healthy_band_the_model_lacks_does_not_pull_a_stiction_onset_before_th
     valve was flagged at 291.7 s (seed 1) and 266.9 s (seed 4), before its fault, and seed
     0's was named a pressure drop (measured). Refitted on top of the healthy band that the
     stretch before the alarm shows, the change is placed after the alarm: the valve is
-    flagged after its fault, with stiction named."""
+    flagged after its fault, with stiction named. The model has no band, so the change
+    is reported on top of the healthy band the data before it show (``healthy_base``:
+    0.46, 1.0 and 0.88 % on seeds 0-2 for the true 0.5 %), and a note says so."""
     import rcatool
     true = real_plant("linear", 0.5)
     declared = real_plant("linear")
@@ -533,3 +535,6 @@ def test_a_healthy_band_the_model_lacks_does_not_pull_a_stiction_onset_before_th
     assert res.detection.time_s >= 300.0, (where, res.detection.time_s)
     rc = res.root_cause
     assert rc.cause == "stiction" or "stiction" in rc.ambiguous_with, (where, rc.cause)
+    if rc.cause == "stiction":
+        assert 0.0 < rc.dead_band_pct[0] <= 1.0 < rc.dead_band_pct[1], (where, rc.dead_band_pct)
+        assert any("healthy dead band" in n for n in res.notes), res.notes

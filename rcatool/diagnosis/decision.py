@@ -48,14 +48,15 @@ from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits, best_ab
 from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
-                                    dead_band_percent, friction_ratio, with_dead_band)
+                                    dead_band_percent, friction_ratio, has_dry_friction,
+                                    with_dead_band)
 from rcatool.model.plant import ValveParams
 
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
            "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
            "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach",
-           "best_healthy_band", "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID"]
+           "best_healthy_band", "healthy_base", "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
 ALPHA = CONFIRM_ALPHA
@@ -330,6 +331,40 @@ def best_healthy_band(prob: FitProblem, valve: ValveParams,
         if res.fun < J:
             J, band = float(res.fun), float(res.x)
     return J, band, ratio
+
+
+def healthy_base(prob: FitProblem, valve: ValveParams, fit: CandidateFit,
+                 kappa: float) -> tuple[float, float]:
+    """(base, its 1-sigma) [N]: the part of a confirmed friction change that is the healthy
+    band the model does not know, as the stretch before the change's onset shows it.
+
+    A model without a healthy valve's band (DEAD_BAND_HEALTHY_PERCENT) fits a change of
+    Fc relative to itself, so the true valve's healthy band is inside the change. Under
+    the change hypothesis the window before the onset is fault-free: the band that best
+    explains it there all along (:func:`best_healthy_band`, up to the healthy band) is the
+    valve's healthy one, and the change is what came on top of it. Its 1-sigma is half the
+    width of the bands within ``kappa`` (one chi-square unit, inflated) of the best, on the
+    grid at the best Fs / Fc (a stretch with no reversal leaves every band equally good:
+    the whole range). (0, 0) for the other causes, on a model with dry friction (its band,
+    calibrated or declared, is the one the change is relative to: a band searched from it
+    upwards would bias every size up), or when the onset leaves no stretch before it."""
+    if CAUSES[fit.cause].parameter != "Fc" or has_dry_friction(valve):
+        return 0.0, 0.0
+    d_m = dead_band_percent(valve)
+    k = fit.onset_index - prob.a
+    if k < 2:
+        return 0.0, 0.0
+    pre = prob.on_model(valve, k)
+    J, band, ratio = best_healthy_band(pre, valve, DEAD_BAND_HEALTHY_PERCENT)
+    n = max(2, int(math.ceil((DEAD_BAND_HEALTHY_PERCENT - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
+    grid = np.linspace(d_m, DEAD_BAND_HEALTHY_PERCENT, n)
+    near = [float(b) for b in grid
+            if pre.objective_all_along(with_dead_band(valve, float(b), ratio)) <= J + kappa]
+    near.append(band)
+    per_percent = coulomb_from_dead_band(valve, 1.0) - coulomb_from_dead_band(valve, 0.0)
+    base = max(coulomb_from_dead_band(valve, band) - valve.coulomb_friction, 0.0)
+    sd = max(0.5 * (max(near) - min(near)), 0.5 * (grid[1] - grid[0])) * per_percent
+    return float(base), float(sd)
 
 
 def healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit, kappa: float,

@@ -10,6 +10,7 @@ it, or 3 sigma) ends it: the valve was repaired.
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +18,7 @@ import numpy as np
 from rcatool.diagnosis.result import (Candidate, Detection, Episode, EpisodeWindow, RootCause,
                                       TrendPoint)
 from rcatool.model.faults import CAUSES
-from rcatool.model.friction import dead_band_percent
+from rcatool.model.friction import dead_band_percent, with_stiction
 from rcatool.model.plant import ValveParams
 
 __all__ = ["OpenEpisode", "grow", "ramp_onset", "episode_result", "root_cause_of", "detection_of",
@@ -69,6 +70,12 @@ class OpenEpisode:
     #: relative to) [s], and the onset the first confirming window gave [s]
     earliest_s: float = -math.inf
     sighted_onset_s: float | None = None
+    #: of a friction change on a model without a healthy valve's band: the part of
+    #: ``deviation`` that is the healthy band the stretch before the onset showed, and its
+    #: 1-sigma [N] (:func:`rcatool.diagnosis.decision.healthy_base`); the change reported
+    #: is what came on top of it, relative to the valve with that band
+    base: float = 0.0
+    base_std: float = 0.0
 
     def __post_init__(self):
         if self.sighted_onset_s is None:
@@ -188,15 +195,30 @@ def refine_onset(ep: OpenEpisode) -> None:
         ep.onset_s = min(ep.sighted_onset_s, max(ep.earliest_s, t0))
 
 
+def _reported(nominal: ValveParams, ep: OpenEpisode):
+    """(the valve the change is reported against, the change, its 1-sigma): the model, or
+    with ``ep.base`` the model with the healthy band the data showed (the change is then
+    what came on top of it, its 1-sigma with the base's)."""
+    if ep.base == 0.0 and ep.base_std == 0.0:
+        return nominal, ep.deviation, ep.std
+    return (with_stiction(nominal, ep.base), ep.deviation - ep.base,
+            math.hypot(ep.std, ep.base_std) if math.isfinite(ep.std) else ep.std)
+
+
 def episode_result(valve: str, nominal: ValveParams, ep: OpenEpisode) -> Episode:
     """The report object of an episode."""
     cause = CAUSES[ep.cause]
+    nom, change, std = _reported(nominal, ep)
+    trend = tuple(ep.trend) if ep.base == 0.0 else tuple(
+        dataclasses.replace(p, estimated_change=p.estimated_change - ep.base,
+                            change_std=math.hypot(p.change_std, ep.base_std))
+        for p in ep.trend)
     return Episode(valve=valve, cause=ep.cause, parameter=cause.parameter, unit=cause.unit,
-                   nominal=nominal_of(nominal, ep.cause), onset_s=ep.onset_s,
-                   detection_s=ep.detection_s, rule=ep.rule, estimated_change=ep.deviation,
-                   change_std=ep.std, confidence=ep.confidence, ambiguous_with=ep.ambiguous,
-                   kind=ep.kind, ramp_s=ep.growth_s, end_s=ep.end_s, trend=tuple(ep.trend),
-                   window=ep.window, dead_band_pct=dead_band_of(nominal, ep.cause, ep.deviation))
+                   nominal=nominal_of(nom, ep.cause), onset_s=ep.onset_s,
+                   detection_s=ep.detection_s, rule=ep.rule, estimated_change=change,
+                   change_std=std, confidence=ep.confidence, ambiguous_with=ep.ambiguous,
+                   kind=ep.kind, ramp_s=ep.growth_s, end_s=ep.end_s, trend=trend,
+                   window=ep.window, dead_band_pct=dead_band_of(nom, ep.cause, change))
 
 
 def detection_of(ep: OpenEpisode) -> Detection:
@@ -209,12 +231,13 @@ def detection_of(ep: OpenEpisode) -> Detection:
 def root_cause_of(nominal: ValveParams, ep: OpenEpisode) -> RootCause:
     """The root cause of an episode (for a valve's latest state)."""
     cause = CAUSES[ep.cause]
+    nom, change, std = _reported(nominal, ep)
     return RootCause(cause=ep.cause, parameter=cause.parameter, unit=cause.unit,
-                     nominal=nominal_of(nominal, ep.cause), estimated_change=ep.deviation,
-                     change_std=ep.std, isolation_time_s=ep.isolation_s,
+                     nominal=nominal_of(nom, ep.cause), estimated_change=change,
+                     change_std=std, isolation_time_s=ep.isolation_s,
                      confidence=ep.confidence, ambiguous_with=ep.ambiguous, onset_s=ep.onset_s,
                      ramp_s=ep.growth_s, commands_moved=ep.moved,
-                     dead_band_pct=dead_band_of(nominal, ep.cause, ep.deviation))
+                     dead_band_pct=dead_band_of(nom, ep.cause, change))
 
 
 def candidates_of(fits, times, std_of) -> tuple[Candidate, ...]:

@@ -30,6 +30,7 @@ from rcatool.diagnosis.result import Diagnosis, FrontEnd, ValveDiagnosis, ValveT
 from rcatool.diagnosis.decision import (FRICTION_REFERENCE_FRACTION, STICTION_REFERENCE_PERCENT,
                                         confirm_threshold, required_evidence)
 from rcatool.model.faults import CAUSE_IDS
+from rcatool.model.friction import coulomb_from_dead_band, dead_band_percent, with_stiction
 from rcatool.engine.episodes import detection_of, episode_result, root_cause_of
 from rcatool.engine.valve import FIT_AFTER_S, MAX_ILL_FRACTION, Channel
 
@@ -139,6 +140,16 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
     ended = [e for e in ch.episodes if e.end_s is not None]
     if ended:
         notes.append(f"{len(ended)} earlier fault episode(s) ended (see episodes)")
+    for e in ch.episodes:
+        if e.base or e.base_std:
+            # the plant model lacks a healthy valve's band: the data before the onset gave it
+            band = dead_band_percent(with_stiction(ch.nominal, e.base))
+            sd = e.base_std / (coulomb_from_dead_band(ch.nominal, 1.0)
+                               - coulomb_from_dead_band(ch.nominal, 0.0))
+            notes.append(f"the {e.cause} change from {e.onset_s:.1f} s is sized on top of a "
+                         f"healthy dead band of {band:.2g} +- {sd:.2g} % of travel, which the "
+                         f"data before it show (the plant model has "
+                         f"{dead_band_percent(ch.nominal):.2g} %)")
     if ch.dismissed:
         notes.append(f"{ch.dismissed} alarm(s) examined and dismissed: no change beyond what "
                      "the model's uncertain constants explain")

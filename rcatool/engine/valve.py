@@ -23,14 +23,15 @@ in arrays, so the verdicts do not depend on how the record was chunked.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
 from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
-                                        decide, isolation_index, rank_threshold,
-                                        reference_change)
+                                        decide, healthy_base, isolation_index,
+                                        rank_threshold, reference_change)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          compression_floor, covering_threshold, cusum_chunk,
                                          fit_cusum, fit_flow_thresholds, median_chunk)
@@ -676,16 +677,24 @@ class Channel:
             iso = isolation_index(prob, v.candidates, al.alarm_index - self.hist.g0 - a,
                                   rank_threshold() * v.inflation)
             std_of = v.delta_std
+            base, base_std = healthy_base(prob, prob.valve, best, v.inflation)
+            cands = candidates_of(v.candidates, times, std_of)
+            if base or base_std:
+                # the friction candidate is reported on top of the healthy band, as its episode
+                cands = tuple(dataclasses.replace(
+                    cd, estimated_change=cd.estimated_change - base,
+                    change_std=math.hypot(cd.change_std, base_std))
+                    if cd.cause == best.cause else cd for cd in cands)
             ep = OpenEpisode(
                 cause=best.cause, onset_s=times(best.onset_index), detection_s=det_s,
                 rule=al.rule, kind="incipient" if best.ramp_s > 0 else "abrupt",
                 ramp_s=float(best.ramp_s), deviation=float(best.delta), std=std_of(best),
                 confidence=v.confidence, ambiguous=v.ambiguous_with,
-                candidates=candidates_of(v.candidates, times, std_of),
+                candidates=cands,
                 isolation_s=None if iso is None else times(iso), moved=prob_moved(pc, self.nominal),
                 threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
                 scale_s=al.scale_s, window=self._episode_window(best, ctx, pc, x0, a, b),
-                earliest_s=self.baseline_end_s)
+                earliest_s=self.baseline_end_s, base=base, base_std=base_std)
             ep.trend.append(TrendPoint(sized_at(best), ep.deviation, ep.std))
             self.episodes.append(ep)
             self.active[best.cause] = ep
