@@ -516,7 +516,8 @@ def test_a_healthy_band_the_model_lacks_does_not_pull_a_stiction_onset_before_th
     stretch before the alarm shows, the change is placed after the alarm: the valve is
     flagged after its fault, with stiction named. The model has no band, so the change
     is reported on top of the healthy band the data before it show (``healthy_base``:
-    0.46, 1.0 and 0.88 % on seeds 0-2 for the true 0.5 %), and a note says so."""
+    0.46 +- 0.05 % on seed 0 for the true 0.5 %; on seeds 1 and 4 none beyond the model's
+    own by eta_1, 0 +- 0.5 %), and a note says so."""
     import rcatool
     true = real_plant("linear", 0.5)
     declared = real_plant("linear")
@@ -536,5 +537,6 @@ def test_a_healthy_band_the_model_lacks_does_not_pull_a_stiction_onset_before_th
     rc = res.root_cause
     assert rc.cause == "stiction" or "stiction" in rc.ambiguous_with, (where, rc.cause)
     if rc.cause == "stiction":
-        assert 0.0 < rc.dead_band_pct[0] <= 1.0 < rc.dead_band_pct[1], (where, rc.dead_band_pct)
-        assert any("healthy dead band" in n for n in res.notes), res.notes
+        assert 0.0 <= rc.dead_band_pct[0] <= 1.0 < rc.dead_band_pct[1], (where, rc.dead_band_pct)
+        assert any("healthy dead band" in n or "no healthy band" in n for n in res.notes), \
+            res.notes

@@ -342,7 +342,8 @@ def healthy_base(prob: FitProblem, valve: ValveParams, fit: CandidateFit,
     Fc relative to itself, so the true valve's healthy band is inside the change. Under
     the change hypothesis the window before the onset is fault-free: the band that best
     explains it there all along (:func:`best_healthy_band`, up to the healthy band) is the
-    valve's healthy one, and the change is what came on top of it. Its 1-sigma is half the
+    valve's healthy one, and the change is what came on top of it, if that band beats the
+    model's own (none) by the one-comparison threshold eta_1. Its 1-sigma is half the
     width of the bands within ``kappa`` (one chi-square unit, inflated) of the best, on the
     grid at the best Fs / Fc (a stretch with no reversal leaves every band equally good:
     the whole range). (0, 0) for the other causes, on a model with dry friction (its band,
@@ -356,6 +357,11 @@ def healthy_base(prob: FitProblem, valve: ValveParams, fit: CandidateFit,
         return 0.0, 0.0
     pre = prob.on_model(valve, k)
     J, band, ratio = best_healthy_band(pre, valve, DEAD_BAND_HEALTHY_PERCENT)
+    J_model = pre.objective_all_along(valve)
+    if (J_model - J) / kappa < rank_threshold():
+        # the stretch does not show a band beyond the model's own (none) by the
+        # one-comparison threshold (best_healthy_band tries only bands beyond it)
+        J, band, ratio = min(J, J_model), d_m, friction_ratio(valve)
     n = max(2, int(math.ceil((DEAD_BAND_HEALTHY_PERCENT - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
     grid = np.linspace(d_m, DEAD_BAND_HEALTHY_PERCENT, n)
     near = [float(b) for b in grid

@@ -146,10 +146,16 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
             band = dead_band_percent(with_stiction(ch.nominal, e.base))
             sd = e.base_std / (coulomb_from_dead_band(ch.nominal, 1.0)
                                - coulomb_from_dead_band(ch.nominal, 0.0))
-            notes.append(f"the {e.cause} change from {e.onset_s:.1f} s is sized on top of a "
-                         f"healthy dead band of {band:.2g} +- {sd:.2g} % of travel, which the "
-                         f"data before it show (the plant model has "
-                         f"{dead_band_percent(ch.nominal):.2g} %)")
+            model = dead_band_percent(ch.nominal)
+            if e.base:
+                notes.append(f"the {e.cause} change from {e.onset_s:.1f} s is sized on top of "
+                             f"a healthy dead band of {band:.2g} +- {sd:.2g} % of travel, which "
+                             f"the data before it show (the plant model has {model:.2g} %)")
+            else:
+                notes.append(f"the {e.cause} change from {e.onset_s:.1f} s is relative to the "
+                             f"plant model's {model:.2g} % dead band: the data before it show "
+                             f"no healthy band beyond it, to +- {sd:.2g} % of travel (in the "
+                             "change's 1-sigma)")
     if ch.dismissed:
         notes.append(f"{ch.dismissed} alarm(s) examined and dismissed: no change beyond what "
                      "the model's uncertain constants explain")
