@@ -214,10 +214,9 @@ def later_on_a_healthy_band(fits: WindowFits, valve: ValveParams, fit: Candidate
     stretch is fault-free, and over the whole window the fault would pull the band up),
     with its onset after the alarm; if that fits within eta_1 of the change fitted, the
     data cannot place the change before the alarm, as in :func:`started_after_alarm`. The
-    band is
-    replayed from its own start state all along, so it is at most what a healthy valve
-    has, DEAD_BAND_HEALTHY_PERCENT (not :func:`healthy_band_reach`, the size a *change*
-    fitted from the model's position can make of it)."""
+    band is replayed from its own start state all along, so it is at most what a healthy
+    valve has, DEAD_BAND_HEALTHY_PERCENT (not :func:`healthy_band_reach`, the size a
+    *change* fitted from the model's position can make of it)."""
     prob = fits.problem
     if prob is None or not fits.commands_moved or CAUSES[fit.cause].parameter != "Fc":
         return ""
@@ -313,8 +312,13 @@ def best_healthy_band(prob: FitProblem, valve: ValveParams,
     and so confirms changes that a band between its points, or a stiffer breakaway,
     explains. ``reach``: the largest band tried [% of travel] (default
     :func:`healthy_band_reach`)."""
+    return _best_band(prob, valve, healthy_band_reach(valve) if reach is None else reach)[:3]
+
+
+def _best_band(prob: FitProblem, valve: ValveParams, reach: float):
+    """:func:`best_healthy_band`'s (J, band, ratio), with the grid's objectives
+    ``{(band, ratio): J}`` and its step [% of travel]."""
     d_m = dead_band_percent(valve)
-    reach = healthy_band_reach(valve) if reach is None else reach
 
     def objective(band: float, ratio: float) -> float:
         return prob.objective_all_along(with_dead_band(valve, band, ratio))
@@ -322,7 +326,8 @@ def best_healthy_band(prob: FitProblem, valve: ValveParams,
     n = max(2, int(math.ceil(abs(reach - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
     bands = np.linspace(d_m, reach, n)[1:]
     ratios = sorted({friction_ratio(valve), *HEALTHY_RATIO_GRID})
-    J, band, ratio = min((objective(float(b), r), float(b), r) for r in ratios for b in bands)
+    grid = {(float(b), r): objective(float(b), r) for r in ratios for b in bands}
+    J, band, ratio = min((Jb, b, r) for (b, r), Jb in grid.items())
     step = abs(reach - d_m) / (n - 1)
     lo, hi = max(min(d_m, reach), band - step), min(max(d_m, reach), band + step)
     if hi - lo > HEALTHY_BAND_XTOL_PERCENT:
@@ -330,7 +335,7 @@ def best_healthy_band(prob: FitProblem, valve: ValveParams,
                               options={"xatol": HEALTHY_BAND_XTOL_PERCENT})
         if res.fun < J:
             J, band = float(res.fun), float(res.x)
-    return J, band, ratio
+    return J, band, ratio, grid, step
 
 
 def healthy_base(prob: FitProblem, valve: ValveParams, fit: CandidateFit,
@@ -356,20 +361,18 @@ def healthy_base(prob: FitProblem, valve: ValveParams, fit: CandidateFit,
     if k < 2:
         return 0.0, 0.0
     pre = prob.on_model(valve, k)
-    J, band, ratio = best_healthy_band(pre, valve, DEAD_BAND_HEALTHY_PERCENT)
+    J, band, ratio, grid, step = _best_band(pre, valve, DEAD_BAND_HEALTHY_PERCENT)
     J_model = pre.objective_all_along(valve)
     if (J_model - J) / kappa < rank_threshold():
         # the stretch does not show a band beyond the model's own (none) by the
-        # one-comparison threshold (best_healthy_band tries only bands beyond it)
+        # one-comparison threshold (the grid holds only bands beyond it)
         J, band, ratio = min(J, J_model), d_m, friction_ratio(valve)
-    n = max(2, int(math.ceil((DEAD_BAND_HEALTHY_PERCENT - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
-    grid = np.linspace(d_m, DEAD_BAND_HEALTHY_PERCENT, n)
-    near = [float(b) for b in grid
-            if pre.objective_all_along(with_dead_band(valve, float(b), ratio)) <= J + kappa]
+    # the grid's points within kappa at the ratio found, the model's own band among them
+    near = [d_m] if J_model <= J + kappa else []
+    near += [b for (b, r), Jb in grid.items() if r == ratio and Jb <= J + kappa]
     near.append(band)
-    per_percent = coulomb_from_dead_band(valve, 1.0) - coulomb_from_dead_band(valve, 0.0)
     base = max(coulomb_from_dead_band(valve, band) - valve.coulomb_friction, 0.0)
-    sd = max(0.5 * (max(near) - min(near)), 0.5 * (grid[1] - grid[0])) * per_percent
+    sd = max(0.5 * (max(near) - min(near)), 0.5 * step) * coulomb_from_dead_band(valve, 1.0)
     return float(base), float(sd)
 
 

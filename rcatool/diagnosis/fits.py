@@ -28,7 +28,8 @@ Delta is fitted by a safeguarded 1-D Gauss-Newton for every onset on a grid
 tried. A dead band appearing on a model without one (stiction on a frictionless
 model) is not smooth in its size, so its size is searched instead
 (:data:`SEARCHED_CAUSES`): screened at halvings of its bound, refined by
-shrinking multiplicative steps. :func:`fit_window` returns each cause's best hypothesis with ``J``,
+shrinking multiplicative steps. :func:`fit_window` returns each cause's best
+hypothesis with ``J``,
 its curvature in Delta (the Fisher information, which gives the 1-sigma of
 Delta and the power of the test) and the no-change objective ``J_0``;
 :mod:`rcatool.diagnosis.decision` turns them into a verdict.
@@ -53,7 +54,8 @@ from rcatool.signal.noise import whitened
 
 __all__ = ["FluidContext", "FitProblem", "CandidateFit", "WindowFits", "fit_window",
            "fit_quasi_static", "window_start_state", "ONSET_SEARCH_S", "MIN_RAMP_S",
-           "PREROLL_S", "PREROLL_MAX_S", "timing_scale", "best_abrupt", "SEARCHED_CAUSES", "SEARCH_HALVINGS"]
+           "PREROLL_S", "PREROLL_MAX_S", "timing_scale", "best_abrupt", "SEARCHED_CAUSES",
+           "SEARCH_HALVINGS"]
 
 #: Ramp onsets are searched this long before the ramp's end at the detection [s].
 ONSET_SEARCH_S = 5.0
@@ -604,7 +606,6 @@ class FitProblem:
         if self.searched(CAUSE_IDS.index(cause)):
             h = max(h, SEARCH_SECANT * abs(delta))
         return h if delta + h <= hi else -h
-
 
     def linear_fit(self, ci: int, onset: int, ramp_n: float,
                    side: float | None = None) -> tuple[float, float]:

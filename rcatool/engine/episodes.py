@@ -9,8 +9,8 @@ it, or 3 sigma) ends it: the valve was repaired.
 
 from __future__ import annotations
 
-import math
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,7 +22,7 @@ from rcatool.model.friction import dead_band_percent, with_stiction
 from rcatool.model.plant import ValveParams
 
 __all__ = ["OpenEpisode", "grow", "ramp_onset", "episode_result", "root_cause_of", "detection_of",
-           "nominal_of", "dead_band_of", "candidates_of", "refine_onset", "REPAIR_FRACTION"]
+           "nominal_of", "dead_band_of", "candidates_of", "reported_candidates", "refine_onset", "REPAIR_FRACTION"]
 
 #: A change that leaves less than this fraction of an episode's deviation ends it.
 REPAIR_FRACTION = 0.25
@@ -195,23 +195,40 @@ def refine_onset(ep: OpenEpisode) -> None:
         ep.onset_s = min(ep.sighted_onset_s, max(ep.earliest_s, t0))
 
 
+def _on_base(ep: OpenEpisode, change: float, std: float) -> tuple[float, float]:
+    """A size of the episode's cause relative to the model, and its 1-sigma, as reported:
+    with ``ep.base`` what came on top of the healthy band the data showed, the band's
+    1-sigma added."""
+    return change - ep.base, math.hypot(std, ep.base_std)
+
+
 def _reported(nominal: ValveParams, ep: OpenEpisode):
     """(the valve the change is reported against, the change, its 1-sigma): the model, or
-    with ``ep.base`` the model with the healthy band the data showed (the change is then
-    what came on top of it, its 1-sigma with the base's)."""
+    with ``ep.base`` the model with the healthy band the data showed."""
     if ep.base == 0.0 and ep.base_std == 0.0:
         return nominal, ep.deviation, ep.std
-    return (with_stiction(nominal, ep.base), ep.deviation - ep.base,
-            math.hypot(ep.std, ep.base_std) if math.isfinite(ep.std) else ep.std)
+    return (with_stiction(nominal, ep.base), *_on_base(ep, ep.deviation, ep.std))
+
+
+def reported_candidates(ep: OpenEpisode) -> tuple[Candidate, ...]:
+    """The episode's candidates as reported: its own cause's size as :func:`_reported`
+    gives the episode's."""
+    if ep.base == 0.0 and ep.base_std == 0.0:
+        return ep.candidates
+
+    def on_base(c: Candidate) -> Candidate:
+        change, std = _on_base(ep, c.estimated_change, c.change_std)
+        return dataclasses.replace(c, estimated_change=change, change_std=std)
+
+    return tuple(on_base(c) if c.cause == ep.cause else c for c in ep.candidates)
 
 
 def episode_result(valve: str, nominal: ValveParams, ep: OpenEpisode) -> Episode:
     """The report object of an episode."""
     cause = CAUSES[ep.cause]
     nom, change, std = _reported(nominal, ep)
-    trend = tuple(ep.trend) if ep.base == 0.0 else tuple(
-        dataclasses.replace(p, estimated_change=p.estimated_change - ep.base,
-                            change_std=math.hypot(p.change_std, ep.base_std))
+    trend = tuple(ep.trend) if ep.base == 0.0 and ep.base_std == 0.0 else tuple(
+        TrendPoint(p.time_s, *_on_base(ep, p.estimated_change, p.change_std))
         for p in ep.trend)
     return Episode(valve=valve, cause=ep.cause, parameter=cause.parameter, unit=cause.unit,
                    nominal=nominal_of(nom, ep.cause), onset_s=ep.onset_s,

@@ -31,7 +31,8 @@ from rcatool.diagnosis.decision import (FRICTION_REFERENCE_FRACTION, STICTION_RE
                                         confirm_threshold, required_evidence)
 from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.friction import coulomb_from_dead_band, dead_band_percent, with_stiction
-from rcatool.engine.episodes import detection_of, episode_result, root_cause_of
+from rcatool.engine.episodes import (detection_of, episode_result, reported_candidates,
+                                     root_cause_of)
 from rcatool.engine.valve import FIT_AFTER_S, MAX_ILL_FRACTION, Channel
 
 __all__ = ["diagnosis_of", "valve_verdict", "dataclass_dict", "PROMISED_FLOW_FRACTION",
@@ -144,8 +145,7 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
         if e.base or e.base_std:
             # the plant model lacks a healthy valve's band: the data before the onset gave it
             band = dead_band_percent(with_stiction(ch.nominal, e.base))
-            sd = e.base_std / (coulomb_from_dead_band(ch.nominal, 1.0)
-                               - coulomb_from_dead_band(ch.nominal, 0.0))
+            sd = e.base_std / coulomb_from_dead_band(ch.nominal, 1.0)
             model = dead_band_percent(ch.nominal)
             if e.base:
                 notes.append(f"the {e.cause} change from {e.onset_s:.1f} s is sized on top of "
@@ -179,7 +179,7 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
             notes.append("more than one cause active: " + ", ".join(ch.active))
         return ValveDiagnosis(status="faulty", detection=detection_of(ep),
                               root_cause=root_cause_of(ch.nominal, ep), notes=tuple(notes),
-                              **{**common, "candidates": ep.candidates})
+                              **{**common, "candidates": reported_candidates(ep)})
     if und:
         return ValveDiagnosis(status="undetermined", detection=None, root_cause=None,
                               notes=tuple(notes), **common)

@@ -23,7 +23,6 @@ in arrays, so the verdicts do not depend on how the record was chunked.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -678,19 +677,12 @@ class Channel:
                                   rank_threshold() * v.inflation)
             std_of = v.delta_std
             base, base_std = healthy_base(prob, prob.valve, best, v.inflation)
-            cands = candidates_of(v.candidates, times, std_of)
-            if base or base_std:
-                # the friction candidate is reported on top of the healthy band, as its episode
-                cands = tuple(dataclasses.replace(
-                    cd, estimated_change=cd.estimated_change - base,
-                    change_std=math.hypot(cd.change_std, base_std))
-                    if cd.cause == best.cause else cd for cd in cands)
             ep = OpenEpisode(
                 cause=best.cause, onset_s=times(best.onset_index), detection_s=det_s,
                 rule=al.rule, kind="incipient" if best.ramp_s > 0 else "abrupt",
                 ramp_s=float(best.ramp_s), deviation=float(best.delta), std=std_of(best),
                 confidence=v.confidence, ambiguous=v.ambiguous_with,
-                candidates=cands,
+                candidates=candidates_of(v.candidates, times, std_of),
                 isolation_s=None if iso is None else times(iso), moved=prob_moved(pc, self.nominal),
                 threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
                 scale_s=al.scale_s, window=self._episode_window(best, ctx, pc, x0, a, b),
