@@ -25,8 +25,8 @@ an unlogged inlet's offset) are maximised out with their prior
 
 Delta is fitted by a safeguarded 1-D Gauss-Newton for every onset on a grid
 (coarse, then refined to one sample), and ramps of increasing length are
-tried. A dead band appearing on a model without one (stiction on a frictionless
-model) is not smooth in its size, so its size is searched instead
+tried. A dead band appearing on a model without one, or growing to several times
+the model's, is not smooth in its size, so its size is searched
 (:data:`SEARCHED_CAUSES`): screened at halvings of its bound, refined by
 shrinking multiplicative steps. :func:`fit_window` returns each cause's best
 hypothesis with ``J``,
@@ -76,9 +76,14 @@ REFINE_STARTS = 3
 #: of a small step (1e-3 of the scale, a band of 0.003 % of travel) says nothing of it
 #: (measured on a closed-loop utility valve whose band grew over 130 s: J = 2066, 2068,
 #: 2074, 2065, 2063, 1997, 1968 for Fc = 0.3, 50, 200, 500, 1000, 2000, 3000 N; fitted by
-#: slopes the change stayed at none while a leak, J = 2018, took the window). A model
-#: with a band has stick-slip already, a change of it moves the stick and slip instants
-#: by amounts the two-sided slopes (FitProblem.two_sided) follow, as for every cause.
+#: slopes the change stayed at none while a leak, J = 2018, took the window). On a model
+#: with a band the two-sided slopes (FitProblem.two_sided) follow a small change of it,
+#: which moves the stick and slip instants, but a band growing to several times the
+#: healthy one sticks through moves the healthy one followed: the same new behaviour. There
+#: the search starts from the slopes' fit and keeps whichever J is lower (measured on a
+#: closed-loop utility valve with its calibrated band, growing by 1632 N over 179 s: the
+#: slopes fitted -109 N and viscous friction at its bound took the window; searched, 2830 N
+#: and stiction named).
 SEARCHED_CAUSES = frozenset({"stiction"})
 #: A searched cause is screened at its bound's size and this many successive halvings of
 #: it, on each side of no change the bounds allow ...
@@ -495,6 +500,20 @@ class FitProblem:
         return _Whitened(w, ok, basis.coords(w), basis)
 
     def fit_delta(self, ci: int, onset: int, ramp_n: float, stop=None, start=None):
+        """The best Delta of cause ``ci`` at a fixed onset and ramp; returns (delta, J, n,
+        curvature). A cause of SEARCHED_CAUSES is searched (:meth:`_search_delta`), on a
+        model with dry friction from the Gauss-Newton fit (:meth:`_gauss_newton`); every
+        other cause is that Gauss-Newton fit."""
+        if self.searched(ci):
+            return self._search_delta(ci, onset, ramp_n, stop, start)
+        fit = self._gauss_newton(ci, onset, ramp_n, stop, start)
+        if CAUSE_IDS[ci] in SEARCHED_CAUSES:
+            found = self._search_delta(ci, onset, ramp_n, stop, fit[0])
+            if found[1] < fit[1]:
+                return found
+        return fit
+
+    def _gauss_newton(self, ci: int, onset: int, ramp_n: float, stop, start):
         """Safeguarded Gauss-Newton on Delta; returns (delta, J, n, curvature).
 
         The first Jacobian is a finite difference; later ones are secants
@@ -505,8 +524,6 @@ class FitProblem:
         """
         lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
         h = self.steps[CAUSE_IDS[ci]]
-        if self.searched(ci):
-            return self._search_delta(ci, onset, ramp_n, stop, start)
         d = 0.0 if start is None else float(np.clip(start, lo, hi))
         if d == 0.0 and self.two_sided:
             # from no change, start on the side whose first-order model promises more
@@ -593,17 +610,20 @@ class FitProblem:
         return d, cur, int(w.ok.sum()), Jv.dot(Jv)
 
     def searched(self, ci: int) -> bool:
-        """Whether cause ``ci``'s size is searched in this window: a cause of
-        SEARCHED_CAUSES on a model without dry friction."""
+        """Whether cause ``ci``'s size is searched alone in this window, slopes having
+        nothing to follow: a cause of SEARCHED_CAUSES on a model without dry friction (on
+        a model with it, the search starts from the slopes' fit, :meth:`fit_delta`)."""
         return CAUSE_IDS[ci] in SEARCHED_CAUSES and not self.two_sided
 
     def _secant_step(self, cause: str, delta: float) -> float:
         """The step of the secant that measures J's curvature at ``delta`` [SI unit]:
-        the cause's finite-difference step, or for a searched cause SEARCH_SECANT of the
-        size (at least that step); towards no change where the bound is near."""
+        the cause's finite-difference step, or for a cause of SEARCHED_CAUSES SEARCH_SECANT
+        of the size (at least that step: J ripples in a band's size on every model, the
+        stick and slip instants moving by whole samples); towards no change where the bound
+        is near."""
         lo, hi, _ = self.bounds[cause]
         h = self.steps[cause]
-        if self.searched(CAUSE_IDS.index(cause)):
+        if cause in SEARCHED_CAUSES:
             h = max(h, SEARCH_SECANT * abs(delta))
         return h if delta + h <= hi else -h
 
