@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -540,3 +542,37 @@ def test_a_healthy_band_the_model_lacks_does_not_pull_a_stiction_onset_before_th
         assert 0.0 <= rc.dead_band_pct[0] <= 1.0 < rc.dead_band_pct[1], (where, rc.dead_band_pct)
         assert any("healthy dead band" in n or "no healthy band" in n for n in res.notes), \
             res.notes
+
+
+@pytest.mark.slow
+def test_an_episode_a_step_back_shows_to_be_stiction_is_re_identified():
+    """The closed-loop, operator-stepped process valves of the scorecard's ``real-stiction``
+    stratum (benchmarks/real_family.py, seeds 0-2: a plant off its data sheet with healthy
+    dead bands and unlogged wandering inlets; the band grows abruptly by 832-1483 N near
+    300 s), diagnosed with their true plant. Under one operator step a grown band, a leak,
+    a spring and a pressure drop each explain the step's travel: seed 1's first window put
+    all four within 1.0 of each other and named the leak. After the step back the leak
+    needs a change of the opposite sign, the band none, so the episode is re-identified as
+    stiction (``Channel._reidentified``; without it, stiction was top-1 on 1 of 3 seeds).
+    Every seed: faulty, stiction top-1 or in the set, no episode ended; top-1 on >= 2 of 3,
+    and a stiction named is sized within 3 sigma of the injected change."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import real_family
+    from rcatool.engine.api import diagnose
+    items = [it for it in real_family.cases("real-stiction", 3, None)
+             if "closed/process/stiction" in it[1]]
+    named = 0
+    for _, label, scen, opts in items:
+        plant, inlet, _ = real_family.true_inputs(scen, opts)
+        d = diagnose(simulate(scen, plant, inlet=inlet).log, plant, calibrate=False)
+        res, truth = d.valve("process"), scen.faults[0].change
+        rc = res.root_cause
+        where = f"{label}: {res.status}, {rc.cause if rc else None}, truth {truth:.0f} N"
+        assert res.status == "faulty", where
+        assert rc.cause == "stiction" or "stiction" in rc.ambiguous_with, where
+        assert all(e.end_s is None for e in d.episodes), (where, d.episodes)
+        if rc.cause == "stiction":
+            named += 1
+            assert abs(rc.estimated_change - truth) <= 3.0 * rc.change_std, \
+                (where, rc.estimated_change, rc.change_std)
+    assert named >= 2, named

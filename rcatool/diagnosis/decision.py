@@ -56,7 +56,8 @@ __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material
            "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
            "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach",
-           "best_healthy_band", "healthy_base", "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID"]
+           "best_healthy_band", "healthy_base", "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID",
+           "explained_without_change"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
 ALPHA = CONFIRM_ALPHA
@@ -87,6 +88,18 @@ def confirm_threshold(n_hypotheses: float) -> float:
 def rank_threshold() -> float:
     """``eta_1``: the chi-square(1) quantile at ``1 - ALPHA`` [-] (one comparison)."""
     return chi2_ppf(1.0 - ALPHA, 1)
+
+
+def explained_without_change(v: "Verdict", J0: float, J_alt: float) -> bool:
+    """Whether the change ``v`` confirmed in a window of no-change objective ``J0`` needs no
+    new change once the no-change hypothesis is also maximised over an alternative of
+    objective ``J_alt`` [chi-square units] (the same window and data): an open episode's
+    cause that its own window could not tell from the one chosen, present all along.
+
+    The GLR against that wider null is ``G_best - (J0 - J_alt) / kappa``; below ``eta``
+    the window is that episode, re-identified, not a new change (docs/decision.md).
+    """
+    return J_alt < J0 and v.statistic - (J0 - J_alt) / v.inflation < v.threshold
 
 
 def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> float:

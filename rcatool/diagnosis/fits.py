@@ -949,15 +949,19 @@ def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
                       commands_moved=_moved(prob.pc[prob.a:prob.b], prob.valve), problem=prob)
 
 
-def fit_quasi_static(prob: FitProblem, starts=None) -> WindowFits:
+def fit_quasi_static(prob: FitProblem, starts=None, causes=None) -> WindowFits:
     """Each cause as a change present over the whole window (onset at its first sample):
-    the hypothesis of a drift too slow to have an onset inside the window. ``starts``
-    optionally maps a cause to its Gauss-Newton starting value."""
+    the hypothesis of a drift too slow to have an onset inside the window, or of a change
+    there since before it. ``starts`` optionally maps a cause to its Gauss-Newton starting
+    value; ``causes``: only these (default every cause of the catalog)."""
     def fit(ci):
         d, s, cnt, jj = prob.fit_delta(ci, 0, 0.0, start=(starts or {}).get(CAUSE_IDS[ci]))
         return _candidate(prob, ci, (d, 0, 0.0, s, cnt, jj), prob.ctx.dt)
 
-    fits = _per_cause(fit)
+    if causes is None:
+        fits = _per_cause(fit)
+    else:
+        fits = [fit(CAUSE_IDS.index(c)) for c in CAUSE_IDS if c in causes]
     J0, n = _no_change(prob)
     return WindowFits(candidates=tuple(fits), ramps=(None,) * len(fits), J0=J0,
                       n=n, window=(prob.a, prob.b),

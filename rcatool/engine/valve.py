@@ -29,8 +29,8 @@ import numpy as np
 
 from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
 from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
-                                        decide, healthy_base, isolation_index,
-                                        rank_threshold, reference_change)
+                                        decide, explained_without_change, healthy_base,
+                                        isolation_index, rank_threshold, reference_change)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          compression_floor, covering_threshold, cusum_chunk,
                                          fit_cusum, fit_flow_thresholds, median_chunk)
@@ -522,6 +522,8 @@ class Channel:
             start_of = self._start_of(a, ctx.nsub)
         self.last_fit_window = (float(t[a]), float(t[c]))
         if v.kind == "confirmed":
+            if self._reidentified(al, v, fits, ctx, pc, start_of, a, b, c, hi):
+                return
             # the last window judged is [a, b): its problem holds the valve's start state
             self._confirmed(al, v, prob, ctx, pc, prob.x0, a, b, c, hi)
         elif v.kind == "undetermined":
@@ -553,6 +555,68 @@ class Channel:
                    evidence_from=None if al.onset_index is None else al.onset_index - g0 - a,
                    friction_alarm=al.rule == "move_test", unsampled=self.unsampled)
         return prob, fits, v
+
+    def _reidentified(self, al: Alarm, v: Verdict, fits, ctx, pc, start_of, a: int, b: int,
+                      c: int, hi: int) -> bool:
+        """Whether the change confirmed over history rows [a, b) is an open episode's other
+        cause, there all along; if so the episode is re-identified as that cause.
+
+        An episode's first window may not tell its cause from others (its candidate set:
+        under one operator step a leak, a spring, a pressure drop and a grown dead band
+        each explain the step's travel). A later move can: a dead band offsets the travel
+        against the direction of every move, so after a step back the leak chosen first
+        needs a change of the opposite sign, the band none. The no-change hypothesis is
+        therefore maximised over those causes too: each is fitted present over the whole
+        window on the model without the episode (its size free, as for a drift window),
+        and where the best needs no new change (:func:`explained_without_change`) the
+        episode takes that cause, with this window's size and candidate set among the
+        causes its first window could not rule out."""
+        best = None
+        for ep in self.active.values():
+            others = tuple(x for x in ep.ambiguous if x not in self.active)
+            if not others:
+                continue
+            dev0 = dict(self.chain.dev)
+            dev0[ep.cause] = 0.0
+            model = self.chain.model_for(dev0)
+            pc0 = np.ascontiguousarray(pc - self.chain.pc_offset + self.chain.offset_for(dev0))
+            prob = FitProblem(model, pc0, ctx, start_of(model), self.noise.phi, self.noise.sigma,
+                              0, b - a, self.prior, start_of=start_of)
+            first = {x.cause: x for x in ep.candidates}
+            alt = fit_quasi_static(prob, {x: first[x].estimated_change for x in others
+                                          if x in first}, causes=others)
+            J_alt = min(f.J for f in alt.candidates)
+            if explained_without_change(v, fits.J0, J_alt) and (best is None or J_alt < best[0]):
+                best = (J_alt, ep, alt, model, pc0, prob)
+        if best is None:
+            return False
+        _, ep, alt, model, pc0, prob = best
+        va = decide(alt, model, al.alarm_index - self.hist.g0 - a, 1.0, self.floor_fraction,
+                    self.reference_fraction, unsampled=self.unsampled)
+        new = va.best
+        first = {x.cause: x for x in ep.candidates}[new.cause]
+        t = self.hist.a["t"]
+        del self.active[ep.cause]
+        self.chain.dev[ep.cause] = 0.0
+        ep.cause, ep.ambiguous, ep.confidence = new.cause, va.ambiguous_with, va.confidence
+        ep.onset_s = ep.sighted_onset_s = first.onset_s
+        ep.ramp_s = first.ramp_s
+        ep.kind = "incipient" if first.ramp_s > 0 else "abrupt"
+        ep.deviation, ep.std = float(new.delta), va.delta_std(new)
+        # the trend restarts in the new parameter: its size in the first window, then here
+        ep.trend = [TrendPoint(ep.trend[0].time_s, first.estimated_change, first.change_std),
+                    TrendPoint(float(t[c]), ep.deviation, ep.std)]
+        ep.candidates = tuple(dataclasses.replace(x, onset_s=first_of.onset_s,
+                                                  ramp_s=first_of.ramp_s)
+                              for x in candidates_of(va.candidates, self._times(a), va.delta_std)
+                              for first_of in [{y.cause: y for y in ep.candidates}[x.cause]])
+        ep.base = ep.base_std = 0.0
+        ep.window = self._episode_window(new, ctx, pc0, prob.x0, a, b, model)
+        self.active[ep.cause] = ep
+        self.chain.dev[ep.cause] = ep.deviation
+        self._decided(a, c)
+        self._switch(c, hi)
+        return True
 
     def _ended(self, cause: str, g: int) -> None:
         """The episode of ``cause`` ended at global sample ``g`` (its repair): the model
@@ -629,9 +693,11 @@ class Channel:
         x = x[np.isfinite(x)]
         return float(np.max(np.abs(x - center))) if x.size else float("nan")
 
-    def _episode_window(self, fit, ctx, pc, x0, a: int, b: int) -> EpisodeWindow:
+    def _episode_window(self, fit, ctx, pc, x0, a: int, b: int, model=None) -> EpisodeWindow:
+        """The window of ``fit`` for the report's figure: the readings, the replay of
+        ``model`` (default the chain's) without and with the change, the flows."""
         A = self.hist.a
-        model = self.chain.model
+        model = self.chain.model if model is None else model
         _, _, Tm0 = ctx.replay(model, pc, x0, 0, b - a)
         ci = CAUSE_IDS.index(fit.cause)
         _, _, Tm1 = ctx.replay(model, pc, x0, 0, b - a, ci, fit.delta, fit.onset_index,
