@@ -57,7 +57,7 @@ __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
            "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach",
            "best_healthy_band", "healthy_base", "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID",
-           "explained_without_change"]
+           "evidence_against_reidentified"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
 ALPHA = CONFIRM_ALPHA
@@ -90,16 +90,24 @@ def rank_threshold() -> float:
     return chi2_ppf(1.0 - ALPHA, 1)
 
 
-def explained_without_change(v: "Verdict", J0: float, J_alt: float) -> bool:
-    """Whether the change ``v`` confirmed in a window of no-change objective ``J0`` needs no
-    new change once the no-change hypothesis is also maximised over an alternative of
-    objective ``J_alt`` [chi-square units] (the same window and data): an open episode's
-    cause that its own window could not tell from the one chosen, present all along.
-
-    The GLR against that wider null is ``G_best - (J0 - J_alt) / kappa``; below ``eta``
-    the window is that episode, re-identified, not a new change (docs/decision.md).
+def evidence_against_reidentified(v: "Verdict", J0: float, J_alt: float, first_weight: float,
+                                  first_delta: float, first_std: float, delta: float,
+                                  std: float) -> float:
+    """The evidence [chi-square units] for the change ``v`` confirmed in a window of
+    no-change objective ``J0``, against the hypothesis that an open episode was cause c'
+    all along (docs/decision.md): the window's ``G_best`` less what c' present over the
+    window explains (objective ``J_alt``, size ``delta`` +- ``std``), plus what c' cost in
+    the episode's first window (``first_weight``: c''s posterior weight there relative to
+    the cause chosen, so ``-2 ln`` of it is the difference of their evidence) and the
+    disagreement of its two sizes (``first_delta`` +- ``first_std`` there; one change
+    in both windows). Below ``eta`` the window needs no new change.
     """
-    return J_alt < J0 and v.statistic - (J0 - J_alt) / v.inflation < v.threshold
+    if not (first_weight > 0.0 and J_alt < J0):
+        return math.inf
+    var = first_std ** 2 + std ** 2
+    apart = (delta - first_delta) ** 2 / var if var > 0 else math.inf
+    return (v.statistic - (J0 - J_alt) / v.inflation - 2.0 * math.log(min(1.0, first_weight))
+            + apart)
 
 
 def material_change(valve: ValveParams, cause: str, floor_fraction: float) -> float:

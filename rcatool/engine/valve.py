@@ -23,13 +23,14 @@ in arrays, so the verdicts do not depend on how the record was chunked.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
 from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
-                                        decide, explained_without_change, healthy_base,
+                                        decide, evidence_against_reidentified, healthy_base,
                                         isolation_index, rank_threshold, reference_change)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          compression_floor, covering_threshold, cusum_chunk,
@@ -558,23 +559,28 @@ class Channel:
 
     def _reidentified(self, al: Alarm, v: Verdict, fits, ctx, pc, start_of, a: int, b: int,
                       c: int, hi: int) -> bool:
-        """Whether the change confirmed over history rows [a, b) is an open episode's other
-        cause, there all along; if so the episode is re-identified as that cause.
+        """Whether the change confirmed over history rows [a, b) is an open episode of
+        another cause than the one chosen, there all along; if so the episode is
+        re-identified as that cause.
 
-        An episode's first window may not tell its cause from others (its candidate set:
-        under one operator step a leak, a spring, a pressure drop and a grown dead band
-        each explain the step's travel). A later move can: a dead band offsets the travel
-        against the direction of every move, so after a step back the leak chosen first
-        needs a change of the opposite sign, the band none. The no-change hypothesis is
-        therefore maximised over those causes too: each is fitted present over the whole
-        window on the model without the episode (its size free, as for a drift window),
-        and where the best needs no new change (:func:`explained_without_change`) the
-        episode takes that cause, with this window's size and candidate set among the
-        causes its first window could not rule out."""
+        An episode's first window may hardly tell its cause from others: under one
+        operator step a leak, a spring, a pressure drop and a grown dead band each explain
+        the step's travel. A later move can: a dead band offsets the travel against the
+        direction of every move, so after a step back the leak chosen first needs a change
+        of the opposite sign, the band none. The no-change hypothesis is therefore
+        maximised over the episode's other causes too: each is fitted present over the
+        whole window on the model without the episode, and judged on both windows
+        (:func:`evidence_against_reidentified`: what it explains here, what it cost in the
+        first window, and whether its two sizes agree). Where the best leaves the new change
+        below the threshold, the episode takes that cause, sized here; its candidate set is
+        the causes within eta_1 of it on that joint evidence."""
         best = None
         for ep in self.active.values():
-            others = tuple(x for x in ep.ambiguous if x not in self.active)
-            if not others:
+            first = {x.cause: x for x in ep.candidates}
+            top = max((x.score for x in ep.candidates), default=0.0)
+            others = tuple(x for x in CAUSE_IDS if x != ep.cause and x not in self.active
+                           and x in first and first[x].score > 0.0)
+            if not others or top <= 0.0:
                 continue
             dev0 = dict(self.chain.dev)
             dev0[ep.cause] = 0.0
@@ -582,34 +588,44 @@ class Channel:
             pc0 = np.ascontiguousarray(pc - self.chain.pc_offset + self.chain.offset_for(dev0))
             prob = FitProblem(model, pc0, ctx, start_of(model), self.noise.phi, self.noise.sigma,
                               0, b - a, self.prior, start_of=start_of)
-            first = {x.cause: x for x in ep.candidates}
-            alt = fit_quasi_static(prob, {x: first[x].estimated_change for x in others
-                                          if x in first}, causes=others)
-            J_alt = min(f.J for f in alt.candidates)
-            if explained_without_change(v, fits.J0, J_alt) and (best is None or J_alt < best[0]):
-                best = (J_alt, ep, alt, model, pc0, prob)
+            alt = fit_quasi_static(prob, {x: first[x].estimated_change for x in others},
+                                   causes=others)
+            va = decide(alt, model, al.alarm_index - self.hist.g0 - a, 1.0, self.floor_fraction,
+                        self.reference_fraction, unsampled=self.unsampled)
+            G = {f.cause: evidence_against_reidentified(
+                     v, fits.J0, f.J, first[f.cause].score / top, first[f.cause].estimated_change,
+                     first[f.cause].change_std, f.delta, va.delta_std(f))
+                 for f in alt.candidates}
+            cause = min(G, key=G.get)
+            if G[cause] < v.threshold and (best is None or G[cause] < best[0]):
+                best = (G[cause], ep, G, va, model, pc0, prob)
         if best is None:
             return False
-        _, ep, alt, model, pc0, prob = best
-        va = decide(alt, model, al.alarm_index - self.hist.g0 - a, 1.0, self.floor_fraction,
-                    self.reference_fraction, unsampled=self.unsampled)
-        new = va.best
-        first = {x.cause: x for x in ep.candidates}[new.cause]
+        _, ep, G, va, model, pc0, prob = best
+        first = {x.cause: x for x in ep.candidates}
+        g_min = min(G.values())
+        w = {x: math.exp(-0.5 * (g - g_min)) for x, g in G.items() if math.isfinite(g)}
+        total = sum(w.values())
+        fits_here = sorted((f for f in va.candidates if f.cause in w), key=lambda f: G[f.cause])
+        new = fits_here[0]
+        f1 = first[new.cause]
         t = self.hist.a["t"]
         del self.active[ep.cause]
         self.chain.dev[ep.cause] = 0.0
-        ep.cause, ep.ambiguous, ep.confidence = new.cause, va.ambiguous_with, va.confidence
-        ep.onset_s = ep.sighted_onset_s = first.onset_s
-        ep.ramp_s = first.ramp_s
-        ep.kind = "incipient" if first.ramp_s > 0 else "abrupt"
+        ep.cause, ep.confidence = new.cause, w[new.cause] / total
+        ep.ambiguous = tuple(f.cause for f in fits_here[1:]
+                             if G[f.cause] - g_min < rank_threshold())
+        ep.onset_s = ep.sighted_onset_s = f1.onset_s
+        ep.ramp_s = f1.ramp_s
+        ep.kind = "incipient" if f1.ramp_s > 0 else "abrupt"
         ep.deviation, ep.std = float(new.delta), va.delta_std(new)
         # the trend restarts in the new parameter: its size in the first window, then here
-        ep.trend = [TrendPoint(ep.trend[0].time_s, first.estimated_change, first.change_std),
+        ep.trend = [TrendPoint(ep.trend[0].time_s, f1.estimated_change, f1.change_std),
                     TrendPoint(float(t[c]), ep.deviation, ep.std)]
-        ep.candidates = tuple(dataclasses.replace(x, onset_s=first_of.onset_s,
-                                                  ramp_s=first_of.ramp_s)
-                              for x in candidates_of(va.candidates, self._times(a), va.delta_std)
-                              for first_of in [{y.cause: y for y in ep.candidates}[x.cause]])
+        ep.candidates = tuple(
+            dataclasses.replace(x, score=w[x.cause] / total, onset_s=first[x.cause].onset_s,
+                                ramp_s=first[x.cause].ramp_s)
+            for x in candidates_of(fits_here, self._times(a), va.delta_std))
         ep.base = ep.base_std = 0.0
         ep.window = self._episode_window(new, ctx, pc0, prob.x0, a, b, model)
         self.active[ep.cause] = ep
