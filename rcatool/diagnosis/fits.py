@@ -80,7 +80,8 @@ REFINE_STARTS = 3
 #: with a band the two-sided slopes (FitProblem.two_sided) follow a small change of it,
 #: which moves the stick and slip instants, but a band growing to several times the
 #: healthy one sticks through moves the healthy one followed: the same new behaviour. There
-#: the search starts from the slopes' fit and keeps whichever J is lower (measured on a
+#: the search screens the growths beyond the model's band, from the slopes' fit, and keeps
+#: whichever J is lower (measured on a
 #: closed-loop utility valve with its calibrated band, growing by 1632 N over 179 s: the
 #: slopes fitted -109 N and viscous friction at its bound took the window; searched, 2830 N
 #: and stiction named).
@@ -508,8 +509,8 @@ class FitProblem:
             return self._search_delta(ci, onset, ramp_n, stop, start)
         fit = self._gauss_newton(ci, onset, ramp_n, stop, start)
         if CAUSE_IDS[ci] in SEARCHED_CAUSES:
-            found = self._search_delta(ci, onset, ramp_n, stop, fit[0])
-            if found[1] < fit[1]:
+            found = self._search_delta(ci, onset, ramp_n, stop, fit[0], fit[1])
+            if found is not None and found[1] < fit[1]:
                 return found
         return fit
 
@@ -565,19 +566,25 @@ class FitProblem:
 
     def _search_sizes(self, ci: int, side: float | None = None) -> list[float]:
         """The sizes a searched cause is screened at: each allowed bound and
-        SEARCH_HALVINGS halvings of it (``side`` +1 or -1: that side only)."""
+        SEARCH_HALVINGS halvings of it (``side`` +1 or -1: that side only). On a model
+        with dry friction only the growths beyond its own band (Fc): the slopes follow a
+        change of the order of the band, the search is for the new behaviour beyond it."""
         lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
         out = []
         for b in (hi, lo):
             if b != 0.0 and (side is None or side * b > 0):
                 out += [b * 0.5 ** j for j in range(SEARCH_HALVINGS + 1)]
+        if self.two_sided:
+            out = [x for x in out if x > self.valve.coulomb_friction]
         return out
 
-    def _search_delta(self, ci: int, onset: int, ramp_n: float, stop, start):
+    def _search_delta(self, ci: int, onset: int, ramp_n: float, stop, start,
+                      start_J: float | None = None):
         """:meth:`fit_delta` of a cause in SEARCHED_CAUSES: the best screened size (or
         ``start``), refined by multiplicative steps (sqrt(2), shrinking to
         SEARCH_FINEST_FACTOR) while J falls; the curvature is the secant across
-        SEARCH_SECANT of the size found."""
+        SEARCH_SECANT of the size found. ``start_J``: ``start``'s J, from a fit that has
+        already refined it locally; None is returned when no screened size beats it."""
         lo, hi, _ = self.bounds[CAUSE_IDS[ci]]
 
         def J(d):
@@ -585,11 +592,13 @@ class FitProblem:
             return w.dot(w), w
 
         d = 0.0 if start is None else float(np.clip(start, lo, hi))
-        cur, w = J(d)
+        cur, w = (start_J, None) if start_J is not None else J(d)
         for x in self._search_sizes(ci):
             jx, wx = J(x)
             if jx < cur:
                 d, cur, w = x, jx, wx
+        if w is None:
+            return None
         fac = math.sqrt(2.0)
         while d != 0.0:
             moved = False
