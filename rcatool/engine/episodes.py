@@ -22,7 +22,8 @@ from rcatool.model.friction import dead_band_percent, with_stiction
 from rcatool.model.plant import ValveParams
 
 __all__ = ["OpenEpisode", "grow", "ramp_onset", "episode_result", "root_cause_of", "detection_of",
-           "nominal_of", "dead_band_of", "candidates_of", "reported_candidates", "refine_onset", "REPAIR_FRACTION"]
+           "nominal_of", "dead_band_of", "candidates_of", "reported_candidates", "refine_onset",
+           "REPAIR_FRACTION"]
 
 #: A change that leaves less than this fraction of an episode's deviation ends it.
 REPAIR_FRACTION = 0.25

@@ -582,10 +582,7 @@ class Channel:
                            and x in first and first[x].score > 0.0)
             if not others or top <= 0.0:
                 continue
-            dev0 = dict(self.chain.dev)
-            dev0[ep.cause] = 0.0
-            model = self.chain.model_for(dev0)
-            pc0 = np.ascontiguousarray(pc - self.chain.pc_offset + self.chain.offset_for(dev0))
+            model, pc0 = self._without(ep, pc)
             prob = FitProblem(model, pc0, ctx, start_of(model), self.noise.phi, self.noise.sigma,
                               0, b - a, self.prior, start_of=start_of)
             alt = fit_quasi_static(prob, {x: first[x].estimated_change for x in others},
@@ -598,11 +595,10 @@ class Channel:
                  for f in alt.candidates}
             cause = min(G, key=G.get)
             if G[cause] < v.threshold and (best is None or G[cause] < best[0]):
-                best = (G[cause], ep, G, va, model, pc0, prob)
+                best = (G[cause], ep, first, G, va, model, pc0, prob)
         if best is None:
             return False
-        _, ep, G, va, model, pc0, prob = best
-        first = {x.cause: x for x in ep.candidates}
+        _, ep, first, G, va, model, pc0, prob = best
         g_min = min(G.values())
         w = {x: math.exp(-0.5 * (g - g_min)) for x, g in G.items() if math.isfinite(g)}
         total = sum(w.values())
@@ -633,6 +629,15 @@ class Channel:
         self._decided(a, c)
         self._switch(c, hi)
         return True
+
+    def _without(self, ep: OpenEpisode, pc: np.ndarray) -> tuple:
+        """(valve model, command with its offset [Pa]) of the chain without episode ``ep``'s
+        change, the other active changes kept; ``pc`` is the window's command with the
+        chain's offset (:meth:`_context`)."""
+        dev = dict(self.chain.dev)
+        dev[ep.cause] = 0.0
+        return (self.chain.model_for(dev),
+                np.ascontiguousarray(pc - self.chain.pc_offset + self.chain.offset_for(dev)))
 
     def _ended(self, cause: str, g: int) -> None:
         """The episode of ``cause`` ended at global sample ``g`` (its repair): the model
@@ -790,10 +795,7 @@ class Channel:
         if growing:
             ep = max((e for e in self.active.values() if e.kind == "incipient"),
                      key=lambda e: e.detection_s)
-            dev0 = dict(self.chain.dev)
-            dev0[ep.cause] = 0.0
-            model = self.chain.model_for(dev0)
-            pc0 = np.ascontiguousarray(pc - self.chain.pc_offset + self.chain.offset_for(dev0))
+            model, pc0 = self._without(ep, pc)
             prob = FitProblem(model, pc0, ctx, x0, self.noise.phi, self.noise.sigma, 0, b - a,
                               self.prior)
             fits = fit_quasi_static(prob, starts={ep.cause: ep.deviation})
