@@ -170,22 +170,25 @@ def test_a_baseline_taken_as_held_is_checked_again_with_held_commands(seed):
     assert 600.0 <= v["detection"]["time_s"] <= 610.0
 
 
-def test_a_loose_fit_on_ramped_commands_names_the_sample_period():
-    """On a slow export the moves' unknown times widen the thresholds, which calibration
-    alone cannot undo: the undetermined reason says so (measured: the utility valve of
-    seed 0's 5-s export and both valves of seed 1's 10-s export are tuned above 5 %). With
-    the commands taken as held (both valves above 5 % then) the reason only advises a
-    calibration."""
+def test_coarse_detectors_on_a_slow_export_name_the_drift_tracker_and_the_inlet_to_log():
+    """On a slow export whose inlets are not logged, what tunes the detectors above the
+    promised 5 % is the drift tracker that follows the inlets' wander: it absorbs a step
+    within a few samples, so the rule is tuned to steps 3.8-3.9 times what the residual's
+    scatter alone allows (measured: the utility valve of seed 0's 5-s export and both
+    valves of seed 1's 10-s export, ramped; both valves of both, held). The reason says
+    so, with the valve's own inlet to log, and does not blame the model's fit (the scatter
+    alone tunes them to 1.3-3 %), whether the commands are ramped or held."""
     from rcatool.engine.api import diagnose
     for seed, period in ((0, 5.0), (1, 10.0)):
         log = _export(seed, period)
-        loose = [n for v in diagnose(log).valves for n in v.notes if "too loosely" in n]
-        assert loose, (seed, period)
-        assert all(f"at this {period:g}-s sample period" in n and "rcatool calibrate" in n
-                   for n in loose)
-        held = [n for v in diagnose(log, settings=DiagnoseSettings(command_timing="held")).valves
-                for n in v.notes if "too loosely" in n]
-        assert held and all("sample period" not in n and "rcatool calibrate" in n for n in held)
+        for settings in (DiagnoseSettings(), DiagnoseSettings(command_timing="held")):
+            coarse = [(v.valve, n) for v in diagnose(log, settings=settings).valves
+                      for n in v.notes if "the detectors are tuned to changes" in n]
+            assert coarse, (seed, period, settings.command_timing)
+            for valve, n in coarse:
+                assert f"absorbs a step within a few samples at this {period:g}-s" in n, n
+                assert f"log {'Tpi' if valve == 'process' else 'Tui'}" in n, n
+                assert "fits this plant loosely" not in n, n
 
 
 def test_the_first_response_coefficient_is_zero_without_a_response_and_one_with_it():

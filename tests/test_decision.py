@@ -151,6 +151,9 @@ class _BandProblem:
         d = self.wres(ci, delta, onset, ramp_n)[0] - self.wres(ci, delta_b, onset_b, ramp_n)[0]
         return float(d @ d)
 
+    def distance_without(self, ci, delta, onset):
+        return {}                       # no nuisances
+
     def wres(self, ci, delta, onset, ramp_n, stop=None):
         w = np.zeros(self.b)
         shown = max(0.0, abs(delta) - self.bands.get(CAUSE_IDS[ci], 0.0))
@@ -224,6 +227,83 @@ def test_nuisance_transform_is_the_marginal_likelihood():
     assert np.allclose(wide, proj, atol=1e-5)
     narrow = NuisanceTransform(S, P * 1e-14, np.zeros(0), sigma).apply(r, ok)
     assert np.allclose(narrow, r, atol=1e-6)
+
+
+def test_evidence_with_a_nuisance_left_out_is_that_of_the_other_columns():
+    """``NuisanceTransform.evidence``: with every column, ``d' (I + B P B')^-1 d`` (the
+    squared norm of the transform); without a group, the transform built from the other
+    columns and their prior block; without every group (no columns left), ``d'd``."""
+    rng = np.random.default_rng(3)
+    n = 200
+    S = rng.normal(size=(n, 4))
+    P = np.diag([0.3, 1.5, 0.2, 0.8]) ** 2
+    P[2, 3] = P[3, 2] = 0.5 * math.sqrt(P[2, 2] * P[3, 3])
+    groups = ("hA", "Cv", "inlet", "inlet")
+    sigma = 0.5
+    T = NuisanceTransform(S, P, np.zeros(0), sigma, groups)
+    d = rng.normal(size=n)
+    ok = np.ones(n, dtype=bool)
+    full = T.apply(d, ok)
+    assert T.evidence(d, ok) == pytest.approx(float(full @ full), rel=1e-9)
+    for g, keep in (("inlet", [0, 1]), ("hA", [1, 2, 3])):
+        sub = NuisanceTransform(S[:, keep], P[np.ix_(keep, keep)], np.zeros(0), sigma)
+        w = sub.apply(d, ok)
+        assert T.evidence(d, ok, without=g) == pytest.approx(float(w @ w), rel=1e-9)
+        # taking a nuisance as exact can only add evidence
+        assert T.evidence(d, ok, without=g) >= T.evidence(d, ok) - 1e-9
+    only = NuisanceTransform(S[:, :1], P[:1, :1], np.zeros(0), sigma, ("hA",))
+    assert only.evidence(d, ok, without="hA") == pytest.approx(float(d @ d), rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_change_s_evidence_without_each_nuisance_brackets_its_evidence(seed):
+    """``FitProblem.distance_without`` on a 180-s window with an unlogged inlet (prior 0.5
+    K, wander 0.3 K): with all nuisances the change's evidence is :meth:`distance`'s; each
+    nuisance taken as exact adds to it, and all of them exact adds most."""
+    v, fits = _band_window(seed, 0.0, fault=False)
+    prob = fits.problem
+    ci = CAUSE_IDS.index("pneumatic_leak")
+    delta = -0.02 * v.pc_nominal
+    ev = prob.distance_without(ci, delta, 900)
+    base = prob.distance(ci, delta, 900, 0.0)
+    assert set(ev) == {"hA", "Cv", "sensor_tau", "pc_offset", "inlet", "every"}
+    for g, e in ev.items():
+        assert base - 1e-6 * base <= e <= ev["every"] + 1e-6 * ev["every"], (g, e, base)
+    assert ev["every"] > base
+
+
+class _Imitated:
+    """A stand-in fit problem whose reference change has the evidence ``ev`` (per nuisance
+    taken as exact, ``every``: all) at any onset."""
+
+    def __init__(self, ev):
+        from rcatool.diagnosis.nuisance import NuisancePrior
+        self.ev, self.a, self.b = ev, 0, 1000
+        self.prior = NuisancePrior(hA=0.05, Cv=0.05, inlet=0.5, wander=0.3, sensor_tau=0.5,
+                                   source="data sheet", inlet_tag="Tui")
+
+    def distance_without(self, ci, delta, onset):
+        return dict(self.ev)
+
+
+@pytest.mark.parametrize("ev, says", [
+    ({"hA": 2.0, "Cv": 3.0, "inlet": 40.0, "every": 45.0}, "log Tui to tell them apart"),
+    ({"hA": 30.0, "Cv": 3.0, "inlet": 4.0, "every": 45.0}, "the heat-transfer coefficient hA"),
+    ({"hA": 9.0, "Cv": 8.0, "inlet": 4.0, "every": 45.0}, "together would look the same"),
+    ({"hA": 2.0, "Cv": 3.0, "inlet": 4.0, "every": 5.0}, "within the noise"),
+])
+def test_what_hides_a_change_is_the_nuisance_whose_removal_would_show_it(ev, says):
+    """``imitated_by`` with 20 chi-square units needed: the nuisance whose removal alone
+    brings the evidence there is named (with the inlet to log, or the calibration that
+    narrows a constant); the two largest when only all together do; the noise when even
+    an exact model falls short."""
+    from rcatool.diagnosis.decision import imitated_by
+    fits = WindowFits(candidates=(), ramps=(), J0=0.0, n=1000, window=(0, 1000),
+                      commands_moved=True, problem=_Imitated(ev))
+    why = imitated_by(fits, 0, 1.0, [100, 500], 20.0)
+    assert says in why, why
+    if "together" in why:
+        assert "hA" in why and "Cv" in why and "inlet" not in why
 
 
 class _Problem:

@@ -293,7 +293,9 @@ def test_healthy_needs_detectors_finer_than_the_smallest_promised_fault(seed, mo
     _, d = run(Scenario(duration=300.0, noise=0.02, excitation="steps", seed=seed))
     for v in d.valves:
         assert v.status == "undetermined", (v.valve, v.notes)
-        assert any("fits this plant too loosely" in n and "coarser than the 0.1 %" in n
-                   for n in v.notes), v.notes
+        assert any("fits this plant loosely" in n and "coarser than the 0.1 %" in n
+                   and "rcatool calibrate" in n for n in v.notes), v.notes
         (a, b, why), = v.undetermined
-        assert b > a > 0.0 and "too loosely" in why
+        assert b > a > 0.0 and "fits this plant loosely" in why
+        # a 10-Hz log: no drift tracker absorbs a step before the rule decides it
+        assert "drift tracker" not in why

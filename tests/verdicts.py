@@ -6,8 +6,9 @@ FRICTION_NOT_EXAMINED = "stem friction not examined"
 #: Stiction, like stem friction, shows only in command moves large and many enough.
 STICTION_NOT_EXAMINED = "stiction not examined"
 #: The reason of a valve whose detectors are tuned coarser than the smallest promised fault
-#: (rcatool.engine.result.PROMISED_FLOW_FRACTION): noisy logs, a model that fits loosely.
-TOO_COARSE = "the model fits this plant too loosely"
+#: (rcatool.engine.result.PROMISED_FLOW_FRACTION): noisy logs, a model that fits loosely,
+#: a drift tracker that absorbs steps at coarse sampling.
+TOO_COARSE = "the detectors are tuned to changes of more than"
 
 
 def assert_no_change_found(v) -> None:

@@ -45,6 +45,7 @@ from scipy.optimize import minimize_scalar
 
 from rcatool.diagnosis.detection import CONFIRM_ALPHA, POWER, chi2_ppf, norm_isf
 from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits, best_abrupt
+from rcatool.diagnosis.nuisance import NUISANCE_TITLES
 from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
@@ -440,6 +441,42 @@ def too_little_before(fits: WindowFits, fit: CandidateFit, kappa: float, eta1: f
     return prob.distance(ci, fit.delta, k, rn, fit.delta, 1) / kappa < eta1
 
 
+def imitated_by(fits: WindowFits, ci: int, change: float, onsets, needed: float) -> str:
+    """Why a window cannot tell a ``change`` of cause ``ci`` from none, as a clause of the
+    reason: which nuisance imitates it (the model's constant, or the unlogged inlet, that
+    explains the change's signature within its prior), or the noise alone.
+
+    The change's evidence (:meth:`FitProblem.distance_without`, at each window-local onset
+    of ``onsets``) is recomputed with each nuisance in turn taken as exact; a nuisance
+    whose removal brings it to ``needed`` [chi-square units] (what a confirmation with
+    probability POWER takes) is what hides the change. When none alone does but all
+    together do, the model's uncertain constants together hide it; when even an exact
+    model would not give ``needed``, the noise does (the sample period, the window's
+    length and the moves bound it). Empty without a problem to replay."""
+    prob = fits.problem
+    if prob is None:
+        return ""
+    ev: dict = {}
+    for k in onsets:
+        k = int(min(max(k, 1), prob.b - prob.a - 2))
+        for g, e in prob.distance_without(ci, change, k).items():
+            ev[g] = max(ev.get(g, 0.0), e)
+    if not ev:
+        return ""
+    single = {g: e for g, e in ev.items() if g != "every"}
+    g = max(single, key=single.get) if single else None
+    if g is not None and single[g] >= needed:
+        remedy = (f"log {prob.prior.inlet_tag} to tell them apart" if g == "inlet" else
+                  f"known to within its uncertainty from the {prob.prior.source}; "
+                  "rcatool calibrate on a longer healthy log narrows it")
+        return f": {NUISANCE_TITLES[g]}, within its uncertainty, would look the same ({remedy})"
+    if ev["every"] >= needed:
+        most = sorted(single, key=single.get, reverse=True)[:2]
+        return (": the model's uncertain constants together would look the same (most of all "
+                + " and ".join(NUISANCE_TITLES[x] for x in most) + ")")
+    return ": even an exact model would leave it within the noise here"
+
+
 def required_evidence(eta: float) -> float:
     """The expected evidence (noncentrality) ``lambda`` at which a change is confirmed with
     probability POWER: ``G ~ chi2(1, lambda)``, so ``sqrt(lambda) = sqrt(eta) + z_POWER``."""
@@ -653,7 +690,10 @@ def decide(fits: WindowFits, valve: ValveParams, alarm_rel: int, n_onsets: float
                    f"({((fits.window[1] - fits.window[0]) - alarm_rel) * dt:.1f} s)")
         else:
             why = (f"the data cannot tell a {CAUSES[weakest].title} of the size the detectors "
-                   "look for from none here")
+                   "look for from none here"
+                   + imitated_by(fits, CAUSE_IDS.index(weakest),
+                                 reference_change(valve, weakest, ref), onsets,
+                                 required_evidence(eta) * kappa))
         # weak: a longer window (more data to pin the nuisances) may still tell
         return verdict("weak", why)
     return verdict("dismissed", f"no change beyond the nuisances (evidence {g:.1f} below the "

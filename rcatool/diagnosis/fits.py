@@ -402,10 +402,10 @@ class FitProblem:
         self.scale = timing_scale(S, self.sigma) if ctx.ramp else None
         self.nuisance = None
         if prior is not None:
-            Smat, P = sensitivities(valve, pc, ctx, x0, a, b, prior, y0=S)
+            Smat, P, groups = sensitivities(valve, pc, ctx, x0, a, b, prior, y0=S)
             if self.scale is not None:
                 Smat = Smat * self.scale[:, None]
-            self.nuisance = NuisanceTransform(Smat, P, phi, self.sigma)
+            self.nuisance = NuisanceTransform(Smat, P, phi, self.sigma, groups)
 
     def on_model(self, valve: ValveParams, stop: int | None = None) -> "FitProblem":
         """The same window (up to window sample ``stop``, default its end), data, noise
@@ -461,6 +461,22 @@ class FitProblem:
         d = self._whitened(ci, delta, onset, ramp_n).minus(
             self._whitened(ci, delta_b, onset_b, ramp_n), 1.0)
         return d.dot(d)
+
+    def distance_without(self, ci: int, delta: float, onset: int) -> dict:
+        """The evidence :meth:`distance` gives an abrupt change ``delta`` of cause ``ci`` at
+        window sample ``onset`` against no change, with each nuisance in turn taken as
+        exact ({nuisance: chi-square units}; key ``every``: all of them exact). What a
+        nuisance's removal adds back is the part of the change that nuisance imitates
+        within its prior. Empty without nuisances."""
+        if self.nuisance is None or self.nuisance.groups is None:
+            return {}
+        w0 = self._whitened(0, 0.0, 0, 0.0)
+        d = self._whitened(ci, delta, onset, 0.0).w - w0.w
+        ok = w0.ok
+        out = {g: self.nuisance.evidence(d, ok, without=g)
+               for g in dict.fromkeys(self.nuisance.groups)}
+        out["every"] = float(d @ d)
+        return out
 
     def _whitened(self, ci: int, delta: float, onset: int, ramp_n: float,
                   stop=None) -> "_Whitened":

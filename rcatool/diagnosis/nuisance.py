@@ -45,7 +45,7 @@ from rcatool.signal.noise import whitened
 
 __all__ = ["NuisancePrior", "NuisanceTransform", "NuisanceBasis", "sensitivities",
            "nuisance_prior", "inlet_hats", "inlet_covariance", "ACCURACY_SD", "INLET_KNOT_S",
-           "INLET_WANDER_K"]
+           "INLET_WANDER_K", "NUISANCE_TITLES"]
 
 #: The least uncertainty a calibrated constant keeps (the model's stated accuracy,
 #: and what a plant drifts by between calibrations): same units.
@@ -59,6 +59,12 @@ INLET_WANDER_K = 0.3
 #: process, slow against a valve fault, so knots t_j, t_k apart have the covariance
 #: INLET_WANDER_K^2 exp(-|t_j - t_k| / INLET_WANDER_S).
 INLET_WANDER_S = 300.0
+#: What each nuisance is, as a report names it (the columns of :func:`sensitivities`).
+NUISANCE_TITLES = {"hA": "the heat-transfer coefficient hA",
+                   "Cv": "the valve's flow coefficient Cv",
+                   "sensor_tau": "the sensor lag",
+                   "pc_offset": "the command's offset",
+                   "inlet": "the unlogged inlet temperature's offset and wander"}
 #: Relative step of the finite-difference sensitivities to hA and Cv [-], and
 #: lag step [s].
 REL_STEP = 1e-3
@@ -83,6 +89,7 @@ class NuisancePrior:
     sensor_tau: float
     source: str
     pc_offset: float = 0.0
+    inlet_tag: str = ""     # the log column of this fluid's inlet temperature (Tpi or Tui)
 
 
 def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
@@ -115,7 +122,7 @@ def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
             sd[key] = DATASHEET_SD[key]
     return NuisancePrior(hA=sd["hA"], Cv=sd["Cv"], inlet=None if inlet_logged else sd["inlet"],
                          wander=INLET_WANDER_K, sensor_tau=sd["sensor_tau"], source=source,
-                         pc_offset=sd["pc_offset"])
+                         pc_offset=sd["pc_offset"], inlet_tag=inlet_name)
 
 
 def inlet_hats(n: int, dt: float) -> list[np.ndarray]:
@@ -137,8 +144,9 @@ def inlet_covariance(m: int, span_s: float, constant_sd: float, wander_sd: float
 
 
 def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior, y0=None):
-    """Columns ``S`` (n, q) of the reading's response to each nuisance over [a, b), and
-    their prior covariance ``P`` (q, q).
+    """Columns ``S`` (n, q) of the reading's response to each nuisance over [a, b), their
+    prior covariance ``P`` (q, q), and the nuisance each column belongs to (q names, keys
+    of :data:`NUISANCE_TITLES`).
 
     Order: ln hA, ln Cv, sensor lag [s], the command offset [fraction of the nominal
     command], then (unlogged inlet) the inlet offset at each knot [K]. Each column is a finite difference of the replay from the same
@@ -178,7 +186,8 @@ def sensitivities(valve, pc, ctx, x0, a: int, b: int, prior: NuisancePrior, y0=N
     if P is None:
         P = np.zeros((q0, q0))
     P[np.arange(q0), np.arange(q0)] = var
-    return S, P
+    groups = ("hA", "Cv", "sensor_tau", "pc_offset") + ("inlet",) * (len(cols) - q0)
+    return S, P, groups
 
 
 class NuisanceBasis:
@@ -226,13 +235,34 @@ class NuisanceTransform:
     short, or with missing samples, has other valid rows) and cached.
     """
 
-    def __init__(self, S: np.ndarray, P: np.ndarray, phi: np.ndarray, sigma: float):
+    def __init__(self, S: np.ndarray, P: np.ndarray, phi: np.ndarray, sigma: float,
+                 groups: tuple[str, ...] | None = None):
         self.phi = phi
         self.sigma = sigma
+        self.P = P
+        #: the nuisance of each column (keys of NUISANCE_TITLES; None: not named)
+        self.groups = groups
         self.Bw = np.column_stack([whitened(np.ascontiguousarray(c), phi)[0]
                                    for c in S.T]) / sigma
         self.L = np.linalg.cholesky(P + 1e-18 * np.eye(P.shape[0]))
         self._cache: dict = {}
+
+    def evidence(self, d: np.ndarray, ok: np.ndarray, without: str | None = None) -> float:
+        """``d' (I + M M')^-1 d`` [chi-square units] of a whitened, noise-normalised
+        difference ``d`` (the evidence it holds with the nuisances taken out), with the
+        nuisance ``without`` left out of ``M`` (the model taken as exact in it), by the
+        Woodbury identity ``d'd - (M'd)' (I + M'M)^-1 (M'd)``."""
+        keep = [i for i, g in enumerate(self.groups or ()) if g != without] \
+            if without is not None else list(range(self.Bw.shape[1]))
+        dd = float(d @ d)
+        if not keep:
+            return dd
+        P = self.P[np.ix_(keep, keep)]
+        L = np.linalg.cholesky(P + 1e-18 * np.eye(len(keep)))
+        M = np.nan_to_num(self.Bw[:d.size][:, keep]) @ L
+        M[~ok] = 0.0
+        u = M.T @ d
+        return dd - float(u @ np.linalg.solve(np.eye(len(keep)) + M.T @ M, u))
 
     def basis(self, n: int, ok: np.ndarray) -> NuisanceBasis:
         """The factor for residuals of ``n`` samples with validity mask ``ok`` (cached by

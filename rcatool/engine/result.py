@@ -192,11 +192,11 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
         notes.append("the baseline looks faulty, so the thresholds may hide a fault that "
                      "started there: healthy cannot be claimed")
     if ch.reference_fraction > PROMISED_FLOW_FRACTION:
-        # a model that fits loosely widens the thresholds: a promised fault could pass unseen
-        why = (f"the model fits this plant too loosely: the detectors are tuned to changes of "
-               f"more than {100.0 * ch.reference_fraction:.1f} % of the nominal flow, coarser than "
-               f"the {100.0 * PROMISED_FLOW_FRACTION:g} % of the smallest fault the tool "
-               f"promises ({_looseness_advice(ch)})")
+        # coarse thresholds: a promised fault could pass unseen
+        why = (f"the detectors are tuned to changes of more than "
+               f"{100.0 * ch.reference_fraction:.1f} % of the nominal flow, coarser than the "
+               f"{100.0 * PROMISED_FLOW_FRACTION:g} % of the smallest fault the tool promises: "
+               f"{_coarseness(ch)}")
         span = _after_baseline(ch)
         notes.append(f"{why} ({_fmt_range(*span)}); no change was found")
         unexamined = unexamined + ((span[0], span[1], why),)
@@ -212,17 +212,47 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
                           notes=tuple(notes), **common)
 
 
-def _looseness_advice(ch) -> str:
-    """What may tighten a loose fit: a calibration, and on a log slower than a controller's
-    scan (ramped commands) a faster export too, since each move's time within a period is
-    then unknown (benchmarks/timing_budget.py: at 5-10 s under open-loop steps that alone
-    is 5-11 times the sensor noise)."""
-    advice = "calibrate the plant on a healthy log: rcatool calibrate"
-    if ch.chain.ramp:
-        advice += (f"; at this {ch.dt:g}-s sample period each command move is known only to "
-                   "within a period, and an export on a finer grid, or the archived points, "
-                   "would show smaller changes")
-    return advice
+def _coarseness(ch) -> str:
+    """What sets the detectors' tuned change above the promise, and what would lower it.
+
+    The tuned change is the larger of the accuracy floor (the settings' floor, or the
+    historian's compression deviation, :func:`rcatool.diagnosis.detection.compression_floor`)
+    and the output-error rule's decidable step (``CusumModel.step_shift``) over the
+    reading's sensitivity to the flow. That step is the baseline residual's scatter times
+    the rule's reference, and a drift tracker that absorbs a step within a few samples
+    (coarse sampling) multiplies the reference by ``step_kappa / kappa``: the scatter is
+    named where it alone exceeds the promise, the tracker wherever it multiplies the
+    reference, each with its remedy."""
+    oe, sens = ch.oe, getattr(ch, "sensitivity", 0.0)
+    if oe is None or sens <= 0 or ch.floor_fraction >= oe.step_shift / sens:
+        if getattr(ch, "compression_fraction", 0.0) >= ch.floor_fraction:
+            return (f"the historian's compression deviation ({ch.compression_K:.3g} K) allows "
+                    "a change of that size (the archived points, or a tighter deviation, "
+                    "would show smaller changes)")
+        return "the detection floor the settings give"
+    parts = []
+    factor = oe.step_kappa / oe.kappa if oe.step_kappa else 1.0
+    noise_fraction = oe.step_shift / sens / factor
+    if noise_fraction > PROMISED_FLOW_FRACTION:
+        advice = "calibrate the plant on a healthy log, or on a longer one if it was: " \
+                 "rcatool calibrate"
+        if ch.chain.ramp:
+            advice += (f"; at this {ch.dt:g}-s sample period each command move is known only "
+                       "to within a period, and an export on a finer grid, or the archived "
+                       "points, would show smaller changes")
+        parts.append(f"the model fits this plant loosely: its temperature residual over the "
+                     f"baseline scatters {oe.sigma_w:.3g} K ({advice})")
+    if factor > 1.0:
+        unlogged = ch.prior.inlet is not None
+        follows = "the unlogged inlet temperature's wander" if unlogged else "slow drift"
+        remedy = (f"log {ch.prior.inlet_tag}, or export on a finer grid" if unlogged
+                  else "an export on a finer grid would leave it more samples")
+        parts.append(f"the drift tracker that follows {follows} absorbs a step within a few "
+                     f"samples at this {ch.dt:g}-s sample period, so a step is decided only "
+                     f"at {factor:.1f} times the size the scatter alone allows ({remedy})")
+    if not parts:
+        parts.append(f"the temperature residual over the baseline scatters {oe.sigma_w:.3g} K")
+    return "; and ".join(parts)
 
 
 def _traces(engine, log) -> tuple[dict, FrontEnd]:

@@ -299,6 +299,8 @@ class Channel:
         # window that could not confirm one that large cannot dismiss an alarm either
         self.reference_fraction = max(self.floor_fraction,
                                       self.oe.step_shift / sens if self.oe and sens > 0 else 0.0)
+        self.sensitivity = sens     # [K per flow fraction]
+        self.compression_fraction = comp_frac
         if not self.flow.scales and self.oe is None:
             self.notes.append("baseline too short to set thresholds; not diagnosed")
         self.calibrated = True
