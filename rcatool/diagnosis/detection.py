@@ -190,6 +190,9 @@ class CusumModel:
         A second reference value and its decision interval, run in parallel on the same
         whitened residual, when the drift tracker leaves the first too little time to
         decide on a step (:func:`fit_cusum`); None when one reference does both.
+    spread, n : float, int
+        The whitened residual's std as estimated [unit] and the baseline samples it
+        comes from (``sigma_w`` is its 99 % upper bound, or the floor's).
     """
 
     center: float
@@ -200,6 +203,8 @@ class CusumModel:
     min_shift: float
     step_kappa: float | None = None
     step_h: float | None = None
+    spread: float = 0.0
+    n: int = 0
 
     @property
     def references(self) -> list[tuple[float, float, float]]:
@@ -423,7 +428,8 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float,
     w = w[ok]
     if w.size < MIN_NOISE_SAMPLES - len(phi):
         return None
-    sigma = max(robust_spread(w), 0.5 * float(np.std(w))) * _tolerance(float(w.size))
+    spread = max(robust_spread(w), 0.5 * float(np.std(w)))
+    sigma = spread * _tolerance(float(w.size))
     gain = 1.0 - float(phi.sum())
     arl0 = (3600.0 / dt) / (rate_per_h / 2.0)
     kappa = decidable_kappa(step, arl0)
@@ -442,7 +448,8 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float,
         sigma = floor * max(gain, 1e-12) / (2 * kappa)
         min_shift = floor
     return CusumModel(center=center, phi=phi, sigma_w=sigma, h=h, kappa=kappa,
-                      min_shift=min_shift, step_kappa=step_kappa, step_h=step_h)
+                      min_shift=min_shift, step_kappa=step_kappa, step_h=step_h,
+                      spread=spread, n=int(w.size))
 
 
 def siegmund_h(kappa: float, arl0: float) -> float:

@@ -212,6 +212,11 @@ def valve_verdict(ch: Channel, baseline_faulty: bool) -> ValveDiagnosis:
                           notes=tuple(notes), **common)
 
 
+#: A scatter's upper bound this many times its estimate is named with the baseline's
+#: sample count (the 99 % bound of a std from 30 samples is 1.4 times the estimate).
+FEW_SAMPLES_BOUND = 1.25
+
+
 def _coarseness(ch) -> str:
     """What sets the detectors' tuned change above the promise, and what would lower it.
 
@@ -223,9 +228,9 @@ def _coarseness(ch) -> str:
     (coarse sampling) multiplies the reference by ``step_kappa / kappa``: the scatter is
     named where it alone exceeds the promise, the tracker wherever it multiplies the
     reference, each with its remedy."""
-    oe, sens = ch.oe, getattr(ch, "sensitivity", 0.0)
+    oe, sens = ch.oe, ch.sensitivity
     if oe is None or sens <= 0 or ch.floor_fraction >= oe.step_shift / sens:
-        if getattr(ch, "compression_fraction", 0.0) >= ch.floor_fraction:
+        if ch.compression_fraction >= ch.floor_fraction:
             return (f"the historian's compression deviation ({ch.compression_K:.3g} K) allows "
                     "a change of that size (the archived points, or a tighter deviation, "
                     "would show smaller changes)")
@@ -234,14 +239,18 @@ def _coarseness(ch) -> str:
     factor = oe.step_kappa / oe.kappa if oe.step_kappa else 1.0
     noise_fraction = oe.step_shift / sens / factor
     if noise_fraction > PROMISED_FLOW_FRACTION:
-        advice = "calibrate the plant on a healthy log, or on a longer one if it was: " \
-                 "rcatool calibrate"
+        advice = ["calibrate the plant on a healthy log, or on a longer one if it was: "
+                  "rcatool calibrate"]
+        few = ""
+        if oe.spread > 0 and oe.sigma_w / oe.spread >= FEW_SAMPLES_BOUND:
+            few = f", bounded at {oe.sigma_w:.2g} K from {oe.n} baseline samples"
+            advice.append("a longer healthy baseline tightens the bound")
         if ch.chain.ramp:
-            advice += (f"; at this {ch.dt:g}-s sample period each command move is known only "
-                       "to within a period, and an export on a finer grid, or the archived "
-                       "points, would show smaller changes")
+            advice.append(f"at this {ch.dt:g}-s sample period each command move is known only "
+                          "to within a period, and an export on a finer grid, or the archived "
+                          "points, would show smaller changes")
         parts.append(f"the model fits this plant loosely: its temperature residual over the "
-                     f"baseline scatters {oe.sigma_w:.3g} K ({advice})")
+                     f"baseline scatters {oe.spread:.2g} K{few} ({'; '.join(advice)})")
     if factor > 1.0:
         unlogged = ch.prior.inlet is not None
         follows = "the unlogged inlet temperature's wander" if unlogged else "slow drift"
@@ -251,7 +260,7 @@ def _coarseness(ch) -> str:
                      f"samples at this {ch.dt:g}-s sample period, so a step is decided only "
                      f"at {factor:.1f} times the size the scatter alone allows ({remedy})")
     if not parts:
-        parts.append(f"the temperature residual over the baseline scatters {oe.sigma_w:.3g} K")
+        parts.append(f"the temperature residual over the baseline scatters {oe.spread:.2g} K")
     return "; and ".join(parts)
 
 

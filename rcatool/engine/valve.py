@@ -164,6 +164,8 @@ class Channel:
         # the model's accuracy as a fraction of the nominal flow: the stated one, raised to
         # the compression allowance once the baseline gives the reading's flow sensitivity
         self.floor_fraction = settings.detection.floor_fraction
+        self.compression_fraction = 0.0   # the compression allowance's part of it
+        self.sensitivity = 0.0            # the reading's steady sensitivity [K per flow fraction]
         self.pending: Pending | None = None
         self.begin = 0                  # first global sample the detectors may look at
         # first sample of a stretch the rule could not judge and the detectors then skipped
@@ -299,8 +301,7 @@ class Channel:
         # window that could not confirm one that large cannot dismiss an alarm either
         self.reference_fraction = max(self.floor_fraction,
                                       self.oe.step_shift / sens if self.oe and sens > 0 else 0.0)
-        self.sensitivity = sens     # [K per flow fraction]
-        self.compression_fraction = comp_frac
+        self.sensitivity, self.compression_fraction = sens, comp_frac
         if not self.flow.scales and self.oe is None:
             self.notes.append("baseline too short to set thresholds; not diagnosed")
         self.calibrated = True
