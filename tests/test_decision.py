@@ -253,6 +253,8 @@ def test_evidence_with_a_nuisance_left_out_is_that_of_the_other_columns():
         assert T.evidence(d, ok, without=g) >= T.evidence(d, ok) - 1e-9
     only = NuisanceTransform(S[:, :1], P[:1, :1], np.zeros(0), sigma, ("hA",))
     assert only.evidence(d, ok, without="hA") == pytest.approx(float(d @ d), rel=1e-12)
+    with pytest.raises(ValueError):        # unnamed columns: nothing to leave out
+        NuisanceTransform(S, P, np.zeros(0), sigma).evidence(d, ok, without="hA")
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -295,14 +295,15 @@ def test_cusum_runs_a_second_reference_for_steps_when_the_tracker_is_short():
 @pytest.mark.parametrize("n", [25, 2500])
 def test_cusum_keeps_the_scatter_it_bounds_and_the_samples_it_came_from(n):
     """fit_cusum on white noise of std 0.05 without AR terms: ``spread`` is the estimate
-    (within its sampling error), ``n`` the samples, and ``sigma_w`` their 99 % upper bound
-    ``spread * sqrt((n - 1) / chi2_0.01(n - 1))``: 1.46 times at 25 samples, ~1.03 at 2500
-    (what a report names as a bound from few baseline samples)."""
+    (within its sampling error), ``n`` the samples, and ``bound`` (here ``sigma_w``) their
+    99 % upper bound ``spread * sqrt((n - 1) / chi2_0.01(n - 1))``: 1.46 times at 25
+    samples, ~1.03 at 2500 (what a report names as a bound from few baseline samples)."""
     from rcatool.diagnosis.detection import chi2_ppf, fit_cusum
     rng = np.random.default_rng(11)
     m = fit_cusum(rng.normal(0.0, 0.05, n), 5.0, 1e-6, 2.5e-4)
     assert m.n == n - len(m.phi)
     k = m.n
-    assert m.sigma_w == pytest.approx(m.spread * math.sqrt((k - 1) / chi2_ppf(0.01, k - 1)))
+    assert m.bound == pytest.approx(m.spread * math.sqrt((k - 1) / chi2_ppf(0.01, k - 1)))
+    assert m.sigma_w == m.bound               # the floor (1e-6) does not bind here
     assert abs(m.spread - 0.05) <= 4.0 * 0.05 / math.sqrt(k)
-    assert (m.sigma_w / m.spread > 1.4) == (n == 25)
+    assert (m.bound / m.spread > 1.4) == (n == 25)

@@ -252,7 +252,9 @@ class NuisanceTransform:
         difference ``d`` (the evidence it holds with the nuisances taken out), with the
         nuisance ``without`` left out of ``M`` (the model taken as exact in it), by the
         Woodbury identity ``d'd - (M'd)' (I + M'M)^-1 (M'd)``."""
-        keep = [i for i, g in enumerate(self.groups or ()) if g != without] \
+        if without is not None and self.groups is None:
+            raise ValueError("this transform's columns are not named: nothing to leave out")
+        keep = [i for i, g in enumerate(self.groups) if g != without] \
             if without is not None else list(range(self.Bw.shape[1]))
         dd = float(d @ d)
         if not keep:

@@ -242,9 +242,11 @@ def _coarseness(ch) -> str:
         advice = ["calibrate the plant on a healthy log, or on a longer one if it was: "
                   "rcatool calibrate"]
         few = ""
-        if oe.spread > 0 and oe.sigma_w / oe.spread >= FEW_SAMPLES_BOUND:
-            few = f", bounded at {oe.sigma_w:.2g} K from {oe.n} baseline samples"
+        if oe.spread > 0 and oe.bound / oe.spread >= FEW_SAMPLES_BOUND:
+            few = f", bounded at {oe.bound:.2g} K from {oe.n} baseline samples"
             advice.append("a longer healthy baseline tightens the bound")
+        if oe.sigma_w > oe.bound * (1.0 + 1e-9):
+            few += f", raised to the rule's accuracy floor of {oe.sigma_w:.2g} K"
         if ch.chain.ramp:
             advice.append(f"at this {ch.dt:g}-s sample period each command move is known only "
                           "to within a period, and an export on a finer grid, or the archived "
