@@ -458,8 +458,7 @@ def imitated_by(fits: WindowFits, ci: int, change: float, onsets, needed: float)
         return ""
     ev: dict = {}
     for k in onsets:
-        k = int(min(max(k, 1), prob.b - prob.a - 2))
-        for g, e in prob.distance_without(ci, change, k).items():
+        for g, e in prob.distance_without(ci, change, _reference_onset(prob, k)).items():
             ev[g] = max(ev.get(g, 0.0), e)
     if not ev:
         return ""
@@ -559,8 +558,13 @@ def _reference_evidence(fits: WindowFits, ci: int, onset: int, delta: float) -> 
     prob = fits.problem
     if prob is None:
         return fits.candidates[ci].curvature * delta * delta
-    k = int(min(max(onset, 1), prob.b - prob.a - 2))
-    return prob.distance(ci, delta, k, 0.0)
+    return prob.distance(ci, delta, _reference_onset(prob, onset), 0.0)
+
+
+def _reference_onset(prob: FitProblem, onset: int) -> int:
+    """A reference change's onset kept inside the window: a sample after its first and
+    two before its end, so the change has a sample before it and two to show in."""
+    return int(min(max(onset, 1), prob.b - prob.a - 2))
 
 
 def _unsampled_rivals(best: str, unsampled: Mapping[str, frozenset] | None,

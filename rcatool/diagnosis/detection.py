@@ -190,10 +190,10 @@ class CusumModel:
         A second reference value and its decision interval, run in parallel on the same
         whitened residual, when the drift tracker leaves the first too little time to
         decide on a step (:func:`fit_cusum`); None when one reference does both.
-    spread, bound, n : float, float, int
-        The whitened residual's std as estimated [unit], its 99 % upper bound from the
-        ``n`` baseline samples it comes from [unit] (``sigma_w`` is the bound, or the
-        floor's where that is larger).
+    spread, n : float, int
+        The whitened residual's std as estimated [unit] and the baseline samples it comes
+        from (``sigma_w`` is its 99 % upper bound, :attr:`bound`, or the floor's where
+        that is larger).
     """
 
     center: float
@@ -205,7 +205,6 @@ class CusumModel:
     step_kappa: float | None = None
     step_h: float | None = None
     spread: float = 0.0
-    bound: float = 0.0
     n: int = 0
 
     @property
@@ -216,6 +215,11 @@ class CusumModel:
             out.append((self.step_kappa, self.step_h,
                         self.min_shift * self.step_kappa / self.kappa))
         return out
+
+    @property
+    def bound(self) -> float:
+        """The 99 % upper bound [unit] of the whitened std from its ``n`` samples."""
+        return self.spread * _tolerance(float(self.n)) if self.n > 1 else math.inf
 
     @property
     def step_shift(self) -> float:
@@ -451,7 +455,7 @@ def fit_cusum(base: np.ndarray, dt: float, floor: float, rate_per_h: float,
         min_shift = floor
     return CusumModel(center=center, phi=phi, sigma_w=sigma, h=h, kappa=kappa,
                       min_shift=min_shift, step_kappa=step_kappa, step_h=step_h,
-                      spread=spread, bound=spread * _tolerance(float(w.size)), n=int(w.size))
+                      spread=spread, n=int(w.size))
 
 
 def siegmund_h(kappa: float, arl0: float) -> float:

@@ -254,13 +254,14 @@ class NuisanceTransform:
         Woodbury identity ``d'd - (M'd)' (I + M'M)^-1 (M'd)``."""
         if without is not None and self.groups is None:
             raise ValueError("this transform's columns are not named: nothing to leave out")
-        keep = [i for i, g in enumerate(self.groups) if g != without] \
-            if without is not None else list(range(self.Bw.shape[1]))
         dd = float(d @ d)
-        if not keep:
-            return dd
-        P = self.P[np.ix_(keep, keep)]
-        L = np.linalg.cholesky(P + 1e-18 * np.eye(len(keep)))
+        if without is None:
+            keep, L = list(range(self.Bw.shape[1])), self.L
+        else:
+            keep = [i for i, g in enumerate(self.groups) if g != without]
+            if not keep:
+                return dd
+            L = np.linalg.cholesky(self.P[np.ix_(keep, keep)] + 1e-18 * np.eye(len(keep)))
         M = np.nan_to_num(self.Bw[:d.size][:, keep]) @ L
         M[~ok] = 0.0
         u = M.T @ d
