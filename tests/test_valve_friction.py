@@ -355,3 +355,54 @@ def test_travel_does_not_depend_on_the_substep(seed):
     for h in (0.1, 0.05, 0.01):
         X, _, _ = simulate_valve_friction(pc, 0.1, v, substep_s=h)
         assert np.abs(X - X0).max() < 1e-9 * v.travel_full, h
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_local_level_removed_before_each_move_inflates_the_scores_as_derived(seed):
+    """Healthy scores of the move test are N(0, 1) on a white residual scored as it is
+    (``pre_n = 0``: the tracker took the drift out). Subtracting the median of the
+    ``pre_n`` samples before each move adds that median's error ``L`` to every sample of
+    the window; a friction signature keeps one sign there, so ``L`` enters the score
+    times ``sum(s) / ||s||`` and ``Var z = 1 + Var(L) / sigma^2 (sum s)^2 / ||s||^2``,
+    with ``Var(L) ~ (pi / 2) sigma^2 / pre_n`` for a median of white Gaussian noise (the
+    window's samples and the median's are disjoint, so independent). The derivation checked
+    on a 4-s sensor lag (the real family's thermowells), 400 moves per seed: the
+    inflation is about 4, the scatter the baseline's moves showed before the tracked
+    residual was scored as it is."""
+    from rcatool.diagnosis.movetest import move_scores
+    from rcatool.model.actuator import characteristic_args, flow_gain, steady_travel
+    from rcatool.model.friction import friction_args
+    v, proc = V1, PLANT.process
+    dt, window_n, pre_n, sigma, tau, gap = 0.1, 30, 10, 0.02, 4.0, 60
+    rng = np.random.default_rng(seed)
+    n_moves = 400
+    n = gap * (n_moves + 1)
+    pc = np.full(n, v.pc_nominal)
+    moves = np.arange(1, n_moves + 1, dtype=np.int64) * gap
+    for j, m in enumerate(moves):                          # up and down in turn
+        pc[m:] = v.pc_nominal * (1.0 + (-1) ** j * rng.uniform(0.03, 0.10))
+    X = np.zeros((n, 2))
+    X[:, 0] = steady_travel(np.r_[pc[0], pc[:-1]], v)       # at rest before each move
+    T0 = np.full(n, 50.0)
+    To, Tin = np.full(n, 30.0), np.full(n, proc.Tpi)
+    X_full, code, R = characteristic_args(v)
+    Fc, Fs, v_eps = friction_args(v)
+
+    def scores(e_T, pre):
+        return move_scores(moves, pc, X, T0, T0, To, Tin, e_T, v.m, v.mu, v.k, v.Aa,
+                           flow_gain(v), v.dP, X_full, code, R, Fc, Fs, v_eps, dt, 1, False,
+                           proc.Vp, proc.a, tau, np.zeros(0), window_n, pre, 0.05 * v.mu,
+                           sigma, 0.0)
+
+    z_one, norms, _ = scores(np.ones(n), 0)                # sum(s) = z sigma ||s||
+    share = (z_one * sigma) ** 2                           # (sum s)^2 / ||s||^2
+    assert np.all(np.isfinite(share)) and share.mean() > 0.5 * window_n   # one sign
+    e = rng.normal(0.0, sigma, n)
+    z0 = scores(e, 0)[0]
+    z10 = scores(e, pre_n)[0]
+    assert np.std(z0) == pytest.approx(1.0, abs=0.12)
+    # the medians' own variance, ~(pi / 2) sigma^2 / pre_n (1.38 / pre_n at pre_n = 10)
+    var_L = np.var([np.median(e[m - pre_n:m]) for m in moves])
+    assert var_L / sigma ** 2 == pytest.approx(1.38 / pre_n, rel=0.3)
+    want = 1.0 + var_L / sigma ** 2 * share.mean()
+    assert np.var(z10) == pytest.approx(want, rel=0.15)

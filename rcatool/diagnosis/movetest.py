@@ -13,8 +13,9 @@ filter score
     z_m = <w(e_T), w(s_m)> / (sigma_w ||w(s_m)||)     ~ N(0, 1) when healthy,
 
 the standardised least-squares estimate of a friction change from that move
-alone (the residual's level over the second before the move is removed
-first, so slow drift does not count). A two-sided CUSUM over the moves
+alone. Slow drift must not count: where the chain's tracker has taken it out of
+``e_T`` (the unlogged inlets' tracker), the residual is scored as it is; where it has
+not, its level over the second before the move is removed first (:attr:`MoveTest.tracked`). A two-sided CUSUM over the moves
 (``g = max(0, g + z - kappa)`` per sign) accumulates the evidence of
 successive moves; its decision interval comes from Siegmund's approximation
 for the rule's share of the false-alarm budget, counting at most one test
@@ -184,7 +185,7 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
     :func:`rcatool.model.friction.initially_stuck`; the command held or, with ``ramp``, going
     in a straight line between samples), the other fluid's rate by
     central differences; the signature and the residual (minus its median over the
-    ``pre_n`` samples before the move, PRE_S) AR-whitened with ``phi``. NaN where a move cannot
+    ``pre_n`` samples before the move, PRE_S; none when ``pre_n`` is 0) AR-whitened with ``phi``. NaN where a move cannot
     be scored.
 
     ``lambda_Fc`` is the move's evidence for a stiction change ``dFc`` [N] present from the
@@ -282,6 +283,12 @@ class MoveTest:
     tau: float          # sensor lag [s]
     stiction_step: float = 0.0  # the stiction change [N] whose evidence each move records
     ramp: bool = False  # the replays' commands go in a straight line between samples
+    #: ``e_T`` has had its drift taken out by the chain's tracker, so no local level is
+    #: removed before a move. Removing it again only adds that estimate's error: a friction
+    #: signature keeps one sign over the window, so the error of a median over PRE_S enters
+    #: the score multiplied by ``sum(w(s)) / ||w(s)||`` (measured: on 1-5 s sensor lags it
+    #: made the baseline's scores scatter 1.7-2.5 times the noise model; 1.0 without it).
+    tracked: bool = False
     window_s: float = WINDOW_S
     center: float = 0.0
     spread: float = 1.0
@@ -295,7 +302,7 @@ class MoveTest:
 
     def __post_init__(self):
         self.window_n = max(MIN_WINDOW_N, int(round(self.window_s / self.dt)))
-        self.pre_n = max(PRE_MIN_N, int(round(PRE_S / self.dt)))
+        self.pre_n = 0 if self.tracked else max(PRE_MIN_N, int(round(PRE_S / self.dt)))
         # one test per window at most: the largest number of moves an hour can hold
         self.h = siegmund_h(CUSUM_KAPPA, (3600.0 / (self.window_n * self.dt))
                             / (self.rate_per_h / 2.0))
