@@ -449,29 +449,41 @@ def test_real_valves_give_the_same_verdicts_for_any_chunking():
 
 @pytest.mark.slow
 def test_a_friction_left_unexamined_says_how_much_the_moves_scatter():
-    """Behind a 4-s thermowell the move test's baseline scores scatter beyond its noise model
-    (1.4-3.0 times on 5 of these 6 valve-logs, with the true plant: docs/decision.md,
-    *Status*) and every move's evidence is discounted by that; a valve left unexamined for
-    friction says so, with the factor, on its reason (a spread within the noise model, 1,
-    is not mentioned). Healthy 10-min logs of +-10 % steps, noise 0.03 degC, seeds 0-2."""
+    """Where no tracker has taken the drift out of the residual the move test reads
+    (``drift_model = "trend"``), a local median is removed before each move, and behind a
+    4-s thermowell its error makes the baseline's scores scatter beyond the noise model
+    (1.2-3.9 times on 5 of these 6 valve-logs, docs/decision.md): every move's evidence
+    is discounted by that, and a valve left unexamined for friction says so, with the
+    factor, on its reason (a spread within the noise model, 1, is not mentioned). With the
+    default inlet tracker the residual is scored as it is, and the same logs scatter as
+    the noise model says. Healthy 10-min logs of +-10 % steps, noise 0.03 degC, seeds 0-2."""
     import re
 
     import rcatool
     true = real_plant("linear", 0.5)
     true = dataclasses.replace(true, process=dataclasses.replace(true.process, sensor_tau=4.0))
-    said = []
-    for seed in range(3):
-        sim = simulate(Scenario(duration=600.0, noise=0.03, excitation="steps", seed=seed), true)
-        for v in rcatool.diagnose(sim.log, true).valves:
-            for note in v.notes:
-                if note.startswith(("stem friction not examined", "stiction not examined")):
-                    m = re.search(r"the baseline's moves scattered ([0-9.]+) times as much as "
-                                  r"the noise model says, and every move's evidence is "
-                                  r"discounted by that", note)
-                    if m is not None:
-                        said.append((seed, v.valve, float(m.group(1))))
+
+    def said(drift_model):
+        out = []
+        for seed in range(3):
+            sim = simulate(Scenario(duration=600.0, noise=0.03, excitation="steps", seed=seed),
+                           true)
+            for v in rcatool.diagnose(sim.log, true, drift_model=drift_model).valves:
+                for note in v.notes:
+                    if note.startswith(("stem friction not examined", "stiction not examined")):
+                        m = re.search(r"the baseline's moves scattered ([0-9.]+) times as much "
+                                      r"as the noise model says, and every move's evidence is "
+                                      r"discounted by that", note)
+                        if m is not None:
+                            out.append((seed, v.valve, float(m.group(1))))
+        return out
+
     # both causes' reasons of a valve carry it: at least 3 valve-logs, every factor above 1
-    assert len({(s, v) for s, v, _ in said}) >= 3 and min(x for *_, x in said) > 1.0, said
+    local = said("trend")
+    assert len({(s, v) for s, v, _ in local}) >= 3 and min(x for *_, x in local) > 1.0, local
+    tracked = said("auto")
+    assert len({(s, v) for s, v, _ in tracked}) <= 1 and max(
+        (x for *_, x in tracked), default=1.0) < 1.5, tracked
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

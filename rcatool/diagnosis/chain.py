@@ -41,7 +41,9 @@ __all__ = ["ValveChain", "DriftModes", "resolve_drift_modes", "CHAIN_KEYS", "ini
            "tracker_geometry", "tracker_step_response"]
 
 #: Per-sample outputs of a chain: flow residual e [m^3/s], drift-tracked e_T and raw e_T
-#: [K], e_T as the move test judges it [K], observer state X and flow Fh, inlet
+#: [K], e_T as the move test judges it [K] (drift-tracked under the inlet and level
+#: trackers; raw under the trend tracker, the move test then removing a local level:
+#: rcatool.diagnosis.movetest.MoveTest.tracked), observer state X and flow Fh, inlet
 #: sensitivity s [K/K].
 CHAIN_KEYS = ("e", "eT", "eTr", "eTm", "X", "Fh", "s")
 
@@ -290,4 +292,4 @@ class ValveChain:
         else:
             K.drift_chunk(eT_in, eT, self.DB[1], self.DR[1], self.DS[1], self.DM[1],
                           self.block_n, self.nb)
-            eTm[:] = eT_in
+            eTm[:] = eT

@@ -14,8 +14,9 @@ filter score
 
 the standardised least-squares estimate of a friction change from that move
 alone. Slow drift must not count: where the chain's tracker has taken it out of
-``e_T`` (the unlogged inlets' tracker), the residual is scored as it is; where it has
-not, its level over the second before the move is removed first (:attr:`MoveTest.tracked`). A two-sided CUSUM over the moves
+``e_T`` (the unlogged inlets' tracker, or the level tracker when they are logged), the
+residual is scored as it is; where it has not (the ``trend`` drift model), its level over
+the second before the move is removed first (:attr:`MoveTest.tracked`). A two-sided CUSUM over the moves
 (``g = max(0, g + z - kappa)`` per sign) accumulates the evidence of
 successive moves; its decision interval comes from Siegmund's approximation
 for the rule's share of the false-alarm budget, counting at most one test
@@ -283,8 +284,8 @@ class MoveTest:
     tau: float          # sensor lag [s]
     stiction_step: float = 0.0  # the stiction change [N] whose evidence each move records
     ramp: bool = False  # the replays' commands go in a straight line between samples
-    #: ``e_T`` has had its drift taken out by the chain's tracker, so no local level is
-    #: removed before a move. Removing it again only adds that estimate's error: a friction
+    #: ``e_T`` has had its drift taken out by the chain's tracker (inlet or level), so no
+    #: local level is removed before a move. Removing it again only adds that estimate's error: a friction
     #: signature keeps one sign over the window, so the error of a median over PRE_S enters
     #: the score multiplied by ``sum(w(s)) / ||w(s)||`` (measured: on 1-5 s sensor lags it
     #: made the baseline's scores scatter 1.7-2.5 times the noise model; 1.0 without it).
@@ -340,7 +341,9 @@ class MoveTest:
         # each over the rows its group spans (the same numbers as one call over them all)
         for s0 in range(0, rel.size, MOVE_GROUP):
             grp = rel[s0:s0 + MOVE_GROUP]
-            arr = window(max(g0, int(grp[0]) - len(self.phi) - self.pre_n),
+            # the rows a move's score reads before it: the whitening's lags, the local level's
+            # samples and one for the other fluid's central-difference rate at the move
+            arr = window(max(g0, int(grp[0]) - len(self.phi) - max(self.pre_n, 1)),
                          int(grp[-1]) + self.window_n + 2)
             sl = slice(s0, s0 + grp.size)
             zs[sl], norms[sl], evs[sl] = move_scores(
