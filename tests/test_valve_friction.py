@@ -394,7 +394,7 @@ def test_a_local_level_removed_before_each_move_inflates_the_scores_as_derived(s
                            proc.Vp, proc.a, tau, np.zeros(0), window_n, pre, 0.05 * v.mu,
                            sigma, 0.0)
 
-    z_one, norms, _ = scores(np.ones(n), 0)                # sum(s) = z sigma ||s||
+    z_one = scores(np.ones(n), 0)[0]                       # sum(s) = z sigma ||s||
     share = (z_one * sigma) ** 2                           # (sum s)^2 / ||s||^2
     assert np.all(np.isfinite(share)) and share.mean() > 0.5 * window_n   # one sign
     e = rng.normal(0.0, sigma, n)

@@ -41,10 +41,8 @@ __all__ = ["ValveChain", "DriftModes", "resolve_drift_modes", "CHAIN_KEYS", "ini
            "tracker_geometry", "tracker_step_response"]
 
 #: Per-sample outputs of a chain: flow residual e [m^3/s], drift-tracked e_T and raw e_T
-#: [K], e_T as the move test judges it [K] (drift-tracked under the inlet and level
-#: trackers; raw under the trend tracker, the move test then removing a local level:
-#: rcatool.diagnosis.movetest.MoveTest.tracked), observer state X and flow Fh, inlet
-#: sensitivity s [K/K].
+#: [K], e_T as the move test judges it [K] (ValveChain.move_residual_tracked), observer
+#: state X and flow Fh, inlet sensitivity s [K/K].
 CHAIN_KEYS = ("e", "eT", "eTr", "eTm", "X", "Fh", "s")
 
 
@@ -257,6 +255,13 @@ class ValveChain:
         S[K.S_HAVE] = 0.0
         self._reset_drift()
 
+    @property
+    def move_residual_tracked(self) -> bool:
+        """Whether ``eTm``, the residual the move test reads, is the drift-tracked e_T (the
+        inlet and level trackers) rather than the raw one (the trend tracker; the move test
+        then removes a local level before each move: MoveTest.tracked)."""
+        return self.drift.temperature != "trend"
+
     # per chunk --------------------------------------------------------------------
     def run(self, A: dict, lo: int, hi: int) -> None:
         """Run rows [lo, hi) of the arrays ``A`` (history rows; this valve's outputs are the
@@ -285,11 +290,9 @@ class ValveChain:
                           self.block_n, self.nb)
         if self.drift.temperature == "inlet":
             self.inlet.chunk(eT_in, s_in, out=eT)
-            eTm[:] = eT
         elif self.drift.temperature == "trend":
             trend_chunk(eT_in, eT, self.block_n, self.trend[1])
-            eTm[:] = eT_in
         else:
             K.drift_chunk(eT_in, eT, self.DB[1], self.DR[1], self.DS[1], self.DM[1],
                           self.block_n, self.nb)
-            eTm[:] = eT
+        eTm[:] = eT if self.move_residual_tracked else eT_in

@@ -15,9 +15,9 @@ filter score
 the standardised least-squares estimate of a friction change from that move
 alone. Slow drift must not count: where the chain's tracker has taken it out of
 ``e_T`` (the unlogged inlets' tracker, or the level tracker when they are logged), the
-residual is scored as it is; where it has not (the ``trend`` drift model), its level over
-the second before the move is removed first (:attr:`MoveTest.tracked`). A two-sided CUSUM over the moves
-(``g = max(0, g + z - kappa)`` per sign) accumulates the evidence of
+residual is scored as it is; where it has not (the ``trend`` drift model), its level
+over the second before the move is removed first (:attr:`MoveTest.tracked`). A two-sided
+CUSUM over the moves (``g = max(0, g + z - kappa)`` per sign) accumulates the evidence of
 successive moves; its decision interval comes from Siegmund's approximation
 for the rule's share of the false-alarm budget, counting at most one test
 per window (the most moves an hour can hold). The alarm time is the end of
@@ -186,8 +186,8 @@ def move_scores(moves, pc, X, T0, Tm0, To, Tin, e_T, m_, mu, k, Aa, c0, dP, X_fu
     :func:`rcatool.model.friction.initially_stuck`; the command held or, with ``ramp``, going
     in a straight line between samples), the other fluid's rate by
     central differences; the signature and the residual (minus its median over the
-    ``pre_n`` samples before the move, PRE_S; none when ``pre_n`` is 0) AR-whitened with ``phi``. NaN where a move cannot
-    be scored.
+    ``pre_n`` samples before the move, PRE_S; none when ``pre_n`` is 0) AR-whitened with
+    ``phi``. NaN where a move cannot be scored.
 
     ``lambda_Fc`` is the move's evidence for a stiction change ``dFc`` [N] present from the
     move on, ``||w(T(Fc + dFc) - T(Fc))||^2 / sigma_w^2`` [-] (the replay with Karnopp
@@ -285,10 +285,11 @@ class MoveTest:
     stiction_step: float = 0.0  # the stiction change [N] whose evidence each move records
     ramp: bool = False  # the replays' commands go in a straight line between samples
     #: ``e_T`` has had its drift taken out by the chain's tracker (inlet or level), so no
-    #: local level is removed before a move. Removing it again only adds that estimate's error: a friction
-    #: signature keeps one sign over the window, so the error of a median over PRE_S enters
-    #: the score multiplied by ``sum(w(s)) / ||w(s)||`` (measured: on 1-5 s sensor lags it
-    #: made the baseline's scores scatter 1.7-2.5 times the noise model; 1.0 without it).
+    #: local level is removed before a move. Removing it again only adds that estimate's
+    #: error: a friction signature keeps one sign over the window, so the error of a median
+    #: over PRE_S enters the score multiplied by ``sum(w(s)) / ||w(s)||`` (measured: on 1-5 s
+    #: sensor lags it made the baseline's scores scatter 1.7-2.5 times the noise model; 1.0
+    #: without it).
     tracked: bool = False
     window_s: float = WINDOW_S
     center: float = 0.0

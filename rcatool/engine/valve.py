@@ -295,7 +295,7 @@ class Channel:
                                  stiction_step=reference_change(self.chain.model, "stiction",
                                                                 self.floor_fraction),
                                  ramp=self.chain.ramp,
-                                 tracked=self.chain.drift.temperature in ("inlet", "level"))
+                                 tracked=self.chain.move_residual_tracked)
             self.move.reset(self.warm_n)
             self.move.calibrate(A[self.cmd], h.g0, self.baseline_end, self._move_arrays)
         # the flow change the output-error rule is tuned to see [fraction of nominal]: a
