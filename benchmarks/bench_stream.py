@@ -11,7 +11,7 @@ RSS are measured from the outside (``--repeat``: several runs, the median one
 reported; on a shared machine compare CPU times as well as wall times); the
 same record is also read whole by pyarrow and by pandas, for the ratio
 "diagnosis time / time to read the file". The episodes found are
-matched against the truth file (valve, cause, onset, end, size). Prints one
+matched against the truth file (valve, cause, onset, end, size; ``_match``). Prints one
 table; ``--format json`` for a machine-readable record.
 """
 
@@ -64,19 +64,43 @@ def _diagnose(path: Path, out: Path, chunk_rows: int | None, plant: Path | None 
             "peak_rss_mib": ru.ru_maxrss / 1024.0, "report": json.loads(out.read_text())}
 
 
+def _true_size_at(t: dict, time_s: float) -> float:
+    """The injected change at ``time_s`` [its unit]: an incipient fault's ramp grows
+    linearly from its onset for ``ramp_s`` (model.md sec. 5), an abrupt one is whole."""
+    if t["ramp_s"] <= 0.0:
+        return t["change"]
+    return t["change"] * min(1.0, max(0.0, (time_s - t["onset_s"]) / t["ramp_s"]))
+
+
+SIZE_TOLERANCE = 0.05   # [-] a size within 5 % of the truth is right whatever its stated 1-sigma
+
+
 def _match(found: list[dict], truth: list[dict]) -> list[dict]:
+    """Each true episode against the found one of its valve and cause nearest in onset.
+
+    The size is judged at the episode's last estimate, against the truth at that time
+    (a ramp's size grows), and is right within SIZE_TOLERANCE or within twice its own
+    stated 1-sigma (an estimate whose uncertainty exceeds the tolerance is judged by
+    its uncertainty, as the scorecard's "size within 2 sd").
+    """
     rows = []
     for t in truth:
         hit = [e for e in found if e["valve"] == t["valve"] and e["cause"] == t["cause"]]
         e = min(hit, key=lambda e: abs(e["onset_s"] - t["onset_s"])) if hit else None
+        last = e and next((p for p in reversed(e["trend"]) if p["estimated_change"] != 0.0),
+                          None)
+        true_then = _true_size_at(t, last["time_s"]) if last else t["change"]
+        err = e and abs(e["estimated_change"] - true_then)
         rows.append({
             "valve": t["valve"], "cause": t["cause"], "kind": t["kind"],
             "true_onset_s": t["onset_s"], "onset_s": e and e["onset_s"],
             "true_end_s": t["end_s"], "end_s": e and e["end_s"],
             "true_change": t["change"], "change": e and e["estimated_change"],
+            "true_change_then": true_then, "change_std": e and e["change_std"],
+            "size_error_pct": e and 100.0 * err / abs(true_then),
             "trend_points": e and len(e["trend"]),
             "ok": bool(e) and ((e["end_s"] is None) == (t["end_s"] is None))
-            and abs(e["estimated_change"] - t["change"]) <= 0.05 * abs(t["change"])})
+            and err <= max(SIZE_TOLERANCE * abs(true_then), 2.0 * e["change_std"])})
     return rows
 
 
@@ -137,13 +161,14 @@ def main(argv=None) -> int:
           f"{result['ratio_to_pandas_read']:.0f}x pandas")
     print(f"machine: {os.cpu_count()} cores, load {result['load_avg_1min']:.2f}")
     print("episode                          onset (true)          end (true)            "
-          "size (true)             trend  ok")
+          "size ± 1 sd (true then)            error  trend  ok")
     for e in result["episodes"]:
         def f(x):
             return "-" if x is None else f"{x:.1f}"
         print(f"{e['valve']:8s} {e['cause']:17s} {e['kind']:9s} {f(e['onset_s']):>10s} "
               f"({e['true_onset_s']:.0f})  {f(e['end_s']):>10s} ({f(e['true_end_s'])})  "
-              f"{f(e['change']):>11s} ({e['true_change']:g})  {e['trend_points'] or 0:5d}  "
+              f"{f(e['change']):>11s} ± {f(e['change_std'])} ({e['true_change_then']:.1f})  "
+              f"{f(e['size_error_pct'])} %  {e['trend_points'] or 0:5d}  "
               f"{'yes' if e['ok'] else 'NO'}")
     print(f"episodes not in the truth: {result['extra_episodes']}")
     return 0
