@@ -13,6 +13,7 @@ import pytest
 
 import rcatool
 from rcatool.model.faults import CAUSE_IDS
+from rcatool.model.plant import default_plant
 from rcatool.report.json import load_schema
 from rcatool.model.simulate import FaultSpec, Scenario, scenario_preset, simulate
 from verdicts import FRICTION_NOT_EXAMINED, STICTION_NOT_EXAMINED, assert_no_change_found
@@ -299,3 +300,52 @@ def test_healthy_needs_detectors_finer_than_the_smallest_promised_fault(seed, mo
         assert b > a > 0.0 and "fits this plant loosely" in why
         # a 10-Hz log: no drift tracker absorbs a step before the rule decides it
         assert "drift tracker" not in why
+
+
+def _operator_step_log(seed: int, cause: str, change: float):
+    """A closed-loop log of the nominal plant (PI on Tp via the utility valve): a process
+    valve fault at 300 s under a constant process command, the operator's first step of
+    it (+8 %) at 450 s, after the fault's first window (to about 422 s)."""
+    plant = default_plant()
+    pc = plant.valve("process").pc_nominal
+    sc = Scenario(duration=600.0, noise=0.03, seed=seed, controller="pi",
+                  operator_steps=((450.0, pc * 1.08),),
+                  faults=(FaultSpec("process", cause, 300.0, change),))
+    return plant, simulate(sc, plant).log
+
+
+@pytest.mark.parametrize("seed", [0, pytest.param(1, marks=pytest.mark.slow),
+                                  pytest.param(2, marks=pytest.mark.slow)])
+def test_a_move_after_the_first_window_tells_a_leak_from_the_gain_causes(seed):
+    """Under a constant command a leak, a pressure drop and a spring end in the same flow
+    step (model.md sec. 3): the fault's first window cannot rank them, and on the log cut
+    before the operator's step every one stays in the set (seeds 1 and 2 named another
+    cause). The step scales the travel for a spring or a pressure drop and offsets it by
+    the same amount for a leak, so the first window extended over it
+    (``Channel._review``) names the leak, sized within 3 sigma of the injected -100 kPa,
+    with a higher confidence than the cut log's."""
+    plant, log = _operator_step_log(seed, "pneumatic_leak", -100e3)
+    cut = rcatool.diagnose(log[log["time"] < 440.0], plant, calibrate=False).valve("process")
+    full = rcatool.diagnose(log, plant, calibrate=False).valve("process")
+    assert cut.status == full.status == "faulty", (cut.status, full.status)
+    c, f = cut.root_cause, full.root_cause
+    assert {c.cause, *c.ambiguous_with} == {"pneumatic_leak", "pressure_drop",
+                                            "spring_stiffness"}, (c.cause, c.ambiguous_with)
+    assert f.cause == "pneumatic_leak", (f.cause, f.ambiguous_with, f.confidence)
+    assert abs(f.estimated_change + 100e3) <= 3.0 * f.change_std, (f.estimated_change,
+                                                                   f.change_std)
+    assert f.confidence > c.confidence, (f.confidence, c.confidence)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_move_after_the_first_window_keeps_a_gain_cause_in_its_set(seed):
+    """The same logs with a pressure-drop fault (-12 kPa): the step scales the travel, as a
+    spring would, so the extended window keeps the truth top-1 or in the set and rules
+    out the leak; the spring may stay (both scale the flow: only its 0.25-s bandwidth
+    change tells them apart, model.md sec. 3)."""
+    plant, log = _operator_step_log(seed, "pressure_drop", -12e3)
+    rc = rcatool.diagnose(log, plant, calibrate=False).valve("process").root_cause
+    assert rc.cause == "pressure_drop" or "pressure_drop" in rc.ambiguous_with, \
+        (rc.cause, rc.ambiguous_with)
+    assert "pneumatic_leak" not in (rc.cause, *rc.ambiguous_with), (rc.cause, rc.ambiguous_with)

@@ -53,6 +53,13 @@ def _case(stratum_case: str):
         f = FaultSpec("utility", "spring_stiffness", 100.0, 0.3 * v.k, ramp_s=90.0)
         return Scenario(name="i", duration=300.0, noise=0.03, excitation="steps", faults=(f,),
                         seed=43)
+    if stratum_case == "reviewed-leak":
+        # a process leak under a constant command, named a spring in its first window and
+        # re-identified over the operator's step at 450 s (Channel._review)
+        f = FaultSpec("process", "pneumatic_leak", 300.0, -100e3)
+        return Scenario(name="r", duration=600.0, noise=0.03, controller="pi",
+                        operator_steps=((450.0, 1.08 * PLANT.valve("process").pc_nominal),),
+                        faults=(f,), seed=2)
     return Scenario(name="h", duration=600.0, noise=0.05, noise_kind="ar2", excitation="steps",
                     seed=44)
 
@@ -60,6 +67,7 @@ def _case(stratum_case: str):
 @pytest.mark.parametrize("case", ["moving-friction",
                                   pytest.param("constant-leak", marks=pytest.mark.slow),
                                   pytest.param("incipient-spring", marks=pytest.mark.slow),
+                                  pytest.param("reviewed-leak", marks=pytest.mark.slow),
                                   pytest.param("healthy", marks=pytest.mark.slow)])
 def test_any_chunking_gives_the_same_verdicts(case):
     log = load_log(simulate(_case(case)).log, PLANT)

@@ -53,7 +53,7 @@ from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import whitened
 
 __all__ = ["FluidContext", "FitProblem", "CandidateFit", "WindowFits", "fit_window",
-           "fit_quasi_static", "window_start_state", "ONSET_SEARCH_S", "MIN_RAMP_S",
+           "fit_quasi_static", "fit_at", "window_start_state", "ONSET_SEARCH_S", "MIN_RAMP_S",
            "PREROLL_S", "PREROLL_MAX_S", "timing_scale", "best_abrupt", "SEARCHED_CAUSES",
            "SEARCH_HALVINGS"]
 
@@ -979,14 +979,28 @@ def fit_quasi_static(prob: FitProblem, starts=None, causes=None) -> WindowFits:
     the hypothesis of a drift too slow to have an onset inside the window, or of a change
     there since before it. ``starts`` optionally maps a cause to its Gauss-Newton starting
     value; ``causes``: only these (default every cause of the catalog)."""
-    def fit(ci):
-        d, s, cnt, jj = prob.fit_delta(ci, 0, 0.0, start=(starts or {}).get(CAUSE_IDS[ci]))
-        return _candidate(prob, ci, (d, 0, 0.0, s, cnt, jj), prob.ctx.dt)
+    return fit_at(prob, {c: (0, 0.0) for c in (CAUSE_IDS if causes is None else causes)},
+                  starts)
 
-    if causes is None:
+
+def fit_at(prob: FitProblem, changes, starts=None) -> WindowFits:
+    """Each cause of ``changes`` (cause -> (onset, ramp): window-local onset sample, ramp
+    [samples]) fitted with that onset and ramp, in catalog order: a change whose onset is
+    known (an open episode's, ranked again on a longer window; onset 0: present over the
+    whole window, :func:`fit_quasi_static`). ``starts`` optionally maps a cause to its
+    Gauss-Newton starting value."""
+    dt = prob.ctx.dt
+
+    def fit(ci):
+        onset, ramp_n = changes[CAUSE_IDS[ci]]
+        d, s, cnt, jj = prob.fit_delta(ci, onset, ramp_n,
+                                       start=(starts or {}).get(CAUSE_IDS[ci]))
+        return _candidate(prob, ci, (d, onset, ramp_n, s, cnt, jj), dt)
+
+    if len(changes) == len(CAUSE_IDS):
         fits = _per_cause(fit)
     else:
-        fits = [fit(CAUSE_IDS.index(c)) for c in CAUSE_IDS if c in causes]
+        fits = [fit(ci) for ci, c in enumerate(CAUSE_IDS) if c in changes]
     J0, n = _no_change(prob)
     return WindowFits(candidates=tuple(fits), ramps=(None,) * len(fits), J0=J0,
                       n=n, window=(prob.a, prob.b),

@@ -35,8 +35,8 @@ from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmatio
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          compression_floor, covering_threshold, cusum_chunk,
                                          fit_cusum, fit_flow_thresholds, median_chunk)
-from rcatool.diagnosis.fits import (ONSET_SEARCH_S, PREROLL_MAX_S, FitProblem, fit_quasi_static,
-                                    fit_window, window_start_state)
+from rcatool.diagnosis.fits import (ONSET_SEARCH_S, PREROLL_MAX_S, FitProblem, fit_at,
+                                    fit_quasi_static, fit_window, window_start_state)
 from rcatool.diagnosis.movetest import MoveArrays, MoveTest
 from rcatool.diagnosis.nuisance import NuisancePrior
 from rcatool.diagnosis.result import EpisodeWindow, TrendPoint
@@ -74,6 +74,14 @@ OE_FLOOR_K = 0.005
 #: ... and at least this fraction of the baseline residual's spread (a calibrated model is
 #: right to about the noise level, not to the whitened noise's resolution).
 OE_FLOOR_SPREAD = 1.0
+#: An open abrupt episode whose first window left rivals in its candidate set is ranked
+#: again on that window extended by this much more data [s] (as much as it had after its
+#: alarm) ...
+REVIEW_FIRST_S = FIT_AFTER_S
+#: ... and again each time the extension has doubled, while it stays within the longest
+#: window a fit takes [s] (so at most four times, 120-960 s after the first window; the
+#: history holds every such window: FIT_MAX_BEFORE_S + 960 s < HISTORY_S).
+REVIEW_MAX_S = SLOW_WINDOW_S
 #: The whitened noise std the fits assume is at least this [K] (the replay's accuracy).
 NOISE_FLOOR_K = 1e-4
 #: A valve whose flow reconstruction is ill-conditioned on more than this fraction of
@@ -95,6 +103,20 @@ class Pending:
 
     alarm: Alarm
     confirm: int        # global sample at which the window ends (at the latest)
+
+
+@dataclass
+class Review:
+    """An open episode waiting to be ranked again (REVIEW_FIRST_S) on its first window
+    extended."""
+
+    episode: OpenEpisode
+    first: dict         # cause -> its Candidate in the episode's first window
+    problem: FitProblem  # the first window's (its model, start state and start states)
+    start: int          # global sample where the first window starts
+    end: int            # ... and its last one
+    due: int            # global sample where the extended window ends
+    ranked_to: int      # last global sample the episode was ranked on
 
 
 class Channel:
@@ -167,6 +189,7 @@ class Channel:
         self.compression_fraction = 0.0   # the compression allowance's part of it
         self.sensitivity = 0.0            # the reading's steady sensitivity [K per flow fraction]
         self.pending: Pending | None = None
+        self.review: Review | None = None
         self.begin = 0                  # first global sample the detectors may look at
         # first sample of a stretch the rule could not judge and the detectors then skipped
         # (None: everything before the current alarm was accepted)
@@ -209,8 +232,8 @@ class Channel:
         """Take one block of rows (this valve's arrays), run the chain and the detectors."""
         h = self.hist
         n = len(rows["t"])
-        if new_segment and self.pending is not None:
-            self.settle()    # the alarm's segment ended: judge it on the data it has
+        if new_segment and (self.pending is not None or self.review is not None):
+            self.settle()    # the segment ended: judge what waits on the data it has
         h.append(rows, keep if self.calibrated else max(keep, self.baseline_end + 1))
         lo, hi = h.n - n, h.n
         if new_segment:
@@ -234,6 +257,11 @@ class Channel:
         while self.pending is not None:
             self._confirm(end - 1, end)
             self._scan(self.begin - h.g0, end)
+        if self.review is not None:
+            # ranked on what the record (or segment) holds after the last ranking
+            if h.g0 + end - 1 > self.review.ranked_to:
+                self._review(end - 1, end)
+            self.review = None
 
     def _count(self, lo: int, hi: int) -> None:
         g0 = self.hist.g0
@@ -343,13 +371,24 @@ class Channel:
                 self._confirm(c, hi)
                 pos = self.begin - h.g0
                 continue
-            if pos >= hi:
+            end = hi
+            if self.review is not None:
+                r = self.review.due - h.g0
+                if r < pos:     # every row up to the review's end scanned, no alarm waiting
+                    self._review(r, hi)
+                    pos = max(pos, self.begin - h.g0)
+                    continue
+                end = min(hi, r + 1)
+            if pos >= end:
                 return
-            alarm = self._detect(pos, hi)
+            alarm = self._detect(pos, end)
             if alarm is None:
-                return
+                if end >= hi:
+                    return
+                pos = end
+                continue
             self.pending = Pending(alarm, alarm.alarm_index + self.n(FIT_AFTER_S))
-            pos = hi
+            pos = end
 
     def _detect(self, lo: int, hi: int) -> Alarm | None:
         """The earliest alarm of the valve's rules over history rows [lo, hi)."""
@@ -606,33 +645,98 @@ class Channel:
         g_min = min(G.values())
         w = {x: math.exp(-0.5 * (g - g_min)) for x, g in G.items() if math.isfinite(g)}
         total = sum(w.values())
-        fits_here = sorted((f for f in va.candidates if f.cause in w), key=lambda f: G[f.cause])
-        new = fits_here[0]
+        ranked = sorted((f for f in va.candidates if f.cause in w), key=lambda f: G[f.cause])
+        self._reassign(ep, first, ranked, {x: y / total for x, y in w.items()},
+                       tuple(f.cause for f in ranked[1:] if G[f.cause] - g_min < rank_threshold()),
+                       va.delta_std, model, pc0, prob, ctx, a, b, c, hi)
+        return True
+
+    def _reassign(self, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
+                  ambiguous: tuple, std_of, model, pc0, prob, ctx, a: int, b: int, c: int,
+                  hi: int) -> None:
+        """Re-identify open episode ``ep`` as ``ranked[0]``'s cause, sized on history rows
+        [a, b) (``ranked``: the fits there, best first, ``weight`` their posterior
+        weights, ``ambiguous`` the causes within eta_1 of the best, ``std_of`` their
+        1-sigma; each fitted on ``model``, the model without the episode, under command
+        ``pc0``). The model takes it from row ``c``."""
+        new = ranked[0]
         f1 = first[new.cause]
         t = self.hist.a["t"]
         del self.active[ep.cause]
         self.chain.dev[ep.cause] = 0.0
-        ep.cause, ep.confidence = new.cause, w[new.cause] / total
-        ep.ambiguous = tuple(f.cause for f in fits_here[1:]
-                             if G[f.cause] - g_min < rank_threshold())
+        ep.cause, ep.confidence, ep.ambiguous = new.cause, weight[new.cause], ambiguous
         ep.onset_s = ep.sighted_onset_s = f1.onset_s
         ep.ramp_s = f1.ramp_s
         ep.kind = "incipient" if f1.ramp_s > 0 else "abrupt"
-        ep.deviation, ep.std = float(new.delta), va.delta_std(new)
+        ep.deviation, ep.std = float(new.delta), std_of(new)
         # the trend restarts in the new parameter: its size in the first window, then here
         ep.trend = [TrendPoint(ep.trend[0].time_s, f1.estimated_change, f1.change_std),
                     TrendPoint(float(t[c]), ep.deviation, ep.std)]
         ep.candidates = tuple(
-            dataclasses.replace(x, score=w[x.cause] / total, onset_s=first[x.cause].onset_s,
+            dataclasses.replace(x, score=weight[x.cause], onset_s=first[x.cause].onset_s,
                                 ramp_s=first[x.cause].ramp_s)
-            for x in candidates_of(fits_here, self._times(a), va.delta_std))
+            for x in candidates_of(ranked, self._times(a), std_of))
         ep.base = ep.base_std = 0.0
         ep.window = self._episode_window(new, ctx, pc0, prob.x0, a, b, model)
         self.active[ep.cause] = ep
         self.chain.dev[ep.cause] = ep.deviation
         self._decided(a, c)
         self._switch(c, hi)
-        return True
+
+    def _schedule_review(self, ep: OpenEpisode, prob: FitProblem, a: int, c: int) -> None:
+        """Rank a newly opened abrupt episode again (REVIEW_FIRST_S) when its first window,
+        history rows [a, c] judged as ``prob``, left rivals in its set; call after the
+        model's switch."""
+        if ep.kind != "abrupt" or not ep.ambiguous:
+            return
+        g = self.hist.g0
+        self.review = Review(ep, {x.cause: x for x in ep.candidates}, prob, g + a, g + c,
+                             g + c + self.n(REVIEW_FIRST_S), g + c)
+
+    def _review(self, r: int, hi: int) -> None:
+        """Rank the episode under review again on its first window extended to history row
+        ``r`` (inclusive): each of its first window's candidates (other causes' open
+        episodes excepted) fitted at its onset there on the model the first window had,
+        from the same start state, and ranked by the decision rule (its candidate scores
+        and eta_1 set). A cause other than the episode's that now ranks first re-identifies
+        the episode (:meth:`_reassign`); otherwise its set and confidence become the
+        extended window's, and it is ranked again when the extension has doubled
+        (REVIEW_MAX_S), while rivals remain.
+
+        A command move after the first window can tell apart what one step could not: a
+        leak offsets the travel by the same amount at every command, a spring or a pressure
+        drop scales it. Only the ranking is updated; the episode keeps its first size
+        unless it is re-identified (the model the detectors use stays as it is)."""
+        rv, self.review = self.review, None
+        ep = rv.episode
+        h = self.hist
+        a, b = rv.start - h.g0, r + 1
+        causes = {x: f for x, f in rv.first.items()
+                  if f.score > 0.0 and (x == ep.cause or x not in self.active)}
+        if self.active.get(ep.cause) is not ep or a < 0 or len(causes) < 2:
+            return
+        ctx, pc = self._context(a, b)
+        model, pc0 = self._without(ep, pc)
+        p1 = rv.problem
+        prob = FitProblem(model, pc0, ctx, p1.x0, self.noise.phi, self.noise.sigma, 0, b - a,
+                          self.prior, start_of=p1.start_of)
+        t = np.asarray(h.a["t"][a:b])
+        fits = fit_at(prob, {x: (int(np.searchsorted(t, f.onset_s - 0.5 * self.dt)),
+                                 f.ramp_s / self.dt) for x, f in causes.items()},
+                      {x: f.estimated_change for x, f in causes.items()})
+        v = decide(fits, model, b - a - 1, 1.0, self.floor_fraction, self.reference_fraction,
+                   unsampled=self.unsampled)
+        weight = {f.cause: f.score for f in v.candidates}
+        if v.best.cause != ep.cause:
+            self._reassign(ep, rv.first, list(v.candidates), weight, v.ambiguous_with,
+                           v.delta_std, model, pc0, prob, ctx, a, b, r, hi)
+            return
+        ep.confidence, ep.ambiguous = v.confidence, v.ambiguous_with
+        ep.candidates = tuple(dataclasses.replace(x, score=weight.get(x.cause, 0.0))
+                              for x in ep.candidates)
+        span = 2 * (rv.due - rv.end)
+        if ep.ambiguous and span <= self.n(REVIEW_MAX_S):
+            self.review = dataclasses.replace(rv, due=rv.end + span, ranked_to=h.g0 + r)
 
     def _without(self, ep: OpenEpisode, pc: np.ndarray) -> tuple:
         """(valve model, command with its offset [Pa]) of the chain without episode ``ep``'s
@@ -693,7 +797,10 @@ class Channel:
         self._reset_detectors(self.hist.g0 + c + 1)
 
     def _switch(self, c: int, hi: int) -> None:
-        """The valve's model changed: restart its chain at history row c and re-run to hi."""
+        """The valve's model changed: restart its chain at history row c and re-run to hi
+        (an episode waiting to be ranked again is then ranked no more: its window would
+        straddle two models)."""
+        self.review = None
         self.chain.set_model()
         if self.move is not None:
             self.move.valve = self.chain.model
@@ -782,6 +889,9 @@ class Channel:
             self.episodes.append(ep)
             self.active[best.cause] = ep
             self.chain.dev[best.cause] = ep.deviation
+            self._switch(c, hi)
+            self._schedule_review(ep, prob, a, c)
+            return
         self._switch(c, hi)
 
     def _confirm_slow(self, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
