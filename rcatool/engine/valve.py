@@ -700,8 +700,9 @@ class Channel:
         from the same start state, and ranked by the decision rule (its candidate scores
         and eta_1 set). A cause other than the episode's that now ranks first re-identifies
         the episode (:meth:`_reassign`); otherwise its set and confidence become the
-        extended window's, and it is ranked again when the extension has doubled
-        (REVIEW_MAX_S), while rivals remain.
+        extended window's. Only an extension in which the valve's command moved is ranked.
+        Either way it is ranked again when the extension has doubled (REVIEW_MAX_S), while
+        rivals remain.
 
         A command move after the first window can tell apart what one step could not: a
         leak offsets the travel by the same amount at every command, a spring or a pressure
@@ -715,12 +716,26 @@ class Channel:
                   if f.score > 0.0 and (x == ep.cause or x not in self.active)}
         if self.active.get(ep.cause) is not ep or a < 0 or len(causes) < 2:
             return
+        if prob_moved(np.asarray(h.a[self.cmd][rv.end - h.g0:b]), self.nominal):
+            self._rank_extended(rv, causes, a, b, r, hi)
+        # (an extension without a move of the command holds no evidence between the causes
+        # a review separates, model.md sec. 3: refitting it would only re-draw the noise)
+        # the ranking goes on across its own re-identification: every extension is fitted
+        # on the first window's model, whatever the detectors' model since
+        span = 2 * (rv.due - rv.end)
+        if ep.ambiguous and span <= self.n(REVIEW_MAX_S):
+            self.review = dataclasses.replace(rv, due=rv.end + span, ranked_to=h.g0 + r)
+
+    def _rank_extended(self, rv: Review, causes: dict, a: int, b: int, r: int,
+                       hi: int) -> None:
+        """:meth:`_review`'s fits and ranking over history rows [a, b)."""
+        ep = rv.episode
         ctx, pc = self._context(a, b)
         model, pc0 = self._without(ep, pc)
         p1 = rv.problem
         prob = FitProblem(model, pc0, ctx, p1.x0, self.noise.phi, self.noise.sigma, 0, b - a,
                           self.prior, start_of=p1.start_of)
-        t = np.asarray(h.a["t"][a:b])
+        t = np.asarray(self.hist.a["t"][a:b])
         fits = fit_at(prob, {x: (int(np.searchsorted(t, f.onset_s - 0.5 * self.dt)),
                                  f.ramp_s / self.dt) for x, f in causes.items()},
                       {x: f.estimated_change for x, f in causes.items()})
@@ -734,9 +749,6 @@ class Channel:
         ep.confidence, ep.ambiguous = v.confidence, v.ambiguous_with
         ep.candidates = tuple(dataclasses.replace(x, score=weight.get(x.cause, 0.0))
                               for x in ep.candidates)
-        span = 2 * (rv.due - rv.end)
-        if ep.ambiguous and span <= self.n(REVIEW_MAX_S):
-            self.review = dataclasses.replace(rv, due=rv.end + span, ranked_to=h.g0 + r)
 
     def _without(self, ep: OpenEpisode, pc: np.ndarray) -> tuple:
         """(valve model, command with its offset [Pa]) of the chain without episode ``ep``'s
