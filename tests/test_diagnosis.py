@@ -349,3 +349,24 @@ def test_a_move_after_the_first_window_keeps_a_gain_cause_in_its_set(seed):
     assert rc.cause == "pressure_drop" or "pressure_drop" in rc.ambiguous_with, \
         (rc.cause, rc.ambiguous_with)
     assert "pneumatic_leak" not in (rc.cause, *rc.ambiguous_with), (rc.cause, rc.ambiguous_with)
+
+
+def test_an_extension_without_a_move_of_the_command_is_not_ranked(monkeypatch):
+    """Under constant commands the causes a review separates end in the same flow step
+    (model.md sec. 3): the reviews of an ambiguous episode find no move in their
+    extensions and leave its ranking as its first window gave it (a refit would only
+    re-draw the noise: on the scorecard's ``constant`` stratum it flipped two top-1s
+    whose three causes lay within 0.1 in J)."""
+    from rcatool.engine.valve import Channel
+    reviews, ranked = [], []
+    review = Channel._review
+    monkeypatch.setattr(Channel, "_review", lambda self, r, hi: (reviews.append(r),
+                                                                 review(self, r, hi)))
+    monkeypatch.setattr(Channel, "_rank_extended", lambda self, *a: ranked.append(a))
+    plant = default_plant()
+    f = FaultSpec("process", "pneumatic_leak", 104.0, -77e3)
+    log = simulate(Scenario(duration=400.0, noise=0.03, excitation="constant", faults=(f,),
+                            seed=7), plant).log
+    rc = rcatool.diagnose(log, plant, calibrate=False).valve("process").root_cause
+    assert rc.ambiguous_with, (rc.cause, rc.ambiguous_with)
+    assert len(reviews) >= 2 and not ranked, (reviews, ranked)
