@@ -646,6 +646,7 @@ class Channel:
         w = {x: math.exp(-0.5 * (g - g_min)) for x, g in G.items() if math.isfinite(g)}
         total = sum(w.values())
         ranked = sorted((f for f in va.candidates if f.cause in w), key=lambda f: G[f.cause])
+        self._decided(a, c)
         self._reassign(ep, first, ranked, {x: y / total for x, y in w.items()},
                        tuple(f.cause for f in ranked[1:] if G[f.cause] - g_min < rank_threshold()),
                        va.delta_std, model, pc0, prob, ctx, a, b, c, hi)
@@ -658,7 +659,8 @@ class Channel:
         [a, b) (``ranked``: the fits there, best first, ``weight`` their posterior
         weights, ``ambiguous`` the causes within eta_1 of the best, ``std_of`` their
         1-sigma; each fitted on ``model``, the model without the episode, under command
-        ``pc0``). The model takes it from row ``c``."""
+        ``pc0``). The model takes it from row ``c``. What the rows were judged for is the
+        caller's to record: a ranking examines no stretch for a new change."""
         new = ranked[0]
         f1 = first[new.cause]
         t = self.hist.a["t"]
@@ -680,7 +682,6 @@ class Channel:
         ep.window = self._episode_window(new, ctx, pc0, prob.x0, a, b, model)
         self.active[ep.cause] = ep
         self.chain.dev[ep.cause] = ep.deviation
-        self._decided(a, c)
         self._switch(c, hi)
 
     def _schedule_review(self, ep: OpenEpisode, prob: FitProblem, a: int, c: int) -> None:
