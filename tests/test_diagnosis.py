@@ -323,7 +323,8 @@ def test_a_move_after_the_first_window_tells_a_leak_from_the_gain_causes(seed):
     cause). The step scales the travel for a spring or a pressure drop and offsets it by
     the same amount for a leak, so the first window extended over it
     (``Channel._review``) names the leak, sized within 3 sigma of the injected -100 kPa,
-    with a higher confidence than the cut log's."""
+    with a higher confidence than the cut log's (the rivals stay in its set: the first
+    window could not rule them out)."""
     plant, log = _operator_step_log(seed, "pneumatic_leak", -100e3)
     cut = rcatool.diagnose(log[log["time"] < 440.0], plant, calibrate=False).valve("process")
     full = rcatool.diagnose(log, plant, calibrate=False).valve("process")
@@ -341,14 +342,15 @@ def test_a_move_after_the_first_window_tells_a_leak_from_the_gain_causes(seed):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_move_after_the_first_window_keeps_a_gain_cause_in_its_set(seed):
     """The same logs with a pressure-drop fault (-12 kPa): the step scales the travel, as a
-    spring would, so the extended window keeps the truth top-1 or in the set and rules
-    out the leak; the spring may stay (both scale the flow: only its 0.25-s bandwidth
-    change tells them apart, model.md sec. 3)."""
+    spring would, so the extended window keeps the truth top-1 or in the set, and the leak
+    does not lead; the spring may (both scale the flow: only its 0.25-s bandwidth change
+    tells them apart, model.md sec. 3). The causes the first window could not rule out
+    stay in the set (``Channel._rank_extended``)."""
     plant, log = _operator_step_log(seed, "pressure_drop", -12e3)
     rc = rcatool.diagnose(log, plant, calibrate=False).valve("process").root_cause
     assert rc.cause == "pressure_drop" or "pressure_drop" in rc.ambiguous_with, \
         (rc.cause, rc.ambiguous_with)
-    assert "pneumatic_leak" not in (rc.cause, *rc.ambiguous_with), (rc.cause, rc.ambiguous_with)
+    assert rc.cause != "pneumatic_leak", (rc.cause, rc.ambiguous_with)
 
 
 def test_an_extension_without_a_move_of_the_command_is_not_ranked(monkeypatch):

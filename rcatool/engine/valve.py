@@ -113,6 +113,7 @@ class Review:
     episode: OpenEpisode
     first: dict         # cause -> its Candidate in the episode's first window
     problem: FitProblem  # the first window's (its model, start state and start states)
+    first_set: tuple    # the first window's candidate set (its cause and rivals)
     start: int          # global sample where the first window starts
     end: int            # ... and its last one
     due: int            # global sample where the extended window ends
@@ -691,7 +692,8 @@ class Channel:
         if ep.kind != "abrupt" or not ep.ambiguous:
             return
         g = self.hist.g0
-        self.review = Review(ep, {x.cause: x for x in ep.candidates}, prob, g + a, g + c,
+        self.review = Review(ep, {x.cause: x for x in ep.candidates}, prob,
+                             (ep.cause, *ep.ambiguous), g + a, g + c,
                              g + c + self.n(REVIEW_FIRST_S), g + c)
 
     def _review(self, r: int, hi: int) -> None:
@@ -700,8 +702,9 @@ class Channel:
         episodes excepted) fitted at its onset there on the model the first window had,
         from the same start state, and ranked by the decision rule (its candidate scores
         and eta_1 set). A cause other than the episode's that now ranks first re-identifies
-        the episode (:meth:`_reassign`); otherwise its set and confidence become the
-        extended window's. Only an extension in which the valve's command moved is ranked.
+        the episode (:meth:`_reassign`); otherwise its confidence becomes the extended
+        window's. The set keeps the causes the first window could not rule out. Only an
+        extension in which the valve's command moved is ranked.
         Either way it is ranked again when the extension has doubled (REVIEW_MAX_S), while
         rivals remain.
 
@@ -743,11 +746,17 @@ class Channel:
         v = decide(fits, model, b - a - 1, 1.0, self.floor_fraction, self.reference_fraction,
                    unsampled=self.unsampled)
         weight = {f.cause: f.score for f in v.candidates}
+        # a cause the first window could not rule out stays in the set: the extension
+        # tells the causes apart by the moves alone, which a misfit can imitate (an
+        # unmodelled healthy dead band offsets the travel against each move, as a leak
+        # offsets it); it picks the leader
+        ambiguous = tuple(f.cause for f in v.candidates[1:]
+                          if f.cause in v.ambiguous_with or f.cause in rv.first_set)
         if v.best.cause != ep.cause:
-            self._reassign(ep, rv.first, list(v.candidates), weight, v.ambiguous_with,
+            self._reassign(ep, rv.first, list(v.candidates), weight, ambiguous,
                            v.delta_std, model, pc0, prob, ctx, a, b, r, hi)
             return
-        ep.confidence, ep.ambiguous = v.confidence, v.ambiguous_with
+        ep.confidence, ep.ambiguous = v.confidence, ambiguous
         ep.candidates = tuple(dataclasses.replace(x, score=weight.get(x.cause, 0.0))
                               for x in ep.candidates)
 
