@@ -112,7 +112,7 @@ class Review:
 
     episode: OpenEpisode
     first: dict         # cause -> its Candidate in the episode's first window
-    problem: FitProblem  # the first window's (its model, start state and start states)
+    problem: FitProblem  # the first window's: its model, start state and start_of
     first_set: tuple    # the first window's candidate set (its cause and rivals)
     start: int          # global sample where the first window starts
     end: int            # ... and its last one
@@ -704,9 +704,8 @@ class Channel:
         and eta_1 set). A cause other than the episode's that now ranks first re-identifies
         the episode (:meth:`_reassign`); otherwise its confidence becomes the extended
         window's. The set keeps the causes the first window could not rule out. Only an
-        extension in which the valve's command moved is ranked.
-        Either way it is ranked again when the extension has doubled (REVIEW_MAX_S), while
-        rivals remain.
+        extension in which the valve's command moved is ranked. Either way the episode is
+        ranked again when the extension has doubled (REVIEW_MAX_S), while rivals remain.
 
         A command move after the first window can tell apart what one step could not: a
         leak offsets the travel by the same amount at every command, a spring or a pressure
@@ -720,10 +719,10 @@ class Channel:
                   if f.score > 0.0 and (x == ep.cause or x not in self.active)}
         if self.active.get(ep.cause) is not ep or a < 0 or len(causes) < 2:
             return
+        # an extension without a move of the command holds no evidence between the causes
+        # a review separates (model.md sec. 3): refitting it would only re-draw the noise
         if prob_moved(np.asarray(h.a[self.cmd][rv.end - h.g0:b]), self.nominal):
             self._rank_extended(rv, causes, a, b, r, hi)
-        # (an extension without a move of the command holds no evidence between the causes
-        # a review separates, model.md sec. 3: refitting it would only re-draw the noise)
         # the ranking goes on across its own re-identification: every extension is fitted
         # on the first window's model, whatever the detectors' model since
         span = 2 * (rv.due - rv.end)
