@@ -536,3 +536,27 @@ def test_the_healthy_band_inside_a_friction_change_is_the_one_before_its_onset(s
     assert healthy_base(prob, v, _fit("pressure_drop", -0.1 * v.dP, 0.0, onset=900), 1.0) == (0.0, 0.0)
     banded = with_dead_band(v, 1.0, 1.2)
     assert healthy_base(prob.on_model(banded), banded, st, 1.0) == (0.0, 0.0)
+
+
+def test_the_dead_band_prior_is_a_calibrations_band_else_the_data_sheets():
+    """The healthy dead band's prior (``NuisancePrior.dead_band``, ``dead_band_sd``, % of
+    travel), which ``fit_at_healthy_band`` profiles each cause within: a band the
+    calibration fitted is the prior's mean, its 1-sigma at least the model's stated
+    accuracy (0.05 %); a band held at its bound, or no calibration, leaves the mean to the
+    model's own band and the data sheet's 0.5 %."""
+    from rcatool.diagnosis.nuisance import ACCURACY_SD, nuisance_prior
+    from rcatool.model.plant import DATASHEET_SD
+    plant = default_plant()
+    rows = [{"name": "dead_band_process", "nominal": 0.0, "value": 0.548, "std": 0.181,
+             "status": "fitted"},
+            {"name": "dead_band_utility", "nominal": 0.0, "value": 0.3, "std": 0.01,
+             "status": "conditional"}]
+    p = nuisance_prior(plant, 0, False, rows, "test")
+    u = nuisance_prior(plant, 1, False, rows, "test")
+    assert (p.dead_band, p.dead_band_sd) == (0.548, 0.181)
+    assert (u.dead_band, u.dead_band_sd) == (0.3, ACCURACY_SD["dead_band"])
+    held = [{"name": "dead_band_process", "nominal": 0.0, "value": 0.0, "std": 0.0,
+             "status": "held"}]
+    for q in (nuisance_prior(plant, 0, False, held, "test"),
+              nuisance_prior(plant, 0, False, None, "data sheet")):
+        assert (q.dead_band, q.dead_band_sd) == (None, DATASHEET_SD["dead_band"])

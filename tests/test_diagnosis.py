@@ -353,6 +353,52 @@ def test_a_move_after_the_first_window_keeps_a_gain_cause_in_its_set(seed):
     assert rc.cause != "pneumatic_leak", (rc.cause, rc.ambiguous_with)
 
 
+@pytest.mark.parametrize("seed", [0, pytest.param(2, marks=pytest.mark.slow),
+                                  pytest.param(6, marks=pytest.mark.slow)])
+def test_the_extended_ranking_takes_a_healthy_band_the_plant_file_does_not_know(
+        seed, monkeypatch):
+    """The operator-step leak of -100 kPa on a process valve with a healthy 0.8 % dead band
+    (Fs / Fc 1.2) that the plant file does not declare. Fitted on the file's frictionless
+    valve, every cause carries the band's misfit, and a spring or a pressure drop, which
+    scale the travel as a band's stop-short does after the step, beat the leak by 80 or
+    more in J (the leak was named a spring on seeds 0 and 2). Each cause maximised over
+    the healthy band too, within the data sheet's prior (``decision.fit_at_healthy_band``),
+    the leak is within eta_1 of the best in every ranking of its episode, and no cause's
+    J is above its fit on the file's valve plus the prior's penalty there (that valve is
+    among those tried)."""
+    import dataclasses
+    import rcatool.engine.valve as valve_module
+    from rcatool.diagnosis.decision import rank_threshold
+    from rcatool.diagnosis.fits import fit_at
+    from rcatool.model.friction import with_dead_band
+    seen = []
+    profiled = valve_module.fit_at_healthy_band
+
+    def spy(prob, model, changes, starts=None):
+        fits = profiled(prob, model, changes, starts)
+        seen.append((fits, fit_at(prob, changes, starts)))
+        return fits
+
+    monkeypatch.setattr(valve_module, "fit_at_healthy_band", spy)
+    plant = default_plant()
+    true = dataclasses.replace(plant, valves=tuple(
+        with_dead_band(v, 0.8, 1.2) if v.name == "process" else v for v in plant.valves))
+    pc = plant.valve("process").pc_nominal
+    sc = Scenario(duration=600.0, noise=0.03, seed=seed, controller="pi",
+                  operator_steps=((450.0, pc * 1.08),),
+                  faults=(FaultSpec("process", "pneumatic_leak", 300.0, -100e3),))
+    rc = rcatool.diagnose(simulate(sc, true).log, plant, calibrate=False).valve(
+        "process").root_cause
+    assert rc.cause == "pneumatic_leak" or "pneumatic_leak" in rc.ambiguous_with, \
+        (rc.cause, rc.ambiguous_with)
+    for fits, plain in seen:
+        J = {f.cause: f.J for f in fits.candidates}
+        kappa = max(1.0, min(J.values()) / fits.n)
+        assert (J["pneumatic_leak"] - min(J.values())) / kappa < rank_threshold(), J
+        assert all(J[f.cause] <= f.J + 1e-9 for f in plain.candidates), (J, plain.candidates)
+    assert seen, "no ranking of the episode on an extended window"
+
+
 def test_an_extension_without_a_move_of_the_command_is_not_ranked(monkeypatch):
     """Under constant commands the causes a review separates end in the same flow step
     (model.md sec. 3): the reviews of an ambiguous episode find no move in their

@@ -44,20 +44,21 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from rcatool.diagnosis.detection import CONFIRM_ALPHA, POWER, chi2_ppf, norm_isf
-from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits, best_abrupt
+from rcatool.diagnosis.fits import CandidateFit, FitProblem, WindowFits, best_abrupt, fit_at
 from rcatool.diagnosis.nuisance import NUISANCE_TITLES
 from rcatool.model.actuator import valve_flow, valve_travel
 from rcatool.model.faults import CAUSE_IDS, CAUSES, change_bounds, steady_flow_fraction
 from rcatool.model.friction import (DEAD_BAND_HEALTHY_PERCENT, coulomb_from_dead_band,
                                     dead_band_percent, friction_ratio, has_dry_friction,
                                     with_dead_band)
-from rcatool.model.plant import ValveParams
+from rcatool.model.plant import DATASHEET_SD, ValveParams
 
 __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material_change",
            "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
            "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach",
-           "best_healthy_band", "healthy_base", "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID",
+           "best_healthy_band", "fit_at_healthy_band", "BAND_PRIOR_REACH_SD", "healthy_base",
+           "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID",
            "evidence_against_reidentified"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
@@ -337,6 +338,71 @@ def best_healthy_band(prob: FitProblem, valve: ValveParams,
     return _best_band(prob, valve, healthy_band_reach(valve) if reach is None else reach)[:3]
 
 
+def _band_grid(valve: ValveParams, reach: float) -> tuple[list[tuple[float, float]], float]:
+    """The healthy frictions the hypotheses are replayed with (HEALTHY_BAND_STEP_PERCENT):
+    ``[(dead band [% of travel], Fs / Fc)]`` from beyond the model's band to ``reach``, at
+    the model's ratio and HEALTHY_RATIO_GRID's, and the grid's step [% of travel]."""
+    d_m = dead_band_percent(valve)
+    n = max(2, int(math.ceil(abs(reach - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
+    bands = np.linspace(d_m, reach, n)[1:]
+    ratios = sorted({friction_ratio(valve), *HEALTHY_RATIO_GRID})
+    return [(float(b), r) for r in ratios for b in bands], abs(reach - d_m) / (n - 1)
+
+
+#: The healthy bands a ranking profiles each hypothesis over reach this many of the prior's
+#: 1-sigma from its mean (beyond it the prior's penalty, 9 chi-square units, outweighs
+#: what a band could gain against the causes' differences).
+BAND_PRIOR_REACH_SD = 3.0
+
+
+def fit_at_healthy_band(prob: FitProblem, valve: ValveParams, changes,
+                        starts=None) -> WindowFits:
+    """:func:`rcatool.diagnosis.fits.fit_at` with the valve's healthy dry friction as a
+    nuisance of every hypothesis, not of no change alone: each cause's fit (and no
+    change) maximised over the dead band within its prior (``prob.prior``: a
+    calibration's band and 1-sigma, else the data sheet's about the model's own band),
+    with the prior's penalty ``((D - D_0) / sd_D)^2`` added to ``J`` as the linear
+    nuisances' is; Fs / Fc from HEALTHY_RATIO_GRID with the data sheet's penalty about the
+    model's ratio. Each band is replayed present all along (from the start state it leaves
+    at the window start, ``FitProblem.on_model``), on a grid of HEALTHY_BAND_STEP_PERCENT
+    up to BAND_PRIOR_REACH_SD from the prior's mean, below :func:`healthy_band_reach`.
+
+    A ranking by fits on the model's band alone ranks the band's misfit too: a band the
+    model does not know stops the stem short of each command move, which a change that
+    scales the travel (a spring, a pressure drop) imitates better than the offset of a
+    leak, or the reverse (model.md sec. 7). The candidates carry their own band's fit
+    (changes relative to the valve with that band); the result's ``problem`` is the best
+    candidate's window."""
+    d_m, r_m = dead_band_percent(valve), friction_ratio(valve)
+    prior = prob.prior
+    mean = d_m if prior is None or prior.dead_band is None else prior.dead_band
+    sd = DATASHEET_SD["dead_band"] if prior is None else prior.dead_band_sd
+    lo = max(0.0, mean - BAND_PRIOR_REACH_SD * sd)
+    hi = min(healthy_band_reach(valve), mean + BAND_PRIOR_REACH_SD * sd)
+    n = max(2, int(math.ceil((hi - lo) / HEALTHY_BAND_STEP_PERCENT)) + 1) if hi > lo else 0
+    points = [(float(b), r) for r in sorted({r_m, *HEALTHY_RATIO_GRID})
+              for b in np.linspace(lo, hi, n) if abs(b - d_m) > 1e-9]
+
+    def penalty(band: float, ratio: float) -> float:
+        return (((band - mean) / sd) ** 2
+                + ((ratio - r_m) / DATASHEET_SD["friction_ratio"]) ** 2)
+
+    best: dict[str, tuple[CandidateFit, FitProblem]] = {}
+    J0, base = math.inf, None
+    for band, ratio in [(d_m, r_m), *points]:
+        p = prob if band == d_m else prob.on_model(with_dead_band(valve, band, ratio))
+        fits = fit_at(p, changes, starts)
+        pen = penalty(band, ratio)
+        base = base or fits
+        J0 = min(J0, fits.J0 + pen)
+        for f in fits.candidates:
+            if f.cause not in best or f.J + pen < best[f.cause][0].J:
+                best[f.cause] = (replace(f, J=f.J + pen), p)
+    cands = tuple(best[f.cause][0] for f in base.candidates)
+    top = min(cands, key=lambda f: f.J)
+    return replace(base, candidates=cands, J0=J0, problem=best[top.cause][1])
+
+
 def _best_band(prob: FitProblem, valve: ValveParams, reach: float):
     """:func:`best_healthy_band`'s (J, band, ratio), with the grid's objectives
     ``{(band, ratio): J}`` and its step [% of travel]."""
@@ -345,12 +411,9 @@ def _best_band(prob: FitProblem, valve: ValveParams, reach: float):
     def objective(band: float, ratio: float) -> float:
         return prob.objective_all_along(with_dead_band(valve, band, ratio))
 
-    n = max(2, int(math.ceil(abs(reach - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
-    bands = np.linspace(d_m, reach, n)[1:]
-    ratios = sorted({friction_ratio(valve), *HEALTHY_RATIO_GRID})
-    grid = {(float(b), r): objective(float(b), r) for r in ratios for b in bands}
+    points, step = _band_grid(valve, reach)
+    grid = {(b, r): objective(b, r) for b, r in points}
     J, band, ratio = min((Jb, b, r) for (b, r), Jb in grid.items())
-    step = abs(reach - d_m) / (n - 1)
     lo, hi = max(min(d_m, reach), band - step), min(max(d_m, reach), band + step)
     if hi - lo > HEALTHY_BAND_XTOL_PERCENT:
         res = minimize_scalar(lambda b: objective(b, ratio), bounds=(lo, hi), method="bounded",

@@ -49,7 +49,8 @@ __all__ = ["NuisancePrior", "NuisanceTransform", "NuisanceBasis", "sensitivities
 
 #: The least uncertainty a calibrated constant keeps (the model's stated accuracy,
 #: and what a plant drifts by between calibrations): same units.
-ACCURACY_SD = {"hA": 0.01, "Cv": 0.01, "inlet": 0.1, "sensor_tau": 0.05, "pc_offset": 0.001}
+ACCURACY_SD = {"hA": 0.01, "Cv": 0.01, "inlet": 0.1, "sensor_tau": 0.05, "pc_offset": 0.001,
+               "dead_band": 0.05}
 #: Knot spacing of the inlet-offset nuisance [s]: an unlogged inlet wanders over
 #: minutes; a valve fault changes within seconds.
 INLET_KNOT_S = 60.0
@@ -79,7 +80,10 @@ class NuisancePrior:
     the inlet is logged: no inlet nuisance), ``wander`` [K] (the wander's std,
     correlation time INLET_WANDER_S), ``sensor_tau`` [s], ``pc_offset`` the command
     offset as a fraction of the valve's nominal command [-]. ``source`` says where
-    they came from.
+    they came from. The valve's healthy dry-friction dead band [% of travel], the one
+    nuisance not linear in the data (replayed, not linearised:
+    :func:`rcatool.diagnosis.decision.fit_at_healthy_band`): its prior mean
+    ``dead_band`` (None: the model's own band) and 1-sigma ``dead_band_sd``.
     """
 
     hA: float
@@ -90,6 +94,8 @@ class NuisancePrior:
     source: str
     pc_offset: float = 0.0
     inlet_tag: str = ""     # the log column of this fluid's inlet temperature (Tpi or Tui)
+    dead_band: float | None = None
+    dead_band_sd: float = DATASHEET_SD["dead_band"]
 
 
 def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
@@ -120,9 +126,17 @@ def nuisance_prior(plant: Plant, valve_index: int, inlet_logged: bool,
             sd[key] = max(v, ACCURACY_SD[key])
         else:
             sd[key] = DATASHEET_SD[key]
+    # the dead band a calibration fitted (a self-calibration's is fitted, not applied:
+    # its value is the prior's mean, the model keeps the plant file's band)
+    band = rows.get(f"dead_band_{vname}")
+    band_fitted = band is not None and band.get("std") and band.get("status") in (
+        "fitted", "conditional")
     return NuisancePrior(hA=sd["hA"], Cv=sd["Cv"], inlet=None if inlet_logged else sd["inlet"],
                          wander=INLET_WANDER_K, sensor_tau=sd["sensor_tau"], source=source,
-                         pc_offset=sd["pc_offset"], inlet_tag=inlet_name)
+                         pc_offset=sd["pc_offset"], inlet_tag=inlet_name,
+                         dead_band=float(band["value"]) if band_fitted else None,
+                         dead_band_sd=max(float(band["std"]), ACCURACY_SD["dead_band"])
+                         if band_fitted else DATASHEET_SD["dead_band"])
 
 
 def inlet_hats(n: int, dt: float) -> list[np.ndarray]:

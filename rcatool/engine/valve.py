@@ -30,12 +30,13 @@ import numpy as np
 
 from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
 from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
-                                        decide, evidence_against_reidentified, healthy_base,
-                                        isolation_index, rank_threshold, reference_change)
+                                        decide, evidence_against_reidentified,
+                                        fit_at_healthy_band, healthy_base, isolation_index,
+                                        rank_threshold, reference_change)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          compression_floor, covering_threshold, cusum_chunk,
                                          fit_cusum, fit_flow_thresholds, median_chunk)
-from rcatool.diagnosis.fits import (ONSET_SEARCH_S, PREROLL_MAX_S, FitProblem, fit_at,
+from rcatool.diagnosis.fits import (ONSET_SEARCH_S, PREROLL_MAX_S, FitProblem,
                                     fit_quasi_static, fit_window, window_start_state)
 from rcatool.diagnosis.movetest import MoveArrays, MoveTest
 from rcatool.diagnosis.nuisance import NuisancePrior
@@ -47,7 +48,7 @@ from rcatool.engine.coverage import Coverage
 from rcatool.engine.episodes import (REPAIR_FRACTION, OpenEpisode, candidates_of, grow,
                                      refine_onset)
 from rcatool.model.check import lost_to_sampling
-from rcatool.model.faults import CAUSE_IDS
+from rcatool.model.faults import CAUSE_IDS, CAUSES
 from rcatool.model.plant import Plant
 from rcatool.model.process import flow_sensitivity
 from rcatool.signal.noise import MIN_NOISE_SAMPLES, fit_ar, robust_spread, whitened
@@ -655,12 +656,14 @@ class Channel:
 
     def _reassign(self, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
                   ambiguous: tuple, std_of, model, pc0, prob, ctx, a: int, b: int, c: int,
-                  hi: int) -> None:
+                  hi: int, base: float = 0.0) -> None:
         """Re-identify open episode ``ep`` as ``ranked[0]``'s cause, sized on history rows
         [a, b) (``ranked``: the fits there, best first, ``weight`` their posterior
         weights, ``ambiguous`` the causes within eta_1 of the best, ``std_of`` their
         1-sigma; each fitted on ``model``, the model without the episode, under command
-        ``pc0``). The model takes it from row ``c``. What the rows were judged for is the
+        ``pc0``; ``base`` [N]: for a stiction change fitted on top of a healthy band the
+        model does not know, that band's Coulomb friction, OpenEpisode.base). The model
+        takes it from row ``c``. What the rows were judged for is the
         caller's to record: a ranking examines no stretch for a new change."""
         new = ranked[0]
         f1 = first[new.cause]
@@ -671,7 +674,7 @@ class Channel:
         ep.onset_s = ep.sighted_onset_s = f1.onset_s
         ep.ramp_s = f1.ramp_s
         ep.kind = "incipient" if f1.ramp_s > 0 else "abrupt"
-        ep.deviation, ep.std = float(new.delta), std_of(new)
+        ep.deviation, ep.std = float(new.delta) + base, std_of(new)
         # the trend restarts in the new parameter: its size in the first window, then here
         ep.trend = [TrendPoint(ep.trend[0].time_s, f1.estimated_change, f1.change_std),
                     TrendPoint(float(t[c]), ep.deviation, ep.std)]
@@ -679,7 +682,7 @@ class Channel:
             dataclasses.replace(x, score=weight[x.cause], onset_s=first[x.cause].onset_s,
                                 ramp_s=first[x.cause].ramp_s)
             for x in candidates_of(ranked, self._times(a), std_of))
-        ep.base = ep.base_std = 0.0
+        ep.base, ep.base_std = float(base), 0.0
         ep.window = self._episode_window(new, ctx, pc0, prob.x0, a, b, model)
         self.active[ep.cause] = ep
         self.chain.dev[ep.cause] = ep.deviation
@@ -700,10 +703,12 @@ class Channel:
         """Rank the episode under review again on its first window extended to history row
         ``r`` (inclusive): each of its first window's candidates (other causes' open
         episodes excepted) fitted at its onset there on the model the first window had,
-        from the same start state, and ranked by the decision rule (its candidate scores
-        and eta_1 set). A cause other than the episode's that now ranks first re-identifies
-        the episode (:meth:`_reassign`); otherwise its confidence becomes the extended
-        window's. The set keeps the causes the first window could not rule out. Only an
+        from the same start state, with the valve's healthy dead band as its nuisance
+        (:func:`rcatool.diagnosis.decision.fit_at_healthy_band`: a band the model does not
+        know offsets the travel at each move, which the causes imitate unequally), and
+        ranked by the decision rule (its candidate scores and eta_1 set). A cause other
+        than the episode's that now ranks first re-identifies the episode
+        (:meth:`_reassign`); otherwise its confidence becomes the extended window's. The set keeps the causes the first window could not rule out. Only an
         extension in which the valve's command moved is ranked. Either way the episode is
         ranked again when the extension has doubled (REVIEW_MAX_S), while rivals remain.
 
@@ -739,9 +744,10 @@ class Channel:
         prob = FitProblem(model, pc0, ctx, p1.x0, self.noise.phi, self.noise.sigma, 0, b - a,
                           self.prior, start_of=p1.start_of)
         t = np.asarray(self.hist.a["t"][a:b])
-        fits = fit_at(prob, {x: (int(np.searchsorted(t, f.onset_s - 0.5 * self.dt)),
-                                 f.ramp_s / self.dt) for x, f in causes.items()},
-                      {x: f.estimated_change for x, f in causes.items()})
+        fits = fit_at_healthy_band(
+            prob, model, {x: (int(np.searchsorted(t, f.onset_s - 0.5 * self.dt)),
+                              f.ramp_s / self.dt) for x, f in causes.items()},
+            {x: f.estimated_change for x, f in causes.items()})
         v = decide(fits, model, b - a - 1, 1.0, self.floor_fraction, self.reference_fraction,
                    unsampled=self.unsampled)
         weight = {f.cause: f.score for f in v.candidates}
@@ -752,8 +758,11 @@ class Channel:
         ambiguous = tuple(f.cause for f in v.candidates[1:]
                           if f.cause in v.ambiguous_with or f.cause in rv.first_set)
         if v.best.cause != ep.cause:
+            # a stiction change fitted on top of the profiled band: the band is its base
+            base = (fits.problem.valve.coulomb_friction - model.coulomb_friction
+                    if CAUSES[v.best.cause].parameter == "Fc" else 0.0)
             self._reassign(ep, rv.first, list(v.candidates), weight, ambiguous,
-                           v.delta_std, model, pc0, prob, ctx, a, b, r, hi)
+                           v.delta_std, model, pc0, prob, ctx, a, b, r, hi, base=base)
             return
         ep.confidence, ep.ambiguous = v.confidence, ambiguous
         ep.candidates = tuple(dataclasses.replace(x, score=weight.get(x.cause, 0.0))
