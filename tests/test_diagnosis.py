@@ -304,12 +304,15 @@ def test_healthy_needs_detectors_finer_than_the_smallest_promised_fault(seed, mo
 
 def _operator_step_log(seed: int, cause: str, change: float):
     """A closed-loop log of the nominal plant (PI on Tp via the utility valve): a process
-    valve fault at 300 s under a constant process command, the operator's first step of
-    it (+8 %) at 450 s, after the fault's first window (to about 422 s)."""
+    valve fault at 300 s under a constant process command, the operator's two steps of it
+    (+8 % at 450 s, a further +8 % at 500 s), after the fault's first window (to about
+    422 s). Two steps in one direction: a single step's travel a healthy dead band within
+    the data sheet's prior also shortens (a 0.35 % band brought the three causes within
+    1.4 in J on seed 1); the second step, with no reversal before it, has no band in it."""
     plant = default_plant()
     pc = plant.valve("process").pc_nominal
     sc = Scenario(duration=600.0, noise=0.03, seed=seed, controller="pi",
-                  operator_steps=((450.0, pc * 1.08),),
+                  operator_steps=((450.0, pc * 1.08), (500.0, pc * 1.16)),
                   faults=(FaultSpec("process", cause, 300.0, change),))
     return plant, simulate(sc, plant).log
 
@@ -319,9 +322,9 @@ def _operator_step_log(seed: int, cause: str, change: float):
 def test_a_move_after_the_first_window_tells_a_leak_from_the_gain_causes(seed):
     """Under a constant command a leak, a pressure drop and a spring end in the same flow
     step (model.md sec. 3): the fault's first window cannot rank them, and on the log cut
-    before the operator's step every one stays in the set (seeds 1 and 2 named another
-    cause). The step scales the travel for a spring or a pressure drop and offsets it by
-    the same amount for a leak, so the first window extended over it
+    before the operator's steps every one stays in the set (seeds 1 and 2 named another
+    cause). A step scales the travel for a spring or a pressure drop and offsets it by
+    the same amount for a leak, so the first window extended over the steps
     (``Channel._review``) names the leak, sized within 3 sigma of the injected -100 kPa,
     with a higher confidence than the cut log's (the rivals stay in its set: the first
     window could not rule them out)."""
@@ -341,7 +344,7 @@ def test_a_move_after_the_first_window_tells_a_leak_from_the_gain_causes(seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_move_after_the_first_window_keeps_a_gain_cause_in_its_set(seed):
-    """The same logs with a pressure-drop fault (-12 kPa): the step scales the travel, as a
+    """The same logs with a pressure-drop fault (-12 kPa): the steps scale the travel, as a
     spring would, so the extended window keeps the truth top-1 or in the set, and the leak
     does not lead; the spring may (both scale the flow: only its 0.25-s bandwidth change
     tells them apart, model.md sec. 3). The causes the first window could not rule out
