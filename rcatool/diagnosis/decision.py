@@ -362,10 +362,11 @@ def fit_at_healthy_band(prob: FitProblem, valve: ValveParams, changes,
     change) maximised over the dead band within its prior (``prob.prior``: a
     calibration's band and 1-sigma, else the data sheet's about the model's own band),
     with the prior's penalty ``((D - D_0) / sd_D)^2`` added to ``J`` as the linear
-    nuisances' is; Fs / Fc from HEALTHY_RATIO_GRID with the data sheet's penalty about the
-    model's ratio. Each band is replayed present all along (from the start state it leaves
+    nuisances' is. Each band is replayed present all along (from the start state it leaves
     at the window start, ``FitProblem.on_model``), on a grid of HEALTHY_BAND_STEP_PERCENT
-    up to BAND_PRIOR_REACH_SD from the prior's mean, below :func:`healthy_band_reach`.
+    up to BAND_PRIOR_REACH_SD from the prior's mean, below :func:`healthy_band_reach`, at
+    the model's Fs / Fc; then at each hypothesis's best band, Fs / Fc from
+    HEALTHY_RATIO_GRID, with the data sheet's penalty about the model's ratio.
 
     A ranking by fits on the model's band alone ranks the band's misfit too: a band the
     model does not know stops the stem short of each command move, which a change that
@@ -380,27 +381,39 @@ def fit_at_healthy_band(prob: FitProblem, valve: ValveParams, changes,
     lo = max(0.0, mean - BAND_PRIOR_REACH_SD * sd)
     hi = min(healthy_band_reach(valve), mean + BAND_PRIOR_REACH_SD * sd)
     n = max(2, int(math.ceil((hi - lo) / HEALTHY_BAND_STEP_PERCENT)) + 1) if hi > lo else 0
-    points = [(float(b), r) for r in sorted({r_m, *HEALTHY_RATIO_GRID})
-              for b in np.linspace(lo, hi, n) if abs(b - d_m) > 1e-9]
+    tried: set[tuple[float, float]] = set()
+    # per hypothesis (a cause, or None: no change): (J with the penalty, band, its problem,
+    # the fit)
+    best: dict = {}
 
-    def penalty(band: float, ratio: float) -> float:
-        return (((band - mean) / sd) ** 2
-                + ((ratio - r_m) / DATASHEET_SD["friction_ratio"]) ** 2)
-
-    best: dict[str, tuple[CandidateFit, FitProblem]] = {}
-    J0, base = math.inf, None
-    for band, ratio in [(d_m, r_m), *points]:
-        p = prob if band == d_m else prob.on_model(with_dead_band(valve, band, ratio))
+    def at(band: float, ratio: float) -> WindowFits | None:
+        if (band, ratio) in tried:
+            return None
+        tried.add((band, ratio))
+        p = prob if (band, ratio) == (d_m, r_m) else \
+            prob.on_model(with_dead_band(valve, band, ratio))
         fits = fit_at(p, changes, starts)
-        pen = penalty(band, ratio)
-        base = base or fits
-        J0 = min(J0, fits.J0 + pen)
-        for f in fits.candidates:
-            if f.cause not in best or f.J + pen < best[f.cause][0].J:
-                best[f.cause] = (replace(f, J=f.J + pen), p)
-    cands = tuple(best[f.cause][0] for f in base.candidates)
+        pen = (((band - mean) / sd) ** 2
+               + ((ratio - r_m) / DATASHEET_SD["friction_ratio"]) ** 2)
+        for key, J, f in [(None, fits.J0, None), *((f.cause, f.J, f) for f in fits.candidates)]:
+            if key not in best or J + pen < best[key][0]:
+                best[key] = (J + pen, band, p, f)
+        return fits
+
+    base = at(d_m, r_m)
+    for b in np.linspace(lo, hi, n):
+        if abs(b - d_m) > 1e-9:
+            at(float(b), r_m)
+    # Fs / Fc at each hypothesis's best band, the band's own grid held at the model's ratio:
+    # the ratio shapes the breakaway at a reversal, a change of the stop-short the band
+    # makes, so the two are profiled one after the other (a third of the replays)
+    for band in sorted({v[1] for v in best.values()}):
+        if band > 0.0:
+            for r in HEALTHY_RATIO_GRID:
+                at(band, r)
+    cands = tuple(replace(best[f.cause][3], J=best[f.cause][0]) for f in base.candidates)
     top = min(cands, key=lambda f: f.J)
-    return replace(base, candidates=cands, J0=J0, problem=best[top.cause][1])
+    return replace(base, candidates=cands, J0=best[None][0], problem=best[top.cause][2])
 
 
 def _best_band(prob: FitProblem, valve: ValveParams, reach: float):
