@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcatool.diagnosis.nuisance import NuisancePrior, NuisanceTransform, sensitivities
-from rcatool.model.actuator import characteristic_args, flow_gain
+from rcatool.model.actuator import characteristic_args, command_moved, flow_gain
 from rcatool.model.friction import (friction_args, friction_travel, has_dry_friction,
                                     initially_stuck)
 from rcatool.model.faults import CAUSE_IDS, change_bounds, sensitivity_step
@@ -925,10 +925,6 @@ def _search_cause(prob: FitProblem, ci: int, lo: int, hi: int, ramp_end: int, dt
                                 max_ramp_s)
 
 
-def _moved(pc: np.ndarray, valve: ValveParams) -> bool:
-    return bool(np.nanmax(pc) - np.nanmin(pc) > 1e-3 * abs(valve.pc_nominal))
-
-
 def _candidate(prob: FitProblem, ci: int, fit, dt: float) -> CandidateFit:
     d, k, rn, s, cnt, jj = fit
     F, _, Tm = prob.ctx.replay(prob.valve, prob.pc, prob.x0, prob.a, prob.b, ci, d, k, rn)
@@ -971,7 +967,8 @@ def fit_window(prob: FitProblem, onsets: tuple[int, int], ramp_end: int, *,
     fits = _per_cause(search)
     return WindowFits(candidates=tuple(f[0] for f in fits), ramps=tuple(f[1] for f in fits),
                       J0=J0, n=n, window=(prob.a, prob.b),
-                      commands_moved=_moved(prob.pc[prob.a:prob.b], prob.valve), problem=prob)
+                      commands_moved=command_moved(prob.pc[prob.a:prob.b], prob.valve),
+                      problem=prob)
 
 
 def fit_quasi_static(prob: FitProblem, starts=None, causes=None) -> WindowFits:
@@ -1004,4 +1001,5 @@ def fit_at(prob: FitProblem, changes, starts=None) -> WindowFits:
     J0, n = _no_change(prob)
     return WindowFits(candidates=tuple(fits), ramps=(None,) * len(fits), J0=J0,
                       n=n, window=(prob.a, prob.b),
-                      commands_moved=_moved(prob.pc[prob.a:prob.b], prob.valve), problem=prob)
+                      commands_moved=command_moved(prob.pc[prob.a:prob.b], prob.valve),
+                      problem=prob)

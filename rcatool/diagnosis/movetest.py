@@ -38,14 +38,14 @@ import numpy as np
 from rcatool.diagnosis.detection import (CUSUM_CLIP, CUSUM_KAPPA, POWER, Alarm, norm_isf,
                                          siegmund_h)
 from rcatool.jit import njit
-from rcatool.model.actuator import characteristic_args, flow_gain
+from rcatool.model.actuator import MOVE_FRACTION, characteristic_args, flow_gain
 from rcatool.model.friction import friction_args
 from rcatool.model.plant import ValveParams
 from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import robust_spread, whitened
 
 __all__ = ["MoveTest", "MoveArrays", "move_scores", "command_moves", "beyond_model_accuracy",
-           "WINDOW_S", "MOVE_FRACTION"]
+           "WINDOW_S"]
 
 #: Length of the response window after each move [s] (the valve settles in ~1 s,
 #: the process follows within ~1-2 s).
@@ -60,8 +60,6 @@ PRE_MIN_N = 10
 MIN_WINDOW_N = 2
 #: Baseline moves needed to calibrate the per-move scores.
 MIN_BASELINE_MOVES = 5
-#: A command change larger than this fraction of the nominal command is a move.
-MOVE_FRACTION = 1e-3
 #: Per-move friction estimates within this fraction of the nominal friction are
 #: model accuracy, not evidence (half the smallest friction change the decision
 #: rule calls material).

@@ -47,13 +47,14 @@ from rcatool.diagnosis.window import smoothed_other_input, stretch_context
 from rcatool.engine.coverage import Coverage
 from rcatool.engine.episodes import (REPAIR_FRACTION, OpenEpisode, candidates_of, grow,
                                      refine_onset)
+from rcatool.model.actuator import command_moved
 from rcatool.model.check import lost_to_sampling
 from rcatool.model.faults import CAUSE_IDS, CAUSES
 from rcatool.model.plant import Plant
 from rcatool.model.process import flow_sensitivity
 from rcatool.signal.noise import MIN_NOISE_SAMPLES, fit_ar, robust_spread, whitened
 
-__all__ = ["Channel", "NoiseModel", "prob_moved", "FIT_BEFORE_S", "FIT_AFTER_S",
+__all__ = ["Channel", "NoiseModel", "FIT_BEFORE_S", "FIT_AFTER_S",
            "FIT_MAX_BEFORE_S", "SLOW_WINDOW_S", "HISTORY_S"]
 
 #: A fit window reaches this long before the alarm [s] ...
@@ -708,8 +709,9 @@ class Channel:
         know offsets the travel at each move, which the causes imitate unequally), and
         ranked by the decision rule (its candidate scores and eta_1 set). A cause other
         than the episode's that now ranks first re-identifies the episode
-        (:meth:`_reassign`); otherwise its confidence becomes the extended window's. The set keeps the causes the first window could not rule out. Only an
-        extension in which the valve's command moved is ranked. Either way the episode is
+        (:meth:`_reassign`); otherwise its confidence becomes the extended window's. The
+        set keeps the causes the first window could not rule out. Only an extension in
+        which the valve's command moved is ranked. Either way the episode is
         ranked again when the extension has doubled (REVIEW_MAX_S), while rivals remain.
 
         A command move after the first window can tell apart what one step could not: a
@@ -726,7 +728,7 @@ class Channel:
             return
         # an extension without a move of the command holds no evidence between the causes
         # a review separates (model.md sec. 3): refitting it would only re-draw the noise
-        if prob_moved(np.asarray(h.a[self.cmd][rv.end - h.g0:b]), self.nominal):
+        if command_moved(np.asarray(h.a[self.cmd][rv.end - h.g0:b]), self.nominal):
             self._rank_extended(rv, causes, a, b, r, hi)
         # the ranking goes on across its own re-identification: every extension is fitted
         # on the first window's model, whatever the detectors' model since
@@ -911,7 +913,8 @@ class Channel:
                 ramp_s=float(best.ramp_s), deviation=float(best.delta), std=std_of(best),
                 confidence=v.confidence, ambiguous=v.ambiguous_with,
                 candidates=candidates_of(v.candidates, times, std_of),
-                isolation_s=None if iso is None else times(iso), moved=prob_moved(pc, self.nominal),
+                isolation_s=None if iso is None else times(iso),
+                moved=command_moved(pc, self.nominal),
                 threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
                 scale_s=al.scale_s, window=self._episode_window(best, ctx, pc, x0, a, b),
                 earliest_s=self.baseline_end_s, base=base, base_std=base_std)
@@ -1005,7 +1008,7 @@ class Channel:
                 kind="incipient", ramp_s=0.0, deviation=float(best.delta),
                 std=v.delta_std(best), confidence=v.confidence, ambiguous=v.ambiguous_with,
                 candidates=candidates_of(v.candidates, times, v.delta_std),
-                isolation_s=None, moved=prob_moved(pc, self.nominal),
+                isolation_s=None, moved=command_moved(pc, self.nominal),
                 threshold=float(al.threshold), unit=al.unit, peak=self._peak(al, b),
                 window=self._episode_window(best, ctx, pc, x0, a, b), earliest_s=self.baseline_end_s)
             ep.trend.append(TrendPoint(mid_s, ep.deviation, ep.std))
@@ -1019,10 +1022,3 @@ class Channel:
     def ill_fraction(self) -> float:
         """Fraction of the examined samples with an ill-conditioned reconstruction [-]."""
         return self.ill / self.examined if self.examined else 0.0
-
-
-def prob_moved(pc: np.ndarray, valve) -> bool:
-    """Whether the command moved over a window (by more than 0.1 % of nominal)."""
-    pc = pc[np.isfinite(pc)]
-    return bool(pc.size and np.ptp(pc) > 1e-3 * abs(valve.pc_nominal))
-

@@ -48,7 +48,7 @@ __all__ = [
     "simulate_valve", "flow_gain", "valve_poles", "characteristic_code", "travel_flow",
     "travel_flow_slope", "valve_flow_slope", "relative_gain", "CHAR_LINEAR",
     "CHAR_EQUAL_PERCENTAGE", "CHAR_QUICK_OPENING", "flow_travel", "characteristic_args",
-    "valve_travel", "substeps", "command_between",
+    "valve_travel", "substeps", "command_between", "MOVE_FRACTION", "command_moved",
 ]
 
 
@@ -69,6 +69,19 @@ def command_between(u0, u1, w):
     midpoint) when the command goes in a straight line from ``u0`` to ``u1`` over the
     period (:func:`rcatool.model.replay.command_ramps`); ``u1 = u0``: held, exactly."""
     return u0 + w * (u1 - u0)
+
+
+#: A command change larger than this fraction of the valve's nominal command is a move
+#: (below it, a recorded command's quantisation and a controller's dither).
+MOVE_FRACTION = 1e-3
+
+
+def command_moved(pc: np.ndarray, valve: ValveParams) -> bool:
+    """Whether the command ``pc`` [Pa] moved over a window: its range (NaN samples left
+    out) exceeds MOVE_FRACTION of the valve's nominal command."""
+    pc = np.asarray(pc)
+    pc = pc[np.isfinite(pc)]
+    return bool(pc.size and np.ptp(pc) > MOVE_FRACTION * abs(valve.pc_nominal))
 
 
 
