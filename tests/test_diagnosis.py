@@ -356,6 +356,22 @@ def test_a_move_after_the_first_window_keeps_a_gain_cause_in_its_set(seed):
     assert rc.cause != "pneumatic_leak", (rc.cause, rc.ambiguous_with)
 
 
+def _undeclared_band_log(seed: int):
+    """(the plant file's frictionless plant, a log of it with a healthy 0.8 % dead band
+    on the process valve, Fs / Fc 1.2): closed loop, a process leak of -100 kPa at 300 s
+    under a constant command, one +8 % operator step at 450 s."""
+    import dataclasses
+    from rcatool.model.friction import with_dead_band
+    plant = default_plant()
+    true = dataclasses.replace(plant, valves=tuple(
+        with_dead_band(v, 0.8, 1.2) if v.name == "process" else v for v in plant.valves))
+    pc = plant.valve("process").pc_nominal
+    sc = Scenario(duration=600.0, noise=0.03, seed=seed, controller="pi",
+                  operator_steps=((450.0, pc * 1.08),),
+                  faults=(FaultSpec("process", "pneumatic_leak", 300.0, -100e3),))
+    return plant, simulate(sc, true).log
+
+
 @pytest.mark.parametrize("seed", [0, pytest.param(2, marks=pytest.mark.slow),
                                   pytest.param(6, marks=pytest.mark.slow)])
 def test_the_extended_ranking_takes_a_healthy_band_the_plant_file_does_not_know(
@@ -369,11 +385,9 @@ def test_the_extended_ranking_takes_a_healthy_band_the_plant_file_does_not_know(
     the leak is within eta_1 of the best in every ranking of its episode, and no cause's
     J is above its fit on the file's valve plus the prior's penalty there (that valve is
     among those tried)."""
-    import dataclasses
     import rcatool.engine.valve as valve_module
     from rcatool.diagnosis.decision import rank_threshold
     from rcatool.diagnosis.fits import fit_at
-    from rcatool.model.friction import with_dead_band
     seen = []
     profiled = valve_module.fit_at_healthy_band
 
@@ -383,15 +397,8 @@ def test_the_extended_ranking_takes_a_healthy_band_the_plant_file_does_not_know(
         return fits
 
     monkeypatch.setattr(valve_module, "fit_at_healthy_band", spy)
-    plant = default_plant()
-    true = dataclasses.replace(plant, valves=tuple(
-        with_dead_band(v, 0.8, 1.2) if v.name == "process" else v for v in plant.valves))
-    pc = plant.valve("process").pc_nominal
-    sc = Scenario(duration=600.0, noise=0.03, seed=seed, controller="pi",
-                  operator_steps=((450.0, pc * 1.08),),
-                  faults=(FaultSpec("process", "pneumatic_leak", 300.0, -100e3),))
-    rc = rcatool.diagnose(simulate(sc, true).log, plant, calibrate=False).valve(
-        "process").root_cause
+    plant, log = _undeclared_band_log(seed)
+    rc = rcatool.diagnose(log, plant, calibrate=False).valve("process").root_cause
     assert rc.cause == "pneumatic_leak" or "pneumatic_leak" in rc.ambiguous_with, \
         (rc.cause, rc.ambiguous_with)
     for fits, plain in seen:
@@ -400,6 +407,22 @@ def test_the_extended_ranking_takes_a_healthy_band_the_plant_file_does_not_know(
         assert (J["pneumatic_leak"] - min(J.values())) / kappa < rank_threshold(), J
         assert all(J[f.cause] <= f.J + 1e-9 for f in plain.candidates), (J, plain.candidates)
     assert seen, "no ranking of the episode on an extended window"
+
+
+@pytest.mark.parametrize("seed", [3, pytest.param(5, marks=pytest.mark.slow),
+                                  pytest.param(8, marks=pytest.mark.slow)])
+def test_a_reidentification_takes_a_healthy_band_the_plant_file_does_not_know(seed):
+    """The same undeclared band where the first window names a pressure drop and the
+    operator's step raises an alarm before the episode is ranked again: the alarm's window
+    asks whether another first-window cause there all along needs no new change
+    (``Channel._reidentified``). Fitted on the file's frictionless valve, a spring, which
+    scales the travel as the band's stop-short at the step does, took the episode with
+    confidence 1.0 and no rival; with the band each cause's nuisance there too, the leak
+    stays in the set (the spring may still lead: one step, model.md sec. 7)."""
+    plant, log = _undeclared_band_log(seed)
+    rc = rcatool.diagnose(log, plant, calibrate=False).valve("process").root_cause
+    assert rc.cause == "pneumatic_leak" or "pneumatic_leak" in rc.ambiguous_with, \
+        (rc.cause, rc.ambiguous_with, rc.confidence)
 
 
 def test_an_extension_without_a_move_of_the_command_is_not_ranked(monkeypatch):

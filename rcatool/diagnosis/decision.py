@@ -57,7 +57,8 @@ __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material
            "CHECKS", "ALPHA", "ONSET_RESOLUTION_S", "MIN_FRICTION_FRACTION", "isolation_index",
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
            "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach",
-           "best_healthy_band", "fit_at_healthy_band", "BAND_PRIOR_REACH_SD", "healthy_base",
+           "best_healthy_band", "fit_at_healthy_band", "profiled_base", "BAND_PRIOR_REACH_SD",
+           "healthy_base",
            "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID",
            "evidence_against_reidentified"]
 
@@ -413,7 +414,19 @@ def fit_at_healthy_band(prob: FitProblem, valve: ValveParams, changes,
                 at(band, r)
     cands = tuple(replace(best[f.cause][3], J=best[f.cause][0]) for f in base.candidates)
     top = min(cands, key=lambda f: f.J)
-    return replace(base, candidates=cands, J0=best[None][0], problem=best[top.cause][2])
+    return replace(base, candidates=cands, J0=best[None][0], problem=best[top.cause][2],
+                   problems={f.cause: best[f.cause][2] for f in cands})
+
+
+def profiled_base(fits: WindowFits, cause: str, valve: ValveParams) -> float:
+    """[N] The Coulomb friction under a ``cause`` fit of :func:`fit_at_healthy_band` beyond
+    ``valve``'s own: a stiction change fitted on top of a healthy band the model does not
+    know is a change relative to that band, so the band is the change's base
+    (``OpenEpisode.base``); 0 for the other causes, and for fits on the model's band."""
+    p = (fits.problems or {}).get(cause)
+    if p is None or CAUSES[cause].parameter != "Fc":
+        return 0.0
+    return float(p.valve.coulomb_friction - valve.coulomb_friction)
 
 
 def _best_band(prob: FitProblem, valve: ValveParams, reach: float):

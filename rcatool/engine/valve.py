@@ -32,7 +32,7 @@ from rcatool.diagnosis.chain import DriftModes, ValveChain, initial_travel
 from rcatool.diagnosis.decision import (ONSET_RESOLUTION_S, Verdict, confirmation_index,
                                         decide, evidence_against_reidentified,
                                         fit_at_healthy_band, healthy_base, isolation_index,
-                                        rank_threshold, reference_change)
+                                        profiled_base, rank_threshold, reference_change)
 from rcatool.diagnosis.detection import (CUSUM_CLIP, Alarm, CusumModel, FlowThresholds,
                                          compression_floor, covering_threshold, cusum_chunk,
                                          fit_cusum, fit_flow_thresholds, median_chunk)
@@ -49,7 +49,7 @@ from rcatool.engine.episodes import (REPAIR_FRACTION, OpenEpisode, candidates_of
                                      refine_onset)
 from rcatool.model.actuator import command_moved
 from rcatool.model.check import lost_to_sampling
-from rcatool.model.faults import CAUSE_IDS, CAUSES
+from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.plant import Plant
 from rcatool.model.process import flow_sensitivity
 from rcatool.signal.noise import MIN_NOISE_SAMPLES, fit_ar, robust_spread, whitened
@@ -615,7 +615,12 @@ class Channel:
         direction of every move, so after a step back the leak chosen first needs a change
         of the opposite sign, the band none. The no-change hypothesis is therefore
         maximised over the episode's other causes too: each is fitted present over the
-        whole window on the model without the episode, and judged on both windows
+        whole window on the model without the episode, with the valve's healthy dead band
+        as its nuisance (:func:`rcatool.diagnosis.decision.fit_at_healthy_band`, as in
+        :meth:`_rank_extended`: a band the model does not know stops the stem short at
+        the move that raised the alarm, which a cause that scales the travel imitates;
+        the no-change side is maximised over the band, as ``healthy_band`` has it), and
+        judged on both windows
         (:func:`evidence_against_reidentified`: what it explains here, what it cost in the
         first window, and whether its two sizes agree). Where the best leaves the new change
         below the threshold, the episode takes that cause, sized here; its candidate set is
@@ -631,8 +636,8 @@ class Channel:
             model, pc0 = self._without(ep, pc)
             prob = FitProblem(model, pc0, ctx, start_of(model), self.noise.phi, self.noise.sigma,
                               0, b - a, self.prior, start_of=start_of)
-            alt = fit_quasi_static(prob, {x: first[x].estimated_change for x in others},
-                                   causes=others)
+            alt = fit_at_healthy_band(prob, model, {x: (0, 0.0) for x in others},
+                                      {x: first[x].estimated_change for x in others})
             va = decide(alt, model, al.alarm_index - self.hist.g0 - a, 1.0, self.floor_fraction,
                         self.reference_fraction, unsampled=self.unsampled)
             G = {f.cause: evidence_against_reidentified(
@@ -641,10 +646,10 @@ class Channel:
                  for f in alt.candidates}
             cause = min(G, key=G.get)
             if G[cause] < v.threshold and (best is None or G[cause] < best[0]):
-                best = (G[cause], ep, first, G, va, model, pc0, prob)
+                best = (G[cause], ep, first, G, va, alt, model, pc0, prob)
         if best is None:
             return False
-        _, ep, first, G, va, model, pc0, prob = best
+        _, ep, first, G, va, alt, model, pc0, prob = best
         g_min = min(G.values())
         w = {x: math.exp(-0.5 * (g - g_min)) for x, g in G.items() if math.isfinite(g)}
         total = sum(w.values())
@@ -652,7 +657,8 @@ class Channel:
         self._decided(a, c)
         self._reassign(ep, first, ranked, {x: y / total for x, y in w.items()},
                        tuple(f.cause for f in ranked[1:] if G[f.cause] - g_min < rank_threshold()),
-                       va.delta_std, model, pc0, prob, ctx, a, b, c, hi)
+                       va.delta_std, model, pc0, prob, ctx, a, b, c, hi,
+                       base=profiled_base(alt, ranked[0].cause, model))
         return True
 
     def _reassign(self, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
@@ -760,11 +766,9 @@ class Channel:
         ambiguous = tuple(f.cause for f in v.candidates[1:]
                           if f.cause in v.ambiguous_with or f.cause in rv.first_set)
         if v.best.cause != ep.cause:
-            # a stiction change fitted on top of the profiled band: the band is its base
-            base = (fits.problem.valve.coulomb_friction - model.coulomb_friction
-                    if CAUSES[v.best.cause].parameter == "Fc" else 0.0)
             self._reassign(ep, rv.first, list(v.candidates), weight, ambiguous,
-                           v.delta_std, model, pc0, prob, ctx, a, b, r, hi, base=base)
+                           v.delta_std, model, pc0, prob, ctx, a, b, r, hi,
+                           base=profiled_base(fits, v.best.cause, model))
             return
         ep.confidence, ep.ambiguous = v.confidence, ambiguous
         ep.candidates = tuple(dataclasses.replace(x, score=weight.get(x.cause, 0.0))
