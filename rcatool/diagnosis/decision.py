@@ -58,8 +58,7 @@ __all__ = ["Verdict", "decide", "confirm_threshold", "rank_threshold", "material
            "confirmation_index", "POWER", "required_evidence", "FRICTION_REFERENCE_FRACTION",
            "STICTION_REFERENCE_PERCENT", "reference_change", "healthy_band_reach",
            "best_healthy_band", "fit_at_healthy_band", "profiled_base", "BAND_PRIOR_REACH_SD",
-           "healthy_base",
-           "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID",
+           "healthy_base", "HEALTHY_BAND_STEP_PERCENT", "HEALTHY_RATIO_GRID",
            "evidence_against_reidentified"]
 
 #: Probability that the rule confirms a change in a window that has none (per alarm).
@@ -339,17 +338,6 @@ def best_healthy_band(prob: FitProblem, valve: ValveParams,
     return _best_band(prob, valve, healthy_band_reach(valve) if reach is None else reach)[:3]
 
 
-def _band_grid(valve: ValveParams, reach: float) -> tuple[list[tuple[float, float]], float]:
-    """The healthy frictions the hypotheses are replayed with (HEALTHY_BAND_STEP_PERCENT):
-    ``[(dead band [% of travel], Fs / Fc)]`` from beyond the model's band to ``reach``, at
-    the model's ratio and HEALTHY_RATIO_GRID's, and the grid's step [% of travel]."""
-    d_m = dead_band_percent(valve)
-    n = max(2, int(math.ceil(abs(reach - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
-    bands = np.linspace(d_m, reach, n)[1:]
-    ratios = sorted({friction_ratio(valve), *HEALTHY_RATIO_GRID})
-    return [(float(b), r) for r in ratios for b in bands], abs(reach - d_m) / (n - 1)
-
-
 #: The healthy bands a ranking profiles each hypothesis over reach this many of the prior's
 #: 1-sigma from its mean (beyond it the prior's penalty, 9 chi-square units, outweighs
 #: what a band could gain against the causes' differences).
@@ -437,9 +425,12 @@ def _best_band(prob: FitProblem, valve: ValveParams, reach: float):
     def objective(band: float, ratio: float) -> float:
         return prob.objective_all_along(with_dead_band(valve, band, ratio))
 
-    points, step = _band_grid(valve, reach)
-    grid = {(b, r): objective(b, r) for b, r in points}
+    n = max(2, int(math.ceil(abs(reach - d_m) / HEALTHY_BAND_STEP_PERCENT)) + 1)
+    bands = np.linspace(d_m, reach, n)[1:]
+    ratios = sorted({friction_ratio(valve), *HEALTHY_RATIO_GRID})
+    grid = {(float(b), r): objective(float(b), r) for r in ratios for b in bands}
     J, band, ratio = min((Jb, b, r) for (b, r), Jb in grid.items())
+    step = abs(reach - d_m) / (n - 1)
     lo, hi = max(min(d_m, reach), band - step), min(max(d_m, reach), band + step)
     if hi - lo > HEALTHY_BAND_XTOL_PERCENT:
         res = minimize_scalar(lambda b: objective(b, ratio), bounds=(lo, hi), method="bounded",

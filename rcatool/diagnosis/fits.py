@@ -315,8 +315,8 @@ class WindowFits:
     window: tuple[int, int]
     commands_moved: bool
     problem: "FitProblem" = field(repr=False, default=None)
-    # cause -> the window it was fitted on, where that is not ``problem`` (a fit maximised
-    # over the healthy dead band: each cause on its own band); None: all on ``problem``
+    # cause -> the window it was fitted on (a fit maximised over the healthy dead band:
+    # each cause on its own band, ``problem`` the best one's); None: all on ``problem``
     problems: dict | None = field(repr=False, default=None)
 
 
