@@ -325,8 +325,8 @@ def test_a_move_after_the_first_window_tells_a_leak_from_the_gain_causes(seed):
     before the operator's steps every one stays in the set (seeds 1 and 2 named another
     cause). A step scales the travel for a spring or a pressure drop and offsets it by
     the same amount for a leak, so the first window extended over the steps
-    (``Channel._review``) names the leak, sized within 3 sigma of the injected -100 kPa,
-    with a higher confidence than the cut log's (the rivals stay in its set: the first
+    (``rcatool.engine.review.review``) names the leak, sized within 3 sigma of the
+    injected -100 kPa, with a higher confidence than the cut log's (the rivals stay in its set: the first
     window could not rule them out)."""
     plant, log = _operator_step_log(seed, "pneumatic_leak", -100e3)
     cut = rcatool.diagnose(log[log["time"] < 440.0], plant, calibrate=False).valve("process")
@@ -348,7 +348,7 @@ def test_a_move_after_the_first_window_keeps_a_gain_cause_in_its_set(seed):
     spring would, so the extended window keeps the truth top-1 or in the set, and the leak
     does not lead; the spring may (both scale the flow: only its 0.25-s bandwidth change
     tells them apart, model.md sec. 3). The causes the first window could not rule out
-    stay in the set (``Channel._rank_extended``)."""
+    stay in the set (``rcatool.engine.review.rank_extended``)."""
     plant, log = _operator_step_log(seed, "pressure_drop", -12e3)
     rc = rcatool.diagnose(log, plant, calibrate=False).valve("process").root_cause
     assert rc.cause == "pressure_drop" or "pressure_drop" in rc.ambiguous_with, \
@@ -385,18 +385,18 @@ def test_the_extended_ranking_takes_a_healthy_band_the_plant_file_does_not_know(
     the leak is within eta_1 of the best in every ranking of its episode, and no cause's
     J is above its fit on the file's valve plus the prior's penalty there (that valve is
     among those tried)."""
-    import rcatool.engine.valve as valve_module
+    import rcatool.engine.review as review_module
     from rcatool.diagnosis.decision import rank_threshold
     from rcatool.diagnosis.fits import fit_at
     seen = []
-    profiled = valve_module.fit_at_healthy_band
+    profiled = review_module.fit_at_healthy_band
 
     def spy(prob, model, changes, starts=None):
         fits = profiled(prob, model, changes, starts)
         seen.append((fits, fit_at(prob, changes, starts)))
         return fits
 
-    monkeypatch.setattr(valve_module, "fit_at_healthy_band", spy)
+    monkeypatch.setattr(review_module, "fit_at_healthy_band", spy)
     plant, log = _undeclared_band_log(seed)
     rc = rcatool.diagnose(log, plant, calibrate=False).valve("process").root_cause
     assert rc.cause == "pneumatic_leak" or "pneumatic_leak" in rc.ambiguous_with, \
@@ -415,8 +415,8 @@ def test_a_reidentification_takes_a_healthy_band_the_plant_file_does_not_know(se
     """The same undeclared band where the first window names a pressure drop and the
     operator's step raises an alarm before the episode is ranked again: the alarm's window
     asks whether another first-window cause there all along needs no new change
-    (``Channel._reidentified``). Fitted on the file's frictionless valve, a spring, which
-    scales the travel as the band's stop-short at the step does, took the episode with
+    (``rcatool.engine.review.reidentified``). Fitted on the file's frictionless valve, a
+    spring, which scales the travel as the band's stop-short at the step does, took the episode with
     confidence 1.0 and no rival; with the band each cause's nuisance there too, the leak
     stays in the set (the spring may still lead: one step, model.md sec. 7)."""
     plant, log = _undeclared_band_log(seed)
@@ -431,12 +431,13 @@ def test_an_extension_without_a_move_of_the_command_is_not_ranked(monkeypatch):
     extensions and leave its ranking as its first window gave it (a refit would only
     re-draw the noise: on the scorecard's ``constant`` stratum it flipped two top-1s
     whose three causes lay within 0.1 in J)."""
-    from rcatool.engine.valve import Channel
+    import rcatool.engine.review as review_mod
+    import rcatool.engine.valve as valve_mod
     reviews, ranked = [], []
-    review = Channel._review
-    monkeypatch.setattr(Channel, "_review", lambda self, r, hi: (reviews.append(r),
-                                                                 review(self, r, hi)))
-    monkeypatch.setattr(Channel, "_rank_extended", lambda self, *a: ranked.append(a))
+    review = review_mod.review
+    monkeypatch.setattr(valve_mod, "review", lambda ch, r, hi: (reviews.append(r),
+                                                                review(ch, r, hi)))
+    monkeypatch.setattr(review_mod, "rank_extended", lambda ch, *a: ranked.append(a))
     plant = default_plant()
     f = FaultSpec("process", "pneumatic_leak", 104.0, -77e3)
     log = simulate(Scenario(duration=400.0, noise=0.03, excitation="constant", faults=(f,),

@@ -55,7 +55,7 @@ def _case(stratum_case: str):
                         seed=43)
     if stratum_case == "reviewed-leak":
         # a process leak under a constant command, named a spring in its first window and
-        # re-identified over the operator's step at 450 s (Channel._review)
+        # re-identified over the operator's step at 450 s (rcatool.engine.review.review)
         f = FaultSpec("process", "pneumatic_leak", 300.0, -100e3)
         return Scenario(name="r", duration=600.0, noise=0.03, controller="pi",
                         operator_steps=((450.0, 1.08 * PLANT.valve("process").pc_nominal),),

@@ -137,7 +137,7 @@ def parse_duration(text: str | float) -> float:
 
 
 def _fit_and_warmup_s(settings) -> float:
-    from rcatool.engine.valve import FIT_AFTER_S, FIT_BEFORE_S
+    from rcatool.engine.windows import FIT_AFTER_S, FIT_BEFORE_S
     return settings.detection.warmup_s + FIT_BEFORE_S + FIT_AFTER_S
 
 

@@ -47,7 +47,8 @@ from rcatool.engine.history import History
 from rcatool.engine.logs import CommandHold, compression_deviations
 from rcatool.engine.selfcal import BaselineCalibration, calibrate_on_baseline
 from rcatool.engine.timeline import Envelope, nice_step
-from rcatool.engine.valve import HISTORY_S, Channel
+from rcatool.engine.valve import Channel
+from rcatool.engine.windows import HISTORY_S
 from rcatool.errors import ConfigError, InputError
 from rcatool.io.chunks import DEFAULT_CHUNK_ROWS
 from rcatool.io.logdata import LogData

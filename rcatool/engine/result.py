@@ -33,7 +33,8 @@ from rcatool.model.faults import CAUSE_IDS
 from rcatool.model.friction import coulomb_from_dead_band, dead_band_percent, with_stiction
 from rcatool.engine.episodes import (detection_of, episode_result, reported_candidates,
                                      root_cause_of)
-from rcatool.engine.valve import FIT_AFTER_S, MAX_ILL_FRACTION, Channel
+from rcatool.engine.valve import MAX_ILL_FRACTION, Channel
+from rcatool.engine.windows import FIT_AFTER_S
 
 __all__ = ["diagnosis_of", "valve_verdict", "dataclass_dict", "PROMISED_FLOW_FRACTION",
            "YOUNG_CHANGE_S"]
