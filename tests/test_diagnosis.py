@@ -326,8 +326,8 @@ def test_a_move_after_the_first_window_tells_a_leak_from_the_gain_causes(seed):
     cause). A step scales the travel for a spring or a pressure drop and offsets it by
     the same amount for a leak, so the first window extended over the steps
     (``rcatool.engine.review.review``) names the leak, sized within 3 sigma of the
-    injected -100 kPa, with a higher confidence than the cut log's (the rivals stay in its set: the first
-    window could not rule them out)."""
+    injected -100 kPa, with a higher confidence than the cut log's (the rivals stay in its
+    set: the first window could not rule them out)."""
     plant, log = _operator_step_log(seed, "pneumatic_leak", -100e3)
     cut = rcatool.diagnose(log[log["time"] < 440.0], plant, calibrate=False).valve("process")
     full = rcatool.diagnose(log, plant, calibrate=False).valve("process")
@@ -416,9 +416,9 @@ def test_a_reidentification_takes_a_healthy_band_the_plant_file_does_not_know(se
     operator's step raises an alarm before the episode is ranked again: the alarm's window
     asks whether another first-window cause there all along needs no new change
     (``rcatool.engine.review.reidentified``). Fitted on the file's frictionless valve, a
-    spring, which scales the travel as the band's stop-short at the step does, took the episode with
-    confidence 1.0 and no rival; with the band each cause's nuisance there too, the leak
-    stays in the set (the spring may still lead: one step, model.md sec. 7)."""
+    spring, which scales the travel as the band's stop-short at the step does, took the
+    episode with confidence 1.0 and no rival; with the band each cause's nuisance there
+    too, the leak stays in the set (the spring may still lead: one step, model.md sec. 7)."""
     plant, log = _undeclared_band_log(seed)
     rc = rcatool.diagnose(log, plant, calibrate=False).valve("process").root_cause
     assert rc.cause == "pneumatic_leak" or "pneumatic_leak" in rc.ambiguous_with, \

@@ -565,7 +565,8 @@ def test_an_episode_a_step_back_shows_to_be_stiction_is_re_identified():
     a spring and a pressure drop each explain the step's travel: seed 1's first window put
     all four within 1.0 of each other and named the leak. After the step back the leak
     needs a change of the opposite sign, the band none, so the episode is re-identified as
-    stiction (``rcatool.engine.review.reidentified``; without it, stiction was top-1 on 1 of 3 seeds).
+    stiction (``rcatool.engine.review.reidentified``; without it, stiction was top-1 on 1
+    of 3 seeds).
     Every seed: faulty, stiction top-1 or in the set, no episode ended; top-1 on >= 2 of 3,
     and a stiction named is sized within 3 sigma of the injected change."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))

@@ -22,8 +22,8 @@ from rcatool.diagnosis.detection import Alarm
 from rcatool.diagnosis.fits import (ONSET_SEARCH_S, FitProblem, fit_quasi_static,
                                     fit_window)
 from rcatool.diagnosis.result import TrendPoint
-from rcatool.engine.episodes import REPAIR_FRACTION, OpenEpisode, candidates_of, grow, \
-    refine_onset
+from rcatool.engine.episodes import (REPAIR_FRACTION, OpenEpisode, candidates_of, grow,
+                                     refine_onset)
 from rcatool.engine.review import reidentified, schedule_review
 from rcatool.engine.windows import (FIT_BEFORE_S, FIT_MARGIN_S, FIT_MAX_BEFORE_S,
                                     MIN_AFTER_ONSET_S, SLOW_WINDOW_S)
@@ -149,7 +149,7 @@ def _peak(ch, al: Alarm, b: int) -> float:
                    "output_error": ("eT:", ch.oe.center if ch.oe else 0.0)}.get(
         al.rule, ("eTr:", 0.0))
     lo = al.index - ch.hist.g0
-    # the flow rules see the residual at the baseline's conditioning (_flow_residual)
+    # the flow rules see the residual at the baseline's conditioning (Channel.flow_residual)
     x = ch.flow_residual(lo, b) if key == "e:" else \
         np.asarray(ch.hist.a[key + ch.name][lo:b])
     x = x[np.isfinite(x)]
