@@ -538,6 +538,36 @@ def test_the_healthy_band_inside_a_friction_change_is_the_one_before_its_onset(s
     assert healthy_base(prob.on_model(banded), banded, st, 1.0) == (0.0, 0.0)
 
 
+def test_a_profiled_band_under_a_stiction_change_carries_its_1_sigma():
+    """``profiled_base``: the band a stiction fit profiled over (``fit_at_healthy_band``) is
+    its base, as uncertain as the bands within kappa of the best are wide. Hand values: a
+    profile J = 10 + ((D - 0.4) / 0.1)^2 at Fs / Fc = 1 on a 0.05 % grid keeps D = 0.3 ..
+    0.5 % within kappa = 1, a half-width of 0.1 % = 0.1 Aa pc_max / 200 N (1 % of travel
+    is 2 Fc / k = X_full / 100); a better-fitting point at another ratio takes the ratio
+    and its own grid. The flow-gain causes have no base."""
+    from types import SimpleNamespace
+    from rcatool.diagnosis.decision import profiled_base
+    from rcatool.model.friction import with_dead_band
+    fc1 = VALVE.Aa * VALVE.pc_max / 200.0
+    banded = with_dead_band(VALVE, 0.4, 1.0)
+    grid = [(round(0.2 + 0.05 * i, 2), 1.0, 10.0 + ((0.05 * i - 0.2) / 0.1) ** 2)
+            for i in range(9)]
+    probs = {"stiction": SimpleNamespace(valve=banded),
+             "pneumatic_leak": SimpleNamespace(valve=banded)}
+    fits = WindowFits((), (), 0.0, 0, (0, 0), True, problems=probs,
+                      band_profiles={"stiction": tuple(grid), "pneumatic_leak": tuple(grid)})
+    base, sd = profiled_base(fits, "stiction", VALVE, 1.0)
+    assert base == pytest.approx(banded.coulomb_friction - VALVE.coulomb_friction, rel=1e-12)
+    assert base == pytest.approx(0.4 * fc1, rel=1e-6)
+    assert sd == pytest.approx(0.1 * fc1, rel=1e-6)
+    # a wider kappa widens it: J <= 14 keeps 0.2 .. 0.6 %
+    assert profiled_base(fits, "stiction", VALVE, 4.0)[1] == pytest.approx(0.2 * fc1, rel=1e-6)
+    # the best point at Fs / Fc = 1.25, alone on its grid: half the grid's step
+    other = dataclasses.replace(fits, band_profiles={"stiction": (*grid, (0.45, 1.25, 9.0))})
+    assert profiled_base(other, "stiction", VALVE, 1.0)[1] == pytest.approx(0.025 * fc1, rel=1e-6)
+    assert profiled_base(fits, "pneumatic_leak", VALVE, 1.0) == (0.0, 0.0)
+
+
 def test_the_dead_band_prior_is_a_calibrations_band_else_the_data_sheets():
     """The healthy dead band's prior (``NuisancePrior.dead_band``, ``dead_band_sd``, % of
     travel), which ``fit_at_healthy_band`` profiles each cause within: a band the

@@ -372,8 +372,9 @@ def fit_at_healthy_band(prob: FitProblem, valve: ValveParams, changes,
     n = max(2, int(math.ceil((hi - lo) / HEALTHY_BAND_STEP_PERCENT)) + 1) if hi > lo else 0
     tried: set[tuple[float, float]] = set()
     # per hypothesis (a cause, or None: no change): (J with the penalty, band, its problem,
-    # the fit)
+    # the fit); and every (band, ratio, J with the penalty) it was fitted at
     best: dict = {}
+    profile: dict = {}
 
     def at(band: float, ratio: float) -> WindowFits | None:
         if (band, ratio) in tried:
@@ -385,6 +386,7 @@ def fit_at_healthy_band(prob: FitProblem, valve: ValveParams, changes,
         pen = (((band - mean) / sd) ** 2
                + ((ratio - r_m) / DATASHEET_SD["friction_ratio"]) ** 2)
         for key, J, f in [(None, fits.J0, None), *((f.cause, f.J, f) for f in fits.candidates)]:
+            profile.setdefault(key, []).append((band, ratio, J + pen))
             if key not in best or J + pen < best[key][0]:
                 best[key] = (J + pen, band, p, f)
         return fits
@@ -403,18 +405,33 @@ def fit_at_healthy_band(prob: FitProblem, valve: ValveParams, changes,
     cands = tuple(replace(best[f.cause][3], J=best[f.cause][0]) for f in base.candidates)
     top = min(cands, key=lambda f: f.J)
     return replace(base, candidates=cands, J0=best[None][0], problem=best[top.cause][2],
-                   problems={f.cause: best[f.cause][2] for f in cands})
+                   problems={f.cause: best[f.cause][2] for f in cands},
+                   band_profiles={f.cause: tuple(profile[f.cause]) for f in cands})
 
 
-def profiled_base(fits: WindowFits, cause: str, valve: ValveParams) -> float:
-    """[N] The Coulomb friction under a ``cause`` fit of :func:`fit_at_healthy_band` beyond
-    ``valve``'s own: a stiction change fitted on top of a healthy band the model does not
-    know is a change relative to that band, so the band is the change's base
-    (``OpenEpisode.base``); 0 for the other causes, and for fits on the model's band."""
+def profiled_base(fits: WindowFits, cause: str, valve: ValveParams,
+                  kappa: float) -> tuple[float, float]:
+    """(base, its 1-sigma) [N]: the Coulomb friction under a ``cause`` fit of
+    :func:`fit_at_healthy_band` beyond ``valve``'s own. A stiction change fitted on top of
+    a healthy band the model does not know is a change relative to that band, so the band
+    is the change's base (``OpenEpisode.base``), and the change is as uncertain as the
+    band is: the data after the onset fix the band and the change together (the same Fc),
+    only the data before it split them. The 1-sigma is half the width, in Fc, of the
+    bands whose fit (prior's penalty included) lies within ``kappa`` (one chi-square unit,
+    inflated) of the best at the best Fs / Fc, at least half the grid's step
+    (HEALTHY_BAND_STEP_PERCENT), as :func:`healthy_base` gives it. (0, 0) for the other
+    causes and for fits on the model's band alone."""
     p = (fits.problems or {}).get(cause)
     if p is None or CAUSES[cause].parameter != "Fc":
-        return 0.0
-    return float(p.valve.coulomb_friction - valve.coulomb_friction)
+        return 0.0, 0.0
+    base = float(p.valve.coulomb_friction - valve.coulomb_friction)
+    grid = (fits.band_profiles or {}).get(cause, ())
+    if not grid:
+        return base, 0.0
+    J, band, ratio = min((Jb, b, r) for b, r, Jb in grid)
+    near = [b for b, r, Jb in grid if r == ratio and Jb <= J + kappa]
+    sd = max(0.5 * (max(near) - min(near)), 0.5 * HEALTHY_BAND_STEP_PERCENT)
+    return base, float(sd * coulomb_from_dead_band(valve, 1.0))
 
 
 def _best_band(prob: FitProblem, valve: ValveParams, reach: float):

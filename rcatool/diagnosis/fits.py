@@ -318,6 +318,8 @@ class WindowFits:
     # cause -> the window it was fitted on (a fit maximised over the healthy dead band:
     # each cause on its own band, ``problem`` the best one's); None: all on ``problem``
     problems: dict | None = field(repr=False, default=None)
+    # cause -> every (dead band [% of travel], Fs / Fc, J) it was fitted at in such a fit
+    band_profiles: dict | None = field(repr=False, default=None)
 
 
 

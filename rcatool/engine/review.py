@@ -101,19 +101,20 @@ def reidentified(ch, al: Alarm, v: Verdict, fits, ctx, pc, start_of, a: int,
     _reassign(ch, ep, first, ranked, {x: y / total for x, y in w.items()},
               tuple(f.cause for f in ranked[1:] if G[f.cause] - g_min < rank_threshold()),
               va.delta_std, model, pc0, prob, ctx, a, b, c, hi,
-              base=profiled_base(alt, ranked[0].cause, model))
+              base=profiled_base(alt, ranked[0].cause, model, va.inflation))
     return True
 
 
 def _reassign(ch, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
               ambiguous: tuple, std_of, model, pc0, prob, ctx, a: int, b: int, c: int,
-              hi: int, base: float = 0.0) -> None:
+              hi: int, base: tuple[float, float] = (0.0, 0.0)) -> None:
     """Re-identify open episode ``ep`` as ``ranked[0]``'s cause, sized on history rows
     [a, b) (``ranked``: the fits there, best first, ``weight`` their posterior
     weights, ``ambiguous`` the causes within eta_1 of the best, ``std_of`` their
     1-sigma; each fitted on ``model``, the model without the episode, under command
     ``pc0``; ``base`` [N]: for a stiction change fitted on top of a healthy band the
-    model does not know, that band's Coulomb friction, OpenEpisode.base). The model
+    model does not know, that band's Coulomb friction and its 1-sigma,
+    OpenEpisode.base and base_std). The model
     takes it from row ``c``. What the rows were judged for is the
     caller's to record: a ranking examines no stretch for a new change."""
     new = ranked[0]
@@ -125,7 +126,7 @@ def _reassign(ch, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
     ep.onset_s = ep.sighted_onset_s = f1.onset_s
     ep.ramp_s = f1.ramp_s
     ep.kind = "incipient" if f1.ramp_s > 0 else "abrupt"
-    ep.deviation, ep.std = float(new.delta) + base, std_of(new)
+    ep.deviation, ep.std = float(new.delta) + base[0], std_of(new)
     # the trend restarts in the new parameter: its size in the first window, then here
     ep.trend = [TrendPoint(ep.trend[0].time_s, f1.estimated_change, f1.change_std),
                 TrendPoint(float(t[c]), ep.deviation, ep.std)]
@@ -133,7 +134,7 @@ def _reassign(ch, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
         dataclasses.replace(x, score=weight[x.cause], onset_s=first[x.cause].onset_s,
                             ramp_s=first[x.cause].ramp_s)
         for x in candidates_of(ranked, ch.times(a), std_of))
-    ep.base, ep.base_std = float(base), 0.0
+    ep.base, ep.base_std = float(base[0]), float(base[1])
     ep.window = ch.episode_window(new, ctx, pc0, prob.x0, a, b, model)
     ch.active[ep.cause] = ep
     ch.chain.dev[ep.cause] = ep.deviation
@@ -215,7 +216,7 @@ def rank_extended(ch, rv: Review, causes: dict, a: int, b: int, r: int,
     if v.best.cause != ep.cause:
         _reassign(ch, ep, rv.first, list(v.candidates), weight, ambiguous,
                   v.delta_std, model, pc0, prob, ctx, a, b, r, hi,
-                  base=profiled_base(fits, v.best.cause, model))
+                  base=profiled_base(fits, v.best.cause, model, v.inflation))
         return
     ep.confidence, ep.ambiguous = v.confidence, ambiguous
     ep.candidates = tuple(dataclasses.replace(x, score=weight.get(x.cause, 0.0))
