@@ -22,8 +22,7 @@ from rcatool.diagnosis.detection import Alarm
 from rcatool.diagnosis.fits import (ONSET_SEARCH_S, FitProblem, fit_quasi_static,
                                     fit_window)
 from rcatool.diagnosis.result import TrendPoint
-from rcatool.engine.episodes import (REPAIR_FRACTION, OpenEpisode, candidates_of, grow,
-                                     refine_onset)
+from rcatool.engine.episodes import REPAIR_FRACTION, OpenEpisode, candidates_of, refine_onset
 from rcatool.engine.review import reidentified, schedule_review
 from rcatool.engine.windows import (FIT_BEFORE_S, FIT_MARGIN_S, FIT_MAX_BEFORE_S,
                                     MIN_AFTER_ONSET_S, SLOW_WINDOW_S)
@@ -181,11 +180,9 @@ def _confirmed(ch, al: Alarm, v: Verdict, prob: FitProblem, ctx, pc, x0, a: int,
     if same:
         ep = same[0]
         fit = next(cf for cf in v.candidates if cf.cause == ep.cause)
-        if grow(ep, fit.delta, v.delta_std(fit), sized_at(fit), times(fit.onset_index),
-                fit.ramp_s > 0):
-            ch.end_episode(ep.cause, ch.hist.g0 + min(a + fit.onset_index, ch.hist.n - 1))
-        else:
-            ch.chain.dev[ep.cause] = ep.deviation
+        ch.grow_episode(ep, fit.delta, v.delta_std(fit), sized_at(fit),
+                        times(fit.onset_index), fit.ramp_s > 0,
+                        min(a + fit.onset_index, ch.hist.n - 1))
     else:
         iso = isolation_index(prob, v.candidates, al.alarm_index - ch.hist.g0 - a,
                               rank_threshold() * v.inflation)
@@ -203,9 +200,7 @@ def _confirmed(ch, al: Alarm, v: Verdict, prob: FitProblem, ctx, pc, x0, a: int,
             scale_s=al.scale_s, window=ch.episode_window(best, ctx, pc, x0, a, b),
             earliest_s=ch.baseline_end_s, base=base, base_std=base_std)
         ep.trend.append(TrendPoint(sized_at(best), ep.deviation, ep.std))
-        ch.episodes.append(ep)
-        ch.active[best.cause] = ep
-        ch.chain.dev[best.cause] = ep.deviation
+        ch.open_episode(ep)
         ch.switch(c, hi)
         schedule_review(ch, ep, prob, a, c)
         return
@@ -264,16 +259,14 @@ def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
             ch.end_episode(ep.cause, ch.hist.g0 + a)
         else:
             if cause != ep.cause:   # re-identified: the trend restarts in the new parameter
-                del ch.active[ep.cause]
-                ch.chain.dev[ep.cause] = 0.0
+                ch.leave(ep)
                 ep.ambiguous = tuple(x for x in (ep.cause, *ep.ambiguous) if x != cause)
                 ep.cause = cause
                 ep.trend = []
-                ch.active[cause] = ep
             ep.deviation, ep.std = total, std
             ep.trend.append(TrendPoint(mid_s, total, std))
             refine_onset(ep)
-            ch.chain.dev[cause] = total
+            ch.enter(ep)
         ch.switch(c, hi)
         return
     times = ch.times(a)
@@ -282,10 +275,7 @@ def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
     if same:
         e0 = same[0]
         fit = next(cf for cf in v.candidates if cf.cause == e0.cause)
-        if grow(e0, fit.delta, v.delta_std(fit), mid_s, float(t[a]), True):
-            ch.end_episode(e0.cause, ch.hist.g0 + a)
-        else:
-            ch.chain.dev[e0.cause] = e0.deviation
+        ch.grow_episode(e0, fit.delta, v.delta_std(fit), mid_s, float(t[a]), True, a)
     else:
         onset = float(t[max(a, (al.onset_index or 0) - ch.hist.g0)])
         ep = OpenEpisode(
@@ -297,7 +287,5 @@ def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
             threshold=float(al.threshold), unit=al.unit, peak=_peak(ch, al, b),
             window=ch.episode_window(best, ctx, pc, x0, a, b), earliest_s=ch.baseline_end_s)
         ep.trend.append(TrendPoint(mid_s, ep.deviation, ep.std))
-        ch.episodes.append(ep)
-        ch.active[best.cause] = ep
-        ch.chain.dev[best.cause] = ep.deviation
+        ch.open_episode(ep)
     ch.switch(c, hi)

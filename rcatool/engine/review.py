@@ -120,8 +120,7 @@ def _reassign(ch, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
     new = ranked[0]
     f1 = first[new.cause]
     t = ch.hist.a["t"]
-    del ch.active[ep.cause]
-    ch.chain.dev[ep.cause] = 0.0
+    ch.leave(ep)
     ep.cause, ep.confidence, ep.ambiguous = new.cause, weight[new.cause], ambiguous
     ep.onset_s = ep.sighted_onset_s = f1.onset_s
     ep.ramp_s = f1.ramp_s
@@ -136,8 +135,7 @@ def _reassign(ch, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
         for x in candidates_of(ranked, ch.times(a), std_of))
     ep.base, ep.base_std = float(base[0]), float(base[1])
     ep.window = ch.episode_window(new, ctx, pc0, prob.x0, a, b, model)
-    ch.active[ep.cause] = ep
-    ch.chain.dev[ep.cause] = ep.deviation
+    ch.enter(ep)
     ch.switch(c, hi)
 
 

@@ -47,7 +47,7 @@ from rcatool.diagnosis.slowdrift import SlowDetector, fit_slow
 from rcatool.diagnosis.window import smoothed_other_input, stretch_context
 from rcatool.engine.confirm import confirm
 from rcatool.engine.coverage import Coverage
-from rcatool.engine.episodes import OpenEpisode
+from rcatool.engine.episodes import OpenEpisode, grow
 from rcatool.engine.review import Review, review
 from rcatool.engine.windows import FIT_AFTER_S, FIT_MARGIN_S
 from rcatool.model.check import lost_to_sampling
@@ -473,12 +473,37 @@ class Channel:
         return (self.chain.model_for(dev),
                 np.ascontiguousarray(pc - self.chain.pc_offset + self.chain.offset_for(dev)))
 
+    def enter(self, ep: OpenEpisode) -> None:
+        """Episode ``ep`` is the active one of its cause: the model takes its size."""
+        self.active[ep.cause] = ep
+        self.chain.dev[ep.cause] = ep.deviation
+
+    def leave(self, ep: OpenEpisode) -> None:
+        """Episode ``ep`` is no longer the active one of its cause (it ended, or is being
+        re-identified): the model forgets its change."""
+        del self.active[ep.cause]
+        self.chain.dev[ep.cause] = 0.0
+
+    def open_episode(self, ep: OpenEpisode) -> None:
+        """A newly confirmed episode: reported, and active from now on."""
+        self.episodes.append(ep)
+        self.enter(ep)
+
+    def grow_episode(self, ep: OpenEpisode, delta: float, std: float, at_s: float,
+                     onset_s: float, incipient: bool, end_row: int) -> None:
+        """A further change ``delta`` (1-sigma ``std``) of active episode ``ep``'s cause
+        (:func:`rcatool.engine.episodes.grow`): its new size in the model, or, when it
+        takes the size back to none, its end at history row ``end_row``."""
+        if grow(ep, delta, std, at_s, onset_s, incipient):
+            self.end_episode(ep.cause, self.hist.g0 + end_row)
+        else:
+            self.chain.dev[ep.cause] = ep.deviation
+
     def end_episode(self, cause: str, g: int) -> None:
         """The episode of ``cause`` ended at global sample ``g`` (its repair): the model
         forgets its change, and what the valve shows from ``g`` on is examined afresh
         (``settled``: a healthy verdict rests on the moves after it)."""
-        del self.active[cause]
-        self.chain.dev[cause] = 0.0
+        self.leave(self.active[cause])
         self.settled = max(self.settled, g)
 
     def times(self, a: int):
