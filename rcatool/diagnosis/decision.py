@@ -430,8 +430,15 @@ def profiled_base(fits: WindowFits, cause: str, valve: ValveParams,
         return base, 0.0
     J, band, ratio = min((Jb, b, r) for b, r, Jb in grid)
     near = [b for b, r, Jb in grid if r == ratio and Jb <= J + kappa]
-    sd = max(0.5 * (max(near) - min(near)), 0.5 * HEALTHY_BAND_STEP_PERCENT)
-    return base, float(sd * coulomb_from_dead_band(valve, 1.0))
+    return base, _band_sd(near, HEALTHY_BAND_STEP_PERCENT, valve)
+
+
+def _band_sd(near: list, step: float, valve: ValveParams) -> float:
+    """[N] The 1-sigma of a healthy band profiled on a grid of ``step`` [% of travel]: half
+    the width of the bands ``near`` the best (within kappa of it), at least half the step,
+    in Coulomb friction (:func:`healthy_base`, :func:`profiled_base`)."""
+    sd = max(0.5 * (max(near) - min(near)), 0.5 * step)
+    return float(sd * coulomb_from_dead_band(valve, 1.0))
 
 
 def _best_band(prob: FitProblem, valve: ValveParams, reach: float):
@@ -491,8 +498,7 @@ def healthy_base(prob: FitProblem, valve: ValveParams, fit: CandidateFit,
     near += [b for (b, r), Jb in grid.items() if r == ratio and Jb <= J + kappa]
     near.append(band)
     base = max(coulomb_from_dead_band(valve, band) - valve.coulomb_friction, 0.0)
-    sd = max(0.5 * (max(near) - min(near)), 0.5 * step) * coulomb_from_dead_band(valve, 1.0)
-    return float(base), float(sd)
+    return float(base), _band_sd(near, step, valve)
 
 
 def healthy_band(fits: WindowFits, valve: ValveParams, fit: CandidateFit, kappa: float,

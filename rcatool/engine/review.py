@@ -113,10 +113,9 @@ def _reassign(ch, ep: OpenEpisode, first: dict, ranked: list, weight: dict,
     weights, ``ambiguous`` the causes within eta_1 of the best, ``std_of`` their
     1-sigma; each fitted on ``model``, the model without the episode, under command
     ``pc0``; ``base`` [N]: for a stiction change fitted on top of a healthy band the
-    model does not know, that band's Coulomb friction and its 1-sigma,
-    OpenEpisode.base and base_std). The model
-    takes it from row ``c``. What the rows were judged for is the
-    caller's to record: a ranking examines no stretch for a new change."""
+    model does not know, that band's Coulomb friction and its 1-sigma, OpenEpisode.base
+    and base_std). The model takes it from row ``c``. What the rows were judged for is
+    the caller's to record: a ranking examines no stretch for a new change."""
     new = ranked[0]
     f1 = first[new.cause]
     t = ch.hist.a["t"]
