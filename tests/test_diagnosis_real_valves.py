@@ -275,6 +275,46 @@ def test_window_start_state_follows_the_command_history_through_the_dead_band():
     assert window_start_state(v0, pc[:a + 1], wrong[:a + 1], DT, 1) == (wrong[a, 0], wrong[a, 1])
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_change_there_before_the_window_replays_from_the_state_it_left(seed):
+    """A -40 kPa pneumatic leak since 5 s on the utility valve with the friction month
+    plant's dry friction (Fc = 116 N, Fs = 1.2 Fc), +-10 % steps every 60 s (the stem
+    rests stuck between them), and a fit of the leak present over the whole window
+    [200 s, 380 s) on the leak-free model, started at -20 kPa (as a growing episode's
+    update is). The leak was there over the commands before the window, so its
+    hypothesis replays from the state that valve is left in (its own preroll,
+    ``start_of(valve, shift)``). Replayed from the leak-free model's start instead, the
+    fit was -13, -23 and -25 kPa, worse than no change on every seed (measured); from
+    its own start it is within 10 % of -40 kPa and better than no change."""
+    from truth_context import utility_truth_context
+    from rcatool.diagnosis.fits import FitProblem, fit_quasi_static
+    from rcatool.diagnosis.nuisance import NuisancePrior
+    v = dataclasses.replace(BASE.valve("utility"), coulomb_friction=116.0,
+                            static_friction=139.2)
+    plant = dataclasses.replace(BASE, valves=(BASE.valves[0], v))
+    sim = simulate(Scenario(name="leak", duration=400.0, noise=0.02, excitation="steps",
+                            excitation_amp=0.1, excitation_period=60.0, seed=seed,
+                            faults=(FaultSpec("utility", "pneumatic_leak", 5.0, -40e3),)),
+                   plant)
+    a, b = 2000, 3800
+    ctx, _ = utility_truth_context(sim, BASE.process, a)
+    x = sim.truth["X2"].to_numpy()
+    X = np.column_stack([x, np.gradient(x, DT)])
+    pc = sim.log["pc2"].to_numpy() + v.pc_offset
+
+    def start_of(valve, shift=0.0):
+        return window_start_state(valve, pc[:a + 1] + shift, X[:a + 1], DT, 1)
+
+    prior = NuisancePrior(hA=0.05, Cv=0.05, inlet=0.5, wander=0.3, sensor_tau=0.5,
+                          source="test", pc_offset=0.01)
+    prob = FitProblem(v, pc, ctx, start_of(v), np.zeros(0), 0.02, a, b, prior,
+                      start_of=start_of)
+    fits = fit_quasi_static(prob, starts={"pneumatic_leak": -20e3})
+    leak = fits.candidates[CAUSE_IDS.index("pneumatic_leak")]
+    assert abs(leak.delta + 40e3) <= 4e3, leak.delta
+    assert leak.J < fits.J0
+
+
 @pytest.mark.parametrize("up", [True, False])
 def test_window_start_state_remembers_a_move_minutes_before_the_window(up):
     """An operator's step 250 s before the window, then a constant command: the stem rests

@@ -122,6 +122,25 @@ def test_ramp_onset_is_where_the_growth_line_meets_zero():
     assert ramp_onset(shrinking) is None
 
 
+def test_a_repair_is_judged_in_the_unit_of_the_cause_fitted():
+    """A -20 000 Pa leak episode: a window that puts the leak at -4 000 +- 100 Pa (a
+    fifth of it) ends it, one whose fit is flat in the size (-4 000 +- 10 000 Pa: 3
+    sigma reaches past the episode's size, so it cannot tell it from none) does not;
+    one that re-identifies the change as a -1 000 +- 100 N/m spring does not (10 sigma
+    from none; a quarter of 20 000 Pa is no bound on N/m), one at -250 +- 100 N/m (2.5
+    sigma) does."""
+    from rcatool.engine.episodes import OpenEpisode, repaired
+    ep = OpenEpisode(cause="pneumatic_leak", onset_s=0.0, detection_s=1.0, rule="slow_drift",
+                     kind="incipient", ramp_s=0.0, deviation=-20000.0, std=1000.0,
+                     confidence=1.0, ambiguous=(), candidates=(), isolation_s=None,
+                     moved=True, threshold=1.0, unit="degC", peak=1.0)
+    assert repaired(ep, "pneumatic_leak", -4000.0, 100.0)
+    assert not repaired(ep, "pneumatic_leak", -6000.0, 100.0)
+    assert not repaired(ep, "pneumatic_leak", -4000.0, 10000.0)
+    assert not repaired(ep, "spring_stiffness", -1000.0, 100.0)
+    assert repaired(ep, "spring_stiffness", -250.0, 100.0)
+
+
 def test_a_step_re_sized_later_keeps_its_onset():
     """-1795 then -1814 N/m nine thousand seconds later: the line would meet zero days
     before, much further back than the two points span, so it is not a ramp."""

@@ -13,7 +13,9 @@ characteristic and, when it has dry friction, the Karnopp stick-slip (model note
 a window starts from the valve model replayed over the minute before it
 (:func:`window_start_state`: a dead band's position is set by the command history, which
 the frictionless observer does not track), and a faulty replay restarts at its onset
-from the nominal replay's travel, rate and stuck flag there.
+from the nominal replay's travel, rate and stuck flag there. A change there from before
+the window (onset at or before its first sample) was there over those commands too: its
+replay starts from the state the changed valve's model leaves at the window start.
 
 The residual ``T_meas - T_i`` is AR-whitened with the baseline's noise model
 and divided by its whitened noise std, so its sum of squares is ``-2 ln L``
@@ -37,6 +39,7 @@ Delta and the power of the test) and the no-change objective ``J_0``;
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -46,7 +49,7 @@ import numpy as np
 from rcatool.diagnosis.nuisance import NuisancePrior, NuisanceTransform, sensitivities
 from rcatool.model.actuator import characteristic_args, command_moved, flow_gain
 from rcatool.model.friction import (friction_args, friction_travel, has_dry_friction,
-                                    initially_stuck)
+                                    initially_stuck, with_stiction)
 from rcatool.model.faults import CAUSE_IDS, change_bounds, sensitivity_step
 from rcatool.model.plant import ValveParams
 from rcatool.model.replay import replay_temperature
@@ -374,16 +377,16 @@ class FitProblem:
     prior : NuisancePrior or None
         The nuisances' prior (None: the model is taken as exact).
     start_of : callable or None
-        ``start_of(valve)``: the state at sample ``a`` of a valve model that was there
-        before the window too (:func:`window_start_state` over the rows before it);
-        None: ``x0`` for any model.
+        ``start_of(valve, shift=0.0)``: the state at sample ``a`` of a valve model that
+        was there before the window too, with the command shifted by ``shift`` [Pa]
+        (:func:`window_start_state` over the rows before it); None: ``x0`` for any model.
     """
 
     def __init__(self, valve: ValveParams, pc, ctx: FluidContext, x0, phi, sigma: float,
                  a: int, b: int, prior: NuisancePrior | None = None, start_of=None):
         self.valve, self.pc, self.ctx, self.x0, self.phi = valve, pc, ctx, x0, phi
         self.prior = prior
-        self.start_of = start_of if start_of is not None else (lambda _valve: x0)
+        self.start_of = start_of if start_of is not None else (lambda _valve, _shift=0.0: x0)
         self.sigma = float(sigma)
         self.a, self.b = a, b
         self.y = np.ascontiguousarray(ctx.T_meas[a:b], dtype=float)
@@ -438,9 +441,37 @@ class FitProblem:
         within the window) to history row b, restarted from the nominal replay's state."""
         k = int(min(max(onset, 0), b - self.a - 1))
         X1, X2, T, S, st = self.nom
-        _, _, Tm = self.ctx.replay(self.valve, self.pc, (X1[k], X2[k], st[k]), self.a + k, b,
+        x = (X1[k], X2[k], st[k])
+        if k == 0:
+            # the change reached before the window: its kernel's fraction at sample 0
+            before = 1.0 if ramp_n <= 0.0 else min(1.0, max(0.0, -onset / ramp_n))
+            x = self._start_changed(ci, delta * before, x)
+        _, _, Tm = self.ctx.replay(self.valve, self.pc, x, self.a + k, b,
                                    ci, delta, onset - k, ramp_n, fluid0=(T[k], S[k]))
         return k, Tm
+
+    def _start_changed(self, ci: int, delta: float, x):
+        """The valve state at the window start of the model with a change ``delta`` of
+        cause ``ci`` there over the commands before the window, or ``x`` (the nominal
+        replay's) when the change leaves the travel's dynamics as they are (none, a
+        pressure drop) or neither model has dry friction: a frictionless valve's state
+        is the observer's under any model, while a stuck stem's position is set by the
+        friction, spring, damping and actuator force that held it (eq. 12 with Karnopp
+        friction, model notes §7)."""
+        if delta == 0.0 or ci == 1:
+            return x
+        v, shift = self.valve, 0.0
+        if ci == 0:
+            v = dataclasses.replace(v, mu=v.mu + delta)
+        elif ci == 2:
+            shift = delta
+        elif ci == 3:
+            v = dataclasses.replace(v, k=v.k + delta)
+        else:
+            v = with_stiction(v, delta)
+        if not (self.two_sided or has_dry_friction(v)):
+            return x
+        return self.start_of(v, shift)
 
     def wres(self, ci: int, delta: float, onset: int, ramp_n: float, stop=None):
         """The whitened, noise-normalised residual with the nuisances taken out, and its

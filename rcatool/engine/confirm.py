@@ -22,7 +22,7 @@ from rcatool.diagnosis.detection import Alarm
 from rcatool.diagnosis.fits import (ONSET_SEARCH_S, FitProblem, fit_quasi_static,
                                     fit_window)
 from rcatool.diagnosis.result import TrendPoint
-from rcatool.engine.episodes import REPAIR_FRACTION, OpenEpisode, candidates_of, refine_onset
+from rcatool.engine.episodes import OpenEpisode, candidates_of, refine_onset, repaired
 from rcatool.engine.review import reidentified, schedule_review
 from rcatool.engine.windows import (FIT_BEFORE_S, FIT_MARGIN_S, FIT_MAX_BEFORE_S,
                                     MIN_AFTER_ONSET_S, SLOW_WINDOW_S)
@@ -81,7 +81,7 @@ def confirm(ch, c: int, hi: int) -> None:
     ctx, pc = ch.context(a, b)
     start_of = ch.start_of(a, ctx.nsub)
     if al.rule == "slow_drift" or growing:
-        _confirm_slow(ch, al, ctx, pc, start_of(ch.chain.model), a, b, c, hi, growing)
+        _confirm_slow(ch, al, ctx, pc, start_of, a, b, c, hi, growing)
         return
     limit = max(ch.floor_g - g0, al.index - g0 - ch.n(FIT_MAX_BEFORE_S), 0)
     while True:
@@ -103,7 +103,7 @@ def confirm(ch, c: int, hi: int) -> None:
         start_of = ch.start_of(a, ctx.nsub)
     ch.last_fit_window = (float(t[a]), float(t[c]))
     if v.kind == "confirmed":
-        if reidentified(ch, al, v, fits, ctx, pc, start_of, a, b, c, hi):
+        if reidentified(ch, al, v, fits, ctx, pc, a, b, c, hi):
             return
         # the last window judged is [a, b): its problem holds the valve's start state
         _confirmed(ch, al, v, prob, ctx, pc, prob.x0, a, b, c, hi)
@@ -207,7 +207,7 @@ def _confirmed(ch, al: Alarm, v: Verdict, prob: FitProblem, ctx, pc, x0, a: int,
     ch.switch(c, hi)
 
 
-def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
+def _confirm_slow(ch, al: Alarm, ctx, pc, start_of, a: int, b: int, c: int, hi: int,
                   growing: bool) -> None:
     """A drift too slow for an onset in the window: each cause as a change present over
     the whole window (quasi-static), judged by the same rule with one onset."""
@@ -223,8 +223,9 @@ def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
         ep = max((e for e in ch.active.values() if e.kind == "incipient"),
                  key=lambda e: e.detection_s)
         model, pc0 = ch.without(ep, pc)
-        prob = FitProblem(model, pc0, ctx, x0, ch.noise.phi, ch.noise.sigma, 0, b - a,
-                          ch.prior)
+        start_of = ch.start_without(ep, a, ctx.nsub)
+        prob = FitProblem(model, pc0, ctx, start_of(model), ch.noise.phi, ch.noise.sigma,
+                          0, b - a, ch.prior, start_of=start_of)
         fits = fit_quasi_static(prob, starts={ep.cause: ep.deviation})
         # the episode's current size is the no-change hypothesis of an update
         ci = CAUSE_IDS.index(ep.cause)
@@ -234,8 +235,8 @@ def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
                           problem=prob)
     else:
         model = ch.chain.model
-        prob = FitProblem(model, pc, ctx, x0, ch.noise.phi, ch.noise.sigma, 0, b - a,
-                          ch.prior)
+        prob = FitProblem(model, pc, ctx, start_of(model), ch.noise.phi, ch.noise.sigma,
+                          0, b - a, ch.prior, start_of=start_of)
         fits = fit_quasi_static(prob)
     v = decide(fits, model, ka, 1.0, floor, ch.reference_fraction,
                unsampled=ch.unsampled)
@@ -246,14 +247,21 @@ def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
     if v.kind != "confirmed" and not (growing and v.statistic >= v.threshold):
         ch.dismiss(al, v, a, c)
         return
-    ch.decided(a, c)
     best = v.best
     if growing:
         cause = best.cause if best.cause != ep.cause and ep.cause not in v.ambiguous_with \
             else ep.cause
         fit = next(cf for cf in v.candidates if cf.cause == cause)
         total, std = float(fit.delta), v.delta_std(fit)
-        if abs(total) <= max(REPAIR_FRACTION * abs(ep.deviation), 3 * std):
+        ended = repaired(ep, cause, total, std)
+        if not (ended or 3 * std < abs(total)):
+            # the data leave the episode's size, but their fit is flat in it (its 3 sigma
+            # reaches none): the episode stands as it was, and the window is unjudged
+            ch.mark_undetermined(a, c, f"the data leave the {cause} episode's last size, "
+                                 "but their fit is flat in the size: it cannot be sized")
+            return
+        ch.decided(a, c)
+        if ended:
             ep.end_s = float(t[a])
             ep.trend.append(TrendPoint(det_s, 0.0, std))
             ch.end_episode(ep.cause, ch.hist.g0 + a)
@@ -269,6 +277,7 @@ def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
             ch.enter(ep)
         ch.switch(c, hi)
         return
+    ch.decided(a, c)
     times = ch.times(a)
     same = [e for e in ch.active.values()
             if e.cause == best.cause or e.cause in v.ambiguous_with]
@@ -285,7 +294,8 @@ def _confirm_slow(ch, al: Alarm, ctx, pc, x0, a: int, b: int, c: int, hi: int,
             candidates=candidates_of(v.candidates, times, v.delta_std),
             isolation_s=None, moved=command_moved(pc, ch.nominal),
             threshold=float(al.threshold), unit=al.unit, peak=_peak(ch, al, b),
-            window=ch.episode_window(best, ctx, pc, x0, a, b), earliest_s=ch.baseline_end_s)
+            window=ch.episode_window(best, ctx, pc, prob.x0, a, b),
+            earliest_s=ch.baseline_end_s)
         ep.trend.append(TrendPoint(mid_s, ep.deviation, ep.std))
         ch.open_episode(ep)
     ch.switch(c, hi)

@@ -4,7 +4,8 @@ A confirmed change of a cause no episode has opens an episode; a further
 change of an active episode's cause (or of one its fit cannot tell from it) is
 a new size of that episode, whose ``trend`` records every size; a change that
 brings the cumulative deviation back near nominal (within REPAIR_FRACTION of
-it, or 3 sigma) ends it: the valve was repaired.
+it, or 3 sigma, in a window that can tell the deviation from none:
+:func:`repaired`) ends it: the valve was repaired.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from rcatool.model.plant import ValveParams
 
 __all__ = ["OpenEpisode", "grow", "ramp_onset", "episode_result", "root_cause_of", "detection_of",
            "nominal_of", "dead_band_of", "candidates_of", "reported_candidates", "refine_onset",
-           "REPAIR_FRACTION"]
+           "REPAIR_FRACTION", "repaired"]
 
 #: A change that leaves less than this fraction of an episode's deviation ends it.
 REPAIR_FRACTION = 0.25
@@ -91,6 +92,20 @@ class OpenEpisode:
         return self.ramp_s
 
 
+def repaired(ep: OpenEpisode, cause: str, total: float, std: float) -> bool:
+    """Whether a window that puts the valve's change at ``total`` (1-sigma ``std``) of
+    ``cause`` ends episode ``ep``: the size is within 3 sigma of none, or, of the
+    episode's own cause, less than REPAIR_FRACTION of its deviation, and the window
+    tells its deviation from none (3 sigma below it: a window whose fit is flat in the
+    size, a stem stuck throughout under a grown dead band, says nothing of a repair).
+    (A size of another cause is in another unit: the episode's deviation is no bound
+    on it.)"""
+    if cause != ep.cause:
+        return abs(total) <= 3 * std
+    return abs(total) <= max(3 * std, REPAIR_FRACTION * abs(ep.deviation)) \
+        and 3 * std < abs(ep.deviation)
+
+
 def grow(ep: OpenEpisode, delta: float, std: float, det_s: float, onset_s: float,
          incipient: bool) -> bool:
     """A further change ``delta`` (1-sigma ``std``) of the episode's cause, fitted at
@@ -99,7 +114,7 @@ def grow(ep: OpenEpisode, delta: float, std: float, det_s: float, onset_s: float
     total = ep.deviation + delta
     tot_std = math.hypot(ep.std if math.isfinite(ep.std) else 0.0,
                          std if math.isfinite(std) else 0.0)
-    if abs(total) <= max(REPAIR_FRACTION * abs(ep.deviation), 3 * tot_std):
+    if repaired(ep, ep.cause, total, tot_std):
         ep.end_s = onset_s
         ep.trend.append(TrendPoint(det_s, 0.0, tot_std))
         return True

@@ -46,8 +46,8 @@ class Review:
     ranked_to: int      # last global sample the episode was ranked on
 
 
-def reidentified(ch, al: Alarm, v: Verdict, fits, ctx, pc, start_of, a: int,
-                 b: int, c: int, hi: int) -> bool:
+def reidentified(ch, al: Alarm, v: Verdict, fits, ctx, pc, a: int, b: int, c: int,
+                 hi: int) -> bool:
     """Whether the change confirmed over history rows [a, b) is an open episode of
     another cause than the one chosen, there all along; if so the episode is
     re-identified as that cause.
@@ -77,6 +77,7 @@ def reidentified(ch, al: Alarm, v: Verdict, fits, ctx, pc, start_of, a: int,
         if not others or top <= 0.0:
             continue
         model, pc0 = ch.without(ep, pc)
+        start_of = ch.start_without(ep, a, ctx.nsub)
         prob = FitProblem(model, pc0, ctx, start_of(model), ch.noise.phi, ch.noise.sigma,
                           0, b - a, ch.prior, start_of=start_of)
         alt = fit_at_healthy_band(prob, model, {x: (0, 0.0) for x in others},

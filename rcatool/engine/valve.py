@@ -451,18 +451,27 @@ class Channel:
         pc = np.ascontiguousarray(A[self.cmd][a:b] + self.chain.pc_offset)
         return ctx, pc
 
-    def start_of(self, a: int, nsub: int):
-        """``start_of(valve)``: the state a fit window starting at history row ``a`` replays
-        a valve model from: the observer's, or with dry friction that model's over the
-        rows before (at most PREROLL_MAX_S; :func:`rcatool.diagnosis.fits.window_start_state`
-        picks its start in them; never before a chain restart)."""
+    def start_of(self, a: int, nsub: int, offset: float | None = None):
+        """``start_of(valve, shift=0.0)``: the state a fit window starting at history row
+        ``a`` replays a valve model from: the observer's, or with dry friction that model's
+        over the rows before (at most PREROLL_MAX_S;
+        :func:`rcatool.diagnosis.fits.window_start_state` picks its start in them; never
+        before a chain restart), on the command with ``offset`` [Pa] (default the chain's,
+        :attr:`rcatool.diagnosis.chain.Chain.pc_offset`) and ``shift`` [Pa] more."""
         A = self.hist.a
         # back to the chain's last restart at most (floor_g is warm_n after it)
         lo = min(a, max(a - self.n(PREROLL_MAX_S), self.floor_g - self.warm_n - self.hist.g0, 0))
-        pc = A[self.cmd][lo:a + 1] + self.chain.pc_offset
+        pc = A[self.cmd][lo:a + 1] + (self.chain.pc_offset if offset is None else offset)
         X = A["X:" + self.name][lo:a + 1]
         ramp = self.chain.ramp
-        return lambda valve: window_start_state(valve, pc, X, self.dt, nsub, ramp)
+        return lambda valve, shift=0.0: window_start_state(valve, pc + shift if shift else pc,
+                                                           X, self.dt, nsub, ramp)
+
+    def start_without(self, ep: OpenEpisode, a: int, nsub: int):
+        """:meth:`start_of` for the model of :meth:`without`: on its command offset."""
+        dev = dict(self.chain.dev)
+        dev[ep.cause] = 0.0
+        return self.start_of(a, nsub, self.chain.offset_for(dev))
 
     def without(self, ep: OpenEpisode, pc: np.ndarray) -> tuple:
         """(valve model, command with its offset [Pa]) of the chain without episode ``ep``'s
