@@ -275,7 +275,7 @@ def test_move_test_counts_only_the_moves_since_the_valve_settled():
     (``since``): earlier moves examined a valve that has since changed; and of those, the
     moves after a change's onset (the evidence of the j-th to the last move)."""
     from rcatool.diagnosis.decision import reference_change
-    from rcatool.diagnosis.movetest import MoveTest
+    from rcatool.diagnosis.movetest import DEAD_ZONE_FRACTION, MoveTest
     v = default_plant().valve("process")
     mt = MoveTest(v, 0.1, np.zeros(0), 0.01, 1.0, 4, 1e-3, 0.1, 0.0,
                   stiction_step=reference_change(v, "stiction", 0.01))
@@ -291,8 +291,11 @@ def test_move_test_counts_only_the_moves_since_the_valve_settled():
     assert_allclose(lam, [12.0 / 4.0, 1.0])
     assert mt.stiction_evidence(1501)[0].size == 0
     assert mt.friction_shown(v.mu, 1501)[0].size == 0
-    # the expected CUSUM increments of a doubling grow with the moves after its onset
-    mt.examined = {m: (1.0, 0.0) for m in range(0, 10000, 100)}
+    # the expected CUSUM increments of a doubling grow with the moves after its onset (each
+    # move's signature here makes a doubling one standard deviation of its score)
+    mt.spread = 1.0
+    norm = mt.sigma_w / ((1.0 - DEAD_ZONE_FRACTION) * v.mu)
+    mt.examined = {m: (norm, 0.0) for m in range(0, 10000, 100)}
     m, shown = mt.friction_shown(v.mu, 0)
     assert shown[0] and not shown[-1]
     assert not mt.friction_shown(v.mu, 9900)[1].any()
@@ -314,12 +317,14 @@ def test_an_alarm_keeps_only_the_moves_any_chunking_has_scored_by_then():
     assert sorted(mt.examined) == [900, 970] and sorted(mt.moves) == [900, 970]
 
 
-@pytest.mark.parametrize("z", [0.9, 1.0, 1.5, 2.0])
+@pytest.mark.parametrize("z", [0.3, 0.6, 1.0, 1.5, 2.0])
 def test_friction_is_examined_only_with_the_power_the_rule_promises(z):
-    """``friction_shown`` asks the expected CUSUM sum of a doubling to clear the decision
-    interval by z_0.95 sqrt(k) over the k moves after its onset (each move's score has unit
-    variance), not merely to reach it: k moves each expected at z have the sum k (z -
-    kappa); an expected sum of h is crossed only about half the time."""
+    """``friction_shown`` asks the expected sum of one of the move test's CUSUMs under a
+    doubling to clear its decision interval by z_0.95 times its standard deviation over
+    the k moves after its onset, not merely to reach it (an expected sum of h is crossed
+    only about half the time). k moves each of which a doubling makes z standard
+    deviations: the clipped CUSUM's increments have mean min(z, clip) - kappa and unit
+    variance, the likelihood-ratio one's (d = c = z) mean z^2 / 2 and variance z^2."""
     import math
     from rcatool.diagnosis.detection import CUSUM_KAPPA, norm_isf
     from rcatool.diagnosis.movetest import DEAD_ZONE_FRACTION, MoveTest
@@ -328,14 +333,69 @@ def test_friction_is_examined_only_with_the_power_the_rule_promises(z):
     mt = MoveTest(v, 0.1, np.zeros(0), sigma_w, 1.0, 4, 1e-3, 0.1, 0.0)
     # the signature norm that makes a doubling's expected score z (module doc of movetest)
     norm = z * sigma_w / ((1.0 - DEAD_ZONE_FRACTION) * v.mu)
-    mt.examined = {100 * k: (norm, 0.0) for k in range(15)}
+    n = 40
+    mt.examined = {100 * k: (norm, 0.0) for k in range(n)}
     _, shown = mt.friction_shown(v.mu)
-    for j in range(15):
-        k = 15 - j
-        expected = k * (z - CUSUM_KAPPA)
-        assert shown[j] == (expected - norm_isf(0.05) * math.sqrt(k) >= mt.h), j
-    if z == 1.0:
-        assert 15 * (z - CUSUM_KAPPA) >= mt.h > 15 * (z - CUSUM_KAPPA) - norm_isf(0.05) * math.sqrt(15)
+    z95 = norm_isf(0.05)
+    h_clip, h_ratio = mt.hs
+    for j in range(n):
+        k = n - j
+        clipped = k * (z - CUSUM_KAPPA) - z95 * math.sqrt(k) >= h_clip
+        ratio = k * z * z / 2 - z95 * z * math.sqrt(k) >= h_ratio
+        assert shown[j] == (clipped or ratio), j
+    # by hand (h = 6.04 and 8.47 here, the CUSUMs at 0.9 and 0.1 of the budget): all 40
+    # moves of z = 0.6 give 4.0 - 10.4 (clipped, not shown) and 7.2 - 6.2 = 1.0 (ratio,
+    # not); of z = 1, 20 - 10.4 = 9.6 >= 6.04 (clipped, shown) and >= 8.47 (ratio)
+    assert mt.hs == pytest.approx([6.04, 8.47], abs=0.01)
+    assert shown[0] == (z >= 1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_move_cusums_keep_their_false_alarm_budget_and_power(seed):
+    """The move test's CUSUMs over moves of unequal signal-to-noise ratio (each move's
+    doubling reference d drawn over 0.1-5 standard deviations, as an operator's steps and a
+    controller's small moves give), each side at half the rule's budget and each CUSUM at
+    its share of that (MOVE_CUSUMS, as MoveTest sets them): healthy (scores N(0, 1)), their mean run length is at least the
+    ARL0 the rule is set for (Siegmund's approximation; the likelihood-ratio one's
+    minimised over d,
+    :func:`rcatool.diagnosis.detection.llr_cusum_h`); under a doubling (scores N(d, 1)),
+    small moves (d 0.1-1) that ``friction_shown``'s criterion calls enough for the
+    likelihood-ratio CUSUM cross it at least POWER of the time (a CUSUM started at 0 is
+    never below the sum)."""
+    from rcatool.diagnosis.detection import (CUSUM_CLIP, CUSUM_KAPPA, POWER, llr_cusum_h,
+                                             norm_isf, siegmund_h)
+    from rcatool.diagnosis.movetest import MOVE_CUSUMS, move_cusum
+
+    def fresh():
+        return np.array([[0.0, 0.0, -1.0, -1.0]] * 2)
+
+    rng = np.random.default_rng(seed)
+    arl0 = 200.0
+    hs = np.array([siegmund_h(CUSUM_KAPPA, 2 * arl0 / MOVE_CUSUMS["clipped"]),
+                   llr_cusum_h(2 * arl0 / MOVE_CUSUMS["likelihood_ratio"])])
+    runs = []
+    for _ in range(300):
+        st, n = fresh(), 0
+        while True:
+            d = rng.uniform(0.1, 5.0, 500)
+            k, _ = move_cusum(rng.normal(0.0, 1.0, 500), d, np.arange(500), CUSUM_CLIP,
+                              CUSUM_KAPPA, hs, st)
+            if k >= 0:
+                runs.append(n + k + 1)
+                break
+            n += 500
+    assert np.mean(runs) >= 0.85 * arl0, np.mean(runs)   # 300 runs: the mean's error ~6 %
+    only_ratio = np.array([np.inf, llr_cusum_h(arl0)])
+    crossed, trials = 0, 400
+    for _ in range(trials):
+        d = rng.uniform(0.1, 1.0, 400)
+        # the fewest moves that the criterion calls enough
+        mean, var = np.cumsum(0.5 * d * d), np.cumsum(d * d)
+        k = int(np.argmax(mean - norm_isf(1.0 - POWER) * np.sqrt(var) >= only_ratio[1])) + 1
+        hit, _ = move_cusum(rng.normal(d[:k], 1.0), d[:k], np.arange(k), CUSUM_CLIP,
+                            CUSUM_KAPPA, only_ratio, fresh())
+        crossed += hit >= 0
+    assert crossed / trials >= POWER - 0.03, crossed / trials
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

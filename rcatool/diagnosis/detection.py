@@ -53,7 +53,8 @@ __all__ = ["DetectionSettings", "ScaleThreshold", "FlowThresholds", "CusumModel"
            "BUDGET", "fit_flow_thresholds", "fit_cusum", "siegmund_h", "cusum_chunk",
            "median_chunk", "filtered", "chi2_ppf", "norm_isf", "CUSUM_KAPPA", "CUSUM_CLIP",
            "MIN_WINDOWS", "PEAK_MARGIN", "covering_threshold", "COMPRESSION_ALLOWANCE",
-           "compression_floor", "CONFIRM_ALPHA", "POWER", "decidable_kappa"]
+           "compression_floor", "CONFIRM_ALPHA", "POWER", "decidable_kappa",
+           "llr_cusum_h", "llr_cusum_arl0"]
 
 #: Shares of the false-alarm budget per rule (they sum to 1): the flow residual's
 #: multi-scale median and CUSUM, the temperature residual's CUSUM, the friction
@@ -476,6 +477,40 @@ def siegmund_h(kappa: float, arl0: float) -> float:
             break
         u = nxt
     return u / (2.0 * kappa) - 1.166
+
+
+def llr_cusum_arl0(h: float, delta: float) -> float:
+    """Siegmund's in-control average run length [steps] of a CUSUM of log-likelihood
+    ratios ``delta x - delta^2 / 2`` (x unit-variance Gaussian, ``delta`` the reference
+    change's standardized mean) with decision interval ``h``: the unit-variance CUSUM with
+    ``kappa = delta / 2`` and interval ``h / delta`` (:func:`siegmund_h`), so ``ARL0 =
+    (exp(h + 1.166 delta) - h - 1.166 delta - 1) / (delta^2 / 2)``."""
+    u = h + 1.166 * delta
+    return (math.expm1(u) - u) / (0.5 * delta * delta)
+
+
+#: The standardized reference changes over which :func:`llr_cusum_h` takes the least run
+#: length (the minimum lies near 1.7 whatever h: a move that shows a change by much less
+#: or much more than its noise raises fewer false alarms).
+_LLR_DELTAS = np.geomspace(0.05, 20.0, 400)
+
+
+def llr_cusum_h(arl0: float) -> float:
+    """Decision interval h of a CUSUM of log-likelihood ratios whose steps have unequal
+    signal-to-noise ratios ``delta`` (the friction move test: every move shows a change by
+    its own amount): the smallest h whose run length :func:`llr_cusum_arl0` is at least
+    ``arl0`` [steps] whatever ``delta`` (Siegmund 1985; Basseville & Nikiforov 1993, sec.
+    5.2; Lorden's bound ``ARL0 >= exp(h)`` holds too, and is looser by ~1.6 in h)."""
+    def least(h):
+        return min(llr_cusum_arl0(h, float(d)) for d in _LLR_DELTAS)
+    lo, hi = 0.0, math.log(max(arl0, 2.0)) + 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if least(mid) >= arl0:
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 @njit(cache=True)

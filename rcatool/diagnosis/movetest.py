@@ -16,11 +16,24 @@ the standardised least-squares estimate of a friction change from that move
 alone. Slow drift must not count: where the chain's tracker has taken it out of
 ``e_T`` (the unlogged inlets' tracker, or the level tracker when they are logged), the
 residual is scored as it is; where it has not (the ``trend`` drift model), its level
-over the second before the move is removed first (:attr:`MoveTest.tracked`). A two-sided
-CUSUM over the moves (``g = max(0, g + z - kappa)`` per sign) accumulates the evidence of
-successive moves; its decision interval comes from Siegmund's approximation
-for the rule's share of the false-alarm budget, counting at most one test
-per window (the most moves an hour can hold). The alarm time is the end of
+over the second before the move is removed first (:attr:`MoveTest.tracked`). Two
+two-sided CUSUMs over the moves accumulate the evidence of successive moves, and either
+alarms (MOVE_CUSUMS: they share the rule's false-alarm budget):
+
+* the **clipped** one, ``g = max(0, g + min(x_m, clip) - kappa)`` per sign, tuned to moves
+  that each show a change by about a standard deviation, whatever its size;
+* the **likelihood-ratio** one, tuned to a doubling of friction (or its loss): with
+  ``d_m`` what a doubling would make move m's score (``||w(s_m)|| mu / sigma_w``, after
+  the dead zone), ``g = max(0, g + d_m x_m - d_m^2 / 2)`` (Page's CUSUM for observations
+  of unequal signal-to-noise ratio; Basseville & Nikiforov 1993, sec. 2.2): a move weighs
+  as much as it shows, so a controller's many small moves add up where the clipped one
+  takes nothing from a move showing less than kappa.
+
+``x_m`` is the move's score beyond the model's accuracy (:func:`beyond_model_accuracy`).
+The intervals come from Siegmund's approximation for each CUSUM's part of the rule's
+share of the false-alarm budget (the likelihood-ratio one whatever the moves' ratios,
+:func:`rcatool.diagnosis.detection.llr_cusum_h`), counting at most one test per window
+(the most moves an hour can hold). The alarm time is the end of
 the window of the move that crossed (the data were complete then). When the
 healthy baseline holds enough moves, their scores calibrate the rule's centre
 and spread. The test runs move by move as data arrive (:class:`MoveTest`),
@@ -35,8 +48,8 @@ from typing import Callable
 
 import numpy as np
 
-from rcatool.diagnosis.detection import (CUSUM_CLIP, CUSUM_KAPPA, POWER, Alarm, norm_isf,
-                                         siegmund_h)
+from rcatool.diagnosis.detection import (CUSUM_CLIP, CUSUM_KAPPA, POWER, Alarm, llr_cusum_h,
+                                         norm_isf, siegmund_h)
 from rcatool.jit import njit
 from rcatool.model.actuator import MOVE_FRACTION, characteristic_args, flow_gain
 from rcatool.model.friction import friction_args
@@ -45,7 +58,7 @@ from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import robust_spread, whitened
 
 __all__ = ["MoveTest", "MoveArrays", "move_scores", "command_moves", "beyond_model_accuracy",
-           "WINDOW_S"]
+           "move_cusum", "WINDOW_S", "MOVE_CUSUMS"]
 
 #: Length of the response window after each move [s] (the valve settles in ~1 s,
 #: the process follows within ~1-2 s).
@@ -66,6 +79,14 @@ MIN_BASELINE_MOVES = 5
 DEAD_ZONE_FRACTION = 0.05
 #: Friction step of the linearised signature, as a fraction of nominal mu.
 SIGNATURE_STEP = 0.05
+#: The CUSUMs the move test runs over the same scores (module doc) and the share of the
+#: rule's false-alarm budget each takes. The budget goes where the interval binds: the
+#: clipped CUSUM decides on a few operator steps (each adds at most clip - kappa = 3.5),
+#: so its interval sets how many steps a fault needs; the likelihood-ratio one decides on
+#: a controller's many small moves, whose expected sum grows by hundreds an hour, so the
+#: ~2.3 its interval gains at a tenth of the share costs seconds of them (the clipped
+#: one's gains 0.1 at nine tenths).
+MOVE_CUSUMS = {"clipped": 0.9, "likelihood_ratio": 0.1}
 #: Moves scored per call of :func:`move_scores`: the engine's kept rows are views of one
 #: block except where a stretch straddles two, which is then copied; small groups keep
 #: those copies short.
@@ -115,36 +136,41 @@ def _command_moves(pc, step, last, first, spacing):
 
 
 @njit(cache=True)
-def move_cusum(z, moves, clip, kappa, h, st):
-    """The two-sided CUSUM over per-move scores ``z`` (module doc), resumable.
+def move_cusum(x, d, moves, clip, kappa, h, st):
+    """The move test's two two-sided CUSUMs over per-move scores ``x`` (module doc),
+    resumable: the clipped one (``clip``, ``kappa``, interval ``h[0]``) and the
+    likelihood-ratio one for the reference change that would make the scores ``d``
+    (interval ``h[1]``).
 
-    ``st`` = [g+, g-, first move of the current g+ run, of the g- run (-1: none)], updated
-    in place; non-finite scores are skipped, the others clipped to +-``clip``. Returns the
-    position in ``z`` of the first score that takes g+ or g- above ``h`` (the state left
-    just after it), or -1.
+    ``st`` (2, 4) = per CUSUM [g+, g-, first move of the current g+ run, of the g- run
+    (-1: none)], updated in place; moves whose score or reference is not finite are
+    skipped. Returns (position in ``x`` of the first score that takes a CUSUM above its
+    interval, which CUSUM) with the state left just after it, or (-1, -1).
     """
-    gp, gm = st[0], st[1]
-    zp, zm = int(st[2]), int(st[3])
-    for k in range(z.shape[0]):
-        zz = z[k]
-        if not math.isfinite(zz):
+    for k in range(x.shape[0]):
+        xx, dd = x[k], d[k]
+        if not (math.isfinite(xx) and math.isfinite(dd)):
             continue
-        zz = max(-clip, min(clip, zz))
-        gp = max(0.0, gp + zz - kappa)
-        gm = max(0.0, gm - zz - kappa)
-        if gp == 0.0:
-            zp = -1
-        elif zp < 0:
-            zp = moves[k]
-        if gm == 0.0:
-            zm = -1
-        elif zm < 0:
-            zm = moves[k]
-        if gp > h or gm > h:
-            st[0], st[1], st[2], st[3] = gp, gm, zp, zm
-            return k
-    st[0], st[1], st[2], st[3] = gp, gm, zp, zm
-    return -1
+        xc = max(-clip, min(clip, xx))
+        half = 0.5 * dd * dd
+        up = (xc - kappa, dd * xx - half)
+        down = (-xc - kappa, -dd * xx - half)
+        for c in range(2):
+            gp = max(0.0, st[c, 0] + up[c])
+            gm = max(0.0, st[c, 1] + down[c])
+            if gp == 0.0:
+                st[c, 2] = -1.0
+            elif st[c, 2] < 0:
+                st[c, 2] = moves[k]
+            if gm == 0.0:
+                st[c, 3] = -1.0
+            elif st[c, 3] < 0:
+                st[c, 3] = moves[k]
+            st[c, 0], st[c, 1] = gp, gm
+        for c in range(2):
+            if st[c, 0] > h[c] or st[c, 1] > h[c]:
+                return k, c
+    return -1, -1
 
 
 @dataclass(frozen=True)
@@ -296,7 +322,7 @@ class MoveTest:
     keep_scores: bool = True                        # record every move's score in ``moves``
     # global index -> (||w(s_m)||, lambda_Fc) of every distinct move scored after the baseline
     examined: dict = field(default_factory=dict)
-    h: float = field(init=False)
+    hs: np.ndarray = field(init=False)
     window_n: int = field(init=False)
     pre_n: int = field(init=False)
 
@@ -304,15 +330,18 @@ class MoveTest:
         self.window_n = max(MIN_WINDOW_N, int(round(self.window_s / self.dt)))
         self.pre_n = 0 if self.tracked else max(PRE_MIN_N, int(round(PRE_S / self.dt)))
         # one test per window at most: the largest number of moves an hour can hold
-        self.h = siegmund_h(CUSUM_KAPPA, (3600.0 / (self.window_n * self.dt))
-                            / (self.rate_per_h / 2.0))
+        arl0 = (3600.0 / (self.window_n * self.dt)) / (self.rate_per_h / 2.0)
+        #: the intervals of the clipped and the likelihood-ratio CUSUM, each at its share
+        #: of the rule's false-alarm rate (MOVE_CUSUMS)
+        self.hs = np.array([siegmund_h(CUSUM_KAPPA, arl0 / MOVE_CUSUMS["clipped"]),
+                            llr_cusum_h(arl0 / MOVE_CUSUMS["likelihood_ratio"])])
         self.baseline_stop = 0
         self.reset(0)
 
     def reset(self, at: int) -> None:
-        """Restart the CUSUM and the move search at global sample ``at``."""
-        self.gp = self.gm = 0.0
-        self.zp = self.zm = None
+        """Restart the CUSUMs and the move search at global sample ``at``."""
+        # per CUSUM of MOVE_CUSUMS: g+, g-, the first move of the g+ and the g- run (-1: none)
+        self.st = np.array([[0.0, 0.0, -1.0, -1.0]] * len(MOVE_CUSUMS))
         self.next = at
         self.last = at - self.window_n
 
@@ -396,24 +425,41 @@ class MoveTest:
                 np.array([v[0] for _, v in items], dtype=float),
                 np.array([v[1] for _, v in items], dtype=float))
 
+    def shown_by(self, norms: np.ndarray, change: float) -> np.ndarray:
+        """What a friction change ``change`` [N s/m] makes each move's score beyond the
+        model's accuracy, in its own standard deviations (moves of signature norms
+        ``norms``): the change spread-normalised, less the dead zone (as
+        :func:`beyond_model_accuracy` treats the score), times ``||w(s_m)|| / sigma_w``; the
+        CUSUM's reference ``d_m`` for ``change`` = mu, a doubling."""
+        dead = DEAD_ZONE_FRACTION * self.valve.mu
+        return max(abs(change) / self.spread - dead, 0.0) * norms / self.sigma_w
+
     def friction_shown(self, change: float, since: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """(samples, shown) of the moves scored after the baseline from global sample
         ``since`` on: ``shown[j]`` says whether the moves from the j-th to the last could show
         a friction change ``change`` [N s/m] that began just before the j-th, with
-        probability POWER. The expected CUSUM increments of its per-move scores
-        (spread-normalised, beyond the dead zone, minus kappa) must sum to the decision
-        interval with the margin their noise needs, ``sum(E incr) - z_POWER sqrt(k) >= h``
-        over those k moves (each score has unit variance; an expected sum of just ``h`` is
-        crossed half the time). A change begun later than the last ``shown`` move has too
-        few moves behind it to be seen: its onset was not examined."""
+        probability POWER by one of the CUSUMs: the expected sum of its increments over those
+        moves must reach its interval with the margin their noise needs, ``sum(E incr) -
+        z_POWER sd(sum) >= h`` (an expected sum of just ``h`` is crossed half the time; a
+        CUSUM started at 0 is never below the sum). With ``c_m`` the change's
+        :meth:`shown_by` and ``d_m`` the doubling's, the clipped CUSUM's increments have
+        mean ``min(c_m, clip) - kappa`` and unit variance, the likelihood-ratio one's mean
+        ``d_m c_m - d_m^2 / 2`` and variance ``d_m^2``. A change begun later than the last
+        ``shown`` move has too few moves behind it to be seen: its onset was not
+        examined."""
         m, norms, _ = self.examined_since(since)
         if not m.size:
             return m, np.zeros(0, dtype=bool)
-        dead = DEAD_ZONE_FRACTION * self.valve.mu
-        z = (abs(change) - dead) * norms / (self.sigma_w * self.spread)
-        total = np.cumsum((np.minimum(z, CUSUM_CLIP) - CUSUM_KAPPA)[::-1])[::-1]
-        k = np.arange(m.size, 0, -1)
-        return m, total - norm_isf(1.0 - POWER) * np.sqrt(k) >= self.h
+        d = self.shown_by(norms, self.valve.mu)
+        c = self.shown_by(norms, change)
+        z95 = norm_isf(1.0 - POWER)
+
+        def suffix(v):
+            return np.cumsum(v[::-1])[::-1]
+        clipped = (suffix(np.minimum(c, CUSUM_CLIP) - CUSUM_KAPPA)
+                   - z95 * np.sqrt(np.arange(m.size, 0, -1)) >= self.hs[0])
+        ratio = suffix(d * c - 0.5 * d * d) - z95 * np.sqrt(suffix(d * d)) >= self.hs[1]
+        return m, clipped | ratio
 
     def stiction_evidence(self, since: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """(samples, lam) of the moves scored after the baseline from global sample ``since``
@@ -426,7 +472,7 @@ class MoveTest:
 
     def scan(self, pc: np.ndarray, g0: int, hi: int, window: Callable) -> Alarm | None:
         """Score the new moves whose windows end by global sample ``hi`` and run the
-        CUSUM over them; the first alarm, or None."""
+        CUSUMs over them; the first alarm (its threshold the crossing CUSUM's), or None."""
         ms, zs, nrms, evs = self._scores(pc, g0, hi, window)
         pending = getattr(self, "_pending", None)
         if pending is not None and pending[0].size:
@@ -439,12 +485,8 @@ class MoveTest:
         with np.errstate(invalid="ignore", divide="ignore"):
             shrunk = beyond_model_accuracy((zs - self.center) / self.spread, nrms,
                                            self.sigma_w, dead)
-        st = np.array([self.gp, self.gm, -1.0 if self.zp is None else float(self.zp),
-                       -1.0 if self.zm is None else float(self.zm)])
-        k = move_cusum(shrunk, ms, CUSUM_CLIP, CUSUM_KAPPA, self.h, st)
-        self.gp, self.gm = float(st[0]), float(st[1])
-        self.zp = None if st[2] < 0 else int(st[2])
-        self.zm = None if st[3] < 0 else int(st[3])
+        k, c = move_cusum(shrunk, self.shown_by(nrms, self.valve.mu), ms, CUSUM_CLIP,
+                          CUSUM_KAPPA, self.hs, self.st)
         # the moves up to the alarm are judged; those after it are scored again after the
         # re-arm
         end = ms.size if k < 0 else k + 1
@@ -457,9 +499,11 @@ class MoveTest:
         if k < 0:
             return None
         m = int(ms[k])
-        onset = self.zp if self.gp > self.h else self.zm
+        gp, _, zp, zm = self.st[c]
+        onset = int(zp if gp > self.hs[c] else zm)
         end_i = m + self.window_n - 1
         self.next = min(self.next, m + 1)
         self.last = m
-        return Alarm(index=end_i, alarm_index=end_i, rule="move_test", threshold=self.h,
-                     unit="-", onset_index=int(onset if onset is not None else m))
+        return Alarm(index=end_i, alarm_index=end_i, rule="move_test",
+                     threshold=float(self.hs[c]), unit="-",
+                     onset_index=onset if onset >= 0 else m)
