@@ -458,14 +458,15 @@ class FitProblem:
         is the observer's under any model, while a stuck stem's position is set by the
         friction, spring, damping and actuator force that held it (eq. 12 with Karnopp
         friction, model notes §7)."""
-        if delta == 0.0 or ci == 1:
+        cause = CAUSE_IDS[ci]
+        if delta == 0.0 or cause == "pressure_drop":
             return x
         v, shift = self.valve, 0.0
-        if ci == 0:
+        if cause == "stem_friction":
             v = dataclasses.replace(v, mu=v.mu + delta)
-        elif ci == 2:
+        elif cause == "pneumatic_leak":
             shift = delta
-        elif ci == 3:
+        elif cause == "spring_stiffness":
             v = dataclasses.replace(v, k=v.k + delta)
         else:
             v = with_stiction(v, delta)
