@@ -482,12 +482,10 @@ def test_a_leak_on_a_valve_with_dry_friction_is_named_and_sized(seed):
     drop on seeds 0 and 1 and a spring on seed 2 (measured; the leak, sized -15.4 kPa on
     seed 0, in the candidate set on seed 1 only). Fitted from both sides of no change,
     the leak is named and sized within 10 %."""
+    from truth_context import friction_month_utility
     from rcatool import diagnose
     from rcatool.model.simulate import FaultSpec, Scenario, simulate
-    base = default_plant()
-    v = dataclasses.replace(base.valve("utility"), coulomb_friction=116.0,
-                            static_friction=139.2)
-    plant = dataclasses.replace(base, valves=(base.valves[0], v))
+    _, plant = friction_month_utility(default_plant())
     sim = simulate(Scenario(name="leak", duration=1800.0, noise=0.02, excitation="steps",
                             excitation_amp=0.1, excitation_period=20.0, seed=seed,
                             faults=(FaultSpec("utility", "pneumatic_leak", 600.0, -20e3),)),

@@ -286,12 +286,10 @@ def test_a_change_there_before_the_window_replays_from_the_state_it_left(seed):
     ``start_of(valve, shift)``). Replayed from the leak-free model's start instead, the
     fit was -13, -23 and -25 kPa, worse than no change on every seed (measured); from
     its own start it is within 10 % of -40 kPa and better than no change."""
-    from truth_context import utility_truth_context
+    from truth_context import friction_month_utility, utility_truth_context
     from rcatool.diagnosis.fits import FitProblem, fit_quasi_static
     from rcatool.diagnosis.nuisance import NuisancePrior
-    v = dataclasses.replace(BASE.valve("utility"), coulomb_friction=116.0,
-                            static_friction=139.2)
-    plant = dataclasses.replace(BASE, valves=(BASE.valves[0], v))
+    v, plant = friction_month_utility(BASE)
     sim = simulate(Scenario(name="leak", duration=400.0, noise=0.02, excitation="steps",
                             excitation_amp=0.1, excitation_period=60.0, seed=seed,
                             faults=(FaultSpec("utility", "pneumatic_leak", 5.0, -40e3),)),

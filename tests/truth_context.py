@@ -6,6 +6,8 @@ Temperatures and the valve state are the simulator's, so only what a test makes 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from rcatool.diagnosis.fits import FluidContext
@@ -21,3 +23,11 @@ def utility_truth_context(sim, process, a: int) -> tuple[FluidContext, tuple[flo
                        V=process.Vu, a_hx=process.b, tau=0.0, nsub=1, dt=dt)
     x = tr["X2"].to_numpy()
     return ctx, (x[a], (x[a + 1] - x[a - 1]) / (2 * dt))
+
+
+def friction_month_utility(plant):
+    """(utility valve, plant) of ``plant`` with the friction month plant's utility dry
+    friction: Fc = 116 N, Fs = 1.2 Fc."""
+    v = dataclasses.replace(plant.valve("utility"), coulomb_friction=116.0,
+                            static_friction=139.2)
+    return v, dataclasses.replace(plant, valves=(plant.valves[0], v))

@@ -31,8 +31,8 @@ from rcatool.diagnosis import kernels as K
 from rcatool.diagnosis.observers import design_observer
 from rcatool.model.actuator import (characteristic_args, flow_gain, flow_travel, steady_travel,
                                     substeps, travel_flow)
-from rcatool.model.friction import friction_args, initially_stuck, with_stiction
-from rcatool.model.faults import CAUSE_IDS
+from rcatool.model.friction import friction_args, initially_stuck
+from rcatool.model.faults import CAUSE_IDS, changed_valve
 from rcatool.model.plant import ProcessParams, ValveParams
 from rcatool.signal import derivative
 from rcatool.signal.drift import InletTracker, new_trend_state, tracker_tau, trend_chunk
@@ -172,9 +172,9 @@ class ValveChain:
         travel of the characteristic, ``x_full``; stiction moves Fs with Fc,
         :func:`rcatool.model.friction.with_stiction`)."""
         v = self.nominal
-        return dataclasses.replace(with_stiction(v, dev["stiction"]),
-                                   mu=v.mu + dev["stem_friction"], dP=v.dP + dev["pressure_drop"],
-                                   k=v.k + dev["spring_stiffness"], x_full=v.travel_full)
+        for cause in CAUSE_IDS:
+            v, _ = changed_valve(v, cause, dev[cause])
+        return v
 
     def offset_for(self, dev: dict) -> float:
         """Command offset [Pa] the actuator adds with the changes ``dev``: the valve's own

@@ -39,7 +39,6 @@ Delta and the power of the test) and the no-change objective ``J_0``;
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -49,8 +48,8 @@ import numpy as np
 from rcatool.diagnosis.nuisance import NuisancePrior, NuisanceTransform, sensitivities
 from rcatool.model.actuator import characteristic_args, command_moved, flow_gain
 from rcatool.model.friction import (friction_args, friction_travel, has_dry_friction,
-                                    initially_stuck, with_stiction)
-from rcatool.model.faults import CAUSE_IDS, change_bounds, sensitivity_step
+                                    initially_stuck)
+from rcatool.model.faults import CAUSE_IDS, change_bounds, changed_valve, sensitivity_step
 from rcatool.model.plant import ValveParams
 from rcatool.model.replay import replay_temperature
 from rcatool.signal.noise import whitened
@@ -461,15 +460,7 @@ class FitProblem:
         cause = CAUSE_IDS[ci]
         if delta == 0.0 or cause == "pressure_drop":
             return x
-        v, shift = self.valve, 0.0
-        if cause == "stem_friction":
-            v = dataclasses.replace(v, mu=v.mu + delta)
-        elif cause == "pneumatic_leak":
-            shift = delta
-        elif cause == "spring_stiffness":
-            v = dataclasses.replace(v, k=v.k + delta)
-        else:
-            v = with_stiction(v, delta)
+        v, shift = changed_valve(self.valve, cause, delta)
         if not (self.two_sided or has_dry_friction(v)):
             return x
         return self.start_of(v, shift)

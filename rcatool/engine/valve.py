@@ -469,16 +469,19 @@ class Channel:
 
     def start_without(self, ep: OpenEpisode, a: int, nsub: int):
         """:meth:`start_of` for the model of :meth:`without`: on its command offset."""
+        return self.start_of(a, nsub, self.chain.offset_for(self._dev_without(ep)))
+
+    def _dev_without(self, ep: OpenEpisode) -> dict:
+        """The chain's changes with episode ``ep``'s taken out."""
         dev = dict(self.chain.dev)
         dev[ep.cause] = 0.0
-        return self.start_of(a, nsub, self.chain.offset_for(dev))
+        return dev
 
     def without(self, ep: OpenEpisode, pc: np.ndarray) -> tuple:
         """(valve model, command with its offset [Pa]) of the chain without episode ``ep``'s
         change, the other active changes kept; ``pc`` is the window's command with the
         chain's offset (:meth:`context`)."""
-        dev = dict(self.chain.dev)
-        dev[ep.cause] = 0.0
+        dev = self._dev_without(ep)
         return (self.chain.model_for(dev),
                 np.ascontiguousarray(pc - self.chain.pc_offset + self.chain.offset_for(dev)))
 

@@ -15,11 +15,14 @@ kernels by: 0 mu, 1 dP, 2 pc, 3 k, 4 Fc.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from rcatool.errors import ConfigError
+from rcatool.model.friction import with_stiction
 
-__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction", "change_bounds"]
+__all__ = ["Cause", "CAUSES", "CAUSE_IDS", "get_cause", "steady_flow_fraction", "change_bounds",
+           "changed_valve"]
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,22 @@ def get_cause(cause_id: str) -> Cause:
         extra = f" (did you mean {hint[0]!r}?)" if hint else ""
         raise ConfigError(f"unknown cause {cause_id!r}{extra}; expected one of "
                           f"{', '.join(CAUSES)}") from None
+
+
+def changed_valve(valve, cause_id: str, delta: float):
+    """(valve, command offset [Pa]) after a change ``delta`` of cause ``cause_id`` (its SI
+    unit): an additive change of its parameter (module doc); the leak is a command offset,
+    not a valve parameter; a spring fault keeps the valve's full travel of the
+    characteristic (``x_full``); stiction moves Fs with Fc
+    (:func:`rcatool.model.friction.with_stiction`)."""
+    if cause_id == "pneumatic_leak":
+        return valve, float(delta)
+    if cause_id == "stiction":
+        return with_stiction(valve, delta), 0.0
+    if cause_id == "spring_stiffness":
+        return dataclasses.replace(valve, k=valve.k + delta, x_full=valve.travel_full), 0.0
+    param = {"stem_friction": "mu", "pressure_drop": "dP"}[cause_id]
+    return dataclasses.replace(valve, **{param: getattr(valve, param) + delta}), 0.0
 
 
 def steady_flow_fraction(valve, cause_id: str, delta: float) -> float:
